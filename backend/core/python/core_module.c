@@ -1,0 +1,333 @@
+/* cspr._core: a thin CPython binding of the C core. Arrays travel through the buffer protocol (C-contiguous,
+ * float64 / int32 / int64, sizes checked here); the Pythonic API, shapes and errors are in the cspr Python package. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <string.h>
+
+#include "cspr/kinematics.h"
+#include "cspr/tension_distribution.h"
+#include "linalg_qr.h"
+#include "monotonic_clock.h"
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} buf_t;
+
+static void buf_release(buf_t *b)
+{
+    if (b->held) PyBuffer_Release(&b->view);
+    b->held = 0;
+}
+
+/* Acquire a C-contiguous buffer of `n` items of format `fmt` ('d', 'i' or 'q'). */
+static int buf_get(PyObject *obj, buf_t *b, Py_ssize_t n, char fmt, int writable, const char *name)
+{
+    b->held = 0;
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) return -1;
+    b->held = 1;
+    const char *f = b->view.format ? b->view.format : "B";
+    if (f[0] == '<' || f[0] == '=' || f[0] == '@') ++f;
+    Py_ssize_t want = fmt == 'd' ? (Py_ssize_t)sizeof(double) : fmt == 'i' ? 4 : 8;
+    int fmt_ok = (f[0] == fmt && f[1] == '\0') || (fmt == 'q' && (f[0] == 'l') && f[1] == '\0' && sizeof(long) == 8);
+    if (!fmt_ok || b->view.itemsize != want) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a buffer of format '%c'", name, fmt);
+        buf_release(b);
+        return -1;
+    }
+    if (b->view.len != n * want) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd items, got %zd", name, n, b->view.len / want);
+        buf_release(b);
+        return -1;
+    }
+    return 0;
+}
+
+static int check_m(int m)
+{
+    if (m < 1 || m > CSPR_MAX_CABLES) {
+        PyErr_Format(PyExc_ValueError, "number of cables m = %d outside [1, %d]", m, CSPR_MAX_CABLES);
+        return -1;
+    }
+    return 0;
+}
+
+/* Number of float64 items in a buffer (for sizes implied by an output array). */
+static Py_ssize_t n_doubles(PyObject *obj)
+{
+    Py_buffer v;
+    if (PyObject_GetBuffer(obj, &v, PyBUF_SIMPLE) < 0) return -1;
+    Py_ssize_t n = v.len / (Py_ssize_t)sizeof(double);
+    PyBuffer_Release(&v);
+    return n;
+}
+
+/* wrench_matrix(a, b, pose, W_out, L_out) -> status; m is the length of L_out */
+static PyObject *py_wrench_matrix(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oa, *ob, *op, *oW, *oL;
+    if (!PyArg_ParseTuple(args, "OOOOO", &oa, &ob, &op, &oW, &oL)) return NULL;
+    Py_ssize_t nm = n_doubles(oL);
+    if (nm < 0) return NULL;
+    int m = (int)nm;
+    if (check_m(m) < 0) return NULL;
+    buf_t a, b, p, W, L;
+    if (buf_get(oa, &a, 3 * m, 'd', 0, "a") < 0) return NULL;
+    if (buf_get(ob, &b, 3 * m, 'd', 0, "b") < 0) goto fail_a;
+    if (buf_get(op, &p, 6, 'd', 0, "pose") < 0) goto fail_b;
+    if (buf_get(oW, &W, 6 * m, 'd', 1, "W_out") < 0) goto fail_p;
+    if (buf_get(oL, &L, m, 'd', 1, "L_out") < 0) goto fail_W;
+    int st = cspr_wrench_matrix(a.view.buf, b.view.buf, m, p.view.buf, W.view.buf, L.view.buf);
+    buf_release(&L);
+    buf_release(&W);
+    buf_release(&p);
+    buf_release(&b);
+    buf_release(&a);
+    return PyLong_FromLong(st);
+fail_W:
+    buf_release(&W);
+fail_p:
+    buf_release(&p);
+fail_b:
+    buf_release(&b);
+fail_a:
+    buf_release(&a);
+    return NULL;
+}
+
+/* static_wrench(mass, com, pose, gravity, f_out) -> status */
+static PyObject *py_static_wrench(PyObject *self, PyObject *args)
+{
+    (void)self;
+    double mass;
+    PyObject *oc, *op, *og, *of;
+    if (!PyArg_ParseTuple(args, "dOOOO", &mass, &oc, &op, &og, &of)) return NULL;
+    buf_t c, p, g, f;
+    if (buf_get(oc, &c, 3, 'd', 0, "com") < 0) return NULL;
+    if (buf_get(op, &p, 6, 'd', 0, "pose") < 0) goto fail_c;
+    if (buf_get(og, &g, 3, 'd', 0, "gravity") < 0) goto fail_p;
+    if (buf_get(of, &f, 6, 'd', 1, "f_out") < 0) goto fail_g;
+    int st = cspr_static_wrench(mass, c.view.buf, p.view.buf, g.view.buf, f.view.buf);
+    buf_release(&f);
+    buf_release(&g);
+    buf_release(&p);
+    buf_release(&c);
+    return PyLong_FromLong(st);
+fail_g:
+    buf_release(&g);
+fail_p:
+    buf_release(&p);
+fail_c:
+    buf_release(&c);
+    return NULL;
+}
+
+static int warm_from(PyObject *obj, buf_t *b, cspr_td_warm_start **ws)
+{
+    b->held = 0;
+    *ws = NULL;
+    if (obj == Py_None) return 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return -1;
+    b->held = 1;
+    if (b->view.len != (Py_ssize_t)sizeof(cspr_td_warm_start)) {
+        PyErr_Format(PyExc_ValueError, "warm start: expected a writable buffer of %zd bytes",
+                     (Py_ssize_t)sizeof(cspr_td_warm_start));
+        buf_release(b);
+        return -1;
+    }
+    *ws = (cspr_td_warm_start *)b->view.buf;
+    if ((*ws)->n_pairs < 0 || (*ws)->n_pairs > CSPR_MAX_VERTICES) (*ws)->n_pairs = 0;
+    return 0;
+}
+
+/* td_solve(W, f, t_min, t_max, m, method, warm, tensions_out, tp_out, N_out, vertices_out, lines_out)
+ *   -> (status, n_vertices, cx, cy, area, margin_lambda, margin_tension, iterations, warm_started, compute_ns) */
+static PyObject *py_td_solve(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oW, *of, *olo, *ohi, *owarm, *oT, *otp, *oN, *oV, *oLn;
+    int m, method;
+    if (!PyArg_ParseTuple(args, "OOOOiiOOOOOO", &oW, &of, &olo, &ohi, &m, &method, &owarm, &oT, &otp, &oN, &oV, &oLn))
+        return NULL;
+    if (check_m(m) < 0) return NULL;
+    buf_t bufs[10];
+    PyObject *objs[10] = {oW, of, olo, ohi, oT, otp, oN, oV, oLn, owarm};
+    const Py_ssize_t sizes[9] = {6 * m, 6, m, m, m, m, 2 * m, 2 * CSPR_MAX_VERTICES, 2 * CSPR_MAX_VERTICES};
+    const char fmts[9] = {'d', 'd', 'd', 'd', 'd', 'd', 'd', 'd', 'i'};
+    const char *names[9] = {"W", "f", "t_min", "t_max", "tensions_out", "tp_out", "N_out", "vertices_out", "lines_out"};
+    int n_held = 0;
+    for (; n_held < 9; ++n_held)
+        if (buf_get(objs[n_held], &bufs[n_held], sizes[n_held], fmts[n_held], n_held >= 4, names[n_held]) < 0) goto fail;
+    cspr_td_warm_start *ws;
+    if (warm_from(owarm, &bufs[9], &ws) < 0) goto fail;
+    n_held = 10;
+    cspr_td_result r;
+    Py_BEGIN_ALLOW_THREADS;
+    cspr_td_solve(bufs[0].view.buf, bufs[1].view.buf, bufs[2].view.buf, bufs[3].view.buf, m, (cspr_td_method)method,
+                  ws, &r);
+    Py_END_ALLOW_THREADS;
+    memcpy(bufs[4].view.buf, r.tensions, (size_t)m * sizeof(double));
+    memcpy(bufs[5].view.buf, r.t_p, (size_t)m * sizeof(double));
+    memcpy(bufs[6].view.buf, r.N, (size_t)(2 * m) * sizeof(double));
+    memcpy(bufs[7].view.buf, r.vertices, sizeof r.vertices);
+    memcpy(bufs[8].view.buf, r.vertex_lines, sizeof r.vertex_lines);
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    return Py_BuildValue("iidddddiiL", r.status, r.n_vertices, r.centroid[0], r.centroid[1], r.area, r.margin_lambda,
+                         r.margin_tension, r.iterations, r.warm_started, (long long)r.compute_ns);
+fail:
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    return NULL;
+}
+
+/* td_solve_batch(W, f, t_min, t_max, m, K, method, warm, T_out, status_out, ns_out) -> None
+ * Problems are solved in order with the GIL released; the warm start carries from one problem to the next. */
+static PyObject *py_td_solve_batch(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oW, *of, *olo, *ohi, *owarm, *oT, *oS, *oNs;
+    int m, method;
+    Py_ssize_t K;
+    if (!PyArg_ParseTuple(args, "OOOOiniOOOO", &oW, &of, &olo, &ohi, &m, &K, &method, &owarm, &oT, &oS, &oNs))
+        return NULL;
+    if (check_m(m) < 0) return NULL;
+    if (K < 0) {
+        PyErr_SetString(PyExc_ValueError, "K must be >= 0");
+        return NULL;
+    }
+    buf_t bufs[8];
+    PyObject *objs[8] = {oW, of, olo, ohi, oT, oS, oNs, owarm};
+    const Py_ssize_t sizes[7] = {K * 6 * m, K * 6, m, m, K * m, K, K};
+    const char fmts[7] = {'d', 'd', 'd', 'd', 'd', 'i', 'q'};
+    const char *names[7] = {"W", "f", "t_min", "t_max", "T_out", "status_out", "ns_out"};
+    int n_held = 0;
+    for (; n_held < 7; ++n_held)
+        if (buf_get(objs[n_held], &bufs[n_held], sizes[n_held], fmts[n_held], n_held >= 4, names[n_held]) < 0) goto fail;
+    cspr_td_warm_start *ws;
+    if (warm_from(owarm, &bufs[7], &ws) < 0) goto fail;
+    n_held = 8;
+    {
+        const double *W = bufs[0].view.buf, *f = bufs[1].view.buf, *lo = bufs[2].view.buf, *hi = bufs[3].view.buf;
+        double *T = bufs[4].view.buf;
+        int *S = bufs[5].view.buf;
+        long long *NS = bufs[6].view.buf;
+        Py_BEGIN_ALLOW_THREADS;
+        cspr_td_result r;
+        for (Py_ssize_t k = 0; k < K; ++k) {
+            cspr_td_solve(W + k * 6 * m, f + k * 6, lo, hi, m, (cspr_td_method)method, ws, &r);
+            memcpy(T + k * m, r.tensions, (size_t)m * sizeof(double));
+            S[k] = r.status;
+            NS[k] = r.compute_ns;
+        }
+        Py_END_ALLOW_THREADS;
+    }
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    return NULL;
+}
+
+/* bench(stage, W, f, t_min, t_max, a, b, poses, m, K, passes, ns_out): per pass, the mean time of one call over
+ * the K problems in [ns], timed around the whole pass (the clock is read twice a pass, not per call).
+ * stage: 0 wrench matrix, 1 nullspace (QR + t_p + N), 2 centroid cold, 3 centroid warm (trajectory order),
+ *        4 enumeration, 5 closed form. */
+static PyObject *py_bench(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oW, *of, *olo, *ohi, *oa, *ob, *op, *ons;
+    int stage, m, passes;
+    Py_ssize_t K;
+    if (!PyArg_ParseTuple(args, "iOOOOOOOiniO", &stage, &oW, &of, &olo, &ohi, &oa, &ob, &op, &m, &K, &passes, &ons))
+        return NULL;
+    if (check_m(m) < 0) return NULL;
+    if (K < 1 || passes < 1 || stage < 0 || stage > 5) {
+        PyErr_SetString(PyExc_ValueError, "bench: K >= 1, passes >= 1, stage in [0, 5]");
+        return NULL;
+    }
+    buf_t bufs[8];
+    PyObject *objs[8] = {oW, of, olo, ohi, oa, ob, op, ons};
+    const Py_ssize_t sizes[8] = {K * 6 * m, K * 6, m, m, 3 * m, 3 * m, K * 6, passes};
+    const char *names[8] = {"W", "f", "t_min", "t_max", "a", "b", "poses", "ns_out"};
+    int n_held = 0;
+    for (; n_held < 8; ++n_held)
+        if (buf_get(objs[n_held], &bufs[n_held], sizes[n_held], 'd', n_held == 7, names[n_held]) < 0) goto fail;
+    {
+        const double *W = bufs[0].view.buf, *f = bufs[1].view.buf, *lo = bufs[2].view.buf, *hi = bufs[3].view.buf;
+        const double *a = bufs[4].view.buf, *b = bufs[5].view.buf, *poses = bufs[6].view.buf;
+        double *out = bufs[7].view.buf;
+        volatile double sink = 0.0;
+        Py_BEGIN_ALLOW_THREADS;
+        cspr_td_result r;
+        cspr_td_warm_start ws;
+        double Wtmp[6 * CSPR_MAX_CABLES], L[CSPR_MAX_CABLES], tp[CSPR_MAX_CABLES], N[CSPR_MAX_CABLES * CSPR_MAX_NULL];
+        for (int p = 0; p < passes; ++p) {
+            memset(&ws, 0, sizeof ws);
+            const int64_t t0 = cspr_monotonic_ns();
+            for (Py_ssize_t k = 0; k < K; ++k) {
+                switch (stage) {
+                case 0: cspr_wrench_matrix(a, b, m, poses + 6 * k, Wtmp, L); sink += Wtmp[0]; break;
+                case 1: cspr_td_nullspace(W + k * 6 * m, f + 6 * k, m, tp, N); sink += N[0]; break;
+                case 2: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CENTROID, NULL, &r); break;
+                case 3: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CENTROID, &ws, &r); break;
+                case 4: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_ENUMERATION, NULL, &r); break;
+                default: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CLOSED_FORM, NULL, &r); break;
+                }
+                if (stage >= 2) sink += r.tensions[0];
+            }
+            out[p] = (double)(cspr_monotonic_ns() - t0) / (double)K;
+        }
+        Py_END_ALLOW_THREADS;
+        (void)sink;
+    }
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
+    return NULL;
+}
+
+static PyObject *py_status_name(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    long code = PyLong_AsLong(arg);
+    if (code == -1 && PyErr_Occurred()) return NULL;
+    return PyUnicode_FromString(cspr_status_name((int)code));
+}
+
+static PyObject *py_status_message(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    long code = PyLong_AsLong(arg);
+    if (code == -1 && PyErr_Occurred()) return NULL;
+    return PyUnicode_FromString(cspr_status_message((int)code));
+}
+
+static PyMethodDef methods[] = {
+    {"wrench_matrix", py_wrench_matrix, METH_VARARGS, "wrench_matrix(a, b, pose, W_out, L_out) -> status"},
+    {"static_wrench", py_static_wrench, METH_VARARGS, "static_wrench(mass, com, pose, gravity, f_out) -> status"},
+    {"td_solve", py_td_solve, METH_VARARGS, "td_solve(...) -> tuple; see cspr.tension_distribution"},
+    {"td_solve_batch", py_td_solve_batch, METH_VARARGS, "td_solve_batch(...) -> None; GIL released"},
+    {"bench", py_bench, METH_VARARGS, "bench(stage, ...) -> None; per-pass mean ns per call into ns_out"},
+    {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
+    {"status_message", py_status_message, METH_O, "status_message(code) -> str"},
+    {NULL, NULL, 0, NULL},
+};
+
+static int exec_module(PyObject *mod)
+{
+    if (PyModule_AddIntConstant(mod, "MAX_CABLES", CSPR_MAX_CABLES) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "MAX_VERTICES", CSPR_MAX_VERTICES) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "WARM_START_SIZE", (long)sizeof(cspr_td_warm_start)) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "STATUS_COUNT", CSPR_STATUS_COUNT) < 0) return -1;
+    return 0;
+}
+
+static PyModuleDef_Slot slots[] = {{Py_mod_exec, exec_module}, {0, NULL}};
+
+static struct PyModuleDef moduledef = {
+    PyModuleDef_HEAD_INIT, "cspr._core", "The cspr real-time C core (thin binding).", 0, methods, slots, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__core(void) { return PyModuleDef_Init(&moduledef); }

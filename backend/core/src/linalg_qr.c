@@ -1,0 +1,88 @@
+/* Householder QR of W^T, fixed size (m <= 16), no allocation. About 860 flops for m = 8. */
+#include "linalg_qr.h"
+
+#include <math.h>
+
+#define RANK_TOL 1e-10 /* relative to ||W||_F */
+
+cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
+{
+    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
+    qr->m = m;
+    /* A = W^T stored by columns: A[j][i] = W[j][i] (column j of W^T is row j of W). */
+    double A[CSPR_DOF][CSPR_MAX_CABLES];
+    double norm2 = 0.0;
+    for (int j = 0; j < CSPR_DOF; ++j)
+        for (int i = 0; i < m; ++i) {
+            A[j][i] = W[j * m + i];
+            norm2 += A[j][i] * A[j][i];
+        }
+    const double tol = RANK_TOL * sqrt(norm2);
+    if (!(norm2 > 0.0)) return CSPR_RANK_DEFICIENT;
+
+    for (int j = 0; j < CSPR_DOF; ++j) {
+        double s = 0.0;
+        for (int i = j; i < m; ++i) s += A[j][i] * A[j][i];
+        const double xnorm = sqrt(s);
+        double *v = qr->v[j];
+        if (!(xnorm > tol)) return CSPR_RANK_DEFICIENT;
+        const double alpha = (A[j][j] > 0.0) ? -xnorm : xnorm; /* avoids cancellation in v_0 */
+        for (int i = 0; i < j; ++i) v[i] = 0.0;
+        for (int i = j; i < m; ++i) v[i] = A[j][i];
+        v[j] -= alpha;
+        double vv = 0.0;
+        for (int i = j; i < m; ++i) vv += v[i] * v[i];
+        const double beta = 2.0 / vv;
+        qr->beta[j] = beta;
+        /* apply H_j to the remaining columns */
+        for (int k = j + 1; k < CSPR_DOF; ++k) {
+            double d = 0.0;
+            for (int i = j; i < m; ++i) d += v[i] * A[k][i];
+            d *= beta;
+            for (int i = j; i < m; ++i) A[k][i] -= d * v[i];
+        }
+        for (int k = 0; k < CSPR_DOF; ++k) qr->R[k][j] = (k < j) ? A[j][k] : 0.0;
+        qr->R[j][j] = alpha;
+        if (!(fabs(alpha) > tol)) return CSPR_RANK_DEFICIENT;
+    }
+    return CSPR_OK;
+}
+
+/* x <- Q x = H_0 H_1 ... H_5 x (apply the last reflector first). */
+static void apply_q(const cspr_qr_wt *qr, double *x)
+{
+    const int m = qr->m;
+    for (int j = CSPR_DOF - 1; j >= 0; --j) {
+        const double *v = qr->v[j];
+        double d = 0.0;
+        for (int i = j; i < m; ++i) d += v[i] * x[i];
+        d *= qr->beta[j];
+        for (int i = j; i < m; ++i) x[i] -= d * v[i];
+    }
+}
+
+void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t)
+{
+    /* W = [R^T 0] Q^T, so the minimum-norm solution is t = Q [y ; 0] with R^T y = g (forward substitution). */
+    const int m = qr->m;
+    double y[CSPR_MAX_CABLES];
+    for (int j = 0; j < CSPR_DOF; ++j) {
+        double s = g[j];
+        for (int k = 0; k < j; ++k) s -= qr->R[k][j] * y[k];
+        y[j] = s / qr->R[j][j];
+    }
+    for (int i = CSPR_DOF; i < m; ++i) y[i] = 0.0;
+    apply_q(qr, y);
+    for (int i = 0; i < m; ++i) t[i] = y[i];
+}
+
+void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N)
+{
+    const int m = qr->m, r = m - CSPR_DOF;
+    for (int c = 0; c < r; ++c) {
+        double e[CSPR_MAX_CABLES];
+        for (int i = 0; i < m; ++i) e[i] = (i == CSPR_DOF + c) ? 1.0 : 0.0;
+        apply_q(qr, e);
+        for (int i = 0; i < m; ++i) N[i * r + c] = e[i];
+    }
+}

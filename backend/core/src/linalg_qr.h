@@ -1,0 +1,24 @@
+/* Private: Householder QR of W^T (m x 6), fixed size, for the particular solution W+ f and the nullspace of W. */
+#ifndef CSPR_LINALG_QR_H
+#define CSPR_LINALG_QR_H
+
+#include "cspr/limits.h"
+#include "cspr/status.h"
+
+typedef struct {
+    int m;
+    double v[CSPR_DOF][CSPR_MAX_CABLES]; /* Householder vectors (entries j..m-1 used for reflector j) */
+    double beta[CSPR_DOF];               /* H_j = I - beta_j v_j v_j^T */
+    double R[CSPR_DOF][CSPR_DOF];        /* upper triangular factor, W^T = Q [R ; 0] */
+} cspr_qr_wt;
+
+/* Factor W^T where W is 6 x m row-major (m in [6, 16]). CSPR_RANK_DEFICIENT when |R_jj| <= 1e-10 ||W||_F. */
+cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr);
+
+/* t = W+ g (minimum-norm solution of W t = g), t of length m. */
+void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t);
+
+/* Orthonormal basis of null(W): the last m - 6 columns of Q, written m x (m - 6) row-major. */
+void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N);
+
+#endif

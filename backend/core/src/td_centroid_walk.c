@@ -1,0 +1,167 @@
+/* The paper's real-time vertex walk (Section II-B): a first vertex, then along the polygon boundary, edge by
+ * edge, with the ratio test (11)-(13), until the walk closes. Vertices come out counter-clockwise.
+ *
+ * Robustness beyond the paper:
+ *  - the first vertex (from the warm start or the full search) is always checked against every half-plane (6);
+ *  - at each vertex the outgoing edge is chosen among all half-planes active there (three or more lines through one
+ *    vertex, coincident lines): the one whose direction keeps every other active half-plane satisfied, the most
+ *    interior one if several do;
+ *  - lines parallel to the current edge (|a_k . d| < eps) never bound it, and no division by a row of N occurs;
+ *  - the loop is bounded by 2m + 2 steps (a polygon cut by 2m half-planes has at most 2m vertices).
+ */
+#include <math.h>
+
+#include "td_polygon.h"
+
+#define BIT(h) (1u << (h))
+
+/* Direction of travel along half-plane h's line with the polygon on the left: rot90(a_h). */
+static inline void edge_direction(const td_polygon *P, int h, double d[2])
+{
+    d[0] = -P->ay[h];
+    d[1] = P->ax[h];
+}
+
+/* Outgoing edge at a vertex with active set act: -1 if none (the polygon is this single point). */
+static int choose_outgoing(const td_polygon *P, uint32_t act)
+{
+    int best = -1;
+    double best_worst = INFINITY;
+    for (int h = 0; h < 2 * P->m; ++h) {
+        if (!(act & BIT(h))) continue;
+        double d[2];
+        edge_direction(P, h, d);
+        double worst = -INFINITY; /* largest a_j . d over the other active half-planes */
+        for (int j = 0; j < 2 * P->m; ++j) {
+            if (j == h || !(act & BIT(j))) continue;
+            worst = fmax(worst, P->ax[j] * d[0] + P->ay[j] * d[1]);
+        }
+        if (worst <= TD_EPS_DIR * 1e3 && worst < best_worst) {
+            best_worst = worst;
+            best = h;
+        }
+    }
+    return best;
+}
+
+/* Full search for a first vertex: every pair of lines of different cables. */
+static int search_first_vertex(const td_polygon *P, double v[2], int pair[2], int *tested)
+{
+    const int H = 2 * P->m;
+    for (int p = 0; p < H; ++p) {
+        if (!(P->valid & BIT(p))) continue;
+        for (int q = (p | 1) + 1; q < H; ++q) { /* skip p's own cable (parallel lines) */
+            if (!(P->valid & BIT(q))) continue;
+            ++*tested;
+            if (td_intersect(P, p, q, v) && td_feasible(P, v)) {
+                pair[0] = p;
+                pair[1] = q;
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    const int m = P->m;
+    double v0[2];
+    int pair[2] = {-1, -1};
+    int found = 0, tested = 0;
+    out->warm_started = 0;
+    out->n_vertices = 0;
+
+    if (P->valid == 0u) {
+        /* every cable fixed by W alone and in bounds: lambda is free but irrelevant; the polygon is the plane.
+         * Cannot happen for an orthonormal m x 2 basis (rows' squared norms sum to 2); treat as numerical. */
+        return CSPR_ITERATION_LIMIT;
+    }
+    if (ws) {
+        const int n = ws->n_pairs < CSPR_MAX_VERTICES ? ws->n_pairs : CSPR_MAX_VERTICES;
+        for (int i = 0; i < n && !found; ++i) {
+            const int p = ws->pairs[i][0], q = ws->pairs[i][1];
+            if (p < 0 || q < 0 || p >= 2 * m || q >= 2 * m) continue;
+            if (!(P->valid & BIT(p)) || !(P->valid & BIT(q))) continue;
+            ++tested;
+            if (td_intersect(P, p, q, v0) && td_feasible(P, v0)) {
+                pair[0] = p;
+                pair[1] = q;
+                found = 1;
+                out->warm_started = 1;
+            }
+        }
+    }
+    if (!found) found = search_first_vertex(P, v0, pair, &tested);
+    out->iterations = 0;
+    if (!found) return CSPR_INFEASIBLE;
+
+    const uint32_t act0 = td_active_set(P, v0) | BIT(pair[0]) | BIT(pair[1]);
+    uint32_t act = act0;
+    double v[2] = {v0[0], v0[1]};
+    int q = 0;
+    out->vertices[0] = v0[0];
+    out->vertices[1] = v0[1];
+    out->vertex_lines[0] = pair[0];
+    out->vertex_lines[1] = pair[1];
+    q = 1;
+    const double close_tol = 1e3 * P->tol;
+    const int max_steps = 2 * m + 2;
+
+    for (int step = 0; step < max_steps; ++step) {
+        out->iterations = step + 1;
+        const int h = choose_outgoing(P, act);
+        if (h < 0) {
+            if (q == 1) {
+                out->n_vertices = 1; /* the polygon is a single point */
+                return CSPR_DEGENERATE;
+            }
+            return CSPR_ITERATION_LIMIT;
+        }
+        double d[2];
+        edge_direction(P, h, d);
+        /* ratio test (11): the nearest line crossed moving from v along d; for each cable only the bound that
+         * the sign of n_k . d selects (s_k in the paper) can be reached. */
+        double alpha = INFINITY;
+        int l = -1;
+        const int hc = h >> 1;
+        for (int k = 0; k < m; ++k) {
+            if (k == hc || !(P->valid & BIT(2 * k))) continue;
+            const double s = P->ax[2 * k] * d[0] + P->ay[2 * k] * d[1];
+            int j;
+            double rate;
+            if (s > TD_EPS_DIR) {
+                j = 2 * k;
+                rate = s;
+            } else if (s < -TD_EPS_DIR) {
+                j = 2 * k + 1;
+                rate = -s;
+            } else {
+                continue; /* parallel to the edge: never bounds it */
+            }
+            if (act & BIT(j)) continue; /* already active here and not blocking (choose_outgoing checked) */
+            const double slack = P->c[j] - (P->ax[j] * v[0] + P->ay[j] * v[1]);
+            /* compare slack / rate with alpha without dividing until a candidate wins */
+            if (slack < alpha * rate) {
+                alpha = fmax(slack, 0.0) / rate;
+                l = j;
+            }
+        }
+        if (l < 0) return CSPR_ITERATION_LIMIT; /* unbounded edge: impossible for a bounded polygon */
+        const double vn[2] = {v[0] + alpha * d[0], v[1] + alpha * d[1]};
+        if ((act0 & BIT(l)) && fabs(vn[0] - v0[0]) + fabs(vn[1] - v0[1]) <= close_tol) {
+            out->n_vertices = q;
+            return q >= 3 ? CSPR_OK : CSPR_DEGENERATE; /* closed: back at the first vertex */
+        }
+        if (q >= CSPR_MAX_VERTICES) return CSPR_ITERATION_LIMIT;
+        out->vertices[2 * q] = vn[0];
+        out->vertices[2 * q + 1] = vn[1];
+        out->vertex_lines[2 * q] = h;
+        out->vertex_lines[2 * q + 1] = l;
+        ++q;
+        v[0] = vn[0];
+        v[1] = vn[1];
+        act = td_active_set(P, v) | BIT(h) | BIT(l);
+    }
+    return CSPR_ITERATION_LIMIT;
+}

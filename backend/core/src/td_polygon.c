@@ -1,0 +1,112 @@
+/* The feasible polygon's half-planes and the geometric primitives shared by the centroid walk and the
+ * enumeration baseline. See td_polygon.h. */
+#include "td_polygon.h"
+
+#include <math.h>
+
+cspr_status td_polygon_build(const double *t_p, const double *N, const double *t_min, const double *t_max, int m,
+                             td_polygon *P)
+{
+    P->m = m;
+    P->valid = 0u;
+    double scale = 0.0;
+    for (int k = 0; k < m; ++k) {
+        scale = fmax(scale, fabs(t_min[k]));
+        scale = fmax(scale, fabs(t_max[k]));
+        scale = fmax(scale, fabs(t_p[k]));
+    }
+    P->scale = (scale > 0.0) ? scale : 1.0; /* relative tolerances: the problem's own magnitude, no unit floor */
+    scale = P->scale;
+    P->tol = TD_TOL_FEASIBLE * scale;
+    const double tol_t = TD_TOL_TENSION * scale;
+    for (int k = 0; k < m; ++k) {
+        const double nx = N[2 * k], ny = N[2 * k + 1];
+        const double r = sqrt(nx * nx + ny * ny);
+        const double lo = t_min[k] - t_p[k], hi = t_max[k] - t_p[k];
+        if (r < TD_ZERO_ROW) {
+            /* t_k = t_p_k whatever lambda: feasible only if it lies in the bounds. */
+            if (lo > tol_t || hi < -tol_t) return CSPR_INFEASIBLE;
+            P->ax[2 * k] = P->ay[2 * k] = P->c[2 * k] = 0.0;
+            P->ax[2 * k + 1] = P->ay[2 * k + 1] = P->c[2 * k + 1] = 0.0;
+            continue;
+        }
+        P->ax[2 * k] = nx / r;
+        P->ay[2 * k] = ny / r;
+        P->c[2 * k] = hi / r;
+        P->ax[2 * k + 1] = -nx / r;
+        P->ay[2 * k + 1] = -ny / r;
+        P->c[2 * k + 1] = -lo / r;
+        P->valid |= (3u << (2 * k));
+    }
+    return CSPR_OK;
+}
+
+int td_intersect(const td_polygon *P, int p, int q, double v[2])
+{
+    const double det = P->ax[p] * P->ay[q] - P->ay[p] * P->ax[q]; /* sine of the angle between the lines */
+    if (fabs(det) < TD_EPS_DIR) return 0;
+    v[0] = (P->c[p] * P->ay[q] - P->ay[p] * P->c[q]) / det;
+    v[1] = (P->ax[p] * P->c[q] - P->c[p] * P->ax[q]) / det;
+    return isfinite(v[0]) && isfinite(v[1]);
+}
+
+int td_feasible(const td_polygon *P, const double v[2])
+{
+    const int H = 2 * P->m;
+    for (int h = 0; h < H; ++h) {
+        if (!(P->valid >> h & 1u)) continue;
+        if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) < -P->tol) return 0;
+    }
+    return 1;
+}
+
+uint32_t td_active_set(const td_polygon *P, const double v[2])
+{
+    uint32_t act = 0u;
+    const int H = 2 * P->m;
+    for (int h = 0; h < H; ++h) {
+        if (!(P->valid >> h & 1u)) continue;
+        if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) <= P->tol) act |= 1u << h;
+    }
+    return act;
+}
+
+double td_min_slack(const td_polygon *P, const double v[2])
+{
+    double s = INFINITY;
+    const int H = 2 * P->m;
+    for (int h = 0; h < H; ++h) {
+        if (!(P->valid >> h & 1u)) continue;
+        s = fmin(s, P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]));
+    }
+    return s;
+}
+
+double td_polygon_centroid(const double *vertices, int q, double centroid[2])
+{
+    const double x0 = vertices[0], y0 = vertices[1];
+    double area2 = 0.0, cx = 0.0, cy = 0.0;
+    for (int p = 0; p < q; ++p) {
+        const int n = (p + 1 == q) ? 0 : p + 1;
+        const double xa = vertices[2 * p] - x0, ya = vertices[2 * p + 1] - y0;
+        const double xb = vertices[2 * n] - x0, yb = vertices[2 * n + 1] - y0;
+        const double cross = xa * yb - xb * ya;
+        area2 += cross;
+        cx += (xa + xb) * cross;
+        cy += (ya + yb) * cross;
+    }
+    if (q >= 3 && area2 > 0.0) {
+        centroid[0] = x0 + cx / (3.0 * area2);
+        centroid[1] = y0 + cy / (3.0 * area2);
+        return 0.5 * area2;
+    }
+    /* segment or point: the midpoint / the point */
+    double mx = 0.0, my = 0.0;
+    for (int p = 0; p < q; ++p) {
+        mx += vertices[2 * p];
+        my += vertices[2 * p + 1];
+    }
+    centroid[0] = mx / q;
+    centroid[1] = my / q;
+    return 0.0;
+}

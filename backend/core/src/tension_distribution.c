@@ -1,0 +1,138 @@
+/* Tension distribution entry point: input checks, nullspace, the chosen method, the final admissibility check.
+ * See cspr/tension_distribution.h. */
+#include "cspr/tension_distribution.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "linalg_qr.h"
+#include "monotonic_clock.h"
+#include "td_polygon.h"
+
+/* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
+#define MAX_INPUT_MAGNITUDE 1e12
+
+static int values_ok(const double *x, int n)
+{
+    for (int i = 0; i < n; ++i)
+        if (!isfinite(x[i]) || fabs(x[i]) > MAX_INPUT_MAGNITUDE) return 0;
+    return 1;
+}
+
+cspr_status cspr_td_nullspace(const double *W, const double *f, int m, double *t_p, double *N)
+{
+    if (!W || !f || !t_p || !N || m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
+    cspr_qr_wt qr;
+    const cspr_status st = cspr_qr_wt_factor(W, m, &qr);
+    if (st != CSPR_OK) return st;
+    cspr_qr_wt_pinv_apply(&qr, f, t_p);
+    cspr_qr_wt_nullspace(&qr, N);
+    return CSPR_OK;
+}
+
+/* Clear the result so that a failure never leaves stale or uninitialised numbers behind. */
+static void reset_result(cspr_td_result *out, int m)
+{
+    memset(out, 0, sizeof *out);
+    out->m = m;
+}
+
+/* The tensions t = t_p + N lambda_c, checked against the bounds: within TD_TOL_TENSION * scale they are clipped
+ * into the box (degenerate polygons put the centroid on the boundary); beyond it the problem is infeasible. */
+static cspr_status finish_polygon(const td_polygon *P, const double *t_min, const double *t_max, cspr_status st,
+                                  cspr_td_result *out)
+{
+    const int m = P->m;
+    const double tol_t = TD_TOL_TENSION * P->scale;
+    double margin = INFINITY;
+    for (int k = 0; k < m; ++k) {
+        double t = out->t_p[k] + out->N[2 * k] * out->centroid[0] + out->N[2 * k + 1] * out->centroid[1];
+        if (!isfinite(t) || t < t_min[k] - tol_t || t > t_max[k] + tol_t) return CSPR_INFEASIBLE;
+        t = fmin(fmax(t, t_min[k]), t_max[k]);
+        out->tensions[k] = t;
+        margin = fmin(margin, fmin(t - t_min[k], t_max[k] - t));
+    }
+    out->margin_tension = margin;
+    out->margin_lambda = fmax(td_min_slack(P, out->centroid), 0.0);
+    return st;
+}
+
+static cspr_status solve(const double *W, const double *f, const double *t_min, const double *t_max, int m,
+                         cspr_td_method method, cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    if (!W || !f || !t_min || !t_max) return CSPR_INVALID_INPUT;
+    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
+    if (!values_ok(W, CSPR_DOF * m) || !values_ok(f, CSPR_DOF) || !values_ok(t_min, m) || !values_ok(t_max, m))
+        return CSPR_INVALID_INPUT;
+    for (int k = 0; k < m; ++k)
+        if (!(t_min[k] < t_max[k])) return CSPR_INVALID_INPUT;
+    if (method != CSPR_TD_CENTROID && method != CSPR_TD_ENUMERATION && method != CSPR_TD_CLOSED_FORM)
+        return CSPR_INVALID_INPUT;
+    if (method != CSPR_TD_CLOSED_FORM && m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
+
+    cspr_qr_wt qr;
+    cspr_status st = cspr_qr_wt_factor(W, m, &qr);
+    if (st != CSPR_OK) return st;
+    cspr_qr_wt_pinv_apply(&qr, f, out->t_p);
+
+    if (method == CSPR_TD_CLOSED_FORM) {
+        /* Pott: t = t_m + W+ (f - W t_m) with t_m the middle of the box */
+        double tm[CSPR_MAX_CABLES], g[CSPR_DOF], corr[CSPR_MAX_CABLES];
+        for (int k = 0; k < m; ++k) tm[k] = 0.5 * (t_min[k] + t_max[k]);
+        for (int r = 0; r < CSPR_DOF; ++r) {
+            double s = f[r];
+            for (int k = 0; k < m; ++k) s -= W[r * m + k] * tm[k];
+            g[r] = s;
+        }
+        cspr_qr_wt_pinv_apply(&qr, g, corr);
+        double margin = INFINITY;
+        for (int k = 0; k < m; ++k) {
+            const double t = tm[k] + corr[k];
+            if (!(t >= t_min[k] && t <= t_max[k])) return CSPR_BOUNDS_VIOLATED;
+            out->tensions[k] = t;
+            margin = fmin(margin, fmin(t - t_min[k], t_max[k] - t));
+        }
+        out->margin_tension = margin;
+        return CSPR_OK;
+    }
+
+    cspr_qr_wt_nullspace(&qr, out->N);
+    td_polygon P;
+    st = td_polygon_build(out->t_p, out->N, t_min, t_max, m, &P);
+    if (st != CSPR_OK) return st;
+    st = (method == CSPR_TD_CENTROID) ? td_centroid_walk(&P, ws, out) : td_enumerate_vertices(&P, out);
+    if (st != CSPR_OK && st != CSPR_DEGENERATE) return st;
+    if (method == CSPR_TD_CENTROID) out->area = td_polygon_centroid(out->vertices, out->n_vertices, out->centroid);
+    if (out->area <= 0.0) st = CSPR_DEGENERATE;
+    st = finish_polygon(&P, t_min, t_max, st, out);
+    if (cspr_status_is_success(st) && ws) {
+        ws->n_pairs = out->n_vertices;
+        for (int i = 0; i < out->n_vertices; ++i) {
+            ws->pairs[i][0] = out->vertex_lines[2 * i];
+            ws->pairs[i][1] = out->vertex_lines[2 * i + 1];
+        }
+    }
+    return st;
+}
+
+cspr_status cspr_td_solve(const double *W, const double *f, const double *t_min, const double *t_max, int m,
+                          cspr_td_method method, cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    if (!out) return CSPR_INVALID_INPUT;
+    const int64_t t0 = cspr_monotonic_ns();
+    reset_result(out, m);
+    cspr_status st = solve(W, f, t_min, t_max, m, method, ws, out);
+    if (!cspr_status_is_success(st)) {
+        /* keep t_p, N and the polygon (useful for diagnosis) but never tensions that were not validated */
+        memset(out->tensions, 0, sizeof out->tensions);
+        out->margin_tension = 0.0;
+        out->margin_lambda = 0.0;
+        if (st != CSPR_INFEASIBLE && st != CSPR_BOUNDS_VIOLATED && st != CSPR_ITERATION_LIMIT) {
+            memset(out->vertices, 0, sizeof out->vertices);
+            out->n_vertices = 0;
+        }
+    }
+    out->status = st;
+    out->compute_ns = cspr_monotonic_ns() - t0;
+    return st;
+}
