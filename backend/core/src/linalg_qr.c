@@ -5,9 +5,9 @@
 
 #define RANK_TOL 1e-10 /* relative to ||W||_F */
 
-cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
+/* The factorisation for a given m; inlined with m = 8 (the design case) so the compiler can unroll it. */
+static inline __attribute__((always_inline)) cspr_status factor_impl(const double *W, const int m, cspr_qr_wt *qr)
 {
-    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
     qr->m = m;
     /* A = W^T stored by columns: A[j][i] = W[j][i] (column j of W^T is row j of W). */
     double A[CSPR_DOF][CSPR_MAX_CABLES];
@@ -22,23 +22,28 @@ cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
 
     for (int j = 0; j < CSPR_DOF; ++j) {
         double s = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) s += A[j][i] * A[j][i];
         const double xnorm = sqrt(s);
         double *v = qr->v[j];
         if (!(xnorm > tol)) return CSPR_RANK_DEFICIENT;
         const double alpha = (A[j][j] > 0.0) ? -xnorm : xnorm; /* avoids cancellation in v_0 */
         for (int i = 0; i < j; ++i) v[i] = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) v[i] = A[j][i];
         v[j] -= alpha;
         double vv = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) vv += v[i] * v[i];
         const double beta = 2.0 / vv;
         qr->beta[j] = beta;
         /* apply H_j to the remaining columns */
         for (int k = j + 1; k < CSPR_DOF; ++k) {
             double d = 0.0;
+            _Pragma("GCC unroll 16")
             for (int i = j; i < m; ++i) d += v[i] * A[k][i];
             d *= beta;
+            _Pragma("GCC unroll 16")
             for (int i = j; i < m; ++i) A[k][i] -= d * v[i];
         }
         for (int k = 0; k < CSPR_DOF; ++k) qr->R[k][j] = (k < j) ? A[j][k] : 0.0;
@@ -48,17 +53,32 @@ cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
     return CSPR_OK;
 }
 
-/* x <- Q x = H_0 H_1 ... H_5 x (apply the last reflector first). */
-static void apply_q(const cspr_qr_wt *qr, double *x)
+cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
 {
-    const int m = qr->m;
+    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
+    return (m == CSPR_DOF + 2) ? factor_impl(W, CSPR_DOF + 2, qr) : factor_impl(W, m, qr);
+}
+
+/* x <- Q x = H_0 H_1 ... H_5 x (apply the last reflector first). */
+static inline __attribute__((always_inline)) void apply_q_m(const cspr_qr_wt *qr, double *x, const int m)
+{
     for (int j = CSPR_DOF - 1; j >= 0; --j) {
         const double *v = qr->v[j];
         double d = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) d += v[i] * x[i];
         d *= qr->beta[j];
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) x[i] -= d * v[i];
     }
+}
+
+static void apply_q(const cspr_qr_wt *qr, double *x)
+{
+    if (qr->m == CSPR_DOF + 2)
+        apply_q_m(qr, x, CSPR_DOF + 2);
+    else
+        apply_q_m(qr, x, qr->m);
 }
 
 void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t)

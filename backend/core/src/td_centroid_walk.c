@@ -22,18 +22,19 @@ static inline void edge_direction(const td_polygon *P, int h, double d[2])
     d[1] = P->ax[h];
 }
 
-/* Outgoing edge at a vertex with active set act: -1 if none (the polygon is this single point). */
+/* Outgoing edge at a vertex with active set act: -1 if none (the polygon is this single point).
+ * Usually two half-planes are active, so the loops run over set bits only. */
 static int choose_outgoing(const td_polygon *P, uint32_t act)
 {
     int best = -1;
     double best_worst = INFINITY;
-    for (int h = 0; h < 2 * P->m; ++h) {
-        if (!(act & BIT(h))) continue;
+    for (uint32_t hs = act; hs; hs &= hs - 1u) {
+        const int h = __builtin_ctz(hs);
         double d[2];
         edge_direction(P, h, d);
         double worst = -INFINITY; /* largest a_j . d over the other active half-planes */
-        for (int j = 0; j < 2 * P->m; ++j) {
-            if (j == h || !(act & BIT(j))) continue;
+        for (uint32_t js = act & ~BIT(h); js; js &= js - 1u) {
+            const int j = __builtin_ctz(js);
             worst = fmax(worst, P->ax[j] * d[0] + P->ay[j] * d[1]);
         }
         if (worst <= TD_EPS_DIR * 1e3 && worst < best_worst) {
