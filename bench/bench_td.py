@@ -17,12 +17,11 @@ import platform
 import time
 from pathlib import Path
 
+import cspr
 import numpy as np
 import scipy
 import scipy.optimize
 import scipy.sparse
-
-import cspr
 from cspr import _core
 from cspr.robot import Robot
 
@@ -83,7 +82,7 @@ def c_stage_ns(stage: str, robot: Robot, poses: np.ndarray, W: np.ndarray, f: np
     return {"median_ns": float(np.median(out)), "best_ns": float(out.min())}
 
 
-def per_call_ns(fn, items: list, repeats: int = 1) -> float:  # noqa: ANN001
+def per_call_ns(fn, items: list, repeats: int = 1) -> float:
     """Median wall time of fn(item) over the items [ns]."""
     times = []
     for _ in range(repeats):
@@ -135,7 +134,9 @@ class OsqpQP:
 
     def solve(self, W: np.ndarray, f: np.ndarray) -> np.ndarray | None:
         self.solver.update(
-            Ax=self._values(W).data, l=np.r_[f, np.full(self.m, self.lo)], u=np.r_[f, np.full(self.m, self.hi)]
+            Ax=self._values(W).data,
+            l=np.r_[f, np.full(self.m, self.lo)],
+            u=np.r_[f, np.full(self.m, self.hi)],
         )
         res = self.solver.solve()
         return res.x if res.info.status_val in (1, 2) else None
@@ -152,7 +153,9 @@ def machine() -> str:
         pass
     import os
 
-    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    return (
+        f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    )
 
 
 def main() -> None:
@@ -177,8 +180,14 @@ def main() -> None:
     batch = cspr.distribute_batch(W_traj, f_traj, t_lo, t_hi)
     feasible = int(batch.ok.sum())
     log.info("machine: %s", machine())
-    log.info("CoGiRo, t in [%g, %g] N; trajectory of %d ticks (%d feasible); %d passes", t_lo, t_hi,
-             args.problems, feasible, args.passes)
+    log.info(
+        "CoGiRo, t in [%g, %g] N; trajectory of %d ticks (%d feasible); %d passes",
+        t_lo,
+        t_hi,
+        args.problems,
+        feasible,
+        args.passes,
+    )
 
     rows: dict[str, dict] = {}
     rows["wrench_matrix"] = c_stage_ns("wrench_matrix", robot, traj, W_traj, f_traj, args.passes)
@@ -189,9 +198,11 @@ def main() -> None:
     rows["enumeration"] = c_stage_ns("enumeration", robot, traj, W_traj, f_traj, args.passes)
     rows["closed_form"] = c_stage_ns("closed_form", robot, traj, W_traj, f_traj, args.passes)
     # the core's own per-call clock (includes two clock reads per call)
-    rows["centroid_warm_self_reported"] = {"median_ns": float(np.median(batch.compute_ns)),
-                                           "p99_ns": float(np.percentile(batch.compute_ns, 99)),
-                                           "max_ns": float(batch.compute_ns.max())}
+    rows["centroid_warm_self_reported"] = {
+        "median_ns": float(np.median(batch.compute_ns)),
+        "p99_ns": float(np.percentile(batch.compute_ns, 99)),
+        "max_ns": float(batch.compute_ns.max()),
+    }
     t0 = time.perf_counter_ns()
     reps = 5
     for _ in range(reps):
@@ -226,8 +237,18 @@ def main() -> None:
     for name, v in ratios.items():
         print(f"{name:52s} {v:10.1f} x")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"machine": machine(), "problems": args.problems, "passes": args.passes,
-                                    "rows": rows, "ratios": ratios}, indent=2))
+    args.out.write_text(
+        json.dumps(
+            {
+                "machine": machine(),
+                "problems": args.problems,
+                "passes": args.passes,
+                "rows": rows,
+                "ratios": ratios,
+            },
+            indent=2,
+        )
+    )
     log.info("\nwritten %s", args.out)
 
 

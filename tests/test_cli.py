@@ -9,8 +9,25 @@ import sys
 import numpy as np
 import pytest
 
-FIG1 = ["td", "--robot", "cogiro", "--pose", "1", "3", "2.5", "15", "35", "25", "--deg", "--mass", "40.9",
-        "--tmin", "10", "--tmax", "1000"]
+FIG1 = [
+    "td",
+    "--robot",
+    "cogiro",
+    "--pose",
+    "1",
+    "3",
+    "2.5",
+    "15",
+    "35",
+    "25",
+    "--deg",
+    "--mass",
+    "40.9",
+    "--tmin",
+    "10",
+    "--tmax",
+    "1000",
+]
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -41,7 +58,21 @@ def test_td_json_is_consistent_with_the_statics(tmp_path):
 def test_td_degrees_and_radians_agree():
     a = json.loads(run(*FIG1, "--json").stdout)
     rad = [str(v) for v in np.radians([15, 35, 25])]
-    args = ["td", "--pose", "1", "3", "2.5", *rad, "--mass", "40.9", "--tmin", "10", "--tmax", "1000", "--json"]
+    args = [
+        "td",
+        "--pose",
+        "1",
+        "3",
+        "2.5",
+        *rad,
+        "--mass",
+        "40.9",
+        "--tmin",
+        "10",
+        "--tmax",
+        "1000",
+        "--json",
+    ]
     b = json.loads(run(*args).stdout)
     np.testing.assert_allclose(a["tensions_N"], b["tensions_N"], rtol=1e-9)
 

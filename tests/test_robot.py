@@ -26,9 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 COGIRO_TOML = REPO / "shared" / "robots" / "cogiro.toml"
 # ../shared beside the checkout: <checkout>/tests/test_robot.py -> parents[2] is the checkout's parent.
 COGIRO_JSON = Path(
-    os.environ.get(
-        "CSPR_COGIRO_JSON", Path(__file__).resolve().parents[2] / "shared" / "data" / "cogiro.json"
-    )
+    os.environ.get("CSPR_COGIRO_JSON", Path(__file__).resolve().parents[2] / "shared" / "data" / "cogiro.json")
 )
 
 G = 9.81  # [m/s^2]
@@ -468,9 +466,7 @@ def _five_cables(d: dict[str, Any]) -> None:
 
 def _seventeen_cables(d: dict[str, Any]) -> None:
     d["frame_points_m"] = [[x + 0.01 * k, y, z] for k in range(3) for x, y, z in d["frame_points_m"]][:17]
-    d["platform_points_m"] = [[x, y, z + 0.01 * k] for k in range(3) for x, y, z in d["platform_points_m"]][
-        :17
-    ]
+    d["platform_points_m"] = [[x, y, z + 0.01 * k] for k in range(3) for x, y, z in d["platform_points_m"]][:17]
 
 
 def _t_min_above_t_max_cable_5(d: dict[str, Any]) -> None:

@@ -56,8 +56,10 @@ def cmd_td(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
     else:
         deg = np.degrees(pose[3:])
-        print(f"robot {robot.name}: m = {robot.m}, mass {robot.mass + args.payload:.3f} kg "
-              f"(payload {args.payload:g} kg), t in [{t_min.min():g}, {t_max.max():g}] N")
+        print(
+            f"robot {robot.name}: m = {robot.m}, mass {robot.mass + args.payload:.3f} kg "
+            f"(payload {args.payload:g} kg), t in [{t_min.min():g}, {t_max.max():g}] N"
+        )
         print(f"pose [m, deg]: {pose[0]:.4f} {pose[1]:.4f} {pose[2]:.4f}  {deg[0]:.3f} {deg[1]:.3f} {deg[2]:.3f}")
         print(f"wrench f [N, N m]: {np.array2string(f, precision=3)}")
         print(f"method {args.method}: status {r.status} — {r.message}")
@@ -67,16 +69,20 @@ def cmd_td(args: argparse.Namespace) -> int:
         if len(r.vertices):
             print(f"polygon: {len(r.vertices)} vertices (counter-clockwise, λ [N]), area {r.area:.3f} N²")
             for (x, y), (p, q) in zip(r.vertices, r.vertex_lines, strict=True):
-                print(f"  ({x:11.4f}, {y:11.4f})  on t{p // 2 + 1}={'min' if p % 2 else 'max'}, "
-                      f"t{q // 2 + 1}={'min' if q % 2 else 'max'}")
+                print(
+                    f"  ({x:11.4f}, {y:11.4f})  on t{p // 2 + 1}={'min' if p % 2 else 'max'}, "
+                    f"t{q // 2 + 1}={'min' if q % 2 else 'max'}"
+                )
         if r.centroid is not None:
             print(f"centroid λ_c: ({r.centroid[0]:.4f}, {r.centroid[1]:.4f})")
         print(f"compute time: {r.compute_ns / 1000:.2f} µs (one cold call, includes nullspace)")
     if args.plot:
         from cspr.plotting import plot_polygon
 
-        title = (f"{robot.name}, pose [{', '.join(f'{v:g}' for v in args.pose)}]"
-                 f"{' (m, deg)' if args.deg else ' (m, rad)'}, {robot.mass + args.payload:g} kg")
+        title = (
+            f"{robot.name}, pose [{', '.join(f'{v:g}' for v in args.pose)}]"
+            f"{' (m, deg)' if args.deg else ' (m, rad)'}, {robot.mass + args.payload:g} kg"
+        )
         plot_polygon(r, t_min, t_max, args.plot, title=title)
         if not args.json:
             print(f"plot: {args.plot}")
@@ -90,8 +96,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     td = sub.add_parser("td", help="tension distribution at a static pose (prints status, tensions, polygon)")
     td.add_argument("--robot", default="cogiro", help="robot name in shared/robots or a path to a .toml file")
-    td.add_argument("--pose", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "PHI", "THETA", "PSI"),
-                    help="platform pose: x y z [m] and XYZ Euler angles [rad, or deg with --deg]")
+    td.add_argument(
+        "--pose",
+        nargs=6,
+        type=float,
+        required=True,
+        metavar=("X", "Y", "Z", "PHI", "THETA", "PSI"),
+        help="platform pose: x y z [m] and XYZ Euler angles [rad, or deg with --deg]",
+    )
     td.add_argument("--deg", action="store_true", help="the pose's angles are in degrees")
     td.add_argument("--mass", type=float, default=None, help="platform mass [kg] (default: the robot file's)")
     td.add_argument("--payload", type=float, default=0.0, help="payload mass at the platform COM [kg]")

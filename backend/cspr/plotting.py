@@ -9,10 +9,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from cspr.tension_distribution import TDResult  # noqa: E402
+from cspr.tension_distribution import TDResult
 
 log = logging.getLogger(__name__)
 
@@ -28,9 +28,7 @@ def _line_crossings(N: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.array(pts)
 
 
-def plot_polygon(
-    result: TDResult, t_min: np.ndarray, t_max: np.ndarray, path: Path | str, title: str = ""
-) -> Path:
+def plot_polygon(result: TDResult, t_min: np.ndarray, t_max: np.ndarray, path: Path | str, title: str = "") -> Path:
     """Draw the 2m lines of (4) in the λ plane, the feasible polygon, its vertices and its centroid.
 
     Solid lines are t_i = t_max, dashed lines t_i = t_min (one colour per cable), as in Fig. 1 of the paper.
@@ -59,21 +57,46 @@ def plot_polygon(
             rows_all.append(n)
             rhs_all.append(rhs)
             if abs(n[1]) > abs(n[0]):
-                ax.plot(x, (rhs - n[0] * x) / n[1], style, color=colours[k], lw=1.0,
-                        label=f"t{k + 1}" if style == "-" else None)
+                ax.plot(
+                    x,
+                    (rhs - n[0] * x) / n[1],
+                    style,
+                    color=colours[k],
+                    lw=1.0,
+                    label=f"t{k + 1}" if style == "-" else None,
+                )
             else:
                 y = np.linspace(centre[1] - span, centre[1] + span, 2)
-                ax.plot((rhs - n[1] * y) / n[0], y, style, color=colours[k], lw=1.0,
-                        label=f"t{k + 1}" if style == "-" else None)
+                ax.plot(
+                    (rhs - n[1] * y) / n[0],
+                    y,
+                    style,
+                    color=colours[k],
+                    lw=1.0,
+                    label=f"t{k + 1}" if style == "-" else None,
+                )
     if rows_all:
         crossings = _line_crossings(np.array(rows_all), np.array(rhs_all))
         if len(crossings):
             ax.plot(crossings[:, 0], crossings[:, 1], "x", color="0.6", ms=4, label="line crossings")
     if len(result.vertices) >= 3:
-        ax.fill(result.vertices[:, 0], result.vertices[:, 1], color="tab:green", alpha=0.25, label="feasible polygon")
+        ax.fill(
+            result.vertices[:, 0],
+            result.vertices[:, 1],
+            color="tab:green",
+            alpha=0.25,
+            label="feasible polygon",
+        )
     if len(result.vertices):
-        ax.plot(result.vertices[:, 0], result.vertices[:, 1], "o", color="tab:green", ms=6, mfc="white",
-                label=f"vertices ({len(result.vertices)})")
+        ax.plot(
+            result.vertices[:, 0],
+            result.vertices[:, 1],
+            "o",
+            color="tab:green",
+            ms=6,
+            mfc="white",
+            label=f"vertices ({len(result.vertices)})",
+        )
     if result.centroid is not None:
         ax.plot(*result.centroid, "o", color="red", ms=8, label="centroid λ_c")
     ax.set_xlim(centre[0] - span, centre[0] + span)
@@ -83,8 +106,13 @@ def plot_polygon(
     ax.set_ylabel("λ2 [N]")
     ax.set_title(title or f"Feasible polygon in the nullspace plane — {result.status}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), title="solid: t_max\ndashed: t_min",
-              title_fontsize=7)
+    ax.legend(
+        fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        title="solid: t_max\ndashed: t_min",
+        title_fontsize=7,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

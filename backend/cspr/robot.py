@@ -94,9 +94,7 @@ def _num(value: float) -> str:
 def _check_points(rows: Sequence[Sequence[float]], key: str) -> list[str]:
     """Every row has 3 coordinates."""
     return [
-        f"{key}[{i}] has {len(row)} coordinates, expected 3 (x, y, z)"
-        for i, row in enumerate(rows)
-        if len(row) != 3
+        f"{key}[{i}] has {len(row)} coordinates, expected 3 (x, y, z)" for i, row in enumerate(rows) if len(row) != 3
     ]
 
 
@@ -105,8 +103,7 @@ def _check_cable_count(m_frame: int, m_platform: int, frame_key: str, platform_k
     problems = []
     if m_frame != m_platform:
         problems.append(
-            f"{frame_key} has {m_frame} points but {platform_key} has {m_platform}; "
-            "there must be one of each per cable"
+            f"{frame_key} has {m_frame} points but {platform_key} has {m_platform}; there must be one of each per cable"
         )
     if not M_MIN <= m_frame <= M_MAX:
         problems.append(f"{frame_key} has {m_frame} points (cables), expected {M_MIN} to {M_MAX}")
@@ -121,10 +118,7 @@ def _check_inertia(inertia: FloatArray, key: str) -> list[str]:
     asym = np.abs(inertia - inertia.T)
     if np.any(asym > _SYMMETRY_RTOL * scale):
         i, j = np.unravel_index(int(np.argmax(asym)), asym.shape)
-        return [
-            f"{key} is not symmetric: [{i}][{j}] = {_num(inertia[i, j])} "
-            f"but [{j}][{i}] = {_num(inertia[j, i])}"
-        ]
+        return [f"{key} is not symmetric: [{i}][{j}] = {_num(inertia[i, j])} but [{j}][{i}] = {_num(inertia[j, i])}"]
     eig = np.linalg.eigvalsh(inertia)
     if eig[0] <= 0.0:
         return [f"{key} is not positive definite (eigenvalues {np.round(eig, 6).tolist()} kg m^2)"]
@@ -710,10 +704,7 @@ def _resolve(name_or_path: str | Path, robots_dir: Path | None) -> Path:
     """Map a robot name or a file path to the TOML file (RobotConfigError if there is none)."""
     candidate = Path(name_or_path)
     is_path = (
-        isinstance(name_or_path, Path)
-        or candidate.suffix == ".toml"
-        or candidate.is_file()
-        or len(candidate.parts) > 1
+        isinstance(name_or_path, Path) or candidate.suffix == ".toml" or candidate.is_file() or len(candidate.parts) > 1
     )
     if is_path:
         if not candidate.is_file():
