@@ -20,6 +20,7 @@ static inline __attribute__((always_inline)) cspr_status factor_impl(const doubl
     const double tol = RANK_TOL * sqrt(norm2);
     if (!(norm2 > 0.0)) return CSPR_RANK_DEFICIENT;
 
+    _Pragma("GCC unroll 6")
     for (int j = 0; j < CSPR_DOF; ++j) {
         double s = 0.0;
         _Pragma("GCC unroll 16")
@@ -62,6 +63,7 @@ cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr)
 /* x <- Q x = H_0 H_1 ... H_5 x (apply the last reflector first). */
 static inline __attribute__((always_inline)) void apply_q_m(const cspr_qr_wt *qr, double *x, const int m)
 {
+    _Pragma("GCC unroll 6")
     for (int j = CSPR_DOF - 1; j >= 0; --j) {
         const double *v = qr->v[j];
         double d = 0.0;

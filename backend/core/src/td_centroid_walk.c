@@ -11,6 +11,7 @@
  */
 #include <math.h>
 
+#include "minmax.h"
 #include "td_polygon.h"
 
 #define BIT(h) (1u << (h))
@@ -35,7 +36,7 @@ static int choose_outgoing(const td_polygon *P, uint32_t act)
         double worst = -INFINITY; /* largest a_j . d over the other active half-planes */
         for (uint32_t js = act & ~BIT(h); js; js &= js - 1u) {
             const int j = __builtin_ctz(js);
-            worst = fmax(worst, P->ax[j] * d[0] + P->ay[j] * d[1]);
+            worst = cspr_dmax(worst, P->ax[j] * d[0] + P->ay[j] * d[1]);
         }
         if (worst <= TD_EPS_DIR * 1e3 && worst < best_worst) {
             best_worst = worst;
@@ -144,7 +145,7 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
             const double slack = P->c[j] - (P->ax[j] * v[0] + P->ay[j] * v[1]);
             /* compare slack / rate with alpha without dividing until a candidate wins */
             if (slack < alpha * rate) {
-                alpha = fmax(slack, 0.0) / rate;
+                alpha = cspr_dmax(slack, 0.0) / rate;
                 l = j;
             }
         }

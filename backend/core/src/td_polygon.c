@@ -1,5 +1,6 @@
 /* The feasible polygon's half-planes and the geometric primitives shared by the centroid walk and the
  * enumeration baseline. See td_polygon.h. */
+#include "minmax.h"
 #include "td_polygon.h"
 
 #include <math.h>
@@ -11,9 +12,9 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
     P->valid = 0u;
     double scale = 0.0;
     for (int k = 0; k < m; ++k) {
-        scale = fmax(scale, fabs(t_min[k]));
-        scale = fmax(scale, fabs(t_max[k]));
-        scale = fmax(scale, fabs(t_p[k]));
+        scale = cspr_dmax(scale, fabs(t_min[k]));
+        scale = cspr_dmax(scale, fabs(t_max[k]));
+        scale = cspr_dmax(scale, fabs(t_p[k]));
     }
     P->scale = (scale > 0.0) ? scale : 1.0; /* relative tolerances: the problem's own magnitude, no unit floor */
     scale = P->scale;
@@ -26,8 +27,9 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
         if (r < TD_ZERO_ROW) {
             /* t_k = t_p_k whatever lambda: feasible only if it lies in the bounds. */
             if (lo > tol_t || hi < -tol_t) return CSPR_INFEASIBLE;
-            P->ax[2 * k] = P->ay[2 * k] = P->c[2 * k] = 0.0;
-            P->ax[2 * k + 1] = P->ay[2 * k + 1] = P->c[2 * k + 1] = 0.0;
+            /* a null normal with an infinite offset: never active, never violated, never blocking */
+            P->ax[2 * k] = P->ay[2 * k] = P->ax[2 * k + 1] = P->ay[2 * k + 1] = 0.0;
+            P->c[2 * k] = P->c[2 * k + 1] = INFINITY;
             continue;
         }
         P->ax[2 * k] = nx / r;
@@ -54,7 +56,6 @@ int td_feasible(const td_polygon *P, const double v[2])
 {
     const int H = 2 * P->m;
     for (int h = 0; h < H; ++h) {
-        if (!(P->valid >> h & 1u)) continue;
         if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) < -P->tol) return 0;
     }
     return 1;
@@ -65,8 +66,7 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     uint32_t act = 0u;
     const int H = 2 * P->m;
     for (int h = 0; h < H; ++h) {
-        if (!(P->valid >> h & 1u)) continue;
-        if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) <= P->tol) act |= 1u << h;
+        act |= (uint32_t)(P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) <= P->tol) << h;
     }
     return act;
 }
@@ -76,8 +76,7 @@ double td_min_slack(const td_polygon *P, const double v[2])
     double s = INFINITY;
     const int H = 2 * P->m;
     for (int h = 0; h < H; ++h) {
-        if (!(P->valid >> h & 1u)) continue;
-        s = fmin(s, P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]));
+        s = cspr_dmin(s, P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]));
     }
     return s;
 }

@@ -15,7 +15,8 @@
 
 typedef struct {
     int m;
-    uint32_t valid;                     /* bit h set: half-plane h exists (cable row not zero) */
+    uint32_t valid;                     /* bit h set: half-plane h exists (cable row not zero); the others have a
+                                         * null normal and c = +inf, so loops need not test the bit */
     double ax[CSPR_MAX_HALFPLANES];     /* unit outward normal, x */
     double ay[CSPR_MAX_HALFPLANES];     /* unit outward normal, y */
     double c[CSPR_MAX_HALFPLANES];      /* offset [N]: a . lambda <= c */

@@ -7,6 +7,7 @@
 
 #include "linalg_qr.h"
 #include "monotonic_clock.h"
+#include "minmax.h"
 #include "td_polygon.h"
 
 /* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
@@ -48,12 +49,12 @@ static cspr_status finish_polygon(const td_polygon *P, const double *t_min, cons
     for (int k = 0; k < m; ++k) {
         double t = out->t_p[k] + out->N[2 * k] * out->centroid[0] + out->N[2 * k + 1] * out->centroid[1];
         if (!isfinite(t) || t < t_min[k] - tol_t || t > t_max[k] + tol_t) return CSPR_INFEASIBLE;
-        t = fmin(fmax(t, t_min[k]), t_max[k]);
+        t = cspr_dmin(cspr_dmax(t, t_min[k]), t_max[k]);
         out->tensions[k] = t;
-        margin = fmin(margin, fmin(t - t_min[k], t_max[k] - t));
+        margin = cspr_dmin(margin, cspr_dmin(t - t_min[k], t_max[k] - t));
     }
     out->margin_tension = margin;
-    out->margin_lambda = fmax(td_min_slack(P, out->centroid), 0.0);
+    out->margin_lambda = cspr_dmax(td_min_slack(P, out->centroid), 0.0);
     return st;
 }
 
@@ -90,7 +91,7 @@ static cspr_status solve(const double *W, const double *f, const double *t_min, 
             const double t = tm[k] + corr[k];
             if (!(t >= t_min[k] && t <= t_max[k])) return CSPR_BOUNDS_VIOLATED;
             out->tensions[k] = t;
-            margin = fmin(margin, fmin(t - t_min[k], t_max[k] - t));
+            margin = cspr_dmin(margin, cspr_dmin(t - t_min[k], t_max[k] - t));
         }
         out->margin_tension = margin;
         return CSPR_OK;
