@@ -12,7 +12,7 @@ CORE_HDR := $(wildcard $(CORE)/include/cspr/*.h $(CORE)/src/*.h)
 CFLAGS_COMMON := -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -I$(CORE)/include -I$(CORE)/src
 BUILD := build/c
 
-.PHONY: all venv build run test test-c test-c-asan test-py bench lint clean demo
+.PHONY: all venv build run test test-c test-c-asan test-py bench lint clean
 
 all: build
 
@@ -32,21 +32,26 @@ $(VENV)/.built: $(STAMP) $(CORE_SRC) $(CORE_HDR) $(CORE)/python/core_module.c
 
 build: $(VENV)/.built
 
-# --- C tests: the plain build and the sanitizer build (ASan + UBSan) -------------------------
-$(BUILD)/test_core: $(CORE_SRC) $(CORE_HDR) $(wildcard $(CORE)/tests/*.c $(CORE)/tests/*.h)
-	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS_COMMON) -O2 -o $@ $(CORE_SRC) $(CORE)/tests/*.c -lm
+# --- C tests: one binary per tests/test_*.c, plain build and sanitizer build (ASan + UBSan) ------------------
+C_TESTS := $(patsubst $(CORE)/tests/%.c,%,$(wildcard $(CORE)/tests/test_*.c))
+C_TEST_BINS := $(addprefix $(BUILD)/,$(C_TESTS))
+C_TEST_ASAN_BINS := $(addsuffix _asan,$(C_TEST_BINS))
 
-$(BUILD)/test_core_asan: $(CORE_SRC) $(CORE_HDR) $(wildcard $(CORE)/tests/*.c $(CORE)/tests/*.h)
+$(BUILD)/test_%: $(CORE)/tests/test_%.c $(CORE_SRC) $(CORE_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS_COMMON) -O2 -o $@ $< $(CORE_SRC) -lm -lpthread
+
+$(BUILD)/test_%_asan: $(CORE)/tests/test_%.c $(CORE_SRC) $(CORE_HDR)
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS_COMMON) -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined \
-	    -fno-sanitize-recover=all -o $@ $(CORE_SRC) $(CORE)/tests/*.c -lm
+	    -fno-sanitize-recover=all -o $@ $< $(CORE_SRC) -lm -lpthread
 
-test-c: $(BUILD)/test_core
-	$(BUILD)/test_core
+test-c: $(C_TEST_BINS)
+	@set -e; for t in $(C_TEST_BINS); do echo "== $$t"; $$t; done
 
-test-c-asan: $(BUILD)/test_core_asan
-	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 $(BUILD)/test_core_asan
+test-c-asan: $(C_TEST_ASAN_BINS)
+	@set -e; for t in $(C_TEST_ASAN_BINS); do echo "== $$t"; \
+	    ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 $$t; done
 
 test-py: build
 	$(PY) -m pytest -q
