@@ -24,6 +24,10 @@ static inline void edge_direction(const td_polygon *P, int h, double d[2])
 }
 
 /* Outgoing edge at a vertex with active set act: -1 if none (the polygon is this single point).
+ * A direction is admissible when moving along it keeps every other active half-plane satisfied (a_j . d <= 0, to
+ * TD_EPS_DIR); among admissible ones the most interior is taken. Lines that are parallel only up to the noise of the
+ * computed nullspace (a sliver thinner than the tolerance) may admit no direction strictly: the least violating one
+ * is then taken if its violation is below TD_EPS_RELAXED, so that a segment is walked rather than taken for a point.
  * Usually two half-planes are active, so the loops run over set bits only. */
 static int choose_outgoing(const td_polygon *P, uint32_t act)
 {
@@ -38,12 +42,12 @@ static int choose_outgoing(const td_polygon *P, uint32_t act)
             const int j = __builtin_ctz(js);
             worst = cspr_dmax(worst, P->ax[j] * d[0] + P->ay[j] * d[1]);
         }
-        if (worst <= TD_EPS_DIR * 1e3 && worst < best_worst) {
+        if (worst < best_worst) {
             best_worst = worst;
             best = h;
         }
     }
-    return best;
+    return (best_worst <= TD_EPS_RELAXED) ? best : -1;
 }
 
 /* Full search for a first vertex: every pair of lines of different cables. */
@@ -107,7 +111,7 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
     out->vertex_lines[0] = pair[0];
     out->vertex_lines[1] = pair[1];
     q = 1;
-    const double close_tol = 1e3 * P->tol;
+    const double close_tol = 10.0 * P->tol; /* distinct vertices of a sliver can be a few tol apart */
     const int max_steps = 2 * m + 2;
 
     for (int step = 0; step < max_steps; ++step) {
@@ -151,7 +155,8 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
         }
         if (l < 0) return CSPR_ITERATION_LIMIT; /* unbounded edge: impossible for a bounded polygon */
         const double vn[2] = {v[0] + alpha * d[0], v[1] + alpha * d[1]};
-        if ((act0 & BIT(l)) && fabs(vn[0] - v0[0]) + fabs(vn[1] - v0[1]) <= close_tol) {
+        const double back = fabs(vn[0] - v0[0]) + fabs(vn[1] - v0[1]);
+        if (((act0 & BIT(l)) && back <= close_tol) || (q >= 2 && back <= P->tol)) {
             out->n_vertices = q;
             return q >= 3 ? CSPR_OK : CSPR_DEGENERATE; /* closed: back at the first vertex */
         }

@@ -85,14 +85,18 @@ cspr_status td_enumerate_vertices(const td_polygon *P, cspr_td_result *out)
         cx += a * (xa + xb) / 3.0;
         cy += a * (ya + yb) / 3.0;
     }
-    if (n >= 3 && area > 0.0) {
+    double seg_mid[2];
+    seg_mid[0] = mx;
+    seg_mid[1] = my;
+    if (n >= 3 && td_polygon_centroid(out->vertices, n, P->tol, seg_mid) > 0.0) {
         out->centroid[0] = mx + cx / area;
         out->centroid[1] = my + cy / area;
         out->area = area;
         return CSPR_OK;
     }
-    out->centroid[0] = mx;
-    out->centroid[1] = my;
+    /* a point or a segment thinner than the tolerance: the midpoint of its extreme vertices */
+    out->centroid[0] = seg_mid[0];
+    out->centroid[1] = seg_mid[1];
     out->area = 0.0;
     return CSPR_DEGENERATE;
 }

@@ -81,7 +81,7 @@ double td_min_slack(const td_polygon *P, const double v[2])
     return s;
 }
 
-double td_polygon_centroid(const double *vertices, int q, double centroid[2])
+double td_polygon_centroid(const double *vertices, int q, double tol, double centroid[2])
 {
     const double x0 = vertices[0], y0 = vertices[1];
     double area2 = 0.0, cx = 0.0, cy = 0.0;
@@ -94,18 +94,22 @@ double td_polygon_centroid(const double *vertices, int q, double centroid[2])
         cx += (xa + xb) * cross;
         cy += (ya + yb) * cross;
     }
-    if (q >= 3 && area2 > 0.0) {
+    /* diameter: the farthest pair of vertices (q <= 32) */
+    double d2max = 0.0;
+    int ia = 0, ib = 0;
+    for (int a = 0; a < q; ++a)
+        for (int b = a + 1; b < q; ++b) {
+            const double dx = vertices[2 * a] - vertices[2 * b], dy = vertices[2 * a + 1] - vertices[2 * b + 1];
+            const double d2 = dx * dx + dy * dy;
+            if (d2 > d2max) d2max = d2, ia = a, ib = b;
+        }
+    if (q >= 3 && 0.5 * area2 > tol * sqrt(d2max)) {
         centroid[0] = x0 + cx / (3.0 * area2);
         centroid[1] = y0 + cy / (3.0 * area2);
         return 0.5 * area2;
     }
-    /* segment or point: the midpoint / the point */
-    double mx = 0.0, my = 0.0;
-    for (int p = 0; p < q; ++p) {
-        mx += vertices[2 * p];
-        my += vertices[2 * p + 1];
-    }
-    centroid[0] = mx / q;
-    centroid[1] = my / q;
+    /* a point, or a segment (possibly with numerically collinear extra vertices): its midpoint */
+    centroid[0] = 0.5 * (vertices[2 * ia] + vertices[2 * ib]);
+    centroid[1] = 0.5 * (vertices[2 * ia + 1] + vertices[2 * ib + 1]);
     return 0.0;
 }

@@ -28,9 +28,13 @@ typedef struct {
 #define TD_ZERO_ROW 1e-9
 /* Relative tolerances (times scale). */
 #define TD_TOL_FEASIBLE 1e-9
-#define TD_TOL_TENSION 1e-10
-/* Directions: cosines below this count as zero (parallel). */
-#define TD_EPS_DIR 1e-12
+#define TD_TOL_TENSION 1e-9
+/* Directions: sines / cosines below this count as zero (parallel lines). Rows of a numerically computed nullspace
+ * carry relative errors around 1e-10 when W is ill-conditioned: lines closer to parallel than that have crossings
+ * that are noise, not vertices. */
+#define TD_EPS_DIR 1e-9
+/* Largest violation rate a_j . d accepted for an outgoing edge when no direction is strictly admissible. */
+#define TD_EPS_RELAXED 1e-6
 
 /* Build the half-planes. Returns CSPR_INFEASIBLE if a zero-row cable's fixed tension is out of bounds. */
 cspr_status td_polygon_build(const double *t_p, const double *N, const double *t_min, const double *t_max, int m,
@@ -49,8 +53,9 @@ uint32_t td_active_set(const td_polygon *P, const double v[2]);
 double td_min_slack(const td_polygon *P, const double v[2]);
 
 /* Area-weighted centroid of an ordered (CCW) polygon of q vertices, computed relative to the first vertex for
- * accuracy ((14)-(15) of the paper). Returns the signed area; for q < 3 or zero area the vertex mean is used. */
-double td_polygon_centroid(const double *vertices, int q, double centroid[2]);
+ * accuracy ((14)-(15) of the paper). Returns the area, or 0 when the polygon is a point or a segment thinner than
+ * tol (area <= tol * diameter): the centroid is then the midpoint of its two farthest vertices. */
+double td_polygon_centroid(const double *vertices, int q, double tol, double centroid[2]);
 
 /* The two methods that find the polygon. Fill out->vertices, vertex_lines, n_vertices, iterations, warm_started.
  * Return CSPR_OK (area > 0), CSPR_DEGENERATE (segment or point), CSPR_INFEASIBLE or CSPR_ITERATION_LIMIT. */

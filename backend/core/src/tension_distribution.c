@@ -8,6 +8,7 @@
 #include "linalg_qr.h"
 #include "monotonic_clock.h"
 #include "minmax.h"
+#include "td_internal.h"
 #include "td_polygon.h"
 
 /* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
@@ -38,43 +39,45 @@ static void reset_result(cspr_td_result *out, int m)
     out->m = m;
 }
 
-/* The tensions t = t_p + N lambda_c, checked against the bounds: within TD_TOL_TENSION * scale they are clipped
- * into the box (degenerate polygons put the centroid on the boundary); beyond it the problem is infeasible. */
+/* The tensions t = t_p + N lambda_c, checked against the bounds. Within TD_TOL_TENSION * scale of a bound they are
+ * clipped into the box (degenerate polygons put the centroid on the boundary), provided the clipping moves no
+ * tension by more than 1e-10 of the largest one, so that W t = f still holds to about 1e-9 relative; otherwise, and
+ * beyond the tolerance, the problem counts as infeasible. */
 static cspr_status finish_polygon(const td_polygon *P, const double *t_min, const double *t_max, cspr_status st,
                                   cspr_td_result *out)
 {
     const int m = P->m;
     const double tol_t = TD_TOL_TENSION * P->scale;
-    double margin = INFINITY;
+    double margin = INFINITY, clip = 0.0, largest = 0.0;
     for (int k = 0; k < m; ++k) {
-        double t = out->t_p[k] + out->N[2 * k] * out->centroid[0] + out->N[2 * k + 1] * out->centroid[1];
-        if (!isfinite(t) || t < t_min[k] - tol_t || t > t_max[k] + tol_t) return CSPR_INFEASIBLE;
-        t = cspr_dmin(cspr_dmax(t, t_min[k]), t_max[k]);
+        const double raw = out->t_p[k] + out->N[2 * k] * out->centroid[0] + out->N[2 * k + 1] * out->centroid[1];
+        if (!isfinite(raw) || raw < t_min[k] - tol_t || raw > t_max[k] + tol_t) return CSPR_INFEASIBLE;
+        const double t = cspr_dmin(cspr_dmax(raw, t_min[k]), t_max[k]);
+        clip = cspr_dmax(clip, fabs(t - raw));
+        largest = cspr_dmax(largest, fabs(t));
         out->tensions[k] = t;
         margin = cspr_dmin(margin, cspr_dmin(t - t_min[k], t_max[k] - t));
     }
+    if (clip > 1e-10 * largest) return CSPR_INFEASIBLE;
     out->margin_tension = margin;
     out->margin_lambda = cspr_dmax(td_min_slack(P, out->centroid), 0.0);
     return st;
 }
 
-static cspr_status solve(const double *W, const double *f, const double *t_min, const double *t_max, int m,
-                         cspr_td_method method, cspr_td_warm_start *ws, cspr_td_result *out)
+static int bounds_ok(const double *t_min, const double *t_max, int m)
 {
-    if (!W || !f || !t_min || !t_max) return CSPR_INVALID_INPUT;
-    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
-    if (!values_ok(W, CSPR_DOF * m) || !values_ok(f, CSPR_DOF) || !values_ok(t_min, m) || !values_ok(t_max, m))
-        return CSPR_INVALID_INPUT;
+    if (!values_ok(t_min, m) || !values_ok(t_max, m)) return 0;
     for (int k = 0; k < m; ++k)
-        if (!(t_min[k] < t_max[k])) return CSPR_INVALID_INPUT;
-    if (method != CSPR_TD_CENTROID && method != CSPR_TD_ENUMERATION && method != CSPR_TD_CLOSED_FORM)
-        return CSPR_INVALID_INPUT;
-    if (method != CSPR_TD_CLOSED_FORM && m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
+        if (!(t_min[k] < t_max[k])) return 0;
+    return 1;
+}
 
-    cspr_qr_wt qr;
-    cspr_status st = cspr_qr_wt_factor(W, m, &qr);
-    if (st != CSPR_OK) return st;
-    cspr_qr_wt_pinv_apply(&qr, f, out->t_p);
+/* Everything after the factorisation of W^T. W is needed only by the closed form (NULL otherwise allowed). */
+static cspr_status solve_factored(const cspr_qr_wt *qr, const double *W, const double *f, const double *t_min,
+                                  const double *t_max, int m, cspr_td_method method, cspr_td_warm_start *ws,
+                                  cspr_td_result *out)
+{
+    cspr_qr_wt_pinv_apply(qr, f, out->t_p);
 
     if (method == CSPR_TD_CLOSED_FORM) {
         /* Pott: t = t_m + W+ (f - W t_m) with t_m the middle of the box */
@@ -85,7 +88,7 @@ static cspr_status solve(const double *W, const double *f, const double *t_min, 
             for (int k = 0; k < m; ++k) s -= W[r * m + k] * tm[k];
             g[r] = s;
         }
-        cspr_qr_wt_pinv_apply(&qr, g, corr);
+        cspr_qr_wt_pinv_apply(qr, g, corr);
         double margin = INFINITY;
         for (int k = 0; k < m; ++k) {
             const double t = tm[k] + corr[k];
@@ -97,13 +100,14 @@ static cspr_status solve(const double *W, const double *f, const double *t_min, 
         return CSPR_OK;
     }
 
-    cspr_qr_wt_nullspace(&qr, out->N);
+    cspr_qr_wt_nullspace(qr, out->N);
     td_polygon P;
-    st = td_polygon_build(out->t_p, out->N, t_min, t_max, m, &P);
+    cspr_status st = td_polygon_build(out->t_p, out->N, t_min, t_max, m, &P);
     if (st != CSPR_OK) return st;
     st = (method == CSPR_TD_CENTROID) ? td_centroid_walk(&P, ws, out) : td_enumerate_vertices(&P, out);
     if (st != CSPR_OK && st != CSPR_DEGENERATE) return st;
-    if (method == CSPR_TD_CENTROID) out->area = td_polygon_centroid(out->vertices, out->n_vertices, out->centroid);
+    if (method == CSPR_TD_CENTROID)
+        out->area = td_polygon_centroid(out->vertices, out->n_vertices, P.tol, out->centroid);
     if (out->area <= 0.0) st = CSPR_DEGENERATE;
     st = finish_polygon(&P, t_min, t_max, st, out);
     if (cspr_status_is_success(st) && ws) {
@@ -116,23 +120,62 @@ static cspr_status solve(const double *W, const double *f, const double *t_min, 
     return st;
 }
 
+static cspr_status solve(const double *W, const double *f, const double *t_min, const double *t_max, int m,
+                         cspr_td_method method, cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    if (!W || !f || !t_min || !t_max) return CSPR_INVALID_INPUT;
+    if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
+    if (!values_ok(W, CSPR_DOF * m) || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m)) return CSPR_INVALID_INPUT;
+    if (method != CSPR_TD_CENTROID && method != CSPR_TD_ENUMERATION && method != CSPR_TD_CLOSED_FORM)
+        return CSPR_INVALID_INPUT;
+    if (method != CSPR_TD_CLOSED_FORM && m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
+    cspr_qr_wt qr;
+    const cspr_status st = cspr_qr_wt_factor(W, m, &qr);
+    if (st != CSPR_OK) return st;
+    return solve_factored(&qr, W, f, t_min, t_max, m, method, ws, out);
+}
+
+/* Failures never leave tensions behind; the polygon is kept where it helps diagnosis. */
+static void scrub_failure(cspr_status st, cspr_td_result *out)
+{
+    if (cspr_status_is_success(st)) return;
+    memset(out->tensions, 0, sizeof out->tensions);
+    out->margin_tension = 0.0;
+    out->margin_lambda = 0.0;
+    if (st != CSPR_INFEASIBLE && st != CSPR_BOUNDS_VIOLATED && st != CSPR_ITERATION_LIMIT) {
+        memset(out->vertices, 0, sizeof out->vertices);
+        out->n_vertices = 0;
+    }
+}
+
+cspr_status cspr_td_solve_factored(const cspr_qr_wt *qr, const double *f, const double *t_min, const double *t_max,
+                                   cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    if (!out) return CSPR_INVALID_INPUT;
+    const int64_t t0 = cspr_monotonic_ns();
+    const int m = qr ? qr->m : 0;
+    reset_result(out, m);
+    cspr_status st;
+    if (!qr || !f || !t_min || !t_max || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m))
+        st = CSPR_INVALID_INPUT;
+    else if (m != CSPR_DOF + 2)
+        st = CSPR_UNSUPPORTED;
+    else
+        st = solve_factored(qr, NULL, f, t_min, t_max, m, CSPR_TD_CENTROID, ws, out);
+    scrub_failure(st, out);
+    out->status = st;
+    out->compute_ns = cspr_monotonic_ns() - t0;
+    return st;
+}
+
 cspr_status cspr_td_solve(const double *W, const double *f, const double *t_min, const double *t_max, int m,
                           cspr_td_method method, cspr_td_warm_start *ws, cspr_td_result *out)
 {
     if (!out) return CSPR_INVALID_INPUT;
     const int64_t t0 = cspr_monotonic_ns();
     reset_result(out, m);
-    cspr_status st = solve(W, f, t_min, t_max, m, method, ws, out);
-    if (!cspr_status_is_success(st)) {
-        /* keep t_p, N and the polygon (useful for diagnosis) but never tensions that were not validated */
-        memset(out->tensions, 0, sizeof out->tensions);
-        out->margin_tension = 0.0;
-        out->margin_lambda = 0.0;
-        if (st != CSPR_INFEASIBLE && st != CSPR_BOUNDS_VIOLATED && st != CSPR_ITERATION_LIMIT) {
-            memset(out->vertices, 0, sizeof out->vertices);
-            out->n_vertices = 0;
-        }
-    }
+    const cspr_status st = solve(W, f, t_min, t_max, m, method, ws, out);
+    scrub_failure(st, out);
     out->status = st;
     out->compute_ns = cspr_monotonic_ns() - t0;
     return st;
