@@ -26,7 +26,7 @@ $(STAMP): requirements.txt requirements-dev.txt pyproject.toml setup.py
 venv: $(STAMP)
 
 # Re-run the install whenever C sources change.
-$(VENV)/.built: $(STAMP) $(CORE_SRC) $(CORE_HDR) $(CORE)/python/core_module.c
+$(VENV)/.built: $(STAMP) $(CORE_SRC) $(CORE_HDR) $(wildcard $(CORE)/python/*.c)
 	$(PIP) install --quiet --disable-pip-version-check --no-build-isolation --no-deps -e .
 	@touch $@
 

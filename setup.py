@@ -8,7 +8,7 @@ from pathlib import Path
 from setuptools import Extension, setup
 
 CORE = Path("backend/core")
-SOURCES = sorted(str(p) for p in (CORE / "src").glob("*.c")) + [str(CORE / "python" / "core_module.c")]
+SOURCES = sorted(str(p) for p in (CORE / "src").glob("*.c")) + sorted(str(p) for p in (CORE / "python").glob("*.c"))
 
 setup(
     ext_modules=[

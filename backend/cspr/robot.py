@@ -222,6 +222,8 @@ class WinchParams(_Table):
     inertia_drum_side_kgm2: NonNegative  # the same set referred to the drum shaft [kg m^2] (not additive)
     viscous_friction_Nms_per_rad: NonNegative  # noqa: N815  # viscous friction, motor side [N m s/rad]
     dry_friction_Nm: NonNegative  # noqa: N815  # dry (Coulomb) friction, motor side [N m]
+    torque_max_Nm: Positive = 120.0  # noqa: N815  # motor torque limit [N m]
+    encoder_counts_per_rev: NonNegative = 0.0  # motor encoder resolution [counts/rev] (0: ideal)
 
     @property
     def cable_per_motor_radian(self) -> float:
@@ -238,6 +240,7 @@ class CableParams(_Table):
     diameter_m: Positive  # nominal diameter [m]
     linear_density_kg_per_m: Positive  # mass per length [kg/m]
     cross_section_m2: Positive  # metallic cross section [m^2]
+    damping_ratio: NonNegative = 0.05  # axial damping, fraction of critical (cable + platform mass share) [-]
     youngs_modulus_Pa: Positive  # noqa: N815  # Young's modulus [Pa]
     breaking_force_N: Positive  # noqa: N815  # minimum breaking force [N]
 

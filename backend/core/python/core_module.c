@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "cspr/kinematics.h"
+#include "cspr/sim.h"
 #include "cspr/tension_distribution.h"
 #include "linalg_qr.h"
 #include "monotonic_clock.h"
@@ -304,7 +305,21 @@ static PyObject *py_status_message(PyObject *self, PyObject *arg)
     return PyUnicode_FromString(cspr_status_message((int)code));
 }
 
+/* simulation binding (sim_binding.c) */
+PyObject *cspr_py_sim_new(PyObject *self, PyObject *args);
+PyObject *cspr_py_sim_command(PyObject *self, PyObject *args);
+PyObject *cspr_py_sim_run(PyObject *self, PyObject *args);
+PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg);
+PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs);
+PyObject *cspr_py_rt_run(PyObject *self, PyObject *args);
+
 static PyMethodDef methods[] = {
+    {"sim_new", cspr_py_sim_new, METH_VARARGS, "sim_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, waypoints, limits)"},
+    {"sim_command", cspr_py_sim_command, METH_VARARGS, "sim_command(sim, 'start'|'pause'|'resume')"},
+    {"sim_run", cspr_py_sim_run, METH_VARARGS, "sim_run(sim, n, hold_ticks, log_every, log_out, tick_ns_out)"},
+    {"sim_state", cspr_py_sim_state, METH_O, "sim_state(sim) -> dict"},
+    {"sim_fields", cspr_py_sim_fields, METH_NOARGS, "sim_fields() -> [(name, offset, length)]"},
+    {"rt_run", cspr_py_rt_run, METH_VARARGS, "rt_run(sim, rate_hz, n, fifo_priority, cpu, lock, log_every, ...)"},
     {"wrench_matrix", py_wrench_matrix, METH_VARARGS, "wrench_matrix(a, b, pose, W_out, L_out) -> status"},
     {"static_wrench", py_static_wrench, METH_VARARGS, "static_wrench(mass, com, pose, gravity, f_out) -> status"},
     {"td_solve", py_td_solve, METH_VARARGS, "td_solve(...) -> tuple; see cspr.tension_distribution"},
@@ -321,6 +336,7 @@ static int exec_module(PyObject *mod)
     if (PyModule_AddIntConstant(mod, "MAX_VERTICES", CSPR_MAX_VERTICES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "WARM_START_SIZE", (long)sizeof(cspr_td_warm_start)) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "STATUS_COUNT", CSPR_STATUS_COUNT) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "SIM_SAMPLE_DOUBLES", CSPR_SIM_SAMPLE_DOUBLES) < 0) return -1;
     return 0;
 }
 

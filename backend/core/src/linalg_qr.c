@@ -98,6 +98,26 @@ void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], doubl
     for (int i = 0; i < m; ++i) t[i] = y[i];
 }
 
+void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
+{
+    /* W^T = Q [R ; 0]: x = R^-1 (Q^T y)_{0..5}; Q^T = H_5 ... H_0, so apply H_0 first */
+    const int m = qr->m;
+    double z[CSPR_MAX_CABLES];
+    for (int i = 0; i < m; ++i) z[i] = y[i];
+    for (int j = 0; j < CSPR_DOF; ++j) {
+        const double *v = qr->v[j];
+        double d = 0.0;
+        for (int i = j; i < m; ++i) d += v[i] * z[i];
+        d *= qr->beta[j];
+        for (int i = j; i < m; ++i) z[i] -= d * v[i];
+    }
+    for (int j = CSPR_DOF - 1; j >= 0; --j) {
+        double s = z[j];
+        for (int k = j + 1; k < CSPR_DOF; ++k) s -= qr->R[j][k] * x[k];
+        x[j] = s / qr->R[j][j];
+    }
+}
+
 void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N)
 {
     const int m = qr->m, r = m - CSPR_DOF;

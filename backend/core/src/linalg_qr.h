@@ -18,6 +18,9 @@ cspr_status cspr_qr_wt_factor(const double *W, int m, cspr_qr_wt *qr);
 /* t = W+ g (minimum-norm solution of W t = g), t of length m. */
 void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t);
 
+/* x = (W^T)+ y, the least-squares solution of W^T x = y (x of length 6, y of length m). */
+void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF]);
+
 /* Orthonormal basis of null(W): the last m - 6 columns of Q, written m x (m - 6) row-major. */
 void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N);
 

@@ -1,0 +1,98 @@
+/* Dual-space feedforward controller (Fig. 3, eqs. (21)-(22) of the paper), one call per control tick.
+ *
+ *   x_d, xd_d, xdd_d --IK--> q_d, qd_d, qdd_d          (with the elastic stretch of the cables compensated)
+ *   dq = q_d - q_meas  --J+-->  dx (Cartesian error, [m] and a small rotation vector [rad])
+ *   f = Kp dx + Ki int(dx) + Kd d(dx)/dt  +  D(x_d) xdd_d + C xd_d + g          (22)
+ *   t = centroid TD(W(x_d), f)  (warm-started)            tau_TD = R t
+ *   Gamma = I_m qdd_d + F_v qd_d + F_s sgn_eps(qd_d) + tau_TD                    (21)
+ *
+ * W and J+ are evaluated at the desired pose x_d (motor angles are the only measurement, as on CoGiRo).
+ * When the TD finds no admissible tensions, the controller never commands a pushing cable (policy, in order):
+ *   1. retry without the PID correction (f = feedforward only): flag CSPR_CTRL_FAULT_PID_DROPPED;
+ *   2. else hold the last admissible tensions: flag CSPR_CTRL_FAULT_TD_HOLD;
+ * and in both cases raise CSPR_CTRL_FAULT_TD_FAILED, which the supervisor turns into a controlled stop.
+ * Real-time safe: init copies the configuration; step does no allocation, no I/O. */
+#ifndef CSPR_CONTROLLER_H
+#define CSPR_CONTROLLER_H
+
+#include <stdint.h>
+
+#include "cspr/robot_model.h"
+#include "cspr/tension_distribution.h"
+
+#define CSPR_CTRL_FAULT_TD_FAILED 1       /* TD infeasible for f = f_ff + f_PID */
+#define CSPR_CTRL_FAULT_PID_DROPPED 2     /* used f = f_ff only */
+#define CSPR_CTRL_FAULT_TD_HOLD 4         /* held the last admissible tensions */
+#define CSPR_CTRL_FAULT_TORQUE_LIMIT 8    /* a motor torque was clamped to its limit */
+#define CSPR_CTRL_FAULT_KINEMATICS 16     /* IK / W failed at x_d (degenerate geometry, rank) */
+
+typedef struct {
+    double dt;                    /* control period [s] (0.5 ms at 2 kHz) */
+    double kp[6];                 /* Cartesian stiffness: [N/m] x3, [N m/rad] x3 */
+    double ki[6];                 /* integral gains: [N/(m s)] x3, [N m/(rad s)] x3 */
+    double kd[6];                 /* damping: [N s/m] x3, [N m s/rad] x3 */
+    double integral_limit[6];     /* anti-windup clamp on Ki * int(dx): [N] x3, [N m] x3 */
+    double derivative_cutoff_hz;  /* first-order low-pass on d(dx)/dt [Hz] */
+    double friction_epsilon;      /* speed scale of the smoothed sign in F_s sgn(q') [rad/s] */
+    int inertia_ff;               /* 1: I_m qdd_d */
+    int viscous_ff;               /* 1: F_v qd_d */
+    int dry_friction_ff;          /* 1: F_s sgn_eps(qd_d) (the paper's key term) */
+    int elasticity_ff;            /* 1: wind the cable stretch t / k into q_d (t low-pass filtered) */
+    double stretch_cutoff_hz;     /* low-pass on the tension used for the stretch [Hz]: breaks the algebraic loop
+                                   * tension -> q_d -> joint error -> PID -> tension */
+} cspr_controller_config;
+
+typedef struct {
+    cspr_robot_model model;       /* the controller's model of the robot */
+    cspr_controller_config cfg;
+    cspr_td_warm_start warm;
+    double integral[6];           /* Ki * int(dx) [N, N m] */
+    double dx_prev[6];
+    double dx_dot[6];             /* filtered d(dx)/dt */
+    double t_last[CSPR_MAX_CABLES];/* last admissible tensions [N] */
+    double t_stretch[CSPR_MAX_CABLES]; /* low-passed tensions for the stretch compensation [N] */
+    int have_prev;
+} cspr_controller;
+
+typedef struct {
+    double x_d[6], xd_d[6], xdd_d[6];     /* desired pose [m, rad], Euler-rate velocity and acceleration */
+    double q_meas[CSPR_MAX_CABLES];       /* measured motor angles [rad] */
+    int integrate;                        /* 0 freezes the integrator (e.g. while stopping) */
+} cspr_controller_input;
+
+typedef struct {
+    double torque[CSPR_MAX_CABLES];       /* motor torques Gamma [N m] */
+    double tensions[CSPR_MAX_CABLES];     /* commanded tensions t [N] (always in [t_min, t_max]) */
+    double f[6];                          /* wrench given to the TD [N, N m] */
+    double f_ff[6];                       /* inverse-dynamics feedforward [N, N m] */
+    double dx[6];                         /* Cartesian error from J+ dq [m, rad] */
+    double q_d[CSPR_MAX_CABLES], qd_d[CSPR_MAX_CABLES], qdd_d[CSPR_MAX_CABLES]; /* [rad, rad/s, rad/s^2] */
+    double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
+    int td_status;                        /* status of the first TD call */
+    int faults;                           /* CSPR_CTRL_FAULT_* bits of this tick */
+    int n_vertices;                       /* feasible polygon, in the TD's lambda plane */
+    double vertices[CSPR_MAX_VERTICES * 2];
+    double centroid[2];
+    double margin_lambda;                 /* distance of the TD solution to the polygon boundary [N] */
+    double margin_tension;                /* min distance of the tensions to their bounds [N] */
+    int64_t compute_ns;                   /* this call [ns] */
+} cspr_controller_output;
+
+/* Defaults tuned on the simulated CoGiRo (docs/control.md). */
+void cspr_controller_default_config(cspr_controller_config *cfg);
+
+/* CSPR_INVALID_INPUT for a bad model, non-finite or negative gains, dt <= 0, ... */
+cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *model, const cspr_controller_config *cfg);
+
+/* Forget integrator, filters and warm start (after a stop or a fault reset); seed the held tensions. */
+void cspr_controller_reset(cspr_controller *c, const double t_hold[]);
+
+/* One tick. Returns CSPR_OK, or CSPR_INVALID_INPUT / CSPR_DEGENERATE_GEOMETRY / CSPR_RANK_DEFICIENT when the
+ * input or the pose is unusable, in which case out->torque holds the last admissible tensions' torques. */
+cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input *in, cspr_controller_output *out);
+
+/* Desired joint state from the trajectory (inverse kinematics with derivatives), no elasticity. */
+cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *model, const double x[6], const double xd[6],
+                                          const double xdd[6], double q[], double qd[], double qdd[], double W[]);
+
+#endif

@@ -1,0 +1,91 @@
+/* One robot's control tick in simulation: trajectory (with path-time scaling for smooth stops) -> controller ->
+ * simulated plant, and the safety supervisor's reaction to faults. The real-time loop (cspr/rt_loop.h) and the
+ * offline runner both call cspr_sim_step; neither allocates after cspr_sim_init. */
+#ifndef CSPR_SIM_H
+#define CSPR_SIM_H
+
+#include <stdint.h>
+
+#include "cspr/controller.h"
+#include "cspr/plant.h"
+#include "cspr/trajectory.h"
+
+typedef enum {
+    CSPR_MOTION_HOLD = 0,     /* holding the current desired pose (idle, paused or finished) */
+    CSPR_MOTION_RUN = 1,      /* following the trajectory at nominal speed */
+    CSPR_MOTION_RAMP_DOWN = 2,/* slowing down along the path to a stop (pause, abort, fault) */
+    CSPR_MOTION_RAMP_UP = 3   /* resuming along the path */
+} cspr_motion_phase;
+
+/* Why the supervisor stopped the motion (0: it did not). */
+#define CSPR_STOP_TD_FAILURE 1
+#define CSPR_STOP_TRACKING_ERROR 2
+#define CSPR_STOP_REQUESTED 4
+
+typedef struct {
+    double dt;                    /* control period [s] */
+    int n_substeps;               /* plant integration steps per tick */
+    double stop_time_s;           /* duration of a controlled stop / resume ramp [s] */
+    double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] */
+} cspr_sim_config;
+
+typedef struct {
+    cspr_controller ctrl;
+    cspr_plant plant;
+    cspr_trajectory traj;
+    cspr_sim_config cfg;
+    double t;                     /* simulated time [s] */
+    int64_t tick;
+    double sigma, sigma_dot, sigma_ddot; /* path time [s], its rate [-] and rate of change [1/s] */
+    int phase;                    /* cspr_motion_phase */
+    double ramp_elapsed, ramp_from, ramp_to;
+    int stop_reasons;             /* CSPR_STOP_* bits, latched */
+    int64_t td_failures;          /* ticks whose first TD call failed */
+    int64_t torque_limit_ticks;
+} cspr_sim;
+
+/* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
+typedef struct {
+    double t, sigma, phase;
+    double x_d[6], xd_d[6], x[6], xd[6], x_eval[6];
+    double f[6], f_ff[6], dx[6];
+    double t_cmd[CSPR_MAX_CABLES], t_sim[CSPR_MAX_CABLES], torque[CSPR_MAX_CABLES];
+    double q_d[CSPR_MAX_CABLES], q_meas[CSPR_MAX_CABLES];
+    double td_status, faults, margin_lambda, margin_tension, n_vertices;
+    double vertices[CSPR_MAX_VERTICES * 2], centroid[2];
+    double err_pos, err_ori;      /* |p_d - p| [m], rotation angle between R_d and R [rad] */
+    double ctrl_ns;               /* controller compute time of this tick [ns] */
+    double slack_mask;
+} cspr_sim_sample;
+
+#define CSPR_SIM_SAMPLE_DOUBLES ((int)(sizeof(cspr_sim_sample) / sizeof(double)))
+
+/* Field table for logs: name, offset (in doubles) and length; returns 0 past the last field. */
+int cspr_sim_sample_field(int index, const char **name, int *offset, int *length);
+
+void cspr_sim_default_config(cspr_sim_config *cfg);
+
+/* Controller model and true (plant) model may differ. The plant starts at rest at the trajectory's first pose in
+ * static equilibrium; the controller starts holding it. CSPR_INFEASIBLE if that pose is statically infeasible. */
+cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const cspr_controller_config *ctrl_cfg,
+                          const cspr_robot_model *plant_model, const cspr_sim_config *cfg, const cspr_trajectory *traj);
+
+/* Start (or restart from its current path time) the trajectory at nominal speed. */
+void cspr_sim_start(cspr_sim *s);
+/* Smooth stop on the path over cfg.stop_time_s (pause); resume ramps back up. */
+void cspr_sim_pause(cspr_sim *s);
+void cspr_sim_resume(cspr_sim *s);
+
+/* One control tick: desired state, controller, plant (dt), supervisor. Fills *sample if not NULL. */
+cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample);
+
+/* 1 when the trajectory is complete and the motion has come to rest. */
+int cspr_sim_finished(const cspr_sim *s);
+
+/* Run up to n ticks (stopping early once finished + hold_ticks), copying every log_every-th sample into
+ * log (capacity log_capacity rows) and each tick's controller time [ns] into tick_ns (capacity n, may be NULL).
+ * Returns the number of ticks run; *n_logged receives the rows written. */
+int64_t cspr_sim_run(cspr_sim *s, int64_t n, int64_t hold_ticks, int log_every, double *log, int64_t log_capacity,
+                     int64_t *n_logged, int64_t *tick_ns);
+
+#endif

@@ -1,0 +1,243 @@
+/* Dual-space feedforward controller, eqs. (21)-(22). See cspr/controller.h. */
+#include "cspr/controller.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "cspr/dynamics.h"
+#include "cspr/kinematics.h"
+#include "linalg_qr.h"
+#include "minmax.h"
+#include "monotonic_clock.h"
+#include "td_internal.h"
+#include "vec3.h"
+
+void cspr_controller_default_config(cspr_controller_config *cfg)
+{
+    memset(cfg, 0, sizeof *cfg);
+    cfg->dt = 5e-4;
+    /* tuned on the simulated CoGiRo over the paper's Table I sequence (docs/control.md): higher stiffness or less
+     * damping destabilises the non-collocated loop (motor angles measured through elastic cables) */
+    for (int i = 0; i < 3; ++i) {
+        cfg->kp[i] = 4.0e4;             /* [N/m]: 1 mm error -> 40 N */
+        cfg->ki[i] = 5.0e4;             /* [N/(m s)] */
+        cfg->kd[i] = 3.2e3;             /* [N s/m] */
+        cfg->integral_limit[i] = 600.0; /* [N] */
+        cfg->kp[3 + i] = 2.0e4;         /* [N m/rad] */
+        cfg->ki[3 + i] = 2.5e4;         /* [N m/(rad s)] */
+        cfg->kd[3 + i] = 1.6e3;         /* [N m s/rad] */
+        cfg->integral_limit[3 + i] = 300.0; /* [N m] */
+    }
+    cfg->derivative_cutoff_hz = 60.0;
+    cfg->friction_epsilon = 0.02;
+    cfg->stretch_cutoff_hz = 1.0;
+    cfg->inertia_ff = cfg->viscous_ff = cfg->dry_friction_ff = cfg->elasticity_ff = 1;
+}
+
+static int nonneg_finite(const double *x, int n)
+{
+    for (int i = 0; i < n; ++i)
+        if (!isfinite(x[i]) || x[i] < 0.0) return 0;
+    return 1;
+}
+
+cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *model, const cspr_controller_config *cfg)
+{
+    if (!c || !model || !cfg) return CSPR_INVALID_INPUT;
+    cspr_status st = cspr_robot_model_check(model);
+    if (st != CSPR_OK) return st;
+    if (!(cfg->dt > 0.0) || !isfinite(cfg->dt) || cfg->dt > 0.1) return CSPR_INVALID_INPUT;
+    if (!nonneg_finite(cfg->kp, 6) || !nonneg_finite(cfg->ki, 6) || !nonneg_finite(cfg->kd, 6) ||
+        !nonneg_finite(cfg->integral_limit, 6))
+        return CSPR_INVALID_INPUT;
+    if (!(cfg->derivative_cutoff_hz > 0.0) || !isfinite(cfg->derivative_cutoff_hz) || !(cfg->friction_epsilon > 0.0) ||
+        !isfinite(cfg->friction_epsilon) || !(cfg->stretch_cutoff_hz > 0.0) || !isfinite(cfg->stretch_cutoff_hz))
+        return CSPR_INVALID_INPUT;
+    memset(c, 0, sizeof *c);
+    c->model = *model;
+    c->cfg = *cfg;
+    return CSPR_OK;
+}
+
+void cspr_controller_reset(cspr_controller *c, const double t_hold[])
+{
+    memset(c->integral, 0, sizeof c->integral);
+    memset(c->dx_prev, 0, sizeof c->dx_prev);
+    memset(c->dx_dot, 0, sizeof c->dx_dot);
+    memset(&c->warm, 0, sizeof c->warm);
+    c->have_prev = 0;
+    if (t_hold)
+        for (int i = 0; i < c->model.m; ++i) c->t_last[i] = c->t_stretch[i] = t_hold[i];
+}
+
+cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
+                                          const double xdd[6], double q[], double qd[], double qdd[], double W[])
+{
+    const int m = md->m;
+    double R[9], omega[3], alpha[3];
+    cspr_rotation_xyz(x[3], x[4], x[5], R);
+    cspr_angular_velocity_acceleration(x, xd, xdd, omega, alpha);
+    for (int i = 0; i < m; ++i) {
+        double rb[3], d[3], wrb[3], sd[3], t1[3], t2[3], sdd[3];
+        mat3_vec(R, md->b[i], rb);
+        for (int j = 0; j < 3; ++j) d[j] = md->a[i][j] - (x[j] + rb[j]);
+        const double L = norm3(d);
+        if (!(L > 1e-9)) return CSPR_DEGENERATE_GEOMETRY;
+        const double u[3] = {d[0] / L, d[1] / L, d[2] / L};
+        cross3(omega, rb, wrb);
+        cross3(alpha, rb, t1);
+        cross3(omega, wrb, t2);
+        for (int j = 0; j < 3; ++j) {
+            sd[j] = xd[j] + wrb[j];             /* attachment point velocity [m/s] */
+            sdd[j] = xdd[j] + t1[j] + t2[j];    /* and acceleration [m/s^2] */
+        }
+        const double us = dot3(u, sd);
+        const double Ld = -us;
+        const double Ldd = (dot3(sd, sd) - us * us) / L - dot3(u, sdd);
+        q[i] = (md->l0[i] - L) / md->r[i];
+        qd[i] = -Ld / md->r[i];
+        qdd[i] = -Ldd / md->r[i];
+        if (W) {
+            double mo[3];
+            cross3(rb, u, mo);
+            for (int j = 0; j < 3; ++j) {
+                W[j * m + i] = u[j];
+                W[(3 + j) * m + i] = mo[j];
+            }
+        }
+    }
+    return CSPR_OK;
+}
+
+/* Motor torques for tensions t plus the winch feedforward (21), clamped to the motor limits. */
+static int torques(const cspr_controller *c, const double *t, const cspr_controller_output *o, double *torque)
+{
+    const cspr_robot_model *md = &c->model;
+    int clamped = 0;
+    for (int i = 0; i < md->m; ++i) {
+        double g = md->r[i] * t[i];
+        if (c->cfg.inertia_ff) g += md->motor_inertia[i] * o->qdd_d[i];
+        if (c->cfg.viscous_ff) g += md->viscous[i] * o->qd_d[i];
+        if (c->cfg.dry_friction_ff) g += md->dry[i] * tanh(o->qd_d[i] / c->cfg.friction_epsilon);
+        if (g > md->torque_max[i]) g = md->torque_max[i], clamped = 1;
+        if (g < -md->torque_max[i]) g = -md->torque_max[i], clamped = 1;
+        torque[i] = g;
+    }
+    return clamped;
+}
+
+static void hold_last(const cspr_controller *c, cspr_controller_output *out)
+{
+    for (int i = 0; i < c->model.m; ++i) out->tensions[i] = c->t_last[i];
+    if (torques(c, c->t_last, out, out->torque)) out->faults |= CSPR_CTRL_FAULT_TORQUE_LIMIT;
+}
+
+cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input *in, cspr_controller_output *out)
+{
+    const int64_t t0 = cspr_monotonic_ns();
+    const cspr_robot_model *md = &c->model;
+    const cspr_controller_config *cfg = &c->cfg;
+    const int m = md->m;
+    out->faults = 0;
+    out->td_status = CSPR_OK;
+    out->n_vertices = 0;
+    for (int i = 0; i < 6; ++i) {
+        if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
+            out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
+            hold_last(c, out);
+            out->compute_ns = cspr_monotonic_ns() - t0;
+            return CSPR_INVALID_INPUT;
+        }
+        out->x_eval[i] = in->x_d[i];
+    }
+    for (int i = 0; i < m; ++i)
+        if (!isfinite(in->q_meas[i])) {
+            hold_last(c, out);
+            out->compute_ns = cspr_monotonic_ns() - t0;
+            return CSPR_INVALID_INPUT;
+        }
+
+    /* 1. inverse kinematics at x_d with derivatives, and W(x_d) */
+    double W[6 * CSPR_MAX_CABLES];
+    cspr_status st = cspr_inverse_kinematics_joint(md, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W);
+    cspr_qr_wt qr;
+    if (st == CSPR_OK) st = cspr_qr_wt_factor(W, m, &qr);
+    if (st != CSPR_OK) {
+        out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
+        hold_last(c, out);
+        out->compute_ns = cspr_monotonic_ns() - t0;
+        return st;
+    }
+    if (cfg->elasticity_ff) {
+        /* the motors set the unstretched length: wind in the stretch t/k of the last commanded tension,
+         * l_u = EA l / (EA + t) */
+        const double a_s = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
+        for (int i = 0; i < m; ++i) {
+            c->t_stretch[i] += a_s * (c->t_last[i] - c->t_stretch[i]);
+            const double L = md->l0[i] - md->r[i] * out->q_d[i];
+            const double lu = md->cable_EA * L / (md->cable_EA + c->t_stretch[i]);
+            out->q_d[i] = (md->l0[i] - lu) / md->r[i];
+        }
+    }
+
+    /* 2. joint error -> Cartesian error through J+: W^T dx = r dq (dx = x_d - x, small rotation vector) */
+    double y[CSPR_MAX_CABLES];
+    for (int i = 0; i < m; ++i) y[i] = md->r[i] * (out->q_d[i] - in->q_meas[i]);
+    cspr_qr_wt_lstsq(&qr, y, out->dx);
+
+    /* 3. Cartesian PID with anti-windup (clamped integrator, frozen on request or after a TD failure) */
+    const double a_f = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
+    double f_pid[6];
+    for (int j = 0; j < 6; ++j) {
+        const double raw = c->have_prev ? (out->dx[j] - c->dx_prev[j]) / cfg->dt : 0.0;
+        c->dx_dot[j] += a_f * (raw - c->dx_dot[j]);
+        c->dx_prev[j] = out->dx[j];
+        f_pid[j] = cfg->kp[j] * out->dx[j] + c->integral[j] + cfg->kd[j] * c->dx_dot[j];
+    }
+    c->have_prev = 1;
+
+    /* 4. inverse-dynamics feedforward (18) and the wrench for the TD (22) */
+    st = cspr_inverse_dynamics(md, in->x_d, in->xd_d, in->xdd_d, out->f_ff);
+    if (st != CSPR_OK) {
+        hold_last(c, out);
+        out->compute_ns = cspr_monotonic_ns() - t0;
+        return st;
+    }
+    for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j] + f_pid[j];
+
+    /* 5. tension distribution (centroid, warm-started) and the failure policy */
+    cspr_td_result td;
+    st = cspr_td_solve_factored(&qr, out->f, md->t_min, md->t_max, &c->warm, &td);
+    out->td_status = st;
+    int integrate = in->integrate;
+    if (!cspr_status_is_success(st)) {
+        out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
+        integrate = 0;
+        st = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm, &td);
+        if (cspr_status_is_success(st)) {
+            out->faults |= CSPR_CTRL_FAULT_PID_DROPPED;
+            for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j];
+        }
+    }
+    if (cspr_status_is_success(st)) {
+        for (int i = 0; i < m; ++i) out->tensions[i] = c->t_last[i] = td.tensions[i];
+        out->n_vertices = td.n_vertices;
+        memcpy(out->vertices, td.vertices, sizeof(double) * 2 * (size_t)td.n_vertices);
+        out->centroid[0] = td.centroid[0];
+        out->centroid[1] = td.centroid[1];
+        out->margin_lambda = td.margin_lambda;
+        out->margin_tension = td.margin_tension;
+        if (torques(c, out->tensions, out, out->torque)) out->faults |= CSPR_CTRL_FAULT_TORQUE_LIMIT;
+    } else {
+        out->faults |= CSPR_CTRL_FAULT_TD_HOLD;
+        out->margin_lambda = out->margin_tension = 0.0;
+        hold_last(c, out);
+    }
+    if (integrate)
+        for (int j = 0; j < 6; ++j) {
+            const double lim = cfg->integral_limit[j];
+            c->integral[j] = cspr_dmin(cspr_dmax(c->integral[j] + cfg->ki[j] * out->dx[j] * cfg->dt, -lim), lim);
+        }
+    out->compute_ns = cspr_monotonic_ns() - t0;
+    return CSPR_OK;
+}

@@ -1,0 +1,70 @@
+/* Platform inverse dynamics with the COM offset (Newton-Euler about the COM, moments carried to P). */
+#include "cspr/dynamics.h"
+
+#include <math.h>
+
+#include "cspr/kinematics.h"
+#include "vec3.h"
+
+void cspr_euler_rate_matrix(double phi, double theta, double S[9])
+{
+    const double cp = cos(phi), sp = sin(phi), ct = cos(theta), st = sin(theta);
+    S[0] = 1.0;
+    S[1] = 0.0;
+    S[2] = st;
+    S[3] = 0.0;
+    S[4] = cp;
+    S[5] = -sp * ct;
+    S[6] = 0.0;
+    S[7] = sp;
+    S[8] = cp * ct;
+}
+
+void cspr_angular_velocity_acceleration(const double x[6], const double xd[6], const double xdd[6], double omega[3],
+                                        double alpha[3])
+{
+    const double cp = cos(x[3]), sp = sin(x[3]), ct = cos(x[4]), st = sin(x[4]);
+    const double pd = xd[3], td = xd[4], sd = xd[5];
+    double S[9];
+    cspr_euler_rate_matrix(x[3], x[4], S);
+    mat3_vec(S, xd + 3, omega);
+    /* alpha = S xdd + dS/dt xd */
+    double a[3];
+    mat3_vec(S, xdd + 3, a);
+    const double Sd_col1[3] = {0.0, -sp * pd, cp * pd};
+    const double Sd_col2[3] = {ct * td, -cp * ct * pd + sp * st * td, -sp * ct * pd - cp * st * td};
+    for (int i = 0; i < 3; ++i) alpha[i] = a[i] + Sd_col1[i] * td + Sd_col2[i] * sd;
+}
+
+cspr_status cspr_inverse_dynamics(const cspr_robot_model *model, const double x[6], const double xd[6],
+                                  const double xdd[6], double f[6])
+{
+    for (int i = 0; i < 6; ++i)
+        if (!isfinite(x[i]) || !isfinite(xd[i]) || !isfinite(xdd[i])) return CSPR_INVALID_INPUT;
+    double R[9], rc[3], omega[3], alpha[3];
+    cspr_rotation_xyz(x[3], x[4], x[5], R);
+    mat3_vec(R, model->com, rc);
+    cspr_angular_velocity_acceleration(x, xd, xdd, omega, alpha);
+    /* COM acceleration a_c = p'' + alpha x rc + omega x (omega x rc) [m/s^2] */
+    double t1[3], t2[3], t3[3], ac[3];
+    cross3(alpha, rc, t1);
+    cross3(omega, rc, t2);
+    cross3(omega, t2, t3);
+    for (int i = 0; i < 3; ++i) ac[i] = xdd[i] + t1[i] + t3[i];
+    /* cable force F = M (a_c - g) [N] */
+    const double M = model->mass;
+    double F[3];
+    for (int i = 0; i < 3; ++i) F[i] = M * (ac[i] - model->gravity[i]);
+    /* moment about the COM: I_c alpha + omega x I_c omega, I_c = R I_G R^T; then about P: + rc x F */
+    double Ic[9], Ia[3], Iw[3], wIw[3], rcF[3];
+    mat3_rotate_tensor(R, model->inertia_com, Ic);
+    mat3_vec(Ic, alpha, Ia);
+    mat3_vec(Ic, omega, Iw);
+    cross3(omega, Iw, wIw);
+    cross3(rc, F, rcF);
+    for (int i = 0; i < 3; ++i) {
+        f[i] = F[i];
+        f[3 + i] = Ia[i] + wIw[i] + rcF[i];
+    }
+    return CSPR_OK;
+}

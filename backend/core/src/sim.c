@@ -1,0 +1,265 @@
+/* Simulation tick: path-time scaled trajectory, controller, plant, supervisor. See cspr/sim.h. */
+#include "cspr/sim.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#include "cspr/kinematics.h"
+#include "monotonic_clock.h"
+#include "vec3.h"
+
+#define PI 3.14159265358979323846
+
+typedef struct {
+    const char *name;
+    int offset, length;
+} field_t;
+
+#define FIELD(f, n) {#f, (int)(offsetof(cspr_sim_sample, f) / sizeof(double)), n}
+static const field_t FIELDS[] = {
+    FIELD(t, 1), FIELD(sigma, 1), FIELD(phase, 1), FIELD(x_d, 6), FIELD(xd_d, 6), FIELD(x, 6), FIELD(xd, 6),
+    FIELD(x_eval, 6), FIELD(f, 6), FIELD(f_ff, 6), FIELD(dx, 6), FIELD(t_cmd, CSPR_MAX_CABLES),
+    FIELD(t_sim, CSPR_MAX_CABLES), FIELD(torque, CSPR_MAX_CABLES), FIELD(q_d, CSPR_MAX_CABLES),
+    FIELD(q_meas, CSPR_MAX_CABLES), FIELD(td_status, 1), FIELD(faults, 1), FIELD(margin_lambda, 1),
+    FIELD(margin_tension, 1), FIELD(n_vertices, 1), FIELD(vertices, 2 * CSPR_MAX_VERTICES), FIELD(centroid, 2),
+    FIELD(err_pos, 1), FIELD(err_ori, 1), FIELD(ctrl_ns, 1), FIELD(slack_mask, 1),
+};
+
+int cspr_sim_sample_field(int index, const char **name, int *offset, int *length)
+{
+    if (index < 0 || index >= (int)(sizeof FIELDS / sizeof FIELDS[0])) return 0;
+    *name = FIELDS[index].name;
+    *offset = FIELDS[index].offset;
+    *length = FIELDS[index].length;
+    return 1;
+}
+
+void cspr_sim_default_config(cspr_sim_config *cfg)
+{
+    cfg->dt = 5e-4;
+    cfg->n_substeps = 2;
+    cfg->stop_time_s = 0.5;
+    cfg->max_position_error_m = 0.05;
+}
+
+/* Static-equilibrium tensions of a model at pose x (centroid TD). */
+static cspr_status static_tensions(const cspr_robot_model *md, const double x[6], double *t)
+{
+    double W[6 * CSPR_MAX_CABLES], f[6];
+    cspr_status st = cspr_wrench_matrix(&md->a[0][0], &md->b[0][0], md->m, x, W, NULL);
+    if (st != CSPR_OK) return st;
+    st = cspr_static_wrench(md->mass, md->com, x, md->gravity, f);
+    if (st != CSPR_OK) return st;
+    cspr_td_result r;
+    st = cspr_td_solve(W, f, md->t_min, md->t_max, md->m, CSPR_TD_CENTROID, NULL, &r);
+    if (!cspr_status_is_success(st)) return st == CSPR_DEGENERATE ? CSPR_OK : st;
+    memcpy(t, r.tensions, sizeof(double) * (size_t)md->m);
+    return CSPR_OK;
+}
+
+cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const cspr_controller_config *ctrl_cfg,
+                          const cspr_robot_model *plant_model, const cspr_sim_config *cfg, const cspr_trajectory *traj)
+{
+    if (!s || !ctrl_model || !ctrl_cfg || !plant_model || !cfg || !traj || traj->n < 1) return CSPR_INVALID_INPUT;
+    if (!(cfg->dt > 0.0) || !(cfg->stop_time_s > 0.0) || !(cfg->max_position_error_m > 0.0)) return CSPR_INVALID_INPUT;
+    if (ctrl_model->m != plant_model->m) return CSPR_INVALID_INPUT;
+    memset(s, 0, sizeof *s);
+    s->cfg = *cfg;
+    s->traj = *traj;
+    cspr_controller_config cc = *ctrl_cfg;
+    cc.dt = cfg->dt;
+    cspr_status st = cspr_controller_init(&s->ctrl, ctrl_model, &cc);
+    if (st != CSPR_OK) return st;
+    double x0[6], v0[6], a0[6], t_true[CSPR_MAX_CABLES], t_model[CSPR_MAX_CABLES];
+    cspr_trajectory_eval(traj, 0.0, x0, v0, a0);
+    st = static_tensions(plant_model, x0, t_true);
+    if (st != CSPR_OK) return st;
+    st = static_tensions(ctrl_model, x0, t_model);
+    if (st != CSPR_OK) return st;
+    st = cspr_plant_init(&s->plant, plant_model, x0, t_true, cfg->n_substeps);
+    if (st != CSPR_OK) return st;
+    cspr_controller_reset(&s->ctrl, t_model);
+    s->phase = CSPR_MOTION_HOLD;
+    return CSPR_OK;
+}
+
+static void ramp(cspr_sim *s, double to, int phase)
+{
+    s->ramp_from = s->sigma_dot;
+    s->ramp_to = to;
+    s->ramp_elapsed = 0.0;
+    s->phase = phase;
+}
+
+void cspr_sim_start(cspr_sim *s)
+{
+    /* the trajectory starts from rest at a waypoint and accelerates smoothly by itself: no ramp needed */
+    s->phase = CSPR_MOTION_RUN;
+    s->sigma_dot = 1.0;
+    s->sigma_ddot = 0.0;
+}
+
+void cspr_sim_pause(cspr_sim *s)
+{
+    if (s->phase == CSPR_MOTION_RUN || s->phase == CSPR_MOTION_RAMP_UP) ramp(s, 0.0, CSPR_MOTION_RAMP_DOWN);
+}
+
+void cspr_sim_resume(cspr_sim *s)
+{
+    if (s->stop_reasons & (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR)) return; /* faults need a reset */
+    if (s->phase == CSPR_MOTION_HOLD || s->phase == CSPR_MOTION_RAMP_DOWN) ramp(s, 1.0, CSPR_MOTION_RAMP_UP);
+}
+
+/* Advance the path time: sigma_dot follows a raised-cosine ramp, so the desired acceleration stays continuous. */
+static void advance_path(cspr_sim *s)
+{
+    const double dt = s->cfg.dt, T = s->cfg.stop_time_s;
+    if (s->phase == CSPR_MOTION_RAMP_DOWN || s->phase == CSPR_MOTION_RAMP_UP) {
+        const double tau0 = s->ramp_elapsed, tau1 = tau0 + dt;
+        const double dv = s->ramp_to - s->ramp_from;
+        if (tau1 >= T) {
+            /* exact integral up to the end of the ramp, then the final rate */
+            const double sig_ramp = s->ramp_from * (T - tau0) + dv * ((T - tau0) / 2.0 + T * sin(PI * tau0 / T) / (2.0 * PI));
+            s->sigma += sig_ramp + s->ramp_to * (tau1 - T);
+            s->sigma_dot = s->ramp_to;
+            s->sigma_ddot = 0.0;
+            s->phase = (s->ramp_to > 0.0) ? CSPR_MOTION_RUN : CSPR_MOTION_HOLD;
+        } else {
+            const double F1 = s->ramp_from * tau1 + dv * (tau1 / 2.0 - T * sin(PI * tau1 / T) / (2.0 * PI));
+            const double F0 = s->ramp_from * tau0 + dv * (tau0 / 2.0 - T * sin(PI * tau0 / T) / (2.0 * PI));
+            s->sigma += F1 - F0;
+            s->sigma_dot = s->ramp_from + dv * (1.0 - cos(PI * tau1 / T)) / 2.0;
+            s->sigma_ddot = dv * PI / (2.0 * T) * sin(PI * tau1 / T);
+            s->ramp_elapsed = tau1;
+        }
+    } else if (s->phase == CSPR_MOTION_RUN) {
+        s->sigma += dt;
+        s->sigma_dot = 1.0;
+        s->sigma_ddot = 0.0;
+    } else {
+        s->sigma_dot = s->sigma_ddot = 0.0;
+    }
+    const double total = cspr_trajectory_duration(&s->traj);
+    if (s->sigma >= total) {
+        s->sigma = total;
+        if (s->phase != CSPR_MOTION_HOLD) {
+            s->phase = CSPR_MOTION_HOLD;
+            s->sigma_dot = s->sigma_ddot = 0.0;
+        }
+    }
+}
+
+int cspr_sim_finished(const cspr_sim *s)
+{
+    return s->phase == CSPR_MOTION_HOLD && s->sigma >= cspr_trajectory_duration(&s->traj);
+}
+
+static double rotation_angle_between(const double a[3], const double b[3])
+{
+    double Ra[9], Rb[9];
+    cspr_rotation_xyz(a[0], a[1], a[2], Ra);
+    cspr_rotation_xyz(b[0], b[1], b[2], Rb);
+    double tr = 0.0; /* trace(Ra^T Rb) */
+    for (int i = 0; i < 9; ++i) tr += Ra[i] * Rb[i];
+    double c = 0.5 * (tr - 1.0);
+    c = c > 1.0 ? 1.0 : (c < -1.0 ? -1.0 : c);
+    return acos(c);
+}
+
+cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
+{
+    advance_path(s);
+    cspr_controller_input in;
+    double x[6], v[6], a[6];
+    cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);
+    for (int j = 0; j < 6; ++j) {
+        in.x_d[j] = x[j];
+        in.xd_d[j] = v[j] * s->sigma_dot;
+        in.xdd_d[j] = a[j] * s->sigma_dot * s->sigma_dot + v[j] * s->sigma_ddot;
+    }
+    cspr_plant_encoders(&s->plant, in.q_meas);
+    in.integrate = 1;
+    cspr_controller_output out;
+    const cspr_status st = cspr_controller_step(&s->ctrl, &in, &out);
+    /* supervisor: a TD failure or a large tracking error stops the motion smoothly on the path */
+    if (out.faults & CSPR_CTRL_FAULT_TD_FAILED) {
+        ++s->td_failures;
+        if (!(s->stop_reasons & CSPR_STOP_TD_FAILURE)) {
+            s->stop_reasons |= CSPR_STOP_TD_FAILURE;
+            cspr_sim_pause(s);
+        }
+    }
+    if (out.faults & CSPR_CTRL_FAULT_TORQUE_LIMIT) ++s->torque_limit_ticks;
+    const cspr_status pst = cspr_plant_step(&s->plant, out.torque, s->cfg.dt);
+    s->t += s->cfg.dt;
+    ++s->tick;
+    double xa[6], va[6];
+    cspr_plant_pose(&s->plant, xa, va);
+    const double ep[3] = {in.x_d[0] - xa[0], in.x_d[1] - xa[1], in.x_d[2] - xa[2]};
+    const double err_pos = norm3(ep);
+    if (err_pos > s->cfg.max_position_error_m && !(s->stop_reasons & CSPR_STOP_TRACKING_ERROR)) {
+        s->stop_reasons |= CSPR_STOP_TRACKING_ERROR;
+        cspr_sim_pause(s);
+    }
+    if (sample) {
+        const int m = s->plant.model.m;
+        memset(sample, 0, sizeof *sample);
+        sample->t = s->t;
+        sample->sigma = s->sigma;
+        sample->phase = s->phase;
+        for (int j = 0; j < 6; ++j) {
+            sample->x_d[j] = in.x_d[j];
+            sample->xd_d[j] = in.xd_d[j];
+            sample->x[j] = xa[j];
+            sample->xd[j] = va[j];
+            sample->x_eval[j] = out.x_eval[j];
+            sample->f[j] = out.f[j];
+            sample->f_ff[j] = out.f_ff[j];
+            sample->dx[j] = out.dx[j];
+        }
+        for (int i = 0; i < m; ++i) {
+            sample->t_cmd[i] = out.tensions[i];
+            sample->t_sim[i] = s->plant.tension[i];
+            sample->torque[i] = out.torque[i];
+            sample->q_d[i] = out.q_d[i];
+            sample->q_meas[i] = in.q_meas[i];
+        }
+        sample->td_status = out.td_status;
+        sample->faults = out.faults;
+        sample->margin_lambda = out.margin_lambda;
+        sample->margin_tension = out.margin_tension;
+        sample->n_vertices = out.n_vertices;
+        memcpy(sample->vertices, out.vertices, sizeof(double) * 2 * (size_t)out.n_vertices);
+        sample->centroid[0] = out.centroid[0];
+        sample->centroid[1] = out.centroid[1];
+        sample->err_pos = err_pos;
+        sample->err_ori = rotation_angle_between(in.x_d + 3, xa + 3);
+        sample->ctrl_ns = (double)out.compute_ns;
+        sample->slack_mask = s->plant.slack_mask;
+    }
+    if (pst != CSPR_OK) return pst;
+    return st;
+}
+
+int64_t cspr_sim_run(cspr_sim *s, int64_t n, int64_t hold_ticks, int log_every, double *log, int64_t log_capacity,
+                     int64_t *n_logged, int64_t *tick_ns)
+{
+    int64_t logged = 0, done_ticks = 0, k = 0;
+    cspr_sim_sample smp;
+    for (; k < n; ++k) {
+        const int want = log && log_every > 0 && (k % log_every == 0) && logged < log_capacity;
+        cspr_sim_step(s, &smp);
+        if (tick_ns) tick_ns[k] = (int64_t)smp.ctrl_ns;
+        if (want) {
+            memcpy(log + logged * CSPR_SIM_SAMPLE_DOUBLES, &smp, sizeof smp);
+            ++logged;
+        }
+        if (cspr_sim_finished(s) && ++done_ticks > hold_ticks) {
+            ++k;
+            break;
+        }
+    }
+    if (n_logged) *n_logged = logged;
+    return k;
+}
