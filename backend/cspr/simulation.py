@@ -291,7 +291,7 @@ class Simulator:
         step = self.config.path_check_step_m
         for i in range(len(self.waypoints) - 1):
             a, b = self.waypoints[i], self.waypoints[i + 1]
-            n = max(2, int(math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step)) + 1)
+            n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step) + 1)
             for s in np.linspace(0.0, 1.0, n)[1:-1]:
                 p = a + s * (b - a)
                 where = (
@@ -357,7 +357,7 @@ class Simulator:
         allows); with realtime=True in the C loop thread at rate_hz on absolute deadlines."""
         rate = self.config.rate_hz
         total_s = (max_s if max_s is not None else self.duration_s + hold_s + 2 * self.config.stop_time_s) + 0.01
-        n_total = int(math.ceil(total_s * rate))
+        n_total = math.ceil(total_s * rate)
         hold_ticks = int(hold_s * rate)
         D = _core.SIM_SAMPLE_DOUBLES
         rows = n_total // log_every + 2
