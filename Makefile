@@ -64,6 +64,7 @@ lint: build
 
 bench: build
 	$(PY) bench/bench_td.py
+	$(PY) bench/bench_control.py
 
 # The simulated robot and services arrive with issues #3-#5; until then `make run` builds everything and
 # runs the tension distribution on the paper's Fig. 1 case.
