@@ -16,7 +16,6 @@ import logging
 from pathlib import Path
 
 import numpy as np
-
 from cspr.robot import Robot
 from cspr.simulation import TABLE1_WAYPOINTS_DEG, Simulator, waypoints_from_degrees
 

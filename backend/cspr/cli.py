@@ -1,7 +1,11 @@
 """The ``cspr`` command line (also ``python -m cspr``).
 
+Subcommands: ``td`` (tension distribution at one static pose) and ``simulate`` (a waypoint motion of the
+simulated robot under the dual-space feedforward controller, with its log, summary and figures).
+
 Angles: ``--pose`` takes x y z [m] and phi theta psi in radians, or in degrees with ``--deg`` (XYZ Euler angles,
-R = Rx(phi) Ry(theta) Rz(psi)).
+R = Rx(phi) Ry(theta) Rz(psi)). ``simulate --waypoints FILE`` takes poses in m and DEGREES (the operators'
+unit); everything written by ``simulate`` is in m and rad except where a name says otherwise (``err_ori[deg]``).
 """
 
 from __future__ import annotations
@@ -9,9 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -89,6 +95,235 @@ def cmd_td(args: argparse.Namespace) -> int:
     return 0 if r.ok else 2
 
 
+# --- cspr simulate ------------------------------------------------------------------------------------------------
+class CliInputError(ValueError):
+    """A command-line input the CLI refuses (exit code 1), with a one-line message."""
+
+
+def _short(value: object, n: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def read_waypoints(path: Path) -> np.ndarray:
+    """A waypoints file: a JSON list of poses [x, y, z, rx, ry, rz] in m and DEGREES -> (n, 6) in m and rad.
+
+    Raises CliInputError naming the file and, for a bad pose, the waypoint (1-based, as the simulator's messages).
+    """
+    from cspr.simulation import waypoints_from_degrees
+
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise CliInputError(f"--waypoints {path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CliInputError(
+            f"--waypoints {path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from None
+    expect = "a JSON list of poses [x, y, z, rx, ry, rz] (m, deg)"
+    if not isinstance(data, list):
+        raise CliInputError(f"--waypoints {path}: expected {expect}, got a JSON {type(data).__name__}")
+    if not data:
+        raise CliInputError(f"--waypoints {path}: expected {expect}, got an empty list")
+    for i, pose in enumerate(data):
+        where = f"--waypoints {path}: waypoint {i + 1} of {len(data)}"
+        if not isinstance(pose, list):
+            raise CliInputError(
+                f"{where}: expected a list of 6 numbers [x, y, z, rx, ry, rz] (m, deg), got {_short(pose)}"
+            )
+        if len(pose) != 6:
+            raise CliInputError(f"{where}: expected 6 numbers [x, y, z, rx, ry, rz] (m, deg), got {len(pose)}")
+        for name, v in zip(("x", "y", "z", "rx", "ry", "rz"), pose, strict=True):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise CliInputError(f"{where}: {name} = {_short(v)} is not a number")
+            if not math.isfinite(float(v) if abs(v) < 1e308 else math.inf):
+                raise CliInputError(f"{where}: {name} = {_short(v)} is not finite")
+    return waypoints_from_degrees(data)
+
+
+def _pydantic_message(exc: Exception) -> str:
+    errors = getattr(exc, "errors", None)
+    if not callable(errors):
+        return str(exc)
+    return "; ".join(f"{'.'.join(str(x) for x in e.get('loc', ()))}: {e.get('msg', '')}" for e in errors())
+
+
+def _progress_bar(total_s: float) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=round(total_s, 2),
+        desc="simulating",
+        unit="s",
+        file=sys.stderr,
+        mininterval=0.5,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]",
+    )
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run a waypoint motion of the simulated robot; write summary.json, log.csv and the figures into --out."""
+    import cspr
+    from cspr import sim_report
+    from cspr.simulation import (
+        SCENARIOS,
+        ControllerGains,
+        Mismatch,
+        MotionLimits,
+        Simulator,
+        waypoints_from_degrees,
+    )
+
+    # --- inputs (all checked before anything is written) ---
+    if args.log_every < 1:
+        raise CliInputError(f"--log-every: {args.log_every} must be >= 1")
+    if not args.realtime and (args.fifo_priority or args.cpu >= 0 or args.mlock):
+        log.warning("--fifo-priority, --cpu and --mlock only apply with --realtime; ignored")
+    if args.waypoints is not None:
+        waypoints = read_waypoints(args.waypoints)
+        source = {"waypoints_file": str(args.waypoints)}
+        label = args.waypoints.name
+    else:
+        waypoints = waypoints_from_degrees(SCENARIOS[args.scenario])
+        source = {"scenario": args.scenario}
+        label = args.scenario
+    robot = Robot.load(args.robot)
+    if args.mass is not None or args.tmin is not None or args.tmax is not None:
+        try:
+            robot = robot.with_mass(
+                args.mass,
+                t_min=None if args.tmin is None else np.full(robot.m, args.tmin),
+                t_max=None if args.tmax is None else np.full(robot.m, args.tmax),
+            )
+        except ValueError as exc:
+            raise CliInputError(f"--mass/--tmin/--tmax: {' '.join(str(exc).split())}") from None
+    try:
+        mismatch = Mismatch.parse(args.mismatch)
+    except ValueError as exc:
+        cause = exc.__cause__
+        if cause is None or not callable(getattr(cause, "errors", None)):
+            raise
+        raise CliInputError(f"--mismatch: {_pydantic_message(cause)}") from None
+    try:
+        gains = ControllerGains(dry_friction_ff=not args.no_friction_ff)
+        limits = MotionLimits(v_max_lin=args.v_max, a_max_lin=args.a_max, dwell_s=args.dwell)
+    except ValueError as exc:  # pydantic's ValidationError
+        raise CliInputError(f"motion limits: {_pydantic_message(exc)}") from None
+    sim = Simulator(robot, waypoints, payload_kg=args.payload, gains=gains, limits=limits, mismatch=mismatch)
+    mode = "real time" if args.realtime else "offline"
+    log.info(
+        "simulating %s on %s: %d waypoints, motion %.2f s, %s", label, robot.name, len(waypoints), sim.duration_s, mode
+    )
+
+    # --- run ---
+    if args.realtime:
+        wall_s = sim.duration_s + 1.0 + 2 * sim.config.stop_time_s  # motion + Simulator.run's hold_s + margins
+        log.info("real-time run at %g Hz: this takes about %.1f s of wall time", sim.config.rate_hz, wall_s)
+        result = sim.run(
+            log_every=args.log_every,
+            realtime=True,
+            fifo_priority=args.fifo_priority,
+            cpu=args.cpu,
+            lock_memory=args.mlock,
+        )
+    else:
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        bar = None
+        next_log = [10.0]
+
+        def progress(done_s: float, total_s: float) -> None:
+            nonlocal bar
+            if bar is None:
+                bar = _progress_bar(total_s)
+            bar.update(max(0.0, round(done_s, 2) - bar.n))
+            if done_s >= next_log[0]:
+                log.info("simulated %.0f of at most %.0f s", done_s, total_s)
+                next_log[0] = (math.floor(done_s / 10.0) + 1) * 10.0
+
+        try:
+            with logging_redirect_tqdm():
+                result = sim.run(log_every=args.log_every, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+    s = result.summary
+
+    # --- outputs ---
+    inputs = {
+        **source,
+        "waypoints_m_rad": waypoints,
+        "waypoints_m_deg": np.hstack([waypoints[:, :3], np.degrees(waypoints[:, 3:])]),
+        "robot": robot.name,
+        "platform_mass_kg": robot.mass,
+        "payload_kg": args.payload,
+        "t_min_N": robot.t_min,
+        "t_max_N": robot.t_max,
+        "mismatch": mismatch.model_dump(),
+        "gains": gains.model_dump(),
+        "limits": limits.model_dump(),
+        "sim_config": sim.config.model_dump(),
+        "realtime": args.realtime,
+        "fifo_priority": args.fifo_priority,
+        "cpu": args.cpu,
+        "mlock": args.mlock,
+        "log_every": args.log_every,
+        "cspr_version": cspr.__version__,
+    }
+    payload = f", payload {args.payload:g} kg" if args.payload else ""
+    title = f"{robot.name}, {label}, {robot.mass + args.payload:g} kg{payload}"
+    files = sim_report.write_all(
+        result,
+        args.out,
+        robot_m=robot.m,
+        t_min=robot.t_min,
+        t_max=robot.t_max,
+        inputs=inputs,
+        title=title,
+        plots=not args.no_plots,
+    )
+
+    # --- human summary ---
+    print(
+        f"{label} on {robot.name}: {len(waypoints)} waypoints, {robot.mass:g} kg platform{payload}, "
+        f"t in [{robot.t_min.min():g}, {robot.t_max.max():g}] N, {mode}"
+    )
+    print(
+        f"simulated {s['duration_s']:.2f} s (motion {s['motion_duration_s']:.2f} s), {s['steps']} steps at "
+        f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time)"
+    )
+    print(f"TD failures: {s['td_failures']} (PID dropped on {s['pid_dropped_samples']} logged ticks)")
+    print(
+        f"commanded tensions: {s['min_tension_N']:.1f} .. {s['max_tension_N']:.1f} N, max step "
+        f"{s['max_tension_step_N']:.3f} N per tick; simulated min {s['min_simulated_tension_N']:.1f} N"
+    )
+    print(
+        f"tracking error: max {s['tracking_error_max_mm']:.3f} mm, rms {s['tracking_error_rms_mm']:.3f} mm; "
+        f"orientation error max {s['orientation_error_max_deg']:.4f} deg"
+    )
+    print(f"polygon margin: min {s['min_polygon_margin_N']:.1f} N; torque-limit ticks {s['torque_limit_ticks']}")
+    print(
+        f"controller tick: p50 {s['tick_us_p50']:.2f} us, p99 {s['tick_us_p99']:.2f} us, max {s['tick_us_max']:.1f} us"
+    )
+    if "rt_overruns" in s:
+        print(
+            f"real-time loop: {s['rt_overruns']} overruns, period p50 {s['rt_period_us_p50']:.1f} us, jitter p50 "
+            f"{s['rt_jitter_us_p50']:.1f} us, p99 {s['rt_jitter_us_p99']:.1f} us, max {s['rt_jitter_us_max']:.1f} us"
+        )
+        for key in ("rt_fifo", "rt_mlock", "rt_affinity"):
+            print(f"  {s[key]}")
+    print("files: " + ", ".join(str(f) for f in files))
+    ok = s["finished"] and s["td_failures"] == 0
+    if ok:
+        print("result: finished, no TD failure")
+        return 0
+    reasons = ", ".join(s["stop_reasons"]) or "none"
+    print(f"result: FAILED (finished: {s['finished']}, TD failures: {s['td_failures']}, stop reasons: {reasons})")
+    return 2
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cspr`` command."""
     p = argparse.ArgumentParser(prog="cspr", description="cspr: control software for cable-suspended parallel robots")
@@ -113,7 +348,74 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--plot", type=Path, default=None, help="write the polygon plot (PNG), as the paper's Fig. 1")
     td.add_argument("--json", action="store_true", help="print the result as JSON")
     td.set_defaults(func=cmd_td)
+    _add_simulate_parser(sub)
     return p
+
+
+def _add_simulate_parser(sub: Any) -> None:
+    from cspr.simulation import SCENARIOS, MotionLimits
+
+    lim = MotionLimits()
+    sim = sub.add_parser(
+        "simulate",
+        help="simulate a waypoint motion under the dual-space feedforward controller (log, summary, figures)",
+        description=(
+            "Simulate the robot following a waypoint motion under the dual-space feedforward controller (2 kHz "
+            "ticks: trajectory, controller, elastic-cable plant, supervisor). Writes summary.json, log.csv "
+            "(one row per logged tick, units in the header) and tensions.png, tracking_error.png, td_margin.png "
+            "into --out. Exit code 0 if the motion finished without TD failure, 2 if not, 1 on invalid input "
+            "(nothing is written then)."
+        ),
+    )
+    src = sim.add_mutually_exclusive_group()
+    src.add_argument(
+        "--scenario",
+        choices=sorted(SCENARIOS),
+        default="table1",
+        help="built-in motion (default: table1, the reference paper's Table I waypoints)",
+    )
+    src.add_argument(
+        "--waypoints",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="JSON list of poses [x, y, z, rx, ry, rz]: x y z in m, rx ry rz in DEGREES (XYZ Euler angles), "
+        "e.g. [[0, 0, 2, 0, 0, 0], [0.3, 0.2, 2.2, 0, 0, 5]]; 1 to 64 poses, the first is the start",
+    )
+    sim.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created)")
+    sim.add_argument("--robot", default="cogiro", help="robot name in shared/robots or a path to a .toml file")
+    sim.add_argument("--payload", type=float, default=0.0, metavar="KG", help="payload at the platform COM [kg]")
+    sim.add_argument("--mass", type=float, default=None, metavar="KG", help="platform mass [kg] (default: robot file)")
+    sim.add_argument("--tmin", type=float, default=None, metavar="N", help="minimum tension [N] (default: robot file)")
+    sim.add_argument("--tmax", type=float, default=None, metavar="N", help="maximum tension [N] (default: robot file)")
+    sim.add_argument(
+        "--mismatch",
+        default=None,
+        metavar="K=V,...",
+        help="plant vs model: factors mass, friction, inertia; geometry_mm (random frame-point error [mm]), seed; "
+        "e.g. mass=1.1,friction=1.2",
+    )
+    sim.add_argument("--no-friction-ff", action="store_true", help="disable the dry-friction feedforward")
+    sim.add_argument("--v-max", type=float, default=lim.v_max_lin, metavar="M_S", help="linear speed limit [m/s]")
+    sim.add_argument(
+        "--a-max", type=float, default=lim.a_max_lin, metavar="M_S2", help="linear acceleration limit [m/s^2]"
+    )
+    sim.add_argument(
+        "--dwell", type=float, default=lim.dwell_s, metavar="S", help="pause at each intermediate waypoint [s]"
+    )
+    sim.add_argument("--log-every", type=int, default=10, metavar="N", help="log one tick in N (default: 10)")
+    sim.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run in the C real-time loop thread at 2 kHz on absolute deadlines (takes the motion's duration)",
+    )
+    sim.add_argument(
+        "--fifo-priority", type=int, default=0, metavar="P", help="SCHED_FIFO priority with --realtime (0: normal)"
+    )
+    sim.add_argument("--cpu", type=int, default=-1, metavar="K", help="pin the real-time thread to CPU K (-1: no)")
+    sim.add_argument("--mlock", action="store_true", help="lock the process's memory (mlockall) with --realtime")
+    sim.add_argument("--no-plots", action="store_true", help="write summary.json and log.csv only")
+    sim.set_defaults(func=cmd_simulate)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

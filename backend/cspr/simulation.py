@@ -79,11 +79,12 @@ class ControllerGains(_Strict):
     integral_limit: list[float] = Field(default=[600.0] * 3 + [300.0] * 3)
     derivative_cutoff_hz: float = Field(default=60.0, gt=0.0, le=1000.0)
     friction_epsilon: float = Field(default=0.02, gt=0.0, le=10.0)  # [rad/s] smoothing of sgn(q')
+    friction_error_gain: float = Field(default=5.0, ge=0.0, le=1000.0)  # [1/s] sgn(q'_d + gain * dq) at rest
     inertia_ff: bool = True
     viscous_ff: bool = True
     dry_friction_ff: bool = True
     elasticity_ff: bool = True
-    stretch_cutoff_hz: float = Field(default=1.0, gt=0.0, le=100.0)  # low-pass of the tension for the stretch
+    stretch_cutoff_hz: float = Field(default=20.0, gt=0.0, le=1000.0)  # low-pass of the tension for the stretch
 
     _kp = field_validator("kp")(classmethod(lambda cls, v: _six("kp", 0.0, 1e8)(v)))
     _ki = field_validator("ki")(classmethod(lambda cls, v: _six("ki", 0.0, 1e9)(v)))
@@ -134,7 +135,7 @@ class SimConfig(_Strict):
     """Loop and supervisor settings."""
 
     rate_hz: float = Field(default=2000.0, ge=100.0, le=20000.0)
-    n_substeps: int = Field(default=2, ge=1, le=64)  # plant integration steps per tick
+    n_substeps: int = Field(default=1, ge=1, le=64)  # plant integration steps per tick (converged at 1)
     stop_time_s: float = Field(default=0.5, gt=0.0, le=10.0)  # controlled stop / resume ramp [s]
     max_position_error_m: float = Field(default=0.05, gt=0.0, le=1.0)  # supervisor threshold [m]
     path_check_step_m: float = Field(default=0.05, gt=0.0, le=1.0)  # sampling of the pre-motion check [m]
@@ -254,6 +255,7 @@ class Simulator:
             "dry_friction_ff": int(g.dry_friction_ff),
             "elasticity_ff": int(g.elasticity_ff),
             "stretch_cutoff_hz": g.stretch_cutoff_hz,
+            "friction_error_gain": g.friction_error_gain,
         }
         c = self.config
         sim_cfg = {
@@ -294,9 +296,7 @@ class Simulator:
             n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step) + 1)
             for s in np.linspace(0.0, 1.0, n)[1:-1]:
                 p = a + s * (b - a)
-                where = (
-                    f"segment {i + 1}->{i + 2} at {np.array2string(self._pose_for_humans(p), precision=3)} (m, deg)"
-                )
+                where = f"segment {i + 1}->{i + 2} at {np.array2string(self._pose_for_humans(p), precision=3)} (m, deg)"
                 self._check_pose(p, mass, where)
 
     @staticmethod

@@ -312,6 +312,16 @@ PyObject *cspr_py_sim_run(PyObject *self, PyObject *args);
 PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg);
 PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs);
 PyObject *cspr_py_rt_run(PyObject *self, PyObject *args);
+/* service binding (service_binding.c) */
+PyObject *cspr_py_svc_new(PyObject *self, PyObject *args);
+PyObject *cspr_py_svc_start(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_stop(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_send(PyObject *self, PyObject *args);
+PyObject *cspr_py_svc_poll_replies(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args);
+PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs);
 
 static PyMethodDef methods[] = {
     {"sim_new", cspr_py_sim_new, METH_VARARGS, "sim_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, waypoints, limits)"},
@@ -325,6 +335,15 @@ static PyMethodDef methods[] = {
     {"td_solve", py_td_solve, METH_VARARGS, "td_solve(...) -> tuple; see cspr.tension_distribution"},
     {"td_solve_batch", py_td_solve_batch, METH_VARARGS, "td_solve_batch(...) -> None; GIL released"},
     {"bench", py_bench, METH_VARARGS, "bench(stage, ...) -> None; per-pass mean ns per call into ns_out"},
+    {"svc_new", cspr_py_svc_new, METH_VARARGS, "svc_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, x0, home, rt, every)"},
+    {"svc_start", cspr_py_svc_start, METH_O, "svc_start(svc) -> report dict"},
+    {"svc_stop", cspr_py_svc_stop, METH_O, "svc_stop(svc)"},
+    {"svc_send", cspr_py_svc_send, METH_VARARGS, "svc_send(svc, id, verb, waypoints, limits, payload_kg) -> bool"},
+    {"svc_poll_replies", cspr_py_svc_poll_replies, METH_O, "svc_poll_replies(svc) -> [dict]"},
+    {"svc_poll_events", cspr_py_svc_poll_events, METH_O, "svc_poll_events(svc) -> [dict]"},
+    {"svc_poll_telemetry", cspr_py_svc_poll_telemetry, METH_VARARGS, "svc_poll_telemetry(svc, max_n) -> [dict]"},
+    {"svc_info", cspr_py_svc_info, METH_O, "svc_info(svc) -> dict"},
+    {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
     {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
     {"status_message", py_status_message, METH_O, "status_message(code) -> str"},
     {NULL, NULL, 0, NULL},

@@ -6,10 +6,11 @@
 
 #include "cspr/rt_loop.h"
 #include "cspr/sim.h"
+#include "binding_common.h"
 
 #define CAPSULE_NAME "cspr._core.sim"
 
-static int dict_double(PyObject *d, const char *key, double *out)
+int cspr_py_dict_double(PyObject *d, const char *key, double *out)
 {
     PyObject *v = PyDict_GetItemString(d, key);
     if (!v) {
@@ -24,7 +25,7 @@ static int dict_double(PyObject *d, const char *key, double *out)
 static int dict_int(PyObject *d, const char *key, int *out)
 {
     double v;
-    if (dict_double(d, key, &v) < 0) return -1;
+    if (cspr_py_dict_double(d, key, &v) < 0) return -1;
     *out = (int)v;
     return 0;
 }
@@ -55,7 +56,7 @@ static int dict_array(PyObject *d, const char *key, double *out, Py_ssize_t n)
     return 0;
 }
 
-static int parse_model(PyObject *d, cspr_robot_model *md)
+int cspr_py_parse_model(PyObject *d, cspr_robot_model *md)
 {
     memset(md, 0, sizeof *md);
     if (!PyDict_Check(d)) {
@@ -69,20 +70,20 @@ static int parse_model(PyObject *d, cspr_robot_model *md)
     }
     const Py_ssize_t m = md->m;
     if (dict_array(d, "a", &md->a[0][0], 3 * m) < 0 || dict_array(d, "b", &md->b[0][0], 3 * m) < 0 ||
-        dict_double(d, "mass", &md->mass) < 0 || dict_array(d, "com", md->com, 3) < 0 ||
+        cspr_py_dict_double(d, "mass", &md->mass) < 0 || dict_array(d, "com", md->com, 3) < 0 ||
         dict_array(d, "inertia_com", md->inertia_com, 9) < 0 || dict_array(d, "gravity", md->gravity, 3) < 0 ||
         dict_array(d, "t_min", md->t_min, m) < 0 || dict_array(d, "t_max", md->t_max, m) < 0 ||
         dict_array(d, "r", md->r, m) < 0 || dict_array(d, "l0", md->l0, m) < 0 ||
         dict_array(d, "motor_inertia", md->motor_inertia, m) < 0 || dict_array(d, "viscous", md->viscous, m) < 0 ||
         dict_array(d, "dry", md->dry, m) < 0 || dict_array(d, "torque_max", md->torque_max, m) < 0 ||
-        dict_double(d, "cable_EA", &md->cable_EA) < 0 ||
-        dict_double(d, "cable_damping_ratio", &md->cable_damping_ratio) < 0 ||
-        dict_double(d, "encoder_counts_per_rev", &md->encoder_counts_per_rev) < 0)
+        cspr_py_dict_double(d, "cable_EA", &md->cable_EA) < 0 ||
+        cspr_py_dict_double(d, "cable_damping_ratio", &md->cable_damping_ratio) < 0 ||
+        cspr_py_dict_double(d, "encoder_counts_per_rev", &md->encoder_counts_per_rev) < 0)
         return -1;
     return 0;
 }
 
-static int parse_ctrl(PyObject *d, cspr_controller_config *c)
+int cspr_py_parse_ctrl(PyObject *d, cspr_controller_config *c)
 {
     cspr_controller_default_config(c);
     if (!PyDict_Check(d)) {
@@ -91,11 +92,69 @@ static int parse_ctrl(PyObject *d, cspr_controller_config *c)
     }
     if (dict_array(d, "kp", c->kp, 6) < 0 || dict_array(d, "ki", c->ki, 6) < 0 || dict_array(d, "kd", c->kd, 6) < 0 ||
         dict_array(d, "integral_limit", c->integral_limit, 6) < 0 ||
-        dict_double(d, "derivative_cutoff_hz", &c->derivative_cutoff_hz) < 0 ||
-        dict_double(d, "friction_epsilon", &c->friction_epsilon) < 0 || dict_int(d, "inertia_ff", &c->inertia_ff) < 0 ||
+        cspr_py_dict_double(d, "derivative_cutoff_hz", &c->derivative_cutoff_hz) < 0 ||
+        cspr_py_dict_double(d, "friction_epsilon", &c->friction_epsilon) < 0 || dict_int(d, "inertia_ff", &c->inertia_ff) < 0 ||
         dict_int(d, "viscous_ff", &c->viscous_ff) < 0 || dict_int(d, "dry_friction_ff", &c->dry_friction_ff) < 0 ||
         dict_int(d, "elasticity_ff", &c->elasticity_ff) < 0 ||
-        dict_double(d, "stretch_cutoff_hz", &c->stretch_cutoff_hz) < 0)
+        cspr_py_dict_double(d, "stretch_cutoff_hz", &c->stretch_cutoff_hz) < 0 ||
+        cspr_py_dict_double(d, "friction_error_gain", &c->friction_error_gain) < 0)
+        return -1;
+    return 0;
+}
+
+int cspr_py_parse_waypoints(PyObject *owp, double wp[][6])
+{
+    PyObject *seq = PySequence_Fast(owp, "waypoints: expected a sequence of poses");
+    if (!seq) return -1;
+    const Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n < 1 || n > CSPR_MAX_WAYPOINTS) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "waypoints: %zd given, between 1 and %d allowed", n, CSPR_MAX_WAYPOINTS);
+        return -1;
+    }
+    for (Py_ssize_t k = 0; k < n; ++k) {
+        PyObject *row = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, k), "waypoint: expected 6 numbers");
+        if (!row || PySequence_Fast_GET_SIZE(row) != 6) {
+            Py_XDECREF(row);
+            Py_DECREF(seq);
+            if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "waypoint %zd: expected 6 numbers", k);
+            return -1;
+        }
+        for (int j = 0; j < 6; ++j) wp[k][j] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(row, j));
+        Py_DECREF(row);
+        if (PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return (int)n;
+}
+
+int cspr_py_parse_limits(PyObject *olim, cspr_traj_limits *lim)
+{
+    if (!PyDict_Check(olim)) {
+        PyErr_SetString(PyExc_TypeError, "limits: expected a dict");
+        return -1;
+    }
+    if (cspr_py_dict_double(olim, "v_max_lin", &lim->v_max_lin) < 0 ||
+        cspr_py_dict_double(olim, "a_max_lin", &lim->a_max_lin) < 0 ||
+        cspr_py_dict_double(olim, "v_max_ang", &lim->v_max_ang) < 0 ||
+        cspr_py_dict_double(olim, "a_max_ang", &lim->a_max_ang) < 0 || cspr_py_dict_double(olim, "dwell_s", &lim->dwell_s) < 0)
+        return -1;
+    return 0;
+}
+
+int cspr_py_parse_sim_config(PyObject *osc, cspr_sim_config *sc)
+{
+    cspr_sim_default_config(sc);
+    if (!PyDict_Check(osc)) {
+        PyErr_SetString(PyExc_TypeError, "sim config: expected a dict");
+        return -1;
+    }
+    if (cspr_py_dict_double(osc, "dt", &sc->dt) < 0 || dict_int(osc, "n_substeps", &sc->n_substeps) < 0 ||
+        cspr_py_dict_double(osc, "stop_time_s", &sc->stop_time_s) < 0 ||
+        cspr_py_dict_double(osc, "max_position_error_m", &sc->max_position_error_m) < 0)
         return -1;
     return 0;
 }
@@ -118,45 +177,11 @@ PyObject *cspr_py_sim_new(PyObject *self, PyObject *args)
     cspr_controller_config cc;
     cspr_sim_config sc;
     cspr_traj_limits lim;
-    cspr_sim_default_config(&sc);
-    if (parse_model(ocm, &cm) < 0 || parse_ctrl(occ, &cc) < 0 || parse_model(opm, &pm) < 0) return NULL;
-    if (!PyDict_Check(osc) || !PyDict_Check(olim)) {
-        PyErr_SetString(PyExc_TypeError, "sim config and limits: expected dicts");
-        return NULL;
-    }
-    if (dict_double(osc, "dt", &sc.dt) < 0 || dict_int(osc, "n_substeps", &sc.n_substeps) < 0 ||
-        dict_double(osc, "stop_time_s", &sc.stop_time_s) < 0 ||
-        dict_double(osc, "max_position_error_m", &sc.max_position_error_m) < 0)
-        return NULL;
-    if (dict_double(olim, "v_max_lin", &lim.v_max_lin) < 0 || dict_double(olim, "a_max_lin", &lim.a_max_lin) < 0 ||
-        dict_double(olim, "v_max_ang", &lim.v_max_ang) < 0 || dict_double(olim, "a_max_ang", &lim.a_max_ang) < 0 ||
-        dict_double(olim, "dwell_s", &lim.dwell_s) < 0)
-        return NULL;
-    PyObject *seq = PySequence_Fast(owp, "waypoints: expected a sequence of poses");
-    if (!seq) return NULL;
-    const Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
-    if (n < 1 || n > CSPR_MAX_WAYPOINTS) {
-        Py_DECREF(seq);
-        PyErr_Format(PyExc_ValueError, "waypoints: %zd given, between 1 and %d allowed", n, CSPR_MAX_WAYPOINTS);
-        return NULL;
-    }
+    if (cspr_py_parse_model(ocm, &cm) < 0 || cspr_py_parse_ctrl(occ, &cc) < 0 || cspr_py_parse_model(opm, &pm) < 0) return NULL;
+    if (cspr_py_parse_sim_config(osc, &sc) < 0 || cspr_py_parse_limits(olim, &lim) < 0) return NULL;
     double wp[CSPR_MAX_WAYPOINTS][6];
-    for (Py_ssize_t k = 0; k < n; ++k) {
-        PyObject *row = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, k), "waypoint: expected 6 numbers");
-        if (!row || PySequence_Fast_GET_SIZE(row) != 6) {
-            Py_XDECREF(row);
-            Py_DECREF(seq);
-            if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "waypoint %zd: expected 6 numbers", k);
-            return NULL;
-        }
-        for (int j = 0; j < 6; ++j) wp[k][j] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(row, j));
-        Py_DECREF(row);
-        if (PyErr_Occurred()) {
-            Py_DECREF(seq);
-            return NULL;
-        }
-    }
-    Py_DECREF(seq);
+    int n = cspr_py_parse_waypoints(owp, wp);
+    if (n < 0) return NULL;
     cspr_trajectory tr;
     cspr_status st = cspr_trajectory_plan(&tr, (const double(*)[6])wp, (int)n, &lim);
     if (st != CSPR_OK) return Py_BuildValue("iO", (int)st, Py_None);

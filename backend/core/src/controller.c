@@ -30,7 +30,8 @@ void cspr_controller_default_config(cspr_controller_config *cfg)
     }
     cfg->derivative_cutoff_hz = 60.0;
     cfg->friction_epsilon = 0.02;
-    cfg->stretch_cutoff_hz = 1.0;
+    cfg->stretch_cutoff_hz = 20.0;
+    cfg->friction_error_gain = 5.0;
     cfg->inertia_ff = cfg->viscous_ff = cfg->dry_friction_ff = cfg->elasticity_ff = 1;
 }
 
@@ -51,11 +52,14 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
         !nonneg_finite(cfg->integral_limit, 6))
         return CSPR_INVALID_INPUT;
     if (!(cfg->derivative_cutoff_hz > 0.0) || !isfinite(cfg->derivative_cutoff_hz) || !(cfg->friction_epsilon > 0.0) ||
-        !isfinite(cfg->friction_epsilon) || !(cfg->stretch_cutoff_hz > 0.0) || !isfinite(cfg->stretch_cutoff_hz))
+        !isfinite(cfg->friction_epsilon) || !(cfg->stretch_cutoff_hz > 0.0) || !isfinite(cfg->stretch_cutoff_hz) ||
+        !(cfg->friction_error_gain >= 0.0) || !isfinite(cfg->friction_error_gain))
         return CSPR_INVALID_INPUT;
     memset(c, 0, sizeof *c);
     c->model = *model;
     c->cfg = *cfg;
+    /* until cspr_controller_reset seeds them, the held tensions are the (admissible) lower bounds */
+    for (int i = 0; i < model->m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = model->t_min[i];
     return CSPR_OK;
 }
 
@@ -65,9 +69,10 @@ void cspr_controller_reset(cspr_controller *c, const double t_hold[])
     memset(c->dx_prev, 0, sizeof c->dx_prev);
     memset(c->dx_dot, 0, sizeof c->dx_dot);
     memset(&c->warm, 0, sizeof c->warm);
+    memset(&c->warm_ff, 0, sizeof c->warm_ff);
     c->have_prev = 0;
     if (t_hold)
-        for (int i = 0; i < c->model.m; ++i) c->t_last[i] = c->t_stretch[i] = t_hold[i];
+        for (int i = 0; i < c->model.m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = t_hold[i];
 }
 
 cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
@@ -118,7 +123,8 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
         double g = md->r[i] * t[i];
         if (c->cfg.inertia_ff) g += md->motor_inertia[i] * o->qdd_d[i];
         if (c->cfg.viscous_ff) g += md->viscous[i] * o->qd_d[i];
-        if (c->cfg.dry_friction_ff) g += md->dry[i] * tanh(o->qd_d[i] / c->cfg.friction_epsilon);
+        if (c->cfg.dry_friction_ff)
+            g += md->dry[i] * tanh((o->qd_d[i] + c->cfg.friction_error_gain * o->dq[i]) / c->cfg.friction_epsilon);
         if (g > md->torque_max[i]) g = md->torque_max[i], clamped = 1;
         if (g < -md->torque_max[i]) g = -md->torque_max[i], clamped = 1;
         torque[i] = g;
@@ -141,6 +147,10 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     out->faults = 0;
     out->td_status = CSPR_OK;
     out->n_vertices = 0;
+    /* no stale joint state from the caller's memory may reach the feedforward on an early return */
+    memset(out->qd_d, 0, sizeof out->qd_d);
+    memset(out->qdd_d, 0, sizeof out->qdd_d);
+    memset(out->dq, 0, sizeof out->dq);
     for (int i = 0; i < 6; ++i) {
         if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
             out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
@@ -164,28 +174,46 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     if (st == CSPR_OK) st = cspr_qr_wt_factor(W, m, &qr);
     if (st != CSPR_OK) {
         out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
+        memset(out->qd_d, 0, sizeof out->qd_d); /* a partial IK must not feed the winch feedforward */
+        memset(out->qdd_d, 0, sizeof out->qdd_d);
         hold_last(c, out);
         out->compute_ns = cspr_monotonic_ns() - t0;
         return st;
     }
+    /* 2. inverse-dynamics feedforward (18) and its own tension distribution: the tensions the motion needs without
+     * any correction. They set the elastic stretch wound into q_d (below) and are the fallback of the failure
+     * policy. Using the commanded (PID-corrected) tensions for the stretch instead would close a positive loop
+     * tension -> q_d -> joint error -> integrator -> tension, which drifts at rest against winch stiction. */
+    st = cspr_inverse_dynamics(md, in->x_d, in->xd_d, in->xdd_d, out->f_ff);
+    if (st != CSPR_OK) {
+        hold_last(c, out);
+        out->compute_ns = cspr_monotonic_ns() - t0;
+        return st;
+    }
+    cspr_td_result td_ff;
+    const cspr_status st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
+    if (cspr_status_is_success(st_ff))
+        for (int i = 0; i < m; ++i) c->t_ff[i] = td_ff.tensions[i];
     if (cfg->elasticity_ff) {
-        /* the motors set the unstretched length: wind in the stretch t/k of the last commanded tension,
-         * l_u = EA l / (EA + t) */
+        /* the motors set the unstretched length l_u = EA l / (EA + t): wind in the stretch (smoothed) */
         const double a_s = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
         for (int i = 0; i < m; ++i) {
-            c->t_stretch[i] += a_s * (c->t_last[i] - c->t_stretch[i]);
+            c->t_stretch[i] += a_s * (c->t_ff[i] - c->t_stretch[i]);
             const double L = md->l0[i] - md->r[i] * out->q_d[i];
             const double lu = md->cable_EA * L / (md->cable_EA + c->t_stretch[i]);
             out->q_d[i] = (md->l0[i] - lu) / md->r[i];
         }
     }
 
-    /* 2. joint error -> Cartesian error through J+: W^T dx = r dq (dx = x_d - x, small rotation vector) */
+    /* 3. joint error -> Cartesian error through J+: W^T dx = r dq (dx = x_d - x, small rotation vector) */
     double y[CSPR_MAX_CABLES];
-    for (int i = 0; i < m; ++i) y[i] = md->r[i] * (out->q_d[i] - in->q_meas[i]);
+    for (int i = 0; i < m; ++i) {
+        out->dq[i] = out->q_d[i] - in->q_meas[i];
+        y[i] = md->r[i] * out->dq[i];
+    }
     cspr_qr_wt_lstsq(&qr, y, out->dx);
 
-    /* 3. Cartesian PID with anti-windup (clamped integrator, frozen on request or after a TD failure) */
+    /* 4. Cartesian PID with anti-windup (clamped integrator, frozen on request or after a TD failure) */
     const double a_f = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
     double f_pid[6];
     for (int j = 0; j < 6; ++j) {
@@ -196,13 +224,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     }
     c->have_prev = 1;
 
-    /* 4. inverse-dynamics feedforward (18) and the wrench for the TD (22) */
-    st = cspr_inverse_dynamics(md, in->x_d, in->xd_d, in->xdd_d, out->f_ff);
-    if (st != CSPR_OK) {
-        hold_last(c, out);
-        out->compute_ns = cspr_monotonic_ns() - t0;
-        return st;
-    }
+    /* the wrench for the TD (22) */
     for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j] + f_pid[j];
 
     /* 5. tension distribution (centroid, warm-started) and the failure policy */
@@ -213,7 +235,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     if (!cspr_status_is_success(st)) {
         out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
         integrate = 0;
-        st = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm, &td);
+        st = st_ff;
+        td = td_ff;
         if (cspr_status_is_success(st)) {
             out->faults |= CSPR_CTRL_FAULT_PID_DROPPED;
             for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j];

@@ -101,7 +101,11 @@ static void substep(cspr_plant *p, const double *torque, double dt)
     if (spd3_solve(Iw, rhs, wdot))
         for (int j = 0; j < 3; ++j) p->omega[j] += dt * wdot[j];
     quat_integrate_world(p->quat, p->omega, dt);
-    /* winches: implicit viscous and Coulomb friction (exact stiction, stable at any step) */
+    /* winches: implicit viscous and Coulomb friction (exact stiction, stable at any step); brakes hold them */
+    if (p->brake) {
+        for (int i = 0; i < m; ++i) p->qd[i] = 0.0;
+        return;
+    }
     for (int i = 0; i < m; ++i) {
         const double I = md->motor_inertia[i];
         const double net = torque[i] - md->r[i] * p->tension[i];

@@ -38,7 +38,7 @@ int cspr_sim_sample_field(int index, const char **name, int *offset, int *length
 void cspr_sim_default_config(cspr_sim_config *cfg)
 {
     cfg->dt = 5e-4;
-    cfg->n_substeps = 2;
+    cfg->n_substeps = 1; /* converged: 1, 2 and 4 substeps agree to 1 um on Table I (docs/control.md) */
     cfg->stop_time_s = 0.5;
     cfg->max_position_error_m = 0.05;
 }
@@ -150,6 +150,54 @@ static void advance_path(cspr_sim *s)
     }
 }
 
+void cspr_sim_desired_pose(const cspr_sim *s, double x[6])
+{
+    cspr_trajectory_eval(&s->traj, s->sigma, x, NULL, NULL);
+}
+
+cspr_status cspr_sim_load(cspr_sim *s, const cspr_trajectory *traj)
+{
+    if (!s || !traj || traj->n < 1) return CSPR_INVALID_INPUT;
+    if (s->phase != CSPR_MOTION_HOLD) return CSPR_INVALID_INPUT;
+    double here[6], start[6];
+    cspr_sim_desired_pose(s, here);
+    cspr_trajectory_eval(traj, 0.0, start, NULL, NULL);
+    for (int j = 0; j < 6; ++j)
+        if (!(fabs(here[j] - start[j]) <= 1e-6)) return CSPR_INVALID_INPUT;
+    s->traj = *traj;
+    s->sigma = s->sigma_dot = s->sigma_ddot = 0.0;
+    s->phase = CSPR_MOTION_HOLD;
+    return CSPR_OK;
+}
+
+void cspr_sim_hold_here(cspr_sim *s)
+{
+    double here[6];
+    cspr_sim_desired_pose(s, here);
+    const cspr_traj_limits lim = {1.0, 1.0, 1.0, 1.0, 0.0};
+    const double wp[1][6] = {{here[0], here[1], here[2], here[3], here[4], here[5]}};
+    cspr_trajectory_plan(&s->traj, wp, 1, &lim);
+    s->sigma = s->sigma_dot = s->sigma_ddot = 0.0;
+    s->phase = CSPR_MOTION_HOLD;
+}
+
+cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass)
+{
+    if (!(ctrl_mass > 0.0) || !(plant_mass > 0.0) || !isfinite(ctrl_mass) || !isfinite(plant_mass))
+        return CSPR_INVALID_INPUT;
+    s->ctrl.model.mass = ctrl_mass;
+    s->plant.model.mass = plant_mass;
+    return CSPR_OK;
+}
+
+void cspr_sim_clear_faults(cspr_sim *s)
+{
+    s->stop_reasons = 0;
+    cspr_controller_reset(&s->ctrl, s->ctrl.t_last);
+}
+
+void cspr_sim_brake(cspr_sim *s, int on) { s->plant.brake = on ? 1 : 0; }
+
 int cspr_sim_finished(const cspr_sim *s)
 {
     return s->phase == CSPR_MOTION_HOLD && s->sigma >= cspr_trajectory_duration(&s->traj);
@@ -181,7 +229,15 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     cspr_plant_encoders(&s->plant, in.q_meas);
     in.integrate = 1;
     cspr_controller_output out;
-    const cspr_status st = cspr_controller_step(&s->ctrl, &in, &out);
+    cspr_status st = CSPR_OK;
+    if (s->plant.brake) {
+        /* brakes on: the controller is not run; report the held tensions, no torque */
+        memset(&out, 0, sizeof out);
+        for (int j = 0; j < 6; ++j) out.x_eval[j] = in.x_d[j];
+        for (int i = 0; i < s->plant.model.m; ++i) out.tensions[i] = s->ctrl.t_last[i];
+    } else {
+        st = cspr_controller_step(&s->ctrl, &in, &out);
+    }
     /* supervisor: a TD failure or a large tracking error stops the motion smoothly on the path */
     if (out.faults & CSPR_CTRL_FAULT_TD_FAILED) {
         ++s->td_failures;

@@ -1,6 +1,6 @@
 /* Dual-space feedforward controller (Fig. 3, eqs. (21)-(22) of the paper), one call per control tick.
  *
- *   x_d, xd_d, xdd_d --IK--> q_d, qd_d, qdd_d          (with the elastic stretch of the cables compensated)
+ *   x_d, xd_d, xdd_d --IK--> q_d, qd_d, qdd_d   (+ the elastic stretch t_ff / k, t_ff = TD of the feedforward)
  *   dq = q_d - q_meas  --J+-->  dx (Cartesian error, [m] and a small rotation vector [rad])
  *   f = Kp dx + Ki int(dx) + Kd d(dx)/dt  +  D(x_d) xdd_d + C xd_d + g          (22)
  *   t = centroid TD(W(x_d), f)  (warm-started)            tau_TD = R t
@@ -8,7 +8,7 @@
  *
  * W and J+ are evaluated at the desired pose x_d (motor angles are the only measurement, as on CoGiRo).
  * When the TD finds no admissible tensions, the controller never commands a pushing cable (policy, in order):
- *   1. retry without the PID correction (f = feedforward only): flag CSPR_CTRL_FAULT_PID_DROPPED;
+ *   1. use the feedforward wrench's tensions (f = f_ff, already solved this tick): flag CSPR_CTRL_FAULT_PID_DROPPED;
  *   2. else hold the last admissible tensions: flag CSPR_CTRL_FAULT_TD_HOLD;
  * and in both cases raise CSPR_CTRL_FAULT_TD_FAILED, which the supervisor turns into a controlled stop.
  * Real-time safe: init copies the configuration; step does no allocation, no I/O. */
@@ -34,18 +34,22 @@ typedef struct {
     double integral_limit[6];     /* anti-windup clamp on Ki * int(dx): [N] x3, [N m] x3 */
     double derivative_cutoff_hz;  /* first-order low-pass on d(dx)/dt [Hz] */
     double friction_epsilon;      /* speed scale of the smoothed sign in F_s sgn(q') [rad/s] */
+    double friction_error_gain;   /* lambda [1/s]: the dry-friction feedforward takes the sign of qd_d + lambda dq
+                                   * (a sliding variable), so that at rest it helps the motor break away towards the
+                                   * joint error instead of letting the integrator wind up against stiction */
     int inertia_ff;               /* 1: I_m qdd_d */
     int viscous_ff;               /* 1: F_v qd_d */
     int dry_friction_ff;          /* 1: F_s sgn_eps(qd_d) (the paper's key term) */
-    int elasticity_ff;            /* 1: wind the cable stretch t / k into q_d (t low-pass filtered) */
-    double stretch_cutoff_hz;     /* low-pass on the tension used for the stretch [Hz]: breaks the algebraic loop
-                                   * tension -> q_d -> joint error -> PID -> tension */
+    int elasticity_ff;            /* 1: wind the cable stretch t_ff / k of the feedforward tensions into q_d */
+    double stretch_cutoff_hz;     /* low-pass on the tensions used for the stretch [Hz] */
 } cspr_controller_config;
 
 typedef struct {
     cspr_robot_model model;       /* the controller's model of the robot */
     cspr_controller_config cfg;
-    cspr_td_warm_start warm;
+    cspr_td_warm_start warm;      /* TD of f = f_ff + f_PID */
+    cspr_td_warm_start warm_ff;   /* TD of f_ff alone */
+    double t_ff[CSPR_MAX_CABLES]; /* tensions of the feedforward wrench [N] */
     double integral[6];           /* Ki * int(dx) [N, N m] */
     double dx_prev[6];
     double dx_dot[6];             /* filtered d(dx)/dt */
@@ -67,6 +71,7 @@ typedef struct {
     double f_ff[6];                       /* inverse-dynamics feedforward [N, N m] */
     double dx[6];                         /* Cartesian error from J+ dq [m, rad] */
     double q_d[CSPR_MAX_CABLES], qd_d[CSPR_MAX_CABLES], qdd_d[CSPR_MAX_CABLES]; /* [rad, rad/s, rad/s^2] */
+    double dq[CSPR_MAX_CABLES];           /* joint error q_d - q_meas [rad] */
     double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
     int td_status;                        /* status of the first TD call */
     int faults;                           /* CSPR_CTRL_FAULT_* bits of this tick */

@@ -32,6 +32,7 @@ typedef struct {
     double length[CSPR_MAX_CABLES];  /* geometric cable lengths [m] */
     int slack_mask;                  /* bit i: cable i slack at the last substep */
     int slack_events;                /* substeps with at least one slack cable since init */
+    int brake;                       /* 1: winch brakes engaged (e-stop): motor angles held, torques ignored */
 } cspr_plant;
 
 /* Place the platform at rest at pose x0 [m, rad] with the winches wound so that the cables hold the static

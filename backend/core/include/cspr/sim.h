@@ -79,6 +79,25 @@ void cspr_sim_resume(cspr_sim *s);
 /* One control tick: desired state, controller, plant (dt), supervisor. Fills *sample if not NULL. */
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample);
 
+/* The pose the controller is holding or following now (the trajectory at the current path time) [m, rad]. */
+void cspr_sim_desired_pose(const cspr_sim *s, double x[6]);
+
+/* Replace the motion by traj (held at its start, not started). CSPR_INVALID_INPUT unless traj starts at the
+ * current desired pose (within 1 um and 1 urad) and the motion is at rest. */
+cspr_status cspr_sim_load(cspr_sim *s, const cspr_trajectory *traj);
+
+/* Forget the motion and hold the current desired pose. */
+void cspr_sim_hold_here(cspr_sim *s);
+
+/* Masses of the controller's model and of the plant [kg] (payload picked or placed). */
+cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass);
+
+/* Clear latched stop reasons and the controller's integrator/filters (after a fault or an e-stop). */
+void cspr_sim_clear_faults(cspr_sim *s);
+
+/* Engage (1) or release (0) the winch brakes; while engaged the controller is not run. */
+void cspr_sim_brake(cspr_sim *s, int on);
+
 /* 1 when the trajectory is complete and the motion has come to rest. */
 int cspr_sim_finished(const cspr_sim *s);
 

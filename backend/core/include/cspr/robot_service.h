@@ -1,0 +1,159 @@
+/* One robot's control service loop: the real-time thread that owns the controller and the (simulated) plant,
+ * runs the robot mode state machine, and talks to the non-real-time side only through lock-free SPSC rings:
+ * commands in, replies, telemetry and events out. Nothing in the loop allocates, locks or does I/O.
+ *
+ * Modes and the commands valid in each (anything else is rejected with the current mode in the reason):
+ *   idle      holding a pose, no motion loaded      load, home, estop
+ *   ready     a motion loaded, holding its start    load, start, home, abort (unload), estop
+ *   running   following the motion                  pause, abort, estop
+ *   paused    stopped on the path (smooth)          resume, abort, estop
+ *   stopping  slowing down to a stop on the path    estop
+ *   faulted   stopped after a fault (TD, tracking)  reset, estop
+ *   estopped  winch brakes on, controller off       reset
+ * Automatic transitions: running -> idle when the motion completes (event "completed"); running/paused ->
+ * stopping on abort, then idle (event "aborted"); running -> stopping on a supervisor fault, then faulted
+ * (event "fault"); pause takes effect at once (the ramp-down runs in mode paused).
+ */
+#ifndef CSPR_ROBOT_SERVICE_H
+#define CSPR_ROBOT_SERVICE_H
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdint.h>
+
+#include "cspr/rt_loop.h"
+#include "cspr/sim.h"
+#include "cspr/spsc_ring.h"
+
+typedef enum {
+    CSPR_MODE_IDLE = 0,
+    CSPR_MODE_READY = 1,
+    CSPR_MODE_RUNNING = 2,
+    CSPR_MODE_PAUSED = 3,
+    CSPR_MODE_STOPPING = 4,
+    CSPR_MODE_FAULTED = 5,
+    CSPR_MODE_ESTOPPED = 6
+} cspr_mode;
+#define CSPR_MODE_COUNT 7
+
+typedef enum {
+    CSPR_CMD_LOAD = 1,
+    CSPR_CMD_START = 2,
+    CSPR_CMD_PAUSE = 3,
+    CSPR_CMD_RESUME = 4,
+    CSPR_CMD_ABORT = 5,
+    CSPR_CMD_ESTOP = 6,
+    CSPR_CMD_RESET = 7,
+    CSPR_CMD_HOME = 8 /* load + start of a motion to the home pose */
+} cspr_command_verb;
+#define CSPR_CMD_COUNT 9
+
+typedef enum {
+    CSPR_EVENT_MODE = 1,      /* mode changed */
+    CSPR_EVENT_COMPLETED = 2, /* motion completed */
+    CSPR_EVENT_ABORTED = 3,   /* motion aborted and stopped */
+    CSPR_EVENT_FAULT = 4,     /* supervisor fault (detail: CSPR_STOP_* bits) */
+    CSPR_EVENT_PROGRESS = 5   /* a waypoint reached (detail: segment index) */
+} cspr_event_kind;
+
+const char *cspr_mode_name(int mode);
+const char *cspr_command_name(int verb);
+
+typedef struct {
+    int64_t id;                   /* caller's id, echoed in the reply */
+    int verb;                     /* cspr_command_verb */
+    double payload_kg;            /* load / home: payload carried during the motion [kg] */
+    cspr_trajectory traj;         /* load / home: the planned motion (its first pose must be the held pose) */
+} cspr_command;
+
+typedef struct {
+    int64_t id;
+    int verb;
+    int accepted;                 /* 1 accepted, 0 rejected */
+    int mode_before, mode_after;
+    double t;                     /* loop time of the decision [s] */
+    char reason[120];
+} cspr_reply;
+
+typedef struct {
+    double t;                     /* loop time [s] */
+    int kind;                     /* cspr_event_kind */
+    int mode;                     /* mode after the event */
+    int detail;
+    int64_t motion_id;            /* id of the load/home command that created the motion */
+} cspr_event;
+
+typedef struct {
+    double t;                     /* loop time [s] */
+    int64_t tick;
+    int mode;
+    int64_t motion_id;            /* 0 if none */
+    double progress;              /* path time / motion duration [0, 1] */
+    int segment;                  /* active segment of the motion */
+    double payload_kg;
+    double x_d[6], xd_d[6], x[6], xd[6];  /* desired / actual pose [m, rad] and velocity [m/s, rad/s] */
+    double lengths[CSPR_MAX_CABLES];      /* geometric cable lengths [m] */
+    double t_cmd[CSPR_MAX_CABLES], t_sim[CSPR_MAX_CABLES]; /* commanded / simulated tensions [N] */
+    double t_min[CSPR_MAX_CABLES], t_max[CSPR_MAX_CABLES];
+    int td_status, faults, stop_reasons;
+    int n_vertices;
+    double vertices[CSPR_MAX_VERTICES * 2], centroid[2];
+    double margin_lambda, err_pos, err_ori;
+    double tick_us_max;           /* largest tick compute time since the previous telemetry record [us] */
+    double jitter_us_max;         /* largest |period - nominal| since the previous record [us] */
+    int64_t overruns;             /* since start */
+} cspr_telemetry;
+
+#define CSPR_SVC_CMD_CAP 16
+#define CSPR_SVC_REPLY_CAP 16
+#define CSPR_SVC_EVENT_CAP 64
+#define CSPR_SVC_TELEMETRY_CAP 256
+
+typedef struct {
+    cspr_sim sim;
+    cspr_rt_config rt;
+    int telemetry_every;          /* ticks between telemetry records (10 at 2 kHz: 200 Hz) */
+    double home[6];               /* home pose [m, rad] */
+    /* state owned by the loop thread */
+    int mode;
+    int64_t motion_id;
+    int stopping_to_fault;
+    double payload_kg;
+    double base_ctrl_mass, base_plant_mass;
+    int last_segment;
+    double tick_us_window, jitter_us_window; /* maxima since the last telemetry record [us] */
+    /* rings (storage inline: no allocation) */
+    cspr_spsc_ring cmd_ring, reply_ring, event_ring, tel_ring;
+    cspr_command cmd_slots[CSPR_SVC_CMD_CAP];
+    cspr_reply reply_slots[CSPR_SVC_REPLY_CAP];
+    cspr_event event_slots[CSPR_SVC_EVENT_CAP];
+    cspr_telemetry tel_slots[CSPR_SVC_TELEMETRY_CAP];
+    /* thread */
+    pthread_t thread;
+    _Atomic int stop_flag, running;
+    _Atomic int64_t ticks, overruns;
+    _Atomic int shared_mode;      /* mirror of mode for the non-RT side */
+    cspr_rt_report report;
+} cspr_robot_service;
+
+/* Initialise (the caller owns the memory; large: allocate it once, e.g. with malloc, before real time). The plant
+ * starts at rest at x0 in static equilibrium, mode idle holding x0. */
+cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *ctrl_model,
+                              const cspr_controller_config *ctrl_cfg, const cspr_robot_model *plant_model,
+                              const cspr_sim_config *sim_cfg, const double x0[6], const double home[6],
+                              const cspr_rt_config *rt, int telemetry_every);
+
+/* Start / stop the loop thread (stop joins it). */
+cspr_status cspr_service_start(cspr_robot_service *svc);
+void cspr_service_stop(cspr_robot_service *svc);
+
+/* Non-RT side: queue a command (0 if the ring is full); drain replies, events, telemetry (0 when empty). */
+int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd);
+int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out);
+int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out);
+int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out);
+
+/* The loop body, one tick (exposed for deterministic tests without a thread). */
+void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns);
+
+#endif

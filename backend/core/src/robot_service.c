@@ -1,0 +1,348 @@
+/* The robot control service loop: mode state machine, commands, telemetry, events. See cspr/robot_service.h. */
+#define _GNU_SOURCE
+#include "cspr/robot_service.h"
+
+#include <errno.h>
+#include <math.h>
+#include <sched.h>
+#include <stdio.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <time.h>
+
+#include "cspr/kinematics.h"
+#include "monotonic_clock.h"
+
+static const char *const MODE_NAMES[CSPR_MODE_COUNT] = {"idle",    "ready",   "running", "paused",
+                                                        "stopping", "faulted", "estopped"};
+static const char *const CMD_NAMES[CSPR_CMD_COUNT] = {"none",  "load",  "start", "pause", "resume",
+                                                      "abort", "estop", "reset", "home"};
+
+const char *cspr_mode_name(int mode) { return (mode >= 0 && mode < CSPR_MODE_COUNT) ? MODE_NAMES[mode] : "unknown"; }
+const char *cspr_command_name(int verb) { return (verb > 0 && verb < CSPR_CMD_COUNT) ? CMD_NAMES[verb] : "unknown"; }
+
+/* Which commands each mode accepts (bit v set: verb v valid). */
+#define B(v) (1u << (v))
+static const unsigned VALID[CSPR_MODE_COUNT] = {
+    [CSPR_MODE_IDLE] = B(CSPR_CMD_LOAD) | B(CSPR_CMD_HOME) | B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_READY] = B(CSPR_CMD_LOAD) | B(CSPR_CMD_START) | B(CSPR_CMD_HOME) | B(CSPR_CMD_ABORT) | B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_RUNNING] = B(CSPR_CMD_PAUSE) | B(CSPR_CMD_ABORT) | B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_PAUSED] = B(CSPR_CMD_RESUME) | B(CSPR_CMD_ABORT) | B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_STOPPING] = B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_FAULTED] = B(CSPR_CMD_RESET) | B(CSPR_CMD_ESTOP),
+    [CSPR_MODE_ESTOPPED] = B(CSPR_CMD_RESET),
+};
+
+cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *ctrl_model,
+                              const cspr_controller_config *ctrl_cfg, const cspr_robot_model *plant_model,
+                              const cspr_sim_config *sim_cfg, const double x0[6], const double home[6],
+                              const cspr_rt_config *rt, int telemetry_every)
+{
+    if (!svc || !ctrl_model || !ctrl_cfg || !plant_model || !sim_cfg || !x0 || !home || !rt) return CSPR_INVALID_INPUT;
+    if (telemetry_every < 1 || !(rt->rate_hz > 0.0) || rt->rate_hz > 100000.0) return CSPR_INVALID_INPUT;
+    memset(svc, 0, sizeof *svc);
+    const cspr_traj_limits lim = {1.0, 1.0, 1.0, 1.0, 0.0};
+    const double wp[1][6] = {{x0[0], x0[1], x0[2], x0[3], x0[4], x0[5]}};
+    cspr_trajectory hold;
+    cspr_status st = cspr_trajectory_plan(&hold, wp, 1, &lim);
+    if (st != CSPR_OK) return st;
+    cspr_sim_config sc = *sim_cfg;
+    sc.dt = 1.0 / rt->rate_hz;
+    st = cspr_sim_init(&svc->sim, ctrl_model, ctrl_cfg, plant_model, &sc, &hold);
+    if (st != CSPR_OK) return st;
+    for (int j = 0; j < 6; ++j) {
+        if (!isfinite(home[j])) return CSPR_INVALID_INPUT;
+        svc->home[j] = home[j];
+    }
+    svc->rt = *rt;
+    svc->telemetry_every = telemetry_every;
+    svc->mode = CSPR_MODE_IDLE;
+    svc->base_ctrl_mass = ctrl_model->mass;
+    svc->base_plant_mass = plant_model->mass;
+    cspr_spsc_init(&svc->cmd_ring, svc->cmd_slots, CSPR_SVC_CMD_CAP, sizeof(cspr_command));
+    cspr_spsc_init(&svc->reply_ring, svc->reply_slots, CSPR_SVC_REPLY_CAP, sizeof(cspr_reply));
+    cspr_spsc_init(&svc->event_ring, svc->event_slots, CSPR_SVC_EVENT_CAP, sizeof(cspr_event));
+    cspr_spsc_init(&svc->tel_ring, svc->tel_slots, CSPR_SVC_TELEMETRY_CAP, sizeof(cspr_telemetry));
+    atomic_store(&svc->shared_mode, CSPR_MODE_IDLE);
+    return CSPR_OK;
+}
+
+static void emit(cspr_robot_service *svc, int kind, int detail)
+{
+    const cspr_event ev = {svc->sim.t, kind, svc->mode, detail, svc->motion_id};
+    cspr_spsc_push(&svc->event_ring, &ev);
+}
+
+static void set_mode(cspr_robot_service *svc, int mode)
+{
+    if (svc->mode == mode) return;
+    svc->mode = mode;
+    atomic_store_explicit(&svc->shared_mode, mode, memory_order_release);
+    emit(svc, CSPR_EVENT_MODE, mode);
+}
+
+static int load_motion(cspr_robot_service *svc, const cspr_command *c, char *reason, size_t n)
+{
+    if (!(c->payload_kg >= 0.0) || !isfinite(c->payload_kg)) {
+        snprintf(reason, n, "payload %g kg is not a finite mass >= 0", c->payload_kg);
+        return 0;
+    }
+    if (cspr_sim_load(&svc->sim, &c->traj) != CSPR_OK) {
+        double here[6];
+        cspr_sim_desired_pose(&svc->sim, here);
+        snprintf(reason, n, "the motion must start at the held pose (%.4f, %.4f, %.4f) m", here[0], here[1], here[2]);
+        return 0;
+    }
+    const double ratio = svc->base_plant_mass / svc->base_ctrl_mass;
+    cspr_sim_set_masses(&svc->sim, svc->base_ctrl_mass + c->payload_kg, svc->base_plant_mass + c->payload_kg * ratio);
+    svc->payload_kg = c->payload_kg;
+    svc->motion_id = c->id;
+    svc->last_segment = 0;
+    return 1;
+}
+
+static void handle_command(cspr_robot_service *svc, const cspr_command *c)
+{
+    cspr_reply r;
+    memset(&r, 0, sizeof r);
+    r.id = c->id;
+    r.verb = c->verb;
+    r.mode_before = svc->mode;
+    r.t = svc->sim.t;
+    if (c->verb <= 0 || c->verb >= CSPR_CMD_COUNT) {
+        snprintf(r.reason, sizeof r.reason, "unknown command %d", c->verb);
+    } else if (!(VALID[svc->mode] & B(c->verb))) {
+        snprintf(r.reason, sizeof r.reason, "'%s' is not valid in mode '%s'", cspr_command_name(c->verb),
+                 cspr_mode_name(svc->mode));
+    } else {
+        r.accepted = 1;
+        switch (c->verb) {
+        case CSPR_CMD_LOAD:
+            r.accepted = load_motion(svc, c, r.reason, sizeof r.reason);
+            if (r.accepted) set_mode(svc, CSPR_MODE_READY);
+            break;
+        case CSPR_CMD_HOME:
+            r.accepted = load_motion(svc, c, r.reason, sizeof r.reason);
+            if (r.accepted) {
+                cspr_sim_start(&svc->sim);
+                set_mode(svc, CSPR_MODE_RUNNING);
+            }
+            break;
+        case CSPR_CMD_START:
+            cspr_sim_start(&svc->sim);
+            set_mode(svc, CSPR_MODE_RUNNING);
+            break;
+        case CSPR_CMD_PAUSE:
+            cspr_sim_pause(&svc->sim);
+            set_mode(svc, CSPR_MODE_PAUSED);
+            break;
+        case CSPR_CMD_RESUME:
+            cspr_sim_resume(&svc->sim);
+            set_mode(svc, CSPR_MODE_RUNNING);
+            break;
+        case CSPR_CMD_ABORT:
+            if (svc->mode == CSPR_MODE_READY) {
+                cspr_sim_hold_here(&svc->sim);
+                svc->motion_id = 0;
+                set_mode(svc, CSPR_MODE_IDLE);
+            } else {
+                cspr_sim_pause(&svc->sim);
+                svc->stopping_to_fault = 0;
+                set_mode(svc, CSPR_MODE_STOPPING);
+            }
+            break;
+        case CSPR_CMD_ESTOP:
+            cspr_sim_brake(&svc->sim, 1);
+            set_mode(svc, CSPR_MODE_ESTOPPED);
+            break;
+        case CSPR_CMD_RESET:
+            cspr_sim_brake(&svc->sim, 0);
+            cspr_sim_hold_here(&svc->sim);
+            cspr_sim_clear_faults(&svc->sim);
+            svc->motion_id = 0;
+            set_mode(svc, CSPR_MODE_IDLE);
+            break;
+        default:
+            break;
+        }
+    }
+    r.mode_after = svc->mode;
+    cspr_spsc_push(&svc->reply_ring, &r);
+}
+
+/* Transitions driven by the motion itself. */
+static void supervise(cspr_robot_service *svc)
+{
+    cspr_sim *s = &svc->sim;
+    const int faults = s->stop_reasons & (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR);
+    if ((svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED) && faults) {
+        svc->stopping_to_fault = 1;
+        set_mode(svc, CSPR_MODE_STOPPING);
+        emit(svc, CSPR_EVENT_FAULT, s->stop_reasons);
+    }
+    if (svc->mode == CSPR_MODE_RUNNING) {
+        const int seg = cspr_trajectory_segment(&s->traj, s->sigma);
+        if (seg > svc->last_segment) {
+            svc->last_segment = seg;
+            emit(svc, CSPR_EVENT_PROGRESS, seg);
+        }
+        if (cspr_sim_finished(s)) {
+            emit(svc, CSPR_EVENT_COMPLETED, 0);
+            cspr_sim_hold_here(s);
+            svc->motion_id = 0;
+            set_mode(svc, CSPR_MODE_IDLE);
+        }
+    } else if (svc->mode == CSPR_MODE_STOPPING && s->phase == CSPR_MOTION_HOLD) {
+        cspr_sim_hold_here(s);
+        if (svc->stopping_to_fault) {
+            set_mode(svc, CSPR_MODE_FAULTED);
+        } else {
+            emit(svc, CSPR_EVENT_ABORTED, 0);
+            svc->motion_id = 0;
+            set_mode(svc, CSPR_MODE_IDLE);
+        }
+    }
+}
+
+void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns)
+{
+    cspr_command c;
+    for (int k = 0; k < 4 && cspr_spsc_pop(&svc->cmd_ring, &c); ++k) handle_command(svc, &c);
+    cspr_sim_sample smp;
+    cspr_sim_step(&svc->sim, &smp);
+    supervise(svc);
+    const double nominal_ns = 1e9 / svc->rt.rate_hz;
+    svc->tick_us_window = fmax(svc->tick_us_window, (double)tick_ns_prev / 1e3);
+    if (period_ns > 0) svc->jitter_us_window = fmax(svc->jitter_us_window, fabs((double)period_ns - nominal_ns) / 1e3);
+    const int64_t tick = atomic_fetch_add(&svc->ticks, 1);
+    if (tick % svc->telemetry_every == 0) {
+        cspr_telemetry tl;
+        const cspr_sim *s = &svc->sim;
+        const int m = s->plant.model.m;
+        memset(&tl, 0, sizeof tl);
+        tl.t = s->t;
+        tl.tick = tick;
+        tl.mode = svc->mode;
+        tl.motion_id = svc->motion_id;
+        const double dur = cspr_trajectory_duration(&s->traj);
+        tl.progress = dur > 0.0 ? s->sigma / dur : (svc->mode == CSPR_MODE_IDLE ? 0.0 : 1.0);
+        tl.segment = cspr_trajectory_segment(&s->traj, s->sigma);
+        tl.payload_kg = svc->payload_kg;
+        memcpy(tl.x_d, smp.x_d, sizeof tl.x_d);
+        memcpy(tl.xd_d, smp.xd_d, sizeof tl.xd_d);
+        memcpy(tl.x, smp.x, sizeof tl.x);
+        memcpy(tl.xd, smp.xd, sizeof tl.xd);
+        for (int i = 0; i < m; ++i) {
+            tl.lengths[i] = s->plant.length[i];
+            tl.t_cmd[i] = smp.t_cmd[i];
+            tl.t_sim[i] = smp.t_sim[i];
+            tl.t_min[i] = s->ctrl.model.t_min[i];
+            tl.t_max[i] = s->ctrl.model.t_max[i];
+        }
+        tl.td_status = (int)smp.td_status;
+        tl.faults = (int)smp.faults;
+        tl.stop_reasons = s->stop_reasons;
+        tl.n_vertices = (int)smp.n_vertices;
+        memcpy(tl.vertices, smp.vertices, sizeof tl.vertices);
+        tl.centroid[0] = smp.centroid[0];
+        tl.centroid[1] = smp.centroid[1];
+        tl.margin_lambda = smp.margin_lambda;
+        tl.err_pos = smp.err_pos;
+        tl.err_ori = smp.err_ori;
+        tl.tick_us_max = svc->tick_us_window;
+        tl.jitter_us_max = svc->jitter_us_window;
+        tl.overruns = atomic_load(&svc->overruns);
+        cspr_spsc_push(&svc->tel_ring, &tl);
+        svc->tick_us_window = svc->jitter_us_window = 0.0;
+    }
+}
+
+static void *service_main(void *p)
+{
+    cspr_robot_service *svc = p;
+    const int64_t period = (int64_t)(1e9 / svc->rt.rate_hz + 0.5);
+    struct timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    int64_t prev_start = 0, last_compute = 0;
+    while (!atomic_load_explicit(&svc->stop_flag, memory_order_acquire)) {
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+        const int64_t start = cspr_monotonic_ns();
+        cspr_service_tick(svc, last_compute, prev_start ? start - prev_start : 0);
+        prev_start = start;
+        const int64_t done = cspr_monotonic_ns();
+        last_compute = done - start;
+        next.tv_nsec += period;
+        while (next.tv_nsec >= 1000000000L) {
+            next.tv_nsec -= 1000000000L;
+            ++next.tv_sec;
+        }
+        if (done > (int64_t)next.tv_sec * 1000000000LL + next.tv_nsec) atomic_fetch_add(&svc->overruns, 1);
+    }
+    return NULL;
+}
+
+cspr_status cspr_service_start(cspr_robot_service *svc)
+{
+    if (atomic_load(&svc->running)) return CSPR_INVALID_INPUT;
+    cspr_rt_report *rep = &svc->report;
+    memset(rep, 0, sizeof *rep);
+    if (svc->rt.lock_memory) {
+        rep->mlock_ok = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+        snprintf(rep->mlock_message, sizeof rep->mlock_message, rep->mlock_ok ? "mlockall: locked" : "mlockall refused: %s",
+                 strerror(errno));
+    } else {
+        snprintf(rep->mlock_message, sizeof rep->mlock_message, "mlockall: not requested");
+    }
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    if (svc->rt.fifo_priority > 0) {
+        struct sched_param sp = {.sched_priority = svc->rt.fifo_priority};
+        pthread_attr_setinheritsched(&attr, PTHREAD_EXPLICIT_SCHED);
+        pthread_attr_setschedpolicy(&attr, SCHED_FIFO);
+        pthread_attr_setschedparam(&attr, &sp);
+    }
+    if (svc->rt.cpu >= 0) {
+        cpu_set_t set;
+        CPU_ZERO(&set);
+        CPU_SET(svc->rt.cpu, &set);
+        rep->affinity_ok = pthread_attr_setaffinity_np(&attr, sizeof set, &set) == 0;
+        snprintf(rep->affinity_message, sizeof rep->affinity_message,
+                 rep->affinity_ok ? "pinned to CPU %d" : "affinity refused (CPU %d)", svc->rt.cpu);
+    } else {
+        snprintf(rep->affinity_message, sizeof rep->affinity_message, "affinity: not requested");
+    }
+    atomic_store(&svc->stop_flag, 0);
+    int e = pthread_create(&svc->thread, &attr, service_main, svc);
+    if (e != 0 && svc->rt.fifo_priority > 0) {
+        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO %d refused (%s): normal scheduling",
+                 svc->rt.fifo_priority, strerror(e));
+        pthread_attr_setinheritsched(&attr, PTHREAD_INHERIT_SCHED);
+        e = pthread_create(&svc->thread, &attr, service_main, svc);
+    } else if (svc->rt.fifo_priority > 0) {
+        rep->fifo_ok = 1;
+        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO priority %d", svc->rt.fifo_priority);
+    } else {
+        snprintf(rep->fifo_message, sizeof rep->fifo_message, "normal scheduling (SCHED_FIFO not requested)");
+    }
+    pthread_attr_destroy(&attr);
+    if (e != 0) return CSPR_INVALID_INPUT;
+    atomic_store(&svc->running, 1);
+    return CSPR_OK;
+}
+
+void cspr_service_stop(cspr_robot_service *svc)
+{
+    if (!atomic_load(&svc->running)) return;
+    atomic_store_explicit(&svc->stop_flag, 1, memory_order_release);
+    pthread_join(svc->thread, NULL);
+    atomic_store(&svc->running, 0);
+    if (svc->report.mlock_ok) munlockall();
+}
+
+int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd) { return cspr_spsc_push(&svc->cmd_ring, cmd); }
+int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out) { return cspr_spsc_pop(&svc->reply_ring, out); }
+int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out) { return cspr_spsc_pop(&svc->event_ring, out); }
+int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out)
+{
+    return cspr_spsc_pop(&svc->tel_ring, out);
+}
