@@ -324,6 +324,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 2
 
 
+def cmd_core(args: argparse.Namespace) -> int:
+    """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
+    from cspr.bus.zenoh_config import BusConfig
+    from cspr.core_service import ControlService, ServiceOptions, parse_endpoints
+    from cspr.simulation import Mismatch, SimulationInputError
+
+    robot = Robot.load(args.robot)
+    try:
+        bus = BusConfig.from_env(
+            listen=parse_endpoints(args.listen), connect=parse_endpoints(args.connect), mode=args.mode
+        )
+        opts = ServiceOptions(
+            robot_id=args.robot_id,
+            rate_hz=args.rate,
+            telemetry_hz=args.telemetry_hz,
+            fifo_priority=args.fifo_priority,
+            cpu=args.cpu,
+            lock_memory=args.mlock,
+            mismatch=Mismatch.parse(args.mismatch),
+        )
+        service = ControlService(robot, bus, opts)
+    except (SimulationInputError, ValueError) as exc:
+        log.error("%s", exc)
+        return 1
+    service.run_forever()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cspr`` command."""
     p = argparse.ArgumentParser(prog="cspr", description="cspr: control software for cable-suspended parallel robots")
@@ -416,6 +444,44 @@ def _add_simulate_parser(sub: Any) -> None:
     sim.add_argument("--mlock", action="store_true", help="lock the process's memory (mlockall) with --realtime")
     sim.add_argument("--no-plots", action="store_true", help="write summary.json and log.csv only")
     sim.set_defaults(func=cmd_simulate)
+
+    core = sub.add_parser(
+        "core",
+        help="run one robot's control service on the Zenoh bus (simulated plant)",
+        description="The real-time control loop of one robot (simulated CoGiRo by default) as a process on the Zenoh "
+        "bus: telemetry on cspr/<robot-id>/telemetry, commands as queryables cspr/<robot-id>/cmd/<verb>, state on "
+        "cspr/<robot-id>/state, events on cspr/<robot-id>/events, liveliness cspr/<robot-id>/alive. Peer-to-peer "
+        "on 127.0.0.1 by default; see docs/bus.md.",
+    )
+    core.add_argument("--robot", default="cogiro", help="robot name in shared/robots or a path to a .toml file")
+    core.add_argument("--robot-id", default="cogiro-1", help="this robot's id on the bus ([a-z0-9_-])")
+    core.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; env CSPR_ZENOH_LISTEN)",
+    )
+    core.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to (repeatable; env CSPR_ZENOH_CONNECT)",
+    )
+    core.add_argument(
+        "--mode",
+        choices=["peer", "client"],
+        default=None,
+        help="Zenoh mode (default peer; client against zenohd routers; env CSPR_ZENOH_MODE)",
+    )
+    core.add_argument("--rate", type=float, default=2000.0, help="control loop rate [Hz]")
+    core.add_argument("--telemetry-hz", type=float, default=200.0, help="telemetry rate [Hz]")
+    core.add_argument("--fifo-priority", type=int, default=0, help="SCHED_FIFO priority of the loop (0: normal)")
+    core.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU (-1: no affinity)")
+    core.add_argument("--mlock", action="store_true", help="lock the process memory (mlockall)")
+    core.add_argument("--mismatch", default=None, help="simulated robot vs model, e.g. mass=1.1,friction=1.2")
+    core.set_defaults(func=cmd_core)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

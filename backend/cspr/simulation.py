@@ -193,6 +193,56 @@ def waypoints_from_degrees(rows: Sequence[Sequence[float]]) -> np.ndarray:
     return out
 
 
+def _pose_for_humans(p: np.ndarray) -> np.ndarray:
+    q = np.array(p, dtype=float)
+    q[3:] = np.degrees(q[3:])
+    return q
+
+
+def _check_pose(robot: Robot, p: np.ndarray, payload_kg: float, where: str) -> None:
+    try:
+        W, lengths = robot.wrench_and_lengths(p)
+    except ValueError as exc:
+        raise SimulationInputError(f"{where}: {exc}") from None
+    bad = np.flatnonzero((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max))
+    if bad.size:
+        k = int(bad[0])
+        raise SimulationInputError(
+            f"{where}: cable {k + 1} length {lengths[k]:.3f} m outside [{robot.cable_length_min:g}, "
+            f"{robot.cable_length_max:g}] m"
+        )
+    f = robot.static_wrench(p, payload_mass=payload_kg)
+    res = distribute(W, f, robot.t_min, robot.t_max)
+    if not res.ok:
+        raise SimulationInputError(
+            f"{where}: no admissible tensions with {robot.mass + payload_kg:g} kg ({TDStatus(res.status_code).label})"
+        )
+
+
+def check_motion(robot: Robot, waypoints: np.ndarray, payload_kg: float = 0.0, step_m: float = 0.05) -> None:
+    """Reject an unreachable or statically infeasible motion before it starts, naming the waypoint (1-based) or the
+    path segment, the pose and the reason: non-finite values, pose limits, cable length limits, admissible static
+    tensions for the platform plus payload at every waypoint and every ``step_m`` along the straight segments."""
+    for i, p in enumerate(waypoints):
+        where = f"waypoint {i + 1} {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
+        if not np.all(np.isfinite(p)):
+            raise SimulationInputError(f"{where}: non-finite value")
+        bad = np.flatnonzero((p < robot.pose_min) | (p > robot.pose_max))
+        if bad.size:
+            k = int(bad[0])
+            raise SimulationInputError(
+                f"{where}: coordinate {k} outside the pose limits [{robot.pose_min[k]:g}, {robot.pose_max[k]:g}]"
+            )
+        _check_pose(robot, p, payload_kg, where)
+    for i in range(len(waypoints) - 1):
+        a, b = waypoints[i], waypoints[i + 1]
+        n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step_m) + 1)
+        for s in np.linspace(0.0, 1.0, n)[1:-1]:
+            p = a + s * (b - a)
+            where = f"segment {i + 1}->{i + 2} at {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
+            _check_pose(robot, p, payload_kg, where)
+
+
 @dataclass
 class SimulationResult:
     """What a run produced: the log (every log_every-th tick), per-tick controller times and the summary."""
@@ -274,56 +324,8 @@ class Simulator:
 
     # --- validation before motion -------------------------------------------------------------------------
     def check_motion(self) -> None:
-        """Reject an unreachable or statically infeasible motion before it starts, naming the waypoint (or the
-        path sample) and the reason: pose limits, cable length limits, admissible tensions with the payload."""
-        r = self.robot
-        mass = r.mass + self.payload_kg
-        for i, p in enumerate(self.waypoints):
-            where = f"waypoint {i + 1} {np.array2string(self._pose_for_humans(p), precision=3)} (m, deg)"
-            if not np.all(np.isfinite(p)):
-                raise SimulationInputError(f"{where}: non-finite value")
-            bad = np.flatnonzero((p < r.pose_min) | (p > r.pose_max))
-            if bad.size:
-                k = int(bad[0])
-                raise SimulationInputError(
-                    f"{where}: coordinate {k} outside the pose limits [{r.pose_min[k]:g}, {r.pose_max[k]:g}]"
-                )
-            self._check_pose(p, mass, where)
-        # the straight segments between waypoints, sampled
-        step = self.config.path_check_step_m
-        for i in range(len(self.waypoints) - 1):
-            a, b = self.waypoints[i], self.waypoints[i + 1]
-            n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step) + 1)
-            for s in np.linspace(0.0, 1.0, n)[1:-1]:
-                p = a + s * (b - a)
-                where = f"segment {i + 1}->{i + 2} at {np.array2string(self._pose_for_humans(p), precision=3)} (m, deg)"
-                self._check_pose(p, mass, where)
-
-    @staticmethod
-    def _pose_for_humans(p: np.ndarray) -> np.ndarray:
-        q = np.array(p, dtype=float)
-        q[3:] = np.degrees(q[3:])
-        return q
-
-    def _check_pose(self, p: np.ndarray, mass: float, where: str) -> None:
-        r = self.robot
-        try:
-            W, lengths = r.wrench_and_lengths(p)
-        except ValueError as exc:
-            raise SimulationInputError(f"{where}: {exc}") from None
-        bad = np.flatnonzero((lengths < r.cable_length_min) | (lengths > r.cable_length_max))
-        if bad.size:
-            k = int(bad[0])
-            raise SimulationInputError(
-                f"{where}: cable {k + 1} length {lengths[k]:.3f} m outside [{r.cable_length_min:g}, "
-                f"{r.cable_length_max:g}] m"
-            )
-        f = r.static_wrench(p, payload_mass=self.payload_kg)
-        res = distribute(W, f, r.t_min, r.t_max)
-        if not res.ok:
-            raise SimulationInputError(
-                f"{where}: no admissible tensions with {mass:g} kg ({TDStatus(res.status_code).label})"
-            )
+        """Reject an unreachable or statically infeasible motion before it starts (see :func:`check_motion`)."""
+        check_motion(self.robot, self.waypoints, self.payload_kg, self.config.path_check_step_m)
 
     # --- commands and running --------------------------------------------------------------------------------
     def start(self) -> None:

@@ -1,0 +1,298 @@
+/* C tests of the robot control service: the SPSC ring (including a two-thread stress run) and the mode state
+ * machine driven tick by tick (no thread, deterministic): every valid and invalid command in every mode,
+ * completion, abort, pause/resume, fault, e-stop brakes, reset. Plain and ASan + UBSan builds. */
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cspr/kinematics.h"
+#include "cspr/robot_service.h"
+
+static int g_failures = 0, g_checks = 0;
+#define CHECK(cond, ...)                                                                                             \
+    do {                                                                                                             \
+        ++g_checks;                                                                                                  \
+        if (!(cond)) {                                                                                               \
+            ++g_failures;                                                                                            \
+            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
+            fprintf(stderr, __VA_ARGS__);                                                                            \
+            fputc('\n', stderr);                                                                                     \
+        }                                                                                                            \
+    } while (0)
+
+/* --- SPSC ring ------------------------------------------------------------------------------------------------ */
+typedef struct {
+    cspr_spsc_ring *r;
+    int n;
+} stress_args;
+
+static void *producer(void *p)
+{
+    stress_args *a = p;
+    for (int i = 0; i < a->n;) {
+        int64_t v = i;
+        if (cspr_spsc_push(a->r, &v)) ++i; /* retry when full: no loss in this test */
+    }
+    return NULL;
+}
+
+static void test_ring(void)
+{
+    cspr_spsc_ring r;
+    int64_t storage[8], v;
+    cspr_spsc_init(&r, storage, 8, sizeof(int64_t));
+    CHECK(!cspr_spsc_pop(&r, &v), "empty pop");
+    for (int64_t i = 0; i < 8; ++i) CHECK(cspr_spsc_push(&r, &i), "push %lld", (long long)i);
+    int64_t extra = 99;
+    CHECK(!cspr_spsc_push(&r, &extra), "full ring refuses");
+    CHECK(atomic_load(&r.dropped) == 1, "drop counted");
+    for (int64_t i = 0; i < 8; ++i) CHECK(cspr_spsc_pop(&r, &v) && v == i, "fifo order %lld", (long long)i);
+    /* two threads, 200k records through an 8-slot ring: order and completeness */
+    cspr_spsc_init(&r, storage, 8, sizeof(int64_t));
+    stress_args a = {&r, 200000};
+    pthread_t th;
+    pthread_create(&th, NULL, producer, &a);
+    int64_t expect = 0;
+    int ok = 1;
+    while (expect < a.n) {
+        if (cspr_spsc_pop(&r, &v)) {
+            if (v != expect) ok = 0;
+            ++expect;
+        }
+    }
+    pthread_join(th, NULL);
+    CHECK(ok, "two-thread order preserved over %d records", a.n);
+}
+
+/* --- the service -------------------------------------------------------------------------------------------- */
+static const double A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999}, {-7.3911, 5.194, 5.3976},
+                               {-7.1026, 5.4753, 5.4094},  {7.2398, 5.3759, 5.4093},   {7.5208, 5.0851, 5.42},
+                               {7.4461, -5.2539, 5.3874},  {7.1608, -5.5342, 5.3973}};
+static const double B[8][3] = {{0.5032, -0.4928, 0.0}, {-0.5097, 0.3508, 0.9976}, {-0.5032, -0.27, 0.0},
+                               {0.496, 0.3561, 0.9996}, {-0.5032, 0.4928, 0.0},    {0.4998, -0.3404, 0.9991},
+                               {0.5021, 0.275, -0.0007}, {-0.5045, -0.3463, 0.9976}};
+
+static void cogiro(cspr_robot_model *md)
+{
+    memset(md, 0, sizeof *md);
+    md->m = 8;
+    memcpy(md->a, A, sizeof A);
+    memcpy(md->b, B, sizeof B);
+    md->mass = 91.058;
+    const double com[3] = {-0.034, -0.013, 0.264};
+    const double I[9] = {36.598, -0.453, 3.012, -0.453, 35.982, -1.539, 3.012, -1.539, 25.439};
+    memcpy(md->com, com, sizeof com);
+    memcpy(md->inertia_com, I, sizeof I);
+    md->gravity[2] = -9.81;
+    const double home[6] = {0, 0, 2, 0, 0, 0};
+    double L[8];
+    cspr_cable_lengths(&md->a[0][0], &md->b[0][0], 8, home, L);
+    for (int i = 0; i < 8; ++i) {
+        md->t_min[i] = 100.0;
+        md->t_max[i] = 5000.0;
+        md->r[i] = 0.022508;
+        md->l0[i] = L[i];
+        md->motor_inertia[i] = 0.03;
+        md->viscous[i] = 0.05;
+        md->dry[i] = 1.5;
+        md->torque_max[i] = 120.0;
+    }
+    md->cable_EA = 8.2051e5;
+    md->cable_damping_ratio = 0.05;
+    md->encoder_counts_per_rev = 1048576;
+}
+
+static cspr_robot_service *make_service(void)
+{
+    cspr_robot_model md;
+    cogiro(&md);
+    cspr_controller_config cc;
+    cspr_controller_default_config(&cc);
+    cspr_sim_config sc;
+    cspr_sim_default_config(&sc);
+    const cspr_rt_config rt = {2000.0, 0, -1, 0};
+    const double x0[6] = {0, 0, 2, 0, 0, 0};
+    cspr_robot_service *svc = malloc(sizeof *svc);
+    CHECK(cspr_service_init(svc, &md, &cc, &md, &sc, x0, x0, &rt, 10) == CSPR_OK, "init");
+    return svc;
+}
+
+static void motion(cspr_trajectory *tr, double dx)
+{
+    const double wp[2][6] = {{0, 0, 2, 0, 0, 0}, {dx, 0, 2, 0, 0, 0}};
+    const cspr_traj_limits lim = {0.5, 0.5, 0.3, 0.3, 0.0};
+    cspr_trajectory_plan(tr, wp, 2, &lim);
+}
+
+/* send one command and run one tick; return the reply */
+static cspr_reply command(cspr_robot_service *svc, int verb, double dx)
+{
+    static int64_t next_id = 1;
+    cspr_command *c = calloc(1, sizeof *c);
+    c->id = next_id++;
+    c->verb = verb;
+    if (verb == CSPR_CMD_LOAD || verb == CSPR_CMD_HOME) motion(&c->traj, dx);
+    CHECK(cspr_service_send(svc, c), "send");
+    free(c);
+    cspr_service_tick(svc, 0, 0);
+    cspr_reply r;
+    memset(&r, 0, sizeof r);
+    CHECK(cspr_service_poll_reply(svc, &r), "a reply for every command");
+    return r;
+}
+
+static void ticks(cspr_robot_service *svc, int n)
+{
+    for (int k = 0; k < n; ++k) cspr_service_tick(svc, 0, 0);
+}
+
+static int drain_events(cspr_robot_service *svc, int kind)
+{
+    cspr_event e;
+    int found = 0;
+    while (cspr_service_poll_event(svc, &e)) found += (e.kind == kind);
+    return found;
+}
+
+static void drain_telemetry(cspr_robot_service *svc)
+{
+    cspr_telemetry t;
+    while (cspr_service_poll_telemetry(svc, &t)) {
+    }
+}
+
+/* drive a fresh service into each mode */
+static cspr_robot_service *in_mode(int mode)
+{
+    cspr_robot_service *svc = make_service();
+    switch (mode) {
+    case CSPR_MODE_IDLE: break;
+    case CSPR_MODE_READY: command(svc, CSPR_CMD_LOAD, 0.5); break;
+    case CSPR_MODE_RUNNING:
+        command(svc, CSPR_CMD_LOAD, 0.5);
+        command(svc, CSPR_CMD_START, 0);
+        ticks(svc, 200);
+        break;
+    case CSPR_MODE_PAUSED:
+        command(svc, CSPR_CMD_LOAD, 0.5);
+        command(svc, CSPR_CMD_START, 0);
+        ticks(svc, 200);
+        command(svc, CSPR_CMD_PAUSE, 0);
+        break;
+    case CSPR_MODE_STOPPING:
+        command(svc, CSPR_CMD_LOAD, 0.5);
+        command(svc, CSPR_CMD_START, 0);
+        ticks(svc, 1000);
+        command(svc, CSPR_CMD_ABORT, 0);
+        break;
+    case CSPR_MODE_FAULTED:
+        /* a fault: the supervisor's tracking-error threshold made tiny */
+        svc->sim.cfg.max_position_error_m = 1e-9;
+        command(svc, CSPR_CMD_LOAD, 0.5);
+        command(svc, CSPR_CMD_START, 0);
+        ticks(svc, 4000);
+        svc->sim.cfg.max_position_error_m = 0.05;
+        break;
+    case CSPR_MODE_ESTOPPED: command(svc, CSPR_CMD_ESTOP, 0); break;
+    default: break;
+    }
+    drain_events(svc, 0);
+    drain_telemetry(svc);
+    CHECK(svc->mode == mode, "reached mode %s (at %s)", cspr_mode_name(mode), cspr_mode_name(svc->mode));
+    return svc;
+}
+
+static void test_transition_table(void)
+{
+    /* expected mode after each accepted command (-1: rejected) */
+    static const int expect[CSPR_MODE_COUNT][CSPR_CMD_COUNT] = {
+        /*               none load ready? start pause resume abort estop reset home */
+        [CSPR_MODE_IDLE] = {-1, CSPR_MODE_READY, -1, -1, -1, -1, CSPR_MODE_ESTOPPED, -1, CSPR_MODE_RUNNING},
+        [CSPR_MODE_READY] = {-1, CSPR_MODE_READY, CSPR_MODE_RUNNING, -1, -1, CSPR_MODE_IDLE, CSPR_MODE_ESTOPPED, -1,
+                             CSPR_MODE_RUNNING},
+        [CSPR_MODE_RUNNING] = {-1, -1, -1, CSPR_MODE_PAUSED, -1, CSPR_MODE_STOPPING, CSPR_MODE_ESTOPPED, -1, -1},
+        [CSPR_MODE_PAUSED] = {-1, -1, -1, -1, CSPR_MODE_RUNNING, CSPR_MODE_STOPPING, CSPR_MODE_ESTOPPED, -1, -1},
+        [CSPR_MODE_STOPPING] = {-1, -1, -1, -1, -1, -1, CSPR_MODE_ESTOPPED, -1, -1},
+        [CSPR_MODE_FAULTED] = {-1, -1, -1, -1, -1, -1, CSPR_MODE_ESTOPPED, CSPR_MODE_IDLE, -1},
+        [CSPR_MODE_ESTOPPED] = {-1, -1, -1, -1, -1, -1, -1, CSPR_MODE_IDLE, -1},
+    };
+    for (int mode = 0; mode < CSPR_MODE_COUNT; ++mode)
+        for (int verb = 1; verb < CSPR_CMD_COUNT; ++verb) {
+            cspr_robot_service *svc = in_mode(mode);
+            /* in paused, the path must still be loaded at the held pose for 'load' etc.; home moves dx = 0 */
+            const cspr_reply r = command(svc, verb, verb == CSPR_CMD_HOME ? 0.3 : 0.5);
+            const int want = expect[mode][verb];
+            CHECK(r.mode_before == mode, "mode before");
+            if (want < 0) {
+                CHECK(!r.accepted, "%s in %s must be rejected", cspr_command_name(verb), cspr_mode_name(mode));
+                CHECK(strstr(r.reason, cspr_mode_name(mode)) != NULL, "the reason names the mode: '%s'", r.reason);
+                CHECK(r.mode_after == mode, "a rejected command changes nothing");
+            } else {
+                CHECK(r.accepted, "%s in %s must be accepted (%s)", cspr_command_name(verb), cspr_mode_name(mode),
+                      r.reason);
+                CHECK(r.mode_after == want, "%s in %s -> %s, got %s", cspr_command_name(verb), cspr_mode_name(mode),
+                      cspr_mode_name(want), cspr_mode_name(r.mode_after));
+            }
+            free(svc);
+        }
+}
+
+static void test_lifecycle(void)
+{
+    cspr_robot_service *svc = make_service();
+    cspr_reply r = command(svc, CSPR_CMD_LOAD, 0.5);
+    CHECK(r.accepted && svc->mode == CSPR_MODE_READY, "load");
+    r = command(svc, CSPR_CMD_START, 0);
+    CHECK(r.accepted && svc->mode == CSPR_MODE_RUNNING, "start");
+    int completed = 0;
+    for (int k = 0; k < 20000 && svc->mode == CSPR_MODE_RUNNING; ++k) cspr_service_tick(svc, 0, 0);
+    completed = drain_events(svc, CSPR_EVENT_COMPLETED);
+    CHECK(svc->mode == CSPR_MODE_IDLE && completed == 1, "completes into idle (mode %s, %d events)",
+          cspr_mode_name(svc->mode), completed);
+    double x[6];
+    cspr_sim_desired_pose(&svc->sim, x);
+    CHECK(fabs(x[0] - 0.5) < 1e-9, "holds the end pose (x = %g)", x[0]);
+    /* telemetry flows at 1 record per 10 ticks */
+    drain_telemetry(svc);
+    ticks(svc, 100);
+    int n = 0;
+    cspr_telemetry t;
+    while (cspr_service_poll_telemetry(svc, &t)) ++n;
+    CHECK(n == 10, "10 telemetry records per 100 ticks, got %d", n);
+    /* a motion that does not start at the held pose is refused with a reason */
+    r = command(svc, CSPR_CMD_LOAD, 0.2); /* starts at x = 0, the robot holds x = 0.5 */
+    CHECK(!r.accepted && strstr(r.reason, "held pose"), "load from elsewhere: '%s'", r.reason);
+    /* e-stop: brakes on, motors held, the platform stays (cables hold it) */
+    r = command(svc, CSPR_CMD_ESTOP, 0);
+    CHECK(r.accepted && svc->sim.plant.brake, "estop engages the brakes");
+    double q0[8];
+    memcpy(q0, svc->sim.plant.q, sizeof q0);
+    ticks(svc, 2000);
+    double dq = 0.0;
+    for (int i = 0; i < 8; ++i) dq = fmax(dq, fabs(svc->sim.plant.q[i] - q0[i]));
+    double xa[6], va[6];
+    cspr_plant_pose(&svc->sim.plant, xa, va);
+    CHECK(dq == 0.0, "winches held under the brakes (moved %g rad)", dq);
+    CHECK(fabs(xa[0] - 0.5) < 2e-3 && fabs(xa[2] - 2.0) < 2e-3, "platform held (%g, %g)", xa[0], xa[2]);
+    r = command(svc, CSPR_CMD_RESET, 0);
+    CHECK(r.accepted && !svc->sim.plant.brake && svc->mode == CSPR_MODE_IDLE, "reset releases");
+    /* unknown verb */
+    cspr_command c;
+    memset(&c, 0, sizeof c);
+    c.verb = 42;
+    cspr_service_send(svc, &c);
+    cspr_service_tick(svc, 0, 0);
+    CHECK(cspr_service_poll_reply(svc, &r) && !r.accepted && strstr(r.reason, "unknown"), "unknown verb");
+    free(svc);
+}
+
+int main(void)
+{
+    test_ring();
+    test_transition_table();
+    test_lifecycle();
+    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
+    return g_failures ? 1 : 0;
+}

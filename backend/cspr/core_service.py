@@ -1,0 +1,436 @@
+"""The control service: one robot's real-time core as a process on the Zenoh bus (``cspr core``).
+
+The C loop thread (``cspr/robot_service.h``) owns the controller, the simulated plant and the mode state machine;
+this module only moves data between its lock-free rings and the bus:
+
+- a pump thread drains telemetry (published on ``cspr/<id>/telemetry`` at the loop's telemetry rate, 200 Hz by
+  default), events (``cspr/<id>/events``) and command replies;
+- queryables ``cspr/<id>/cmd/<verb>`` validate a request against the bus contract, check a motion before it is
+  loaded (pose and cable limits, admissible tensions with the payload), hand it to the loop and answer with the
+  loop's own decision (accepted, or rejected with the reason and the current mode);
+- the queryable ``cspr/<id>/state`` answers mode, job progress and faults;
+- a liveliness token ``cspr/<id>/alive`` lets services see the core appear and vanish.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import signal
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cspr import _core
+from cspr.bus import contract
+from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.robot import Robot
+from cspr.simulation import (
+    ControllerGains,
+    Mismatch,
+    MotionLimits,
+    SimConfig,
+    SimulationInputError,
+    apply_mismatch,
+    check_motion,
+    model_dict,
+)
+
+log = logging.getLogger(__name__)
+
+FAULT_BITS = {1: "td_failed", 2: "pid_dropped", 4: "td_hold", 8: "torque_limit", 16: "kinematics"}
+STOP_BITS = {1: "td_failure", 2: "tracking_error", 4: "requested"}
+TD_STATUS = {i: _core.status_name(i) for i in range(_core.STATUS_COUNT)}
+#: Commands valid in each mode (mirrors the loop's table in robot_service.c; tests check both agree).
+VALID_COMMANDS: dict[str, tuple[str, ...]] = {
+    "idle": ("load", "home", "estop"),
+    "ready": ("load", "start", "home", "abort", "estop"),
+    "running": ("pause", "abort", "estop"),
+    "paused": ("resume", "abort", "estop"),
+    "stopping": ("estop",),
+    "faulted": ("reset", "estop"),
+    "estopped": ("reset",),
+}
+REPLY_TIMEOUT_S = 1.0
+
+
+def _bits(value: int, names: dict[int, str]) -> list[str]:
+    return [name for bit, name in names.items() if value & bit]
+
+
+@dataclass
+class ServiceOptions:
+    """Settings of one control service process."""
+
+    robot_id: str = "cogiro-1"
+    rate_hz: float = 2000.0
+    telemetry_hz: float = 200.0
+    home: tuple[float, ...] = (0.0, 0.0, 2.0, 0.0, 0.0, 0.0)  # [m, rad]
+    start_pose: tuple[float, ...] | None = None  # default: home
+    fifo_priority: int = 0
+    cpu: int = -1
+    lock_memory: bool = False
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    limits: MotionLimits = field(default_factory=MotionLimits)
+    mismatch: Mismatch = field(default_factory=Mismatch)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+class ControlService:
+    """One robot's control loop on the bus. ``start()``, then ``stop()`` (or ``run_forever()``)."""
+
+    def __init__(self, robot: Robot, bus: BusConfig, options: ServiceOptions | None = None) -> None:
+        self.robot = robot
+        self.bus = bus
+        self.opt = options or ServiceOptions()
+        self.robot_id = contract.check_robot_id(self.opt.robot_id)
+        home = np.asarray(self.opt.home, dtype=float)
+        x0 = np.asarray(self.opt.start_pose if self.opt.start_pose is not None else self.opt.home, dtype=float)
+        check_motion(robot, np.vstack([x0, home]))  # both statically feasible before anything starts
+        self.ctrl_model = model_dict(robot)
+        self.plant_model = apply_mismatch(self.ctrl_model, self.opt.mismatch)
+        g = self.opt.gains
+        ctrl_cfg = {k: (int(v) if isinstance(v, bool) else v) for k, v in g.model_dump().items()}
+        sim_cfg = {
+            "dt": 1.0 / self.opt.rate_hz,
+            "n_substeps": self.opt.sim.n_substeps,
+            "stop_time_s": self.opt.sim.stop_time_s,
+            "max_position_error_m": self.opt.sim.max_position_error_m,
+        }
+        rt = {
+            "rate_hz": self.opt.rate_hz,
+            "fifo_priority": self.opt.fifo_priority,
+            "cpu": self.opt.cpu,
+            "lock_memory": int(self.opt.lock_memory),
+        }
+        every = max(1, round(self.opt.rate_hz / self.opt.telemetry_hz))
+        status, handle = _core.svc_new(
+            self.ctrl_model, ctrl_cfg, self.plant_model, sim_cfg, x0.tolist(), home.tolist(), rt, every
+        )
+        if status != 0:
+            raise SimulationInputError(f"control service initialisation failed: {_core.status_message(status)}")
+        self._svc = handle
+        names = _core.svc_names()
+        self._verb_code = {name: i + 1 for i, name in enumerate(names["commands"])}
+        self._ids = itertools.count(1)
+        self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
+        self._pending: dict[int, threading.Event] = {}
+        self._replies: dict[int, dict] = {}
+        self._motion_jobs: dict[int, str | None] = {}
+        self._latest: dict | None = None
+        self._latest_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._seq_tel = 0
+        self._seq_ev = 0
+        self._t_start = time.time()
+        self._session = None
+        self._entities: list = []
+        self._pump: threading.Thread | None = None
+        self.rt_report: dict = {}
+
+    # --- lifecycle --------------------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the bus, declare everything, start the loop thread and the pump."""
+        self._session = open_session(self.bus)
+        s = self._session
+        rid = self.robot_id
+        self._pub_tel = s.declare_publisher(contract.key_telemetry(rid))
+        self._pub_ev = s.declare_publisher(contract.key_events(rid))
+        self._entities += [self._pub_tel, self._pub_ev]
+        for verb in contract.VERBS:
+            self._entities.append(s.declare_queryable(contract.key_cmd(rid, verb), self._on_command))
+        self._entities.append(s.declare_queryable(contract.key_state(rid), self._on_state))
+        self.rt_report = _core.svc_start(self._svc)
+        for key in ("fifo", "mlock", "affinity"):
+            log.info("control loop: %s", self.rt_report[key])
+        self._pump = threading.Thread(target=self._pump_loop, name=f"cspr-pump-{rid}", daemon=True)
+        self._pump.start()
+        # the token last: a core is "alive" once it answers
+        self._token = s.liveliness().declare_token(contract.key_alive(rid))
+        log.info(
+            "control service '%s' up: robot %s, %g Hz loop, telemetry %g Hz, bus %s",
+            rid,
+            self.robot.name,
+            self.opt.rate_hz,
+            self.opt.telemetry_hz,
+            self.bus.describe(),
+        )
+
+    def stop(self) -> None:
+        """Withdraw from the bus and stop the loop thread."""
+        self._stop.set()
+        if self._pump:
+            self._pump.join(timeout=2.0)
+        if self._session is not None:
+            try:
+                self._token.undeclare()
+            except Exception:  # the session may already be closing
+                log.debug("liveliness token already gone")
+            for ent in self._entities:
+                try:
+                    ent.undeclare()
+                except Exception:
+                    log.debug("entity already undeclared")
+            self._session.close()
+            self._session = None
+        _core.svc_stop(self._svc)
+        log.info("control service '%s' stopped", self.robot_id)
+
+    def run_forever(self) -> None:
+        """Start, then serve until SIGINT or SIGTERM."""
+        done = threading.Event()
+
+        def _signal(signum: int, _frame: object) -> None:
+            log.info("signal %d: stopping", signum)
+            done.set()
+
+        signal.signal(signal.SIGINT, _signal)
+        signal.signal(signal.SIGTERM, _signal)
+        self.start()
+        try:
+            while not done.wait(0.5):
+                pass
+        finally:
+            self.stop()
+
+    # --- the pump: rings -> bus ---------------------------------------------------------------------------------
+    def _pump_loop(self) -> None:
+        period = 1.0 / max(self.opt.telemetry_hz, 50.0) / 2.0
+        while not self._stop.is_set():
+            try:
+                for rep in _core.svc_poll_replies(self._svc):
+                    ev = self._pending.pop(rep["id"], None)
+                    self._replies[rep["id"]] = rep
+                    if ev is not None:
+                        ev.set()
+                for e in _core.svc_poll_events(self._svc):
+                    self._publish_event(e)
+                records = _core.svc_poll_telemetry(self._svc, 256)
+                if records:
+                    info = _core.svc_info(self._svc)
+                    for rec in records:
+                        self._publish_telemetry(rec, info)
+            except Exception:  # the bus must not kill the loop's outlet
+                log.exception("pump error")
+            time.sleep(period)
+
+    def _telemetry_message(self, r: dict, info: dict) -> dict:
+        verts = r["vertices"]
+        return {
+            "schema": f"cspr.telemetry/{contract.SCHEMA_VERSION}",
+            "robot_id": self.robot_id,
+            "seq": self._seq_tel,
+            "t": r["t"],
+            "wall_time": time.time(),
+            "mode": r["mode"],
+            "motion_id": r["motion_id"],
+            "job_id": self._motion_jobs.get(r["motion_id"]),
+            "progress": min(max(r["progress"], 0.0), 1.0),
+            "segment": max(r["segment"], 0),
+            "payload_kg": r["payload_kg"],
+            "pose": {"desired": r["x_d"], "actual": r["x"]},
+            "velocity": {"desired": r["xd_d"], "actual": r["xd"]},
+            "cable_lengths": r["lengths"],
+            "tensions": {"commanded": r["t_cmd"], "simulated": r["t_sim"], "t_min": r["t_min"], "t_max": r["t_max"]},
+            "td": {
+                "status": TD_STATUS.get(r["td_status"], "unknown"),
+                "vertices": [[verts[2 * i], verts[2 * i + 1]] for i in range(len(verts) // 2)],
+                "centroid": r["centroid"] if verts else None,
+                "margin_N": r["margin_lambda"],
+            },
+            "tracking_error": {"position_mm": r["err_pos"] * 1e3, "orientation_deg": math.degrees(r["err_ori"])},
+            "faults": _bits(r["faults"], FAULT_BITS),
+            "stop_reasons": _bits(r["stop_reasons"], STOP_BITS),
+            "loop": {
+                "rate_hz": self.opt.rate_hz,
+                "tick_us_max": r["tick_us_max"],
+                "jitter_us_max": r["jitter_us_max"],
+                "overruns": r["overruns"],
+                "telemetry_dropped": info["telemetry_dropped"],
+            },
+        }
+
+    def _publish_telemetry(self, rec: dict, info: dict) -> None:
+        msg = self._telemetry_message(rec, info)
+        self._seq_tel += 1
+        with self._latest_lock:
+            self._latest = msg
+        self._pub_tel.put(contract.encode(msg))
+
+    def _publish_event(self, e: dict) -> None:
+        detail = str(e["detail"])
+        if e["kind"] == "fault":
+            detail = ",".join(_bits(e["detail"], STOP_BITS)) or detail
+        elif e["kind"] == "mode":
+            detail = e["mode"]
+        msg = contract.make_event(
+            robot_id=self.robot_id,
+            seq=self._seq_ev,
+            t=e["t"],
+            kind=e["kind"],
+            mode=e["mode"],
+            detail=detail,
+            job_id=self._motion_jobs.get(e["motion_id"]),
+            motion_id=e["motion_id"],
+        )
+        self._seq_ev += 1
+        self._pub_ev.put(contract.encode(msg))
+
+    # --- queryables ------------------------------------------------------------------------------------------
+    def _current(self) -> dict | None:
+        with self._latest_lock:
+            return self._latest
+
+    def state_message(self) -> dict:
+        """The reply of the state queryable."""
+        tel = self._current()
+        mode = tel["mode"] if tel else _core.svc_info(self._svc)["mode"]
+        return {
+            "schema": f"cspr.state/{contract.SCHEMA_VERSION}",
+            "robot_id": self.robot_id,
+            "t": tel["t"] if tel else 0.0,
+            "wall_time": time.time(),
+            "mode": mode,
+            "valid_commands": list(VALID_COMMANDS[mode]),
+            "job": {
+                "job_id": tel["job_id"] if tel else None,
+                "motion_id": tel["motion_id"] if tel else 0,
+                "progress": tel["progress"] if tel else 0.0,
+                "segment": tel["segment"] if tel else 0,
+            },
+            "faults": tel["faults"] if tel else [],
+            "stop_reasons": tel["stop_reasons"] if tel else [],
+            "uptime_s": time.time() - self._t_start,
+            "robot": {
+                "name": self.robot.name,
+                "m": self.robot.m,
+                "t_min": self.robot.t_min.tolist(),
+                "t_max": self.robot.t_max.tolist(),
+            },
+            "zenoh": self.bus.describe(),
+        }
+
+    def _on_state(self, query: object) -> None:
+        try:
+            query.reply(query.key_expr, contract.encode(self.state_message()))
+        except Exception:
+            log.exception("state query failed")
+
+    def _on_command(self, query: object) -> None:
+        key = str(query.key_expr)
+        verb = key.rsplit("/", 1)[-1]
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = self.command(verb, payload)
+        except Exception as exc:  # never let a malformed request harm the core
+            log.exception("command %s failed", verb)
+            reply = self._reject(verb, f"internal error: {exc}", None)
+        try:
+            query.reply(query.key_expr, contract.encode(reply))
+        except Exception:
+            log.exception("could not reply to %s", key)
+
+    def _reject(self, verb: str, reason: str, request_id: str | None) -> dict:
+        tel = self._current()
+        mode = tel["mode"] if tel else _core.svc_info(self._svc)["mode"]
+        log.info("command %s rejected: %s", verb, reason)
+        return contract.make_reply(
+            robot_id=self.robot_id,
+            verb=verb if verb in contract.VERBS else "load",
+            accepted=False,
+            reason=reason,
+            mode_before=mode,
+            mode=mode,
+            t=tel["t"] if tel else 0.0,
+            request_id=request_id,
+        )
+
+    def command(self, verb: str, payload: bytes | str | dict = b"") -> dict:
+        """Validate and execute one command; returns the reply message (accepted or rejected with a reason)."""
+        if verb not in contract.VERBS:
+            return self._reject(verb, f"unknown command '{verb}' (valid: {', '.join(contract.VERBS)})", None)
+        try:
+            if isinstance(payload, dict):
+                req = payload
+            else:
+                req = contract.decode(payload) if payload not in (b"", "") else {}
+            contract.validate(f"command.{verb}", req)
+        except contract.ContractError as exc:
+            return self._reject(verb, f"malformed request: {exc}", None)
+        request_id = req.get("request_id")
+        waypoints = None
+        limits = None
+        payload_kg = float(req.get("payload_kg", 0.0))
+        if verb in ("load", "home"):
+            try:
+                waypoints, limits = self._plan_inputs(verb, req, payload_kg)
+            except SimulationInputError as exc:
+                return self._reject(verb, str(exc), request_id)
+        cid = next(self._ids)
+        if verb in ("load", "home"):
+            self._motion_jobs[cid] = req.get("job_id")
+        done = threading.Event()
+        self._pending[cid] = done
+        with self._send_lock:
+            ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
+        if not ok:
+            self._pending.pop(cid, None)
+            return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)
+        if not done.wait(REPLY_TIMEOUT_S):
+            self._pending.pop(cid, None)
+            return self._reject(verb, "no reply from the control loop within 1 s", request_id)
+        rep = self._replies.pop(cid)
+        if rep["accepted"]:
+            log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
+        else:
+            log.info("command %s rejected: %s", verb, rep["reason"])
+        return contract.make_reply(
+            robot_id=self.robot_id,
+            verb=verb,
+            accepted=bool(rep["accepted"]),
+            reason=rep["reason"],
+            mode_before=rep["mode_before"],
+            mode=rep["mode_after"],
+            t=rep["t"],
+            request_id=request_id,
+        )
+
+    def _plan_inputs(self, verb: str, req: dict, payload_kg: float) -> tuple[list, dict]:
+        """Waypoints in rad starting at the held pose, checked before motion, and the limits."""
+        tel = self._current()
+        here = np.asarray(tel["pose"]["desired"] if tel else self.opt.start_pose or self.opt.home, dtype=float)
+        if verb == "home":
+            target = [np.asarray(self.opt.home, dtype=float)]
+        else:
+            wp = np.asarray(req["waypoints"], dtype=float)
+            if req.get("angle_unit", "deg") == "deg":
+                wp[:, 3:] = np.radians(wp[:, 3:])
+            target = list(wp)
+        rows = [here] + [p for p in target]
+        if np.allclose(rows[1], here, atol=1e-9):
+            rows = rows[1:]
+        if len(rows) > 64:
+            raise SimulationInputError(f"{len(rows)} waypoints including the current pose: at most 64")
+        waypoints = np.vstack(rows)
+        check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m)
+        limits = self.opt.limits.model_dump()
+        if "limits" in req:
+            try:
+                limits = MotionLimits(**{**limits, **req["limits"]}).model_dump()
+            except Exception as exc:
+                raise SimulationInputError(f"limits: {exc}") from None
+        return waypoints.tolist(), limits
+
+
+def parse_endpoints(values: Sequence[str] | None) -> list[str] | None:
+    """`--listen a,b --listen c` -> [a, b, c]; None when not given."""
+    if not values:
+        return None
+    out: list[str] = []
+    for v in values:
+        out += [x.strip() for x in v.split(",") if x.strip()]
+    return out
