@@ -14,6 +14,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 #: The repository's robot model folder: <repo>/shared/robots (this file is <repo>/backend/cspr/settings.py).
 DEFAULT_ROBOTS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "robots"
+#: The repository's schema folder: <repo>/shared/schemas (the bus contract is under bus/v<N>/).
+DEFAULT_SCHEMAS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "schemas"
 
 _LOG_LEVELS: tuple[str, ...] = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG", "NOTSET")
 
@@ -25,6 +27,8 @@ class Settings(BaseSettings):
 
     #: Folder holding the robot model files ``<name>.toml``.
     robots_dir: Path = DEFAULT_ROBOTS_DIR
+    #: Folder holding the JSON Schemas (``bus/v1/<kind>.schema.json`` for the Zenoh bus contract).
+    schemas_dir: Path = DEFAULT_SCHEMAS_DIR
     #: Level name of the ``logging`` root logger (CRITICAL, ERROR, WARNING, INFO, DEBUG), case-insensitive.
     log_level: str = "INFO"
 

@@ -301,7 +301,7 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
 int64_t cspr_sim_run(cspr_sim *s, int64_t n, int64_t hold_ticks, int log_every, double *log, int64_t log_capacity,
                      int64_t *n_logged, int64_t *tick_ns)
 {
-    int64_t logged = 0, done_ticks = 0, k = 0;
+    int64_t logged = 0, k = 0;
     cspr_sim_sample smp;
     for (; k < n; ++k) {
         const int want = log && log_every > 0 && (k % log_every == 0) && logged < log_capacity;
@@ -311,7 +311,9 @@ int64_t cspr_sim_run(cspr_sim *s, int64_t n, int64_t hold_ticks, int log_every, 
             memcpy(log + logged * CSPR_SIM_SAMPLE_DOUBLES, &smp, sizeof smp);
             ++logged;
         }
-        if (cspr_sim_finished(s) && ++done_ticks > hold_ticks) {
+        /* the count of ticks at rest survives across calls, so a run in chunks holds as long as one call */
+        s->finished_ticks = cspr_sim_finished(s) ? s->finished_ticks + 1 : 0;
+        if (s->finished_ticks > hold_ticks) {
             ++k;
             break;
         }

@@ -3,9 +3,7 @@
  * matrix and its time derivatives, the joint inverse kinematics (finite differences), the simulated plant (static
  * hold, conservative oscillation, slack, Coulomb stiction, encoder quantisation, bad input) and the controller
  * (configuration checks, bad input, tensions always admissible, the TD failure policy).
- * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000).
- * The checks of known core bugs (CHECK_BUG) fail like any other; with CSPR_TEST_XFAIL_KNOWN_BUGS=1 in the
- * environment they are reported on stderr as "known bug" and not counted, so that the rest can be run green. */
+ * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000). */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -31,20 +29,6 @@ static int g_failures = 0, g_checks = 0;
             fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
             fprintf(stderr, __VA_ARGS__);                                                                            \
             fputc('\n', stderr);                                                                                     \
-        }                                                                                                            \
-    } while (0)
-
-static int g_xfail_known = 0, g_known_bugs = 0;
-
-#define CHECK_BUG(cond, ...)                                                                                         \
-    do {                                                                                                             \
-        if (g_xfail_known && !(cond)) {                                                                              \
-            ++g_known_bugs;                                                                                          \
-            fprintf(stderr, "%s:%d: known bug (not counted): %s: ", __FILE__, __LINE__, #cond);                      \
-            fprintf(stderr, __VA_ARGS__);                                                                            \
-            fputc('\n', stderr);                                                                                     \
-        } else {                                                                                                     \
-            CHECK(cond, __VA_ARGS__);                                                                                \
         }                                                                                                            \
     } while (0)
 
@@ -766,7 +750,22 @@ static void test_plant_stiction(void)
     }
     /* F_s / I_m = 50 rad/s^2 plus the rising tension: stops within 10 ms */
     CHECK(stuck_at >= 0 && stuck_at < 20, "motor 0 did not stick: %d, qd %.3g", stuck_at, p.qd[0]);
-    printf("plant stiction: held 1 s at 0.9 F_s; breaks away at 1.3 F_s; a 0.5 rad/s motor sticks after %d ticks\n",
+    /* brakes engaged: the motors hold whatever the torque, the platform stays on its (elastic) cables */
+    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    memcpy(q0, p.q, sizeof q0);
+    p.brake = 1;
+    for (int i = 0; i < 8; ++i) torque[i] = (i % 2) ? 100.0 : -100.0;
+    moved = 0;
+    for (int k = 0; k < 2000; ++k) {
+        cspr_plant_step(&p, torque, 5e-4);
+        for (int i = 0; i < 8; ++i)
+            if (p.q[i] != q0[i] || p.qd[i] != 0.0) moved = 1;
+    }
+    plant_pose_error(&p, HOME, &dpos, &dang);
+    CHECK(!moved, "a braked motor moved");
+    CHECK(dpos < 1e-9 && dang < 1e-9, "braked platform moved %.3g m %.3g rad", dpos, dang);
+    printf("plant stiction: held 1 s at 0.9 F_s; breaks away at 1.3 F_s; a 0.5 rad/s motor sticks after %d ticks; "
+           "brakes hold 1 s against 100 N m\n",
            stuck_at + 1);
 }
 
@@ -895,7 +894,14 @@ static void test_controller_init(void)
         bad = cfg;
         bad.stretch_cutoff_hz = bad_pos[k];
         CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_INVALID_INPUT, "stretch cutoff %g", bad_pos[k]);
+        bad = cfg;
+        bad.friction_error_gain = bad_pos[k] == 0.0 ? -1e-9 : bad_pos[k]; /* 0 is allowed */
+        CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_INVALID_INPUT, "friction error gain %g",
+              bad.friction_error_gain);
     }
+    bad = cfg;
+    bad.friction_error_gain = 0.0;
+    CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_OK, "friction error gain 0");
     /* bad models */
     cspr_robot_model bm = md;
     bm.m = 5;
@@ -980,33 +986,38 @@ static void test_controller_bad_input(void)
         }
     /* the controller recovers on good input */
     CHECK(cspr_controller_step(&c, &in, &out) == CSPR_OK && tensions_in_bounds(&md, out.tensions), "recovers");
+    memcpy(t_prev, out.tensions, sizeof t_prev);
 
-    /* Held torques must not depend on what the caller's output buffer held before the call: the bad-input paths
-     * call hold_last() -> torques() before the inverse kinematics has written out->qd_d / out->qdd_d, so the
-     * winch feedforward is computed from stale or uninitialised memory (in cspr_sim_step, `out` is an
-     * uninitialised local). Expected: the torques of the held tensions, r t_last (+ at most F_s). */
+    /* Held torques must not depend on what the caller's output buffer held before the call (regression: the
+     * bad-input paths used to reach the winch feedforward before the inverse kinematics had written out->qd_d /
+     * out->qdd_d, i.e. stale or, in cspr_sim_step, uninitialised memory). Expected: the torques of the held
+     * tensions, r t_last (+ at most F_s from the dry-friction term). */
     const double junk[2] = {NAN, 1.0e6};
-    for (int v = 0; v < 2; ++v) {
-        cspr_controller_input bad = in;
-        bad.x_d[2] = NAN;
-        for (int i = 0; i < CSPR_MAX_CABLES; ++i) out.qd_d[i] = out.qdd_d[i] = out.q_d[i] = junk[v];
-        const cspr_controller_output keep = out;
-        (void)keep;
-        CHECK(cspr_controller_step(&c, &bad, &out) == CSPR_INVALID_INPUT, "NaN x_d");
-        double worst = 0.0;
-        int finite = 1;
-        for (int i = 0; i < 8; ++i) {
-            finite &= isfinite(out.torque[i]);
-            worst = fmax(worst, fabs(out.torque[i] - md.r[i] * out.tensions[i]));
+    for (int v = 0; v < 2; ++v)
+        for (int kind = 0; kind < 3; ++kind) { /* NaN x_d, NaN q_meas, a cable of zero length (IK stops midway) */
+            cspr_controller_input bad = in;
+            if (kind == 0) bad.x_d[2] = NAN;
+            if (kind == 1) bad.q_meas[3] = NAN;
+            if (kind == 2)
+                for (int j = 0; j < 3; ++j) bad.x_d[j] = A[5][j] - B[5][j];
+            for (int i = 0; i < CSPR_MAX_CABLES; ++i) out.qd_d[i] = out.qdd_d[i] = out.q_d[i] = out.dq[i] = junk[v];
+            const cspr_status want = kind == 2 ? CSPR_DEGENERATE_GEOMETRY : CSPR_INVALID_INPUT;
+            CHECK(cspr_controller_step(&c, &bad, &out) == want, "bad input %d", kind);
+            double worst = 0.0;
+            int finite = 1;
+            for (int i = 0; i < 8; ++i) {
+                finite &= isfinite(out.torque[i]);
+                worst = fmax(worst, fabs(out.torque[i] - md.r[i] * out.tensions[i]));
+            }
+            CHECK(finite && worst <= md.dry[0] + 1e-12,
+                  "bad input %d: torques depend on the caller's stale output (= %g): |torque - r t_held| up to %g "
+                  "N m, finite %d",
+                  kind, junk[v], worst, finite);
+            CHECK(maxdiff(out.tensions, t_prev, 8) == 0.0, "bad input %d: not the held tensions", kind);
         }
-        CHECK_BUG(finite && worst <= md.dry[0] + 1e-12,
-              "bad-input torques depend on the caller's stale out->qd_d/qdd_d (= %g): |torque - r t_held| up to %g "
-              "N m, finite %d (controller.c: hold_last before the IK)",
-              junk[v], worst, finite);
-    }
 
-    /* A controller used right after cspr_controller_init (no reset) has no admissible tensions to hold: its
-     * t_last is all zeros (< t_min), yet controller.h promises tensions "always in [t_min, t_max]". */
+    /* A controller used right after cspr_controller_init (no reset) must hold admissible tensions too (regression:
+     * they used to be zeros, below t_min, while controller.h promises tensions "always in [t_min, t_max]"). */
     cspr_controller fresh;
     cspr_controller_config cfg;
     cspr_controller_default_config(&cfg);
@@ -1015,7 +1026,7 @@ static void test_controller_bad_input(void)
     bad.x_d[0] = NAN;
     memset(&out, 0, sizeof out);
     CHECK(cspr_controller_step(&fresh, &bad, &out) == CSPR_INVALID_INPUT, "NaN x_d on a fresh controller");
-    CHECK_BUG(tensions_in_bounds(&md, out.tensions),
+    CHECK(tensions_in_bounds(&md, out.tensions),
           "fresh controller (init, no reset) holds tensions %g..%g N outside [t_min, t_max] on bad input",
           out.tensions[0], out.tensions[7]);
 }
@@ -1160,8 +1171,6 @@ static void test_controller_policy(void)
 int main(int argc, char **argv)
 {
     const int count = (argc > 1) ? atoi(argv[1]) : 20000;
-    const char *xf = getenv("CSPR_TEST_XFAIL_KNOWN_BUGS");
-    g_xfail_known = xf && xf[0] && strcmp(xf, "0") != 0;
     test_rotation_helpers();
     test_angular_velocity();
     test_inverse_dynamics();
@@ -1176,7 +1185,6 @@ int main(int argc, char **argv)
     test_controller_bad_input();
     test_controller_policy();
     test_controller_random(count);
-    if (g_known_bugs) printf("%d known-bug checks failed (not counted: CSPR_TEST_XFAIL_KNOWN_BUGS)\n", g_known_bugs);
     printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
     return g_failures ? 1 : 0;
 }

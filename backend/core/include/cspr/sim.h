@@ -42,6 +42,7 @@ typedef struct {
     int stop_reasons;             /* CSPR_STOP_* bits, latched */
     int64_t td_failures;          /* ticks whose first TD call failed */
     int64_t torque_limit_ticks;
+    int64_t finished_ticks;       /* consecutive ticks at rest after the end of the motion (for cspr_sim_run) */
 } cspr_sim;
 
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
