@@ -12,6 +12,8 @@
 #include "td_internal.h"
 #include "vec3.h"
 
+#define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
+
 void cspr_controller_default_config(cspr_controller_config *cfg)
 {
     memset(cfg, 0, sizeof *cfg);
@@ -190,10 +192,18 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         out->compute_ns = cspr_monotonic_ns() - t0;
         return st;
     }
+    /* f_ff is smooth and the stretch is low-passed: its tensions are refreshed every STRETCH_DECIMATION ticks (and
+     * on demand by the failure policy below), which keeps the tick at one TD most of the time */
     cspr_td_result td_ff;
-    const cspr_status st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
-    if (cspr_status_is_success(st_ff))
-        for (int i = 0; i < m; ++i) c->t_ff[i] = td_ff.tensions[i];
+    cspr_status st_ff = CSPR_INFEASIBLE;
+    int have_ff = 0;
+    if (c->tick % STRETCH_DECIMATION == 0) {
+        st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
+        have_ff = 1;
+        if (cspr_status_is_success(st_ff))
+            for (int i = 0; i < m; ++i) c->t_ff[i] = td_ff.tensions[i];
+    }
+    ++c->tick;
     if (cfg->elasticity_ff) {
         /* the motors set the unstretched length l_u = EA l / (EA + t): wind in the stretch (smoothed) */
         const double a_s = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
@@ -235,6 +245,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     if (!cspr_status_is_success(st)) {
         out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
         integrate = 0;
+        if (!have_ff) st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
         st = st_ff;
         td = td_ff;
         if (cspr_status_is_success(st)) {

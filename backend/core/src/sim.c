@@ -254,6 +254,8 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     cspr_plant_pose(&s->plant, xa, va);
     const double ep[3] = {in.x_d[0] - xa[0], in.x_d[1] - xa[1], in.x_d[2] - xa[2]};
     const double err_pos = norm3(ep);
+    s->last_ctrl_ns = out.compute_ns;
+    s->last_err_pos = err_pos;
     if (err_pos > s->cfg.max_position_error_m && !(s->stop_reasons & CSPR_STOP_TRACKING_ERROR)) {
         s->stop_reasons |= CSPR_STOP_TRACKING_ERROR;
         cspr_sim_pause(s);
@@ -305,8 +307,8 @@ int64_t cspr_sim_run(cspr_sim *s, int64_t n, int64_t hold_ticks, int log_every, 
     cspr_sim_sample smp;
     for (; k < n; ++k) {
         const int want = log && log_every > 0 && (k % log_every == 0) && logged < log_capacity;
-        cspr_sim_step(s, &smp);
-        if (tick_ns) tick_ns[k] = (int64_t)smp.ctrl_ns;
+        cspr_sim_step(s, want ? &smp : NULL); /* the sample is only filled when it is logged */
+        if (tick_ns) tick_ns[k] = s->last_ctrl_ns;
         if (want) {
             memcpy(log + logged * CSPR_SIM_SAMPLE_DOUBLES, &smp, sizeof smp);
             ++logged;

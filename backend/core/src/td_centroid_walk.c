@@ -102,7 +102,9 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
     out->iterations = 0;
     if (!found) return CSPR_INFEASIBLE;
 
-    const uint32_t act0 = td_active_set(P, v0) | BIT(pair[0]) | BIT(pair[1]);
+    /* slacks of every half-plane at the current vertex: give the active set and feed the ratio test */
+    double slack[CSPR_MAX_HALFPLANES];
+    const uint32_t act0 = td_slacks(P, v0, slack) | BIT(pair[0]) | BIT(pair[1]);
     uint32_t act = act0;
     double v[2] = {v0[0], v0[1]};
     int q = 0;
@@ -146,10 +148,9 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
                 continue; /* parallel to the edge: never bounds it */
             }
             if (act & BIT(j)) continue; /* already active here and not blocking (choose_outgoing checked) */
-            const double slack = P->c[j] - (P->ax[j] * v[0] + P->ay[j] * v[1]);
             /* compare slack / rate with alpha without dividing until a candidate wins */
-            if (slack < alpha * rate) {
-                alpha = cspr_dmax(slack, 0.0) / rate;
+            if (slack[j] < alpha * rate) {
+                alpha = cspr_dmax(slack[j], 0.0) / rate;
                 l = j;
             }
         }
@@ -168,7 +169,7 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
         ++q;
         v[0] = vn[0];
         v[1] = vn[1];
-        act = td_active_set(P, v) | BIT(h) | BIT(l);
+        act = td_slacks(P, v, slack) | BIT(h) | BIT(l);
     }
     return CSPR_ITERATION_LIMIT;
 }

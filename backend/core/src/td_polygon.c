@@ -71,6 +71,17 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     return act;
 }
 
+uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
+{
+    uint32_t act = 0u;
+    const int H = 2 * P->m;
+    for (int h = 0; h < H; ++h) {
+        slack[h] = P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]);
+        act |= (uint32_t)(slack[h] <= P->tol) << h;
+    }
+    return act;
+}
+
 double td_min_slack(const td_polygon *P, const double v[2])
 {
     double s = INFINITY;

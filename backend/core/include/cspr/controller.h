@@ -56,6 +56,7 @@ typedef struct {
     double t_last[CSPR_MAX_CABLES];/* last admissible tensions [N] */
     double t_stretch[CSPR_MAX_CABLES]; /* low-passed tensions for the stretch compensation [N] */
     int have_prev;
+    int64_t tick;                 /* steps since init */
 } cspr_controller;
 
 typedef struct {

@@ -43,6 +43,8 @@ typedef struct {
     int64_t td_failures;          /* ticks whose first TD call failed */
     int64_t torque_limit_ticks;
     int64_t finished_ticks;       /* consecutive ticks at rest after the end of the motion (for cspr_sim_run) */
+    int64_t last_ctrl_ns;         /* controller compute time of the last tick [ns] */
+    double last_err_pos;          /* position tracking error after the last tick [m] */
 } cspr_sim;
 
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
