@@ -410,13 +410,11 @@ class ControlService:
             if req.get("angle_unit", "deg") == "deg":
                 wp[:, 3:] = np.radians(wp[:, 3:])
             target = list(wp)
-        rows = [here] + [p for p in target]
-        if np.allclose(rows[1], here, atol=1e-9):
-            rows = rows[1:]
+        rows = [here, *target]  # the motion starts where the robot holds
         if len(rows) > 64:
             raise SimulationInputError(f"{len(rows)} waypoints including the current pose: at most 64")
         waypoints = np.vstack(rows)
-        check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m)
+        check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m, from_current=True)
         limits = self.opt.limits.model_dump()
         if "limits" in req:
             try:

@@ -219,12 +219,19 @@ def _check_pose(robot: Robot, p: np.ndarray, payload_kg: float, where: str) -> N
         )
 
 
-def check_motion(robot: Robot, waypoints: np.ndarray, payload_kg: float = 0.0, step_m: float = 0.05) -> None:
+def check_motion(
+    robot: Robot, waypoints: np.ndarray, payload_kg: float = 0.0, step_m: float = 0.05, from_current: bool = False
+) -> None:
     """Reject an unreachable or statically infeasible motion before it starts, naming the waypoint (1-based) or the
     path segment, the pose and the reason: non-finite values, pose limits, cable length limits, admissible static
-    tensions for the platform plus payload at every waypoint and every ``step_m`` along the straight segments."""
+    tensions for the platform plus payload at every waypoint and every ``step_m`` along the straight segments.
+    With ``from_current`` the first row is the robot's current pose (named so), the others are numbered from 1."""
+
+    def name(i: int) -> str:
+        return "the current pose" if from_current and i == 0 else f"waypoint {i + (0 if from_current else 1)}"
+
     for i, p in enumerate(waypoints):
-        where = f"waypoint {i + 1} {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
+        where = f"{name(i)} {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
         if not np.all(np.isfinite(p)):
             raise SimulationInputError(f"{where}: non-finite value")
         bad = np.flatnonzero((p < robot.pose_min) | (p > robot.pose_max))
@@ -239,7 +246,8 @@ def check_motion(robot: Robot, waypoints: np.ndarray, payload_kg: float = 0.0, s
         n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step_m) + 1)
         for s in np.linspace(0.0, 1.0, n)[1:-1]:
             p = a + s * (b - a)
-            where = f"segment {i + 1}->{i + 2} at {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
+            seg = f"{name(i)}->{name(i + 1)}".replace("waypoint ", "").replace("the current pose", "current pose")
+            where = f"segment {seg} at {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
             _check_pose(robot, p, payload_kg, where)
 
 
