@@ -7,6 +7,7 @@ COPY backend ./backend
 COPY shared ./shared
 RUN pip install --no-cache-dir -r requirements.txt "setuptools==80.9.0" "wheel==0.45.1" \
  && pip install --no-cache-dir --no-build-isolation --no-deps .
-ENV CSPR_ROBOTS_DIR=/opt/cspr/shared/robots
+ENV CSPR_ROBOTS_DIR=/opt/cspr/shared/robots \
+    CSPR_SCHEMAS_DIR=/opt/cspr/shared/schemas
 ENTRYPOINT ["cspr"]
 CMD ["--help"]

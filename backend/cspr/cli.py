@@ -326,7 +326,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_core(args: argparse.Namespace) -> int:
     """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
-    from cspr.bus.zenoh_config import BusConfig
+    from cspr.bus.zenoh_config import BusConfig, BusError
     from cspr.core_service import ControlService, ServiceOptions, parse_endpoints
     from cspr.simulation import Mismatch, SimulationInputError
 
@@ -348,7 +348,11 @@ def cmd_core(args: argparse.Namespace) -> int:
     except (SimulationInputError, ValueError) as exc:
         log.error("%s", exc)
         return 1
-    service.run_forever()
+    try:
+        service.run_forever()
+    except BusError as exc:
+        log.error("bus: %s", exc)
+        return 1
     return 0
 
 

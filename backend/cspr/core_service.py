@@ -138,8 +138,8 @@ class ControlService:
         self._session = open_session(self.bus)
         s = self._session
         rid = self.robot_id
-        self._pub_tel = s.declare_publisher(contract.key_telemetry(rid))
-        self._pub_ev = s.declare_publisher(contract.key_events(rid))
+        self._pub_tel = s.declare_publisher(contract.key_telemetry(rid), encoding=contract.ENCODING)
+        self._pub_ev = s.declare_publisher(contract.key_events(rid), encoding=contract.ENCODING)
         self._entities += [self._pub_tel, self._pub_ev]
         for verb in contract.VERBS:
             self._entities.append(s.declare_queryable(contract.key_cmd(rid, verb), self._on_command))
@@ -316,7 +316,7 @@ class ControlService:
 
     def _on_state(self, query: object) -> None:
         try:
-            query.reply(query.key_expr, contract.encode(self.state_message()))
+            query.reply(query.key_expr, contract.encode(self.state_message()), encoding=contract.ENCODING)
         except Exception:
             log.exception("state query failed")
 
@@ -324,13 +324,12 @@ class ControlService:
         key = str(query.key_expr)
         verb = key.rsplit("/", 1)[-1]
         try:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            reply = self.command(verb, payload)
+            reply = self.command(verb, query.payload)
         except Exception as exc:  # never let a malformed request harm the core
             log.exception("command %s failed", verb)
             reply = self._reject(verb, f"internal error: {exc}", None)
         try:
-            query.reply(query.key_expr, contract.encode(reply))
+            query.reply(query.key_expr, contract.encode(reply), encoding=contract.ENCODING)
         except Exception:
             log.exception("could not reply to %s", key)
 
@@ -340,7 +339,7 @@ class ControlService:
         log.info("command %s rejected: %s", verb, reason)
         return contract.make_reply(
             robot_id=self.robot_id,
-            verb=verb if verb in contract.VERBS else "load",
+            verb=verb[:64] or "?",
             accepted=False,
             reason=reason,
             mode_before=mode,
@@ -349,22 +348,18 @@ class ControlService:
             request_id=request_id,
         )
 
-    def command(self, verb: str, payload: bytes | str | dict = b"") -> dict:
+    def command(self, verb: str, payload: object = b"") -> dict:
         """Validate and execute one command; returns the reply message (accepted or rejected with a reason)."""
         if verb not in contract.VERBS:
             return self._reject(verb, f"unknown command '{verb}' (valid: {', '.join(contract.VERBS)})", None)
         try:
-            if isinstance(payload, dict):
-                req = payload
-            else:
-                req = contract.decode(payload) if payload not in (b"", "") else {}
-            contract.validate(f"command.{verb}", req)
+            req = contract.parse_command(self.robot_id, verb, payload)
         except contract.ContractError as exc:
             return self._reject(verb, f"malformed request: {exc}", None)
         request_id = req.get("request_id")
         waypoints = None
         limits = None
-        payload_kg = float(req.get("payload_kg", 0.0))
+        payload_kg = float(req.get("payload_kg") or 0.0)
         if verb in ("load", "home"):
             try:
                 waypoints, limits = self._plan_inputs(verb, req, payload_kg)
@@ -416,7 +411,7 @@ class ControlService:
         waypoints = np.vstack(rows)
         check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m, from_current=True)
         limits = self.opt.limits.model_dump()
-        if "limits" in req:
+        if req.get("limits"):
             try:
                 limits = MotionLimits(**{**limits, **req["limits"]}).model_dump()
             except Exception as exc:

@@ -347,7 +347,9 @@ def _error(kind: str, err: ValidationError) -> ContractError:
         return ContractError(kind, _pointer([*path, name]), f"unexpected field{hint}")
     if v == "type":
         types = err.validator_value if isinstance(err.validator_value, list) else [err.validator_value]
-        return ContractError(kind, _pointer(path), f"{_short(err.instance)} is not of type {', '.join(map(repr, types))}")
+        return ContractError(
+            kind, _pointer(path), f"{_short(err.instance)} is not of type {', '.join(map(repr, types))}"
+        )
     if v in ("minItems", "maxItems") and isinstance(err.instance, list):
         bound = "at least" if v == "minItems" else "at most"
         return ContractError(kind, _pointer(path), f"{len(err.instance)} items, expected {bound} {err.validator_value}")
@@ -374,7 +376,7 @@ def _same_length(kind: str, message: dict, paths: Sequence[Sequence[str]], expec
         if m is None:
             m, first = len(value), "/" + "/".join(parts)
         elif len(value) != m:
-            ref = f"{first}'s {m}" if first else f"m = {m}"
+            ref = f"{m} like {first}" if first else f"m = {m}"
             raise ContractError(kind, _pointer(parts), f"{len(value)} entries, expected {ref} (one per cable)")
 
 
