@@ -65,13 +65,21 @@ lint: build
 bench: build
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
+	$(PY) bench/bench_bus.py
 
-# The simulated robot and services arrive with issues #3-#5; until then `make run` builds everything and
-# runs the tension distribution on the paper's Fig. 1 case.
+# `make run`: build, reproduce the paper's Table I motion and Fig. 1 polygon (plots in out/), then run the control
+# service of the simulated CoGiRo on the Zenoh bus until Ctrl-C (the job service and console come with issue #5).
+CSPR_PORT ?= 7447
 run: build
 	$(VENV)/bin/cspr td --robot cogiro --pose 1 3 2.5 15 35 25 --deg --mass 40.9 --tmin 10 --tmax 1000 \
 	    --plot out/fig1_polygon.png
-	@echo "Fig. 1 polygon written to out/fig1_polygon.png"
+	$(VENV)/bin/cspr simulate --scenario table1 --out out/table1
+	@echo
+	@echo "Results:  out/fig1_polygon.png, out/table1/{summary.json,log.csv,tensions.png,tracking_error.png,td_margin.png}"
+	@echo "Control service: robot 'cogiro-1' on the Zenoh bus at tcp/127.0.0.1:$(CSPR_PORT) (peer, loopback only)"
+	@echo "  telemetry  cspr/cogiro-1/telemetry    state  cspr/cogiro-1/state    commands  cspr/cogiro-1/cmd/<verb>"
+	@echo "  try (another terminal):  .venv/bin/cspr bus state cogiro-1 --connect tcp/127.0.0.1:$(CSPR_PORT)   (Ctrl-C stops the service)"
+	$(VENV)/bin/cspr core --robot cogiro --robot-id cogiro-1 --listen tcp/127.0.0.1:$(CSPR_PORT)
 
 clean:
 	rm -rf build $(VENV) backend/*.egg-info backend/cspr/*.so

@@ -356,6 +356,63 @@ def cmd_core(args: argparse.Namespace) -> int:
     return 0
 
 
+VERB_NAMES = ("load", "start", "pause", "resume", "abort", "estop", "reset", "home")
+
+
+def cmd_bus(args: argparse.Namespace) -> int:
+    """Talk to control services on the bus: robots, state, cmd, watch."""
+    import time
+
+    from cspr.bus.client import BusClient, format_message
+    from cspr.bus.zenoh_config import BusConfig, BusError
+    from cspr.core_service import parse_endpoints
+
+    connect = parse_endpoints(args.connect) or ["tcp/127.0.0.1:7447"]
+    try:
+        bus = BusConfig.from_env(listen=[], connect=connect, mode=args.mode)
+        client = BusClient(bus)
+    except (BusError, ValueError) as exc:
+        log.error("bus: %s", exc)
+        return 1
+    try:
+        if args.action == "robots":
+            for rid in client.robots():
+                print(rid)
+            return 0
+        if not args.robot_id:
+            log.error("%s needs a robot id", args.action)
+            return 1
+        if args.action == "state":
+            print(format_message(client.state(args.robot_id)))
+            return 0
+        if args.action == "cmd":
+            body = json.loads(args.body) if args.body else {}
+            reply = client.command(args.robot_id, args.verb, body)
+            print(format_message(reply))
+            return 0 if reply["accepted"] else 2
+        if args.action == "watch":
+            client.subscribe(args.robot_id, "events", lambda m: print(format_message(m), flush=True))
+            last: dict = {}
+            client.subscribe(args.robot_id, "telemetry", lambda m: last.update(m))
+            end = time.monotonic() + args.seconds
+            while time.monotonic() < end:
+                time.sleep(1.0)
+                if last:
+                    p = last["pose"]["actual"]
+                    print(
+                        f"t={last['t']:.2f}s mode={last['mode']} pose=({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m "
+                        f"err={last['tracking_error']['position_mm']:.2f} mm td={last['td']['status']}",
+                        flush=True,
+                    )
+            return 0
+    except (TimeoutError, ValueError, KeyError) as exc:
+        log.error("%s", exc)
+        return 1
+    finally:
+        client.close()
+    return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cspr`` command."""
     p = argparse.ArgumentParser(prog="cspr", description="cspr: control software for cable-suspended parallel robots")
@@ -486,6 +543,27 @@ def _add_simulate_parser(sub: Any) -> None:
     core.add_argument("--mlock", action="store_true", help="lock the process memory (mlockall)")
     core.add_argument("--mismatch", default=None, help="simulated robot vs model, e.g. mass=1.1,friction=1.2")
     core.set_defaults(func=cmd_core)
+
+    bus = sub.add_parser("bus", help="talk to control services: robots, state, cmd, watch")
+    bus.add_argument("action", choices=["robots", "state", "cmd", "watch"])
+    bus.add_argument("robot_id", nargs="?", default=None)
+    bus.add_argument("verb", nargs="?", default=None, help="for cmd: " + ", ".join(VERB_NAMES))
+    bus.add_argument(
+        "--body",
+        default=None,
+        help="""for cmd: the JSON request, e.g. '{"waypoints": [[0,0,2.2,0,0,0]]}' (angles in degrees unless """
+        """"angle_unit": "rad")""",
+    )
+    bus.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint of a core or router (default tcp/127.0.0.1:7447)",
+    )
+    bus.add_argument("--mode", choices=["peer", "client"], default=None)
+    bus.add_argument("--seconds", type=float, default=10.0, help="for watch: how long")
+    bus.set_defaults(func=cmd_bus)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
