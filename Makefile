@@ -37,11 +37,11 @@ C_TESTS := $(patsubst $(CORE)/tests/%.c,%,$(wildcard $(CORE)/tests/test_*.c))
 C_TEST_BINS := $(addprefix $(BUILD)/,$(C_TESTS))
 C_TEST_ASAN_BINS := $(addsuffix _asan,$(C_TEST_BINS))
 
-$(BUILD)/test_%: $(CORE)/tests/test_%.c $(CORE_SRC) $(CORE_HDR)
+$(BUILD)/test_%: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_SRC) $(CORE_HDR)
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS_COMMON) -O2 -o $@ $< $(CORE_SRC) -lm -lpthread
 
-$(BUILD)/test_%_asan: $(CORE)/tests/test_%.c $(CORE_SRC) $(CORE_HDR)
+$(BUILD)/test_%_asan: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_SRC) $(CORE_HDR)
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS_COMMON) -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined \
 	    -fno-sanitize-recover=all -o $@ $< $(CORE_SRC) -lm -lpthread

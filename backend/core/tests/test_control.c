@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "test_support.h"
 #include "cspr/controller.h"
 #include "cspr/dynamics.h"
 #include "cspr/kinematics.h"
@@ -19,26 +20,7 @@
 
 #define PI 3.14159265358979323846
 
-static int g_failures = 0, g_checks = 0;
 
-#define CHECK(cond, ...)                                                                                             \
-    do {                                                                                                             \
-        ++g_checks;                                                                                                  \
-        if (!(cond)) {                                                                                               \
-            ++g_failures;                                                                                            \
-            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
-            fprintf(stderr, __VA_ARGS__);                                                                            \
-            fputc('\n', stderr);                                                                                     \
-        }                                                                                                            \
-    } while (0)
-
-/* ---- CoGiRo (shared/robots/cogiro.toml: Nov-2015 survey, 2016 platform, winch and cable data) ---------------- */
-static const double A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999}, {-7.3911, 5.194, 5.3976},
-                               {-7.1026, 5.4753, 5.4094},  {7.2398, 5.3759, 5.4093},   {7.5208, 5.0851, 5.42},
-                               {7.4461, -5.2539, 5.3874},  {7.1608, -5.5342, 5.3973}};
-static const double B[8][3] = {{0.5032, -0.4928, 0.0}, {-0.5097, 0.3508, 0.9976}, {-0.5032, -0.27, 0.0},
-                               {0.496, 0.3561, 0.9996}, {-0.5032, 0.4928, 0.0},    {0.4998, -0.3404, 0.9991},
-                               {0.5021, 0.275, -0.0007}, {-0.5045, -0.3463, 0.9976}};
 static const double MASS = 91.058, COM[3] = {-0.034, -0.013, 0.264};
 static const double INERTIA[9] = {36.598, -0.453, 3.012, -0.453, 35.982, -1.539, 3.012, -1.539, 25.439};
 static const double GRAV[3] = {0.0, 0.0, -9.81};
@@ -48,14 +30,14 @@ static void cogiro_model(cspr_robot_model *md)
 {
     memset(md, 0, sizeof *md);
     md->m = 8;
-    memcpy(md->a, A, sizeof A);
-    memcpy(md->b, B, sizeof B);
+    memcpy(md->a, COGIRO_A, sizeof COGIRO_A);
+    memcpy(md->b, COGIRO_B, sizeof COGIRO_B);
     md->mass = MASS;
     memcpy(md->com, COM, sizeof COM);
     memcpy(md->inertia_com, INERTIA, sizeof INERTIA);
     memcpy(md->gravity, GRAV, sizeof GRAV);
     double L[8];
-    cspr_cable_lengths(&A[0][0], &B[0][0], 8, HOME, L);
+    cspr_cable_lengths(&COGIRO_A[0][0], &COGIRO_B[0][0], 8, HOME, L);
     /* eq. (17): r = sqrt((2 pi d)^2 + pitch^2) / (2 pi gear) */
     const double r = hypot(2.0 * PI * 0.0675, 0.005) / (2.0 * PI * 3.0);
     for (int i = 0; i < 8; ++i) {
@@ -532,7 +514,7 @@ static void test_joint_ik(void)
            worst_qd, worst_qdd, worst_map);
 
     /* a cable of zero length: degenerate */
-    double x[6] = {A[0][0] - B[0][0], A[0][1] - B[0][1], A[0][2] - B[0][2], 0, 0, 0}, z[6] = {0}, q[8], qd[8], qdd[8];
+    double x[6] = {COGIRO_A[0][0] - COGIRO_B[0][0], COGIRO_A[0][1] - COGIRO_B[0][1], COGIRO_A[0][2] - COGIRO_B[0][2], 0, 0, 0}, z[6] = {0}, q[8], qd[8], qdd[8];
     CHECK(cspr_inverse_kinematics_joint(&md, x, z, z, q, qd, qdd, NULL) == CSPR_DEGENERATE_GEOMETRY, "zero length");
 }
 
@@ -999,7 +981,7 @@ static void test_controller_bad_input(void)
             if (kind == 0) bad.x_d[2] = NAN;
             if (kind == 1) bad.q_meas[3] = NAN;
             if (kind == 2)
-                for (int j = 0; j < 3; ++j) bad.x_d[j] = A[5][j] - B[5][j];
+                for (int j = 0; j < 3; ++j) bad.x_d[j] = COGIRO_A[5][j] - COGIRO_B[5][j];
             for (int i = 0; i < CSPR_MAX_CABLES; ++i) out.qd_d[i] = out.qdd_d[i] = out.q_d[i] = out.dq[i] = junk[v];
             const cspr_status want = kind == 2 ? CSPR_DEGENERATE_GEOMETRY : CSPR_INVALID_INPUT;
             CHECK(cspr_controller_step(&c, &bad, &out) == want, "bad input %d", kind);
@@ -1060,7 +1042,7 @@ static void test_controller_random(int count)
         if (kind == 3) /* unreachable accelerations: the feedforward alone is infeasible */
             for (int j = 0; j < 6; ++j) in.xdd_d[j] = uniform(-1.0, 1.0) * (k % 16 == 3 ? 1e7 : 1e3);
         if (kind == 6) { /* a cable of zero length: no W */
-            for (int j = 0; j < 3; ++j) in.x_d[j] = A[k % 8][j] - B[k % 8][j];
+            for (int j = 0; j < 3; ++j) in.x_d[j] = COGIRO_A[k % 8][j] - COGIRO_B[k % 8][j];
             in.x_d[3] = in.x_d[4] = in.x_d[5] = 0.0;
         }
         double qd[8], qdd[8];
@@ -1185,6 +1167,5 @@ int main(int argc, char **argv)
     test_controller_bad_input();
     test_controller_policy();
     test_controller_random(count);
-    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
-    return g_failures ? 1 : 0;
+    return test_summary();
 }

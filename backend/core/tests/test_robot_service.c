@@ -7,20 +7,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "test_support.h"
 #include "cspr/kinematics.h"
 #include "cspr/robot_service.h"
 
-static int g_failures = 0, g_checks = 0;
-#define CHECK(cond, ...)                                                                                             \
-    do {                                                                                                             \
-        ++g_checks;                                                                                                  \
-        if (!(cond)) {                                                                                               \
-            ++g_failures;                                                                                            \
-            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
-            fprintf(stderr, __VA_ARGS__);                                                                            \
-            fputc('\n', stderr);                                                                                     \
-        }                                                                                                            \
-    } while (0)
 
 /* --- SPSC ring ------------------------------------------------------------------------------------------------ */
 typedef struct {
@@ -66,20 +56,13 @@ static void test_ring(void)
     CHECK(ok, "two-thread order preserved over %d records", a.n);
 }
 
-/* --- the service -------------------------------------------------------------------------------------------- */
-static const double A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999}, {-7.3911, 5.194, 5.3976},
-                               {-7.1026, 5.4753, 5.4094},  {7.2398, 5.3759, 5.4093},   {7.5208, 5.0851, 5.42},
-                               {7.4461, -5.2539, 5.3874},  {7.1608, -5.5342, 5.3973}};
-static const double B[8][3] = {{0.5032, -0.4928, 0.0}, {-0.5097, 0.3508, 0.9976}, {-0.5032, -0.27, 0.0},
-                               {0.496, 0.3561, 0.9996}, {-0.5032, 0.4928, 0.0},    {0.4998, -0.3404, 0.9991},
-                               {0.5021, 0.275, -0.0007}, {-0.5045, -0.3463, 0.9976}};
 
 static void cogiro(cspr_robot_model *md)
 {
     memset(md, 0, sizeof *md);
     md->m = 8;
-    memcpy(md->a, A, sizeof A);
-    memcpy(md->b, B, sizeof B);
+    memcpy(md->a, COGIRO_A, sizeof COGIRO_A);
+    memcpy(md->b, COGIRO_B, sizeof COGIRO_B);
     md->mass = 91.058;
     const double com[3] = {-0.034, -0.013, 0.264};
     const double I[9] = {36.598, -0.453, 3.012, -0.453, 35.982, -1.539, 3.012, -1.539, 25.439};
@@ -293,6 +276,5 @@ int main(void)
     test_ring();
     test_transition_table();
     test_lifecycle();
-    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
-    return g_failures ? 1 : 0;
+    return test_summary();
 }

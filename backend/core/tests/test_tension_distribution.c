@@ -10,29 +10,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "test_support.h"
 #include "cspr/kinematics.h"
 #include "cspr/tension_distribution.h"
 
-static int g_failures = 0, g_checks = 0;
 
-#define CHECK(cond, ...)                                                                                             \
-    do {                                                                                                             \
-        ++g_checks;                                                                                                  \
-        if (!(cond)) {                                                                                               \
-            ++g_failures;                                                                                            \
-            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
-            fprintf(stderr, __VA_ARGS__);                                                                            \
-            fputc('\n', stderr);                                                                                     \
-        }                                                                                                            \
-    } while (0)
-
-/* CoGiRo, Nov-2015 survey (shared/robots/cogiro.toml; LIRMM description document of 23 May 2016, Table I). */
-static const double A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999}, {-7.3911, 5.194, 5.3976},
-                               {-7.1026, 5.4753, 5.4094},  {7.2398, 5.3759, 5.4093},   {7.5208, 5.0851, 5.42},
-                               {7.4461, -5.2539, 5.3874},  {7.1608, -5.5342, 5.3973}};
-static const double B[8][3] = {{0.5032, -0.4928, 0.0}, {-0.5097, 0.3508, 0.9976}, {-0.5032, -0.27, 0.0},
-                               {0.496, 0.3561, 0.9996}, {-0.5032, 0.4928, 0.0},    {0.4998, -0.3404, 0.9991},
-                               {0.5021, 0.275, -0.0007}, {-0.5045, -0.3463, 0.9976}};
 static const double MASS = 91.058, COM[3] = {-0.034, -0.013, 0.264}, G[3] = {0.0, 0.0, -9.81};
 
 /* xorshift64*: seeded, reproducible */
@@ -94,7 +76,7 @@ static void test_rotation(void)
 
 static void cogiro_problem(const double pose[6], double mass, double *W, double *f, double *L)
 {
-    CHECK(cspr_wrench_matrix(&A[0][0], &B[0][0], 8, pose, W, L) == CSPR_OK, "wrench matrix");
+    CHECK(cspr_wrench_matrix(&COGIRO_A[0][0], &COGIRO_B[0][0], 8, pose, W, L) == CSPR_OK, "wrench matrix");
     CHECK(cspr_static_wrench(mass, COM, pose, G, f) == CSPR_OK, "static wrench");
 }
 
@@ -344,9 +326,9 @@ static void test_bad_input(void)
     CHECK(cspr_td_solve(Wr, f, lo, hi, 8, CSPR_TD_CENTROID, NULL, &r) == CSPR_RANK_DEFICIENT, "rank");
     /* kinematics */
     double bad_pose[6] = {0, 0, NAN, 0, 0, 0};
-    CHECK(cspr_wrench_matrix(&A[0][0], &B[0][0], 8, bad_pose, W, L) == CSPR_INVALID_INPUT, "NaN pose");
+    CHECK(cspr_wrench_matrix(&COGIRO_A[0][0], &COGIRO_B[0][0], 8, bad_pose, W, L) == CSPR_INVALID_INPUT, "NaN pose");
     double Acoinc[3] = {0.5032, -0.4928, 2.0};
-    CHECK(cspr_wrench_matrix(Acoinc, &B[0][0], 1, pose, W, L) == CSPR_DEGENERATE_GEOMETRY, "zero-length cable");
+    CHECK(cspr_wrench_matrix(Acoinc, &COGIRO_B[0][0], 1, pose, W, L) == CSPR_DEGENERATE_GEOMETRY, "zero-length cable");
     CHECK(cspr_static_wrench(-1.0, COM, pose, G, f) == CSPR_INVALID_INPUT, "negative mass");
     /* closed form works for m = 6..16 and says when it leaves the box */
     const double pose0[6] = {0, 0, 2, 0, 0, 0};
@@ -409,6 +391,5 @@ int main(int argc, char **argv)
     test_designed_cases();
     test_bad_input();
     test_fuzz(count);
-    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
-    return g_failures ? 1 : 0;
+    return test_summary();
 }

@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "test_support.h"
 #include "cspr/trajectory.h"
 
 #define PI 3.14159265358979323846
@@ -19,18 +20,6 @@
 
 #define H_FD 0.5e-3 /* finite-difference step and grid: one 2 kHz control period [s] */
 
-static int g_failures = 0, g_checks = 0;
-
-#define CHECK(cond, ...)                                                                                             \
-    do {                                                                                                             \
-        ++g_checks;                                                                                                  \
-        if (!(cond)) {                                                                                               \
-            ++g_failures;                                                                                            \
-            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
-            fprintf(stderr, __VA_ARGS__);                                                                            \
-            fputc('\n', stderr);                                                                                     \
-        }                                                                                                            \
-    } while (0)
 
 /* A path exercising all four constraints (see expected_binding), rotations, a duplicate waypoint and the dwell. */
 static const double W_MIX[8][6] = {
@@ -518,6 +507,5 @@ int main(void)
     test_clamp();
     test_max_waypoints();
     test_bad_input();
-    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
-    return g_failures ? 1 : 0;
+    return test_summary();
 }

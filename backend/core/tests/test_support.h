@@ -1,0 +1,40 @@
+/* Shared by the C test binaries: the CHECK macro with its counters, the closing line, and the CoGiRo geometry
+ * (shared/robots/cogiro.toml: LIRMM description document of 23 May 2016, Table I, Nov-2015 survey). */
+#ifndef CSPR_TEST_SUPPORT_H
+#define CSPR_TEST_SUPPORT_H
+
+#include <stdio.h>
+
+static int g_failures = 0, g_checks = 0;
+
+#define CHECK(cond, ...)                                                                                             \
+    do {                                                                                                             \
+        ++g_checks;                                                                                                  \
+        if (!(cond)) {                                                                                               \
+            ++g_failures;                                                                                            \
+            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);                                 \
+            fprintf(stderr, __VA_ARGS__);                                                                            \
+            fputc('\n', stderr);                                                                                     \
+        }                                                                                                            \
+    } while (0)
+
+/* The closing line the CI reads ("N passed, N failed") and the exit code. */
+static inline int test_summary(void)
+{
+    printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
+    return g_failures ? 1 : 0;
+}
+
+/* CoGiRo frame exit points A_i (base frame) and platform attachment points B_i (platform frame) [m]. */
+static const double COGIRO_A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999},
+                                      {-7.3911, 5.194, 5.3976},   {-7.1026, 5.4753, 5.4094},
+                                      {7.2398, 5.3759, 5.4093},   {7.5208, 5.0851, 5.42},
+                                      {7.4461, -5.2539, 5.3874},  {7.1608, -5.5342, 5.3973}};
+static const double COGIRO_B[8][3] = {{0.5032, -0.4928, 0.0},    {-0.5097, 0.3508, 0.9976},
+                                      {-0.5032, -0.27, 0.0},     {0.496, 0.3561, 0.9996},
+                                      {-0.5032, 0.4928, 0.0},    {0.4998, -0.3404, 0.9991},
+                                      {0.5021, 0.275, -0.0007},  {-0.5045, -0.3463, 0.9976}};
+static const double COGIRO_MASS = 91.058;                       /* [kg] */
+static const double COGIRO_COM[3] = {-0.034, -0.013, 0.264};    /* [m], platform frame */
+
+#endif
