@@ -42,24 +42,10 @@ from cspr.simulation import (
 
 log = logging.getLogger(__name__)
 
-FAULT_BITS = {1: "td_failed", 2: "pid_dropped", 4: "td_hold", 8: "torque_limit", 16: "kinematics"}
-STOP_BITS = {1: "td_failure", 2: "tracking_error", 4: "requested"}
 TD_STATUS = {i: _core.status_name(i) for i in range(_core.STATUS_COUNT)}
-#: Commands valid in each mode (mirrors the loop's table in robot_service.c; tests check both agree).
-VALID_COMMANDS: dict[str, tuple[str, ...]] = {
-    "idle": ("load", "home", "estop"),
-    "ready": ("load", "start", "home", "abort", "estop"),
-    "running": ("pause", "abort", "estop"),
-    "paused": ("resume", "abort", "estop"),
-    "stopping": ("estop",),
-    "faulted": ("reset", "estop"),
-    "estopped": ("reset",),
-}
+#: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
+VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
-
-
-def _bits(value: int, names: dict[int, str]) -> list[str]:
-    return [name for bit, name in names.items() if value & bit]
 
 
 @dataclass
@@ -243,8 +229,8 @@ class ControlService:
                 "margin_N": r["margin_lambda"],
             },
             "tracking_error": {"position_mm": r["err_pos"] * 1e3, "orientation_deg": math.degrees(r["err_ori"])},
-            "faults": _bits(r["faults"], FAULT_BITS),
-            "stop_reasons": _bits(r["stop_reasons"], STOP_BITS),
+            "faults": contract.names_from_bits(r["faults"], contract.FAULTS),
+            "stop_reasons": contract.names_from_bits(r["stop_reasons"], contract.STOP_REASONS),
             "loop": {
                 "rate_hz": self.opt.rate_hz,
                 "tick_us_max": r["tick_us_max"],
@@ -264,7 +250,7 @@ class ControlService:
     def _publish_event(self, e: dict) -> None:
         detail = str(e["detail"])
         if e["kind"] == "fault":
-            detail = ",".join(_bits(e["detail"], STOP_BITS)) or detail
+            detail = ",".join(contract.names_from_bits(e["detail"], contract.STOP_REASONS)) or detail
         elif e["kind"] == "mode":
             detail = e["mode"]
         msg = contract.make_event(

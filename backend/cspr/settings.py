@@ -9,13 +9,15 @@ import functools
 import logging
 from pathlib import Path
 
-from pydantic import field_validator
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 #: The repository's robot model folder: <repo>/shared/robots (this file is <repo>/backend/cspr/settings.py).
 DEFAULT_ROBOTS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "robots"
 #: The repository's schema folder: <repo>/shared/schemas (the bus contract is under bus/v<N>/).
 DEFAULT_SCHEMAS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "schemas"
+#: Where the job service keeps its SQLite database by default: <repo>/var.
+DEFAULT_DATA_DIR: Path = Path(__file__).resolve().parents[2] / "var"
 
 _LOG_LEVELS: tuple[str, ...] = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG", "NOTSET")
 
@@ -32,6 +34,39 @@ class Settings(BaseSettings):
     #: Level name of the ``logging`` root logger (CRITICAL, ERROR, WARNING, INFO, DEBUG), case-insensitive.
     log_level: str = "INFO"
 
+    # --- job service (``cspr api``; backend/cspr/jobs) -----------------------------------------------------------
+    #: Folder of the job service's files (the default SQLite database ``cspr-jobs.sqlite``).
+    data_dir: Path = DEFAULT_DATA_DIR
+    #: SQLAlchemy URL of the job database (e.g. ``postgresql+psycopg://u:p@host/cspr``); empty: SQLite in data_dir.
+    database_url: str = ""
+    #: Address and port ``cspr api`` binds (loopback by default).
+    api_host: str = "127.0.0.1"
+    api_port: int = Field(default=8000, ge=0, le=65535)
+    #: The operator console's origin, the only one CORS allows (comma-separated for several).
+    api_console_origin: str = "http://127.0.0.1:5173"
+    #: Largest request body accepted [bytes] (413 above).
+    api_max_body_bytes: int = Field(default=65536, ge=1024)
+    #: Write rate limit per token (token bucket): sustained writes per second and burst.
+    api_write_rate_per_s: float = Field(default=20.0, gt=0.0)
+    api_write_burst: int = Field(default=40, ge=1)
+    #: Role granted without a token: "none" (default: every request needs a token) or "viewer" (anonymous reads).
+    api_anonymous_role: str = "none"
+    #: Robot ids the job service schedules for (comma-separated), and the robot model (shared/robots) they run.
+    api_robots: str = "cogiro-1"
+    api_robot_model: str = "cogiro"
+    #: Zenoh endpoints the job service connects to (comma-separated; the control services' listen endpoints).
+    api_zenoh_connect: str = "tcp/127.0.0.1:7447"
+    #: Largest telemetry rate relayed to a browser on the stream [Hz].
+    api_stream_hz: float = Field(default=20.0, gt=0.0, le=200.0)
+    #: Sampling step of the job path check [m].
+    api_path_step_m: float = Field(default=0.05, gt=0.0, le=1.0)
+    #: Largest platform tilt |rx|, |ry| a job may ask for [deg].
+    api_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
+    #: Operating box for the capability's "whole workspace" payload (x0,x1,y0,y1,z0,z1 in m).
+    api_operating_box: str = "-4,4,-3,3,1,3"
+    #: Grid points per axis of the capability's payload search.
+    api_capability_grid: int = Field(default=5, ge=2, le=21)
+
     @field_validator("log_level")
     @classmethod
     def _check_log_level(cls, value: str) -> str:
@@ -40,6 +75,14 @@ class Settings(BaseSettings):
         if level not in _LOG_LEVELS:
             raise ValueError(f"unknown log level {value!r}; expected one of {', '.join(_LOG_LEVELS)}")
         return level
+
+    @field_validator("api_anonymous_role")
+    @classmethod
+    def _check_anonymous_role(cls, value: str) -> str:
+        role = value.strip().lower()
+        if role not in ("none", "viewer"):
+            raise ValueError(f"api_anonymous_role {value!r}: expected 'none' or 'viewer'")
+        return role
 
     @property
     def log_level_number(self) -> int:

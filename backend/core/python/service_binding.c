@@ -246,8 +246,19 @@ PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs)
 {
     (void)self;
     (void)noargs;
-    PyObject *modes = PyList_New(CSPR_MODE_COUNT), *cmds = PyList_New(CSPR_CMD_COUNT - 1);
+    PyObject *modes = PyList_New(CSPR_MODE_COUNT), *cmds = PyList_New(CSPR_CMD_COUNT - 1), *valid = PyDict_New();
     for (int i = 0; i < CSPR_MODE_COUNT; ++i) PyList_SET_ITEM(modes, i, PyUnicode_FromString(cspr_mode_name(i)));
     for (int i = 1; i < CSPR_CMD_COUNT; ++i) PyList_SET_ITEM(cmds, i - 1, PyUnicode_FromString(cspr_command_name(i)));
-    return Py_BuildValue("{s:N,s:N}", "modes", modes, "commands", cmds);
+    for (int mode = 0; mode < CSPR_MODE_COUNT; ++mode) {
+        PyObject *list = PyList_New(0);
+        for (int v = 1; v < CSPR_CMD_COUNT; ++v)
+            if (cspr_service_command_valid(mode, v)) {
+                PyObject *name = PyUnicode_FromString(cspr_command_name(v));
+                PyList_Append(list, name);
+                Py_DECREF(name);
+            }
+        PyDict_SetItemString(valid, cspr_mode_name(mode), list);
+        Py_DECREF(list);
+    }
+    return Py_BuildValue("{s:N,s:N,s:N}", "modes", modes, "commands", cmds, "valid", valid);
 }

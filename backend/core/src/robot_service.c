@@ -33,6 +33,12 @@ static const unsigned VALID[CSPR_MODE_COUNT] = {
     [CSPR_MODE_ESTOPPED] = B(CSPR_CMD_RESET),
 };
 
+int cspr_service_command_valid(int mode, int verb)
+{
+    if (mode < 0 || mode >= CSPR_MODE_COUNT || verb <= 0 || verb >= CSPR_CMD_COUNT) return 0;
+    return (VALID[mode] & B(verb)) != 0;
+}
+
 cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *ctrl_model,
                               const cspr_controller_config *ctrl_cfg, const cspr_robot_model *plant_model,
                               const cspr_sim_config *sim_cfg, const double x0[6], const double home[6],

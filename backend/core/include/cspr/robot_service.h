@@ -57,6 +57,8 @@ typedef enum {
 } cspr_event_kind;
 
 const char *cspr_mode_name(int mode);
+/* 1 if the command verb is valid in the mode (the table above), else 0. */
+int cspr_service_command_valid(int mode, int verb);
 const char *cspr_command_name(int verb);
 
 typedef struct {

@@ -1,0 +1,616 @@
+"""The job service's FastAPI application: ``create_app(settings)``.
+
+REST API under ``/api/v1`` (OpenAPI at ``/openapi.json``, docs at ``/docs``); every route declares its error
+responses, whose body is :class:`ErrorResponse`. Units: m, degrees, kg, m/s, s.
+"""
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import AsyncIterator, Callable
+from typing import Annotated, Any, Literal
+
+from fastapi import Depends, FastAPI, Path, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse, Response
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from cspr.bus import contract
+from cspr.jobs.capability import compute_capability, load_robot
+from cspr.jobs.db import Database, database_url
+from cspr.jobs.planning import JobRejectedError, plan_job
+from cspr.jobs.schemas import (
+    Capability,
+    CommandReply,
+    ErrorItem,
+    ErrorReference,
+    ErrorResponse,
+    JobCreate,
+    JobPublic,
+    JobsPage,
+    JobState,
+    PriorityUpdate,
+    QueueStatePublic,
+    QueueUpdate,
+    RobotPublic,
+    TokenInfo,
+)
+from cspr.jobs.security import Principal, RateLimiter, TokenCache
+from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobNotFoundError, JobStore
+from cspr.settings import Settings
+
+log = logging.getLogger(__name__)
+
+API = "/api/v1"
+RobotVerb = Literal["pause", "resume", "abort", "estop", "reset", "home"]
+
+
+class ApiError(Exception):
+    """An error answered as ErrorResponse with a status code."""
+
+    def __init__(self, status: int, message: str, errors: list[ErrorItem] | None = None, headers: dict | None = None):
+        self.status = status
+        self.message = message
+        self.errors = errors or []
+        self.headers = headers
+        super().__init__(message)
+
+
+def _err(error_type: str, description: str, hint: str = "", **refs: object) -> ErrorItem:
+    return ErrorItem(
+        error_type=error_type,
+        error_description=description,
+        error_references=[ErrorReference(reference_key=k, reference_value=str(v)) for k, v in refs.items()],
+        hint=hint,
+    )
+
+
+def _doc(*codes: int) -> dict[int | str, dict[str, Any]]:
+    text = {
+        400: "Malformed request",
+        401: "Missing or unknown token",
+        403: "The token's role is not allowed to do this",
+        404: "No such job or robot",
+        409: "Conflict: the job's state does not allow it, or the client_ref was used for another request",
+        413: "Request body too large",
+        422: "Invalid request: the field, path segment, pose and reason in `errors`",
+        429: "Too many writes: retry after the Retry-After header's seconds",
+        503: "The robot's control service does not answer",
+    }
+    return {c: {"model": ErrorResponse, "description": text[c]} for c in codes}
+
+
+READ = _doc(400, 401, 403, 413, 422, 429)
+WRITE = _doc(400, 401, 403, 413, 422, 429)
+
+
+class BodyLimit:
+    """ASGI middleware: 413 for a request body over max_bytes (Content-Length or counted while streaming)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for k, v in scope.get("headers", []):
+            if k == b"content-length":
+                try:
+                    too_big = int(v) > self.max_bytes
+                except ValueError:
+                    too_big = False
+                if too_big:
+                    await self._reject(send)
+                    return
+        seen = 0
+        started = False
+
+        async def counted() -> Message:
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _TooLargeError
+            return msg
+
+        async def tracking_send(msg: Message) -> None:
+            nonlocal started
+            if msg["type"] == "http.response.start":
+                started = True
+            await send(msg)
+
+        try:
+            await self.app(scope, counted, tracking_send)
+        except _TooLargeError:
+            if not started:
+                await self._reject(send)
+
+    async def _reject(self, send: Send) -> None:
+        body = ErrorResponse(
+            message=f"request body larger than {self.max_bytes} bytes",
+            errors=[_err("request_too_large", f"the body exceeds {self.max_bytes} bytes", "send a smaller request")],
+        ).model_dump_json()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+            }
+        )
+        await send({"type": "http.response.body", "body": body.encode()})
+
+
+class _TooLargeError(Exception):
+    pass
+
+
+class Service:
+    """Everything one running app holds: settings, database, store, bus, scheduler, hub, capability cache."""
+
+    def __init__(self, settings: Settings, bus: object | None, start_scheduler: bool) -> None:
+        self.settings = settings
+        self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
+        self.db = Database(database_url(settings))
+        self.store = JobStore(self.db)
+        self.tokens = TokenCache(self.db)
+        self.limiter = RateLimiter(settings.api_write_rate_per_s, settings.api_write_burst)
+        self.robot = load_robot(settings.api_robot_model)
+        t0 = time.perf_counter()
+        self.capabilities = {
+            rid: compute_capability(self.robot, rid, settings.api_robot_model, settings) for rid in self.robot_ids
+        }
+        log.info("capabilities computed in %.2f s", time.perf_counter() - t0)
+        self.bus = bus
+        self.scheduler = None
+        self.hub = None
+        if bus is not None:
+            from cspr.jobs.scheduler import Scheduler
+            from cspr.jobs.stream import Hub
+
+            self.hub = Hub(bus, self.robot_ids)
+            if start_scheduler:
+                self.scheduler = Scheduler(self.db, bus, self.robot_ids)  # type: ignore[arg-type]
+
+    def close(self) -> None:
+        if self.scheduler:
+            self.scheduler.stop()
+        if self.bus is not None and hasattr(self.bus, "close"):
+            self.bus.close()
+        self.db.close()
+
+
+def open_bus(settings: Settings) -> object:
+    """A BusClient connecting to settings.api_zenoh_connect (listening nowhere)."""
+    from cspr.bus.client import BusClient
+    from cspr.bus.zenoh_config import BusConfig
+
+    connect = tuple(e.strip() for e in settings.api_zenoh_connect.split(",") if e.strip())
+    return BusClient(BusConfig(listen=(), connect=connect))
+
+
+def create_app(
+    settings: Settings, bus: object | Literal["auto"] | None = "auto", start_scheduler: bool = True
+) -> FastAPI:
+    """The job service app. bus: a BusClient-like object, None (no robots: robot routes answer 503), or "auto"
+    (connect to settings.api_zenoh_connect at startup)."""
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        the_bus = open_bus(settings) if bus == "auto" else bus
+        svc = Service(settings, the_bus, start_scheduler)
+        app.state.svc = svc
+        if svc.scheduler:
+            svc.scheduler.start()
+        log.info("job service up: robots %s, database %s", ", ".join(svc.robot_ids), svc.db.url)
+        try:
+            yield
+        finally:
+            svc.close()
+
+    app = FastAPI(
+        title="cspr job service",
+        version="1.0.0",
+        description="Validates, queues and dispatches pick-and-place jobs to cable-suspended parallel robots. "
+        "Units: positions m, angles degrees (XYZ Euler rx, ry, rz), masses kg, speeds m/s, times s. "
+        "Authorization: Bearer <token> (roles viewer < operator < integrator; `cspr token create --role ROLE`).",
+        lifespan=lifespan,
+    )
+    app.add_middleware(
+        CORSMiddleware,
+        allow_origins=[o.strip() for o in settings.api_console_origin.split(",") if o.strip()],
+        allow_methods=["GET", "POST", "PATCH", "DELETE"],
+        allow_headers=["Authorization", "Content-Type"],
+    )
+    app.add_middleware(BodyLimit, max_bytes=settings.api_max_body_bytes)
+
+    # --- errors -------------------------------------------------------------------------------------------------
+    @app.exception_handler(ApiError)
+    async def _api_error(_req: Request, exc: ApiError) -> JSONResponse:
+        body = ErrorResponse(message=exc.message, errors=exc.errors)
+        return JSONResponse(body.model_dump(mode="json"), status_code=exc.status, headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(_req: Request, exc: RequestValidationError) -> JSONResponse:
+        items = []
+        for e in exc.errors():
+            loc = [str(p) for p in e.get("loc", ())]
+            where = ".".join(loc[1:] if loc and loc[0] in ("body", "query", "path", "header") else loc)
+            kind = e.get("type", "value_error")
+            hint = {
+                "missing": "add the field",
+                "extra_forbidden": "remove the field (see the OpenAPI schema for the allowed ones)",
+                "json_invalid": "send valid JSON",
+            }.get(kind, "see the OpenAPI schema for the field's type, range and unit")
+            items.append(
+                _err(
+                    "validation_error",
+                    f"{where or 'request'}: {e.get('msg', 'invalid')}",
+                    hint,
+                    field=where,
+                    location=loc[0] if loc else "",
+                    kind=kind,
+                )
+            )
+        body = ErrorResponse(message="invalid request", errors=items)
+        return JSONResponse(body.model_dump(mode="json"), status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(_req: Request, exc: StarletteHTTPException) -> JSONResponse:
+        body = ErrorResponse(message=str(exc.detail), errors=[_err("http_error", str(exc.detail))])
+        return JSONResponse(body.model_dump(mode="json"), status_code=exc.status_code, headers=exc.headers)
+
+    # --- dependencies -------------------------------------------------------------------------------------------
+    bearer = HTTPBearer(auto_error=False, description="an API token from `cspr token create`")
+
+    def svc_of(request: Request) -> Service:
+        return request.app.state.svc
+
+    def principal(request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> Principal:
+        svc = svc_of(request)
+        if cred is None:
+            if request.headers.get("authorization"):
+                raise ApiError(
+                    401,
+                    "malformed Authorization header",
+                    [_err("unauthorized", "expected 'Bearer <token>'")],
+                    {"WWW-Authenticate": "Bearer"},
+                )
+            host = request.client.host if request.client else "?"
+            return Principal(
+                name="anonymous", role=svc.settings.api_anonymous_role.replace("none", "anonymous"), key=f"ip:{host}"
+            )
+        p = svc.tokens.lookup(cred.credentials)
+        if p is None:
+            raise ApiError(
+                401,
+                "unknown or revoked token",
+                [_err("unauthorized", "the token is not valid", "create one with `cspr token create --role ROLE`")],
+                {"WWW-Authenticate": "Bearer"},
+            )
+        return p
+
+    def require(role: str, write: bool = False) -> Callable[..., Principal]:
+        def dep(request: Request, p: Annotated[Principal, Depends(principal)]) -> Principal:
+            if not p.has(role):
+                if p.role == "anonymous":
+                    raise ApiError(
+                        401,
+                        "authentication required",
+                        [_err("unauthorized", "send Authorization: Bearer <token>", f"a {role} token is needed")],
+                        {"WWW-Authenticate": "Bearer"},
+                    )
+                raise ApiError(
+                    403,
+                    f"role {p.role} may not do this",
+                    [
+                        _err(
+                            "forbidden",
+                            f"needs role {role} or higher, the token is {p.role}",
+                            "use a token with a higher role",
+                            role=role,
+                        )
+                    ],
+                )
+            if write:
+                ok, wait = svc_of(request).limiter.allow(p.key)
+                if not ok:
+                    raise ApiError(
+                        429,
+                        "too many writes",
+                        [_err("rate_limited", f"retry in {wait:.2f} s")],
+                        {"Retry-After": str(max(1, round(wait + 0.5)))},
+                    )
+            return p
+
+        return dep
+
+    Viewer = Annotated[Principal, Depends(require("viewer"))]
+    Operator = Annotated[Principal, Depends(require("operator", write=True))]
+    Svc = Annotated[Service, Depends(svc_of)]
+    JobIdPath = Annotated[str, Path(min_length=1, max_length=32, pattern=r"^[a-z0-9]+$", description="job id")]
+    RobotIdPath = Annotated[str, Path(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id")]
+
+    def known_robot(svc: Service, robot_id: str) -> str:
+        if robot_id not in svc.robot_ids:
+            raise ApiError(
+                404,
+                f"unknown robot {robot_id}",
+                [
+                    _err(
+                        "unknown_robot",
+                        f"no robot {robot_id!r}",
+                        f"known robots: {', '.join(svc.robot_ids)}",
+                        robot_id=robot_id,
+                    )
+                ],
+            )
+        return robot_id
+
+    def job_or_404(fn: Callable[[], JobPublic]) -> JobPublic:
+        try:
+            return fn()
+        except JobNotFoundError as exc:
+            raise ApiError(
+                404, f"no job {exc.args[0]}", [_err("unknown_job", f"no job {exc.args[0]!r}", job_id=exc.args[0])]
+            ) from None
+        except InvalidTransitionError as exc:
+            raise ApiError(409, str(exc), [_err("invalid_transition", str(exc))]) from None
+
+    def wake(svc: Service) -> None:
+        if svc.scheduler:
+            svc.scheduler.wake()
+
+    # --- routes -------------------------------------------------------------------------------------------------
+    @app.get("/health", tags=["service"], summary="Liveness of the job service (no auth)")
+    def health() -> dict[str, str]:
+        return {"status": "ok"}
+
+    @app.get(f"{API}/whoami", tags=["service"], responses=READ, summary="The caller's token name and role")
+    def whoami(p: Viewer) -> TokenInfo:
+        return TokenInfo(name=p.name, role=p.role)  # type: ignore[arg-type]
+
+    @app.post(
+        f"{API}/jobs",
+        status_code=201,
+        tags=["jobs"],
+        summary="Submit a pick-and-place job (validated: types, ranges, then the physics of the whole path)",
+        responses={
+            200: {"model": JobPublic, "description": "Resubmission of a known client_ref: the same job"},
+            **_doc(400, 401, 403, 404, 409, 413, 422, 429),
+        },
+    )
+    def submit_job(body: JobCreate, p: Operator, svc: Svc, response: Response) -> JobPublic:
+        robot_id = known_robot(svc, body.robot_id or svc.robot_ids[0])
+        t0 = time.perf_counter()
+        try:
+            plan = plan_job(svc.robot, body, svc.settings.api_path_step_m, svc.settings.api_max_tilt_deg)
+        except JobRejectedError as exc:
+            raise ApiError(422, "the job is not feasible", exc.errors) from None
+        dt_ms = (time.perf_counter() - t0) * 1e3
+        try:
+            job, created = svc.store.submit(body, robot_id, plan, p.name)
+        except IdempotencyConflictError as exc:
+            raise ApiError(
+                409,
+                str(exc),
+                [
+                    _err(
+                        "idempotency_conflict",
+                        str(exc),
+                        "use a new client_ref",
+                        client_ref=body.client_ref,
+                        job_id=exc.job_id,
+                    )
+                ],
+            ) from None
+        log.info(
+            "job %s %s (%s, validated in %.1f ms)",
+            job.id,
+            "created" if created else "resubmitted",
+            body.client_ref,
+            dt_ms,
+        )
+        if created:
+            wake(svc)
+        else:
+            response.status_code = 200
+        return job
+
+    @app.get(f"{API}/jobs", tags=["jobs"], responses=READ, summary="List jobs, newest first")
+    def list_jobs(
+        _p: Viewer,
+        svc: Svc,
+        state: Annotated[JobState | None, Query()] = None,
+        robot_id: Annotated[str | None, Query(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$")] = None,
+        offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0,
+        limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    ) -> JobsPage:
+        return svc.store.list(state, robot_id, offset, limit)
+
+    @app.get(
+        f"{API}/jobs/export.csv",
+        tags=["jobs"],
+        summary="Job history as CSV (one row per transition)",
+        response_class=Response,
+        responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV"}, **READ},
+    )
+    def export_jobs(
+        _p: Viewer,
+        svc: Svc,
+        state: Annotated[JobState | None, Query()] = None,
+        robot_id: Annotated[str | None, Query(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$")] = None,
+    ) -> Response:
+        return Response(
+            svc.store.export_csv(state, robot_id),
+            media_type="text/csv",
+            headers={"Content-Disposition": 'attachment; filename="cspr-jobs.csv"'},
+        )
+
+    @app.get(f"{API}/jobs/{{job_id}}", tags=["jobs"], responses={**READ, **_doc(404)}, summary="One job")
+    def get_job(job_id: JobIdPath, _p: Viewer, svc: Svc) -> JobPublic:
+        return job_or_404(lambda: svc.store.get(job_id))
+
+    @app.post(
+        f"{API}/jobs/{{job_id}}/cancel",
+        tags=["jobs"],
+        responses={**WRITE, **_doc(404, 409)},
+        summary="Cancel a job (queued: at once; running: the robot is aborted, then the job is cancelled)",
+    )
+    def cancel_job(job_id: JobIdPath, p: Operator, svc: Svc) -> JobPublic:
+        out = job_or_404(lambda: svc.store.cancel(job_id, f"cancelled by {p.name}"))
+        wake(svc)
+        return out
+
+    @app.delete(
+        f"{API}/jobs/{{job_id}}",
+        tags=["queue"],
+        responses={**WRITE, **_doc(404, 409)},
+        summary="Remove a queued job from the queue (it stays in the history as cancelled)",
+    )
+    def remove_job(job_id: JobIdPath, p: Operator, svc: Svc) -> JobPublic:
+        return job_or_404(lambda: svc.store.remove(job_id, f"removed from the queue by {p.name}"))
+
+    @app.patch(
+        f"{API}/jobs/{{job_id}}",
+        tags=["queue"],
+        responses={**WRITE, **_doc(404, 409)},
+        summary="Change a queued job's priority",
+    )
+    def patch_job(job_id: JobIdPath, body: PriorityUpdate, _p: Operator, svc: Svc) -> JobPublic:
+        return job_or_404(lambda: svc.store.set_priority(job_id, body.priority))
+
+    @app.post(
+        f"{API}/jobs/{{job_id}}/move-to-front",
+        tags=["queue"],
+        responses={**WRITE, **_doc(404, 409)},
+        summary="Make a queued job the next of its robot",
+    )
+    def front_job(job_id: JobIdPath, _p: Operator, svc: Svc) -> JobPublic:
+        return job_or_404(lambda: svc.store.move_to_front(job_id))
+
+    @app.get(
+        f"{API}/robots/{{robot_id}}/queue",
+        tags=["queue"],
+        responses={**READ, **_doc(404)},
+        summary="A robot's queue: switches, queued jobs in dispatch order, the active job",
+    )
+    def get_queue(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> QueueStatePublic:
+        return svc.store.queue_state(known_robot(svc, robot_id))
+
+    @app.patch(
+        f"{API}/robots/{{robot_id}}/queue",
+        tags=["queue"],
+        responses={**WRITE, **_doc(404)},
+        summary="Pause/resume dispatching (the running job goes on) or switch auto-advance",
+    )
+    def patch_queue(robot_id: RobotIdPath, body: QueueUpdate, _p: Operator, svc: Svc) -> QueueStatePublic:
+        out = svc.store.update_queue(known_robot(svc, robot_id), body.paused, body.auto_advance)
+        wake(svc)
+        return out
+
+    @app.post(
+        f"{API}/robots/{{robot_id}}/queue/advance",
+        tags=["queue"],
+        responses={**WRITE, **_doc(404)},
+        summary="With auto-advance off: dispatch the next job once the robot is idle",
+    )
+    def advance_queue(robot_id: RobotIdPath, _p: Operator, svc: Svc) -> QueueStatePublic:
+        out = svc.store.update_queue(known_robot(svc, robot_id), advance=True)
+        wake(svc)
+        return out
+
+    def robot_public(svc: Service, rid: str) -> RobotPublic:
+        if svc.bus is None:
+            return RobotPublic(robot_id=rid, alive=False, state=None)
+        try:
+            st = svc.bus.state(rid, timeout=1.0)  # type: ignore[attr-defined]
+            return RobotPublic(robot_id=rid, alive=True, state=st)
+        except (TimeoutError, ValueError):
+            return RobotPublic(robot_id=rid, alive=False, state=None)
+
+    @app.get(f"{API}/robots", tags=["robots"], responses=READ, summary="The robots and their live state")
+    async def list_robots(_p: Viewer, svc: Svc) -> list[RobotPublic]:
+        return list(await asyncio.gather(*(asyncio.to_thread(robot_public, svc, r) for r in svc.robot_ids)))
+
+    @app.get(
+        f"{API}/robots/{{robot_id}}", tags=["robots"], responses={**READ, **_doc(404)}, summary="One robot's live state"
+    )
+    def get_robot(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> RobotPublic:
+        return robot_public(svc, known_robot(svc, robot_id))
+
+    @app.get(
+        f"{API}/robots/{{robot_id}}/capability",
+        tags=["robots"],
+        responses={**READ, **_doc(404)},
+        summary="What the robot accepts: payload limits (from feasibility), workspace, speeds, actions",
+    )
+    def get_capability(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> Capability:
+        return svc.capabilities[known_robot(svc, robot_id)]
+
+    @app.post(
+        f"{API}/robots/{{robot_id}}/commands/{{verb}}",
+        tags=["robots"],
+        responses={**WRITE, **_doc(404, 409, 503)},
+        summary="pause, resume, abort, estop, reset or home the robot (409 if the robot refuses)",
+    )
+    def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: Operator, svc: Svc) -> CommandReply:
+        known_robot(svc, robot_id)
+        if svc.bus is None:
+            raise ApiError(503, "no bus", [_err("robot_unreachable", "the job service has no bus connection")])
+        try:
+            reply = svc.bus.command(robot_id, verb, {}, timeout=3.0)  # type: ignore[attr-defined]
+        except (TimeoutError, ValueError) as exc:
+            raise ApiError(
+                503,
+                str(exc),
+                [_err("robot_unreachable", str(exc), "is the control service running?", robot_id=robot_id)],
+            ) from None
+        log.info("%s sent %s to %s: %s", p.name, verb, robot_id, "accepted" if reply["accepted"] else reply["reason"])
+        out = CommandReply(**{k: reply[k] for k in CommandReply.model_fields})
+        if not reply["accepted"]:
+            raise ApiError(
+                409,
+                f"{verb} rejected: {reply['reason']}",
+                [
+                    _err(
+                        "command_rejected",
+                        reply["reason"],
+                        f"valid in mode {reply['mode']}: see the robot's valid_commands",
+                        robot_id=robot_id,
+                        verb=verb,
+                        mode=reply["mode"],
+                    )
+                ],
+            )
+        return out
+
+    @app.websocket(f"{API}/robots/{{robot_id}}/stream")
+    async def stream(websocket: WebSocket, robot_id: str, token: str | None = None) -> None:
+        """Telemetry (coalesced to CSPR_API_STREAM_HZ) and events. Auth: ?token=... or Authorization header."""
+        from cspr.jobs.stream import relay
+
+        svc: Service = websocket.app.state.svc
+        raw = token
+        auth = websocket.headers.get("authorization", "")
+        if not raw and auth.lower().startswith("bearer "):
+            raw = auth[7:].strip()
+        p = svc.tokens.lookup(raw) if raw else None
+        role = p.role if p else svc.settings.api_anonymous_role
+        if role not in ("viewer", "operator", "integrator"):
+            await websocket.close(code=1008, reason="authentication required")
+            return
+        if robot_id not in svc.robot_ids or svc.hub is None:
+            await websocket.close(code=1008, reason=f"unknown robot {robot_id}")
+            return
+        await websocket.accept()
+        with contextlib.suppress(WebSocketDisconnect):
+            await relay(websocket, svc.hub, robot_id, svc.settings.api_stream_hz)
+
+    return app

@@ -1,0 +1,131 @@
+"""What a robot accepts: payload limits found by bisection on the tension distribution, workspace, speeds.
+
+The payload limit at a pose is the largest mass (at the platform's centre of mass) for which the C tension
+distribution finds admissible tensions with the cable lengths in the winch limits; it is searched by bisection to
+within ``tol_kg``. The capability reports it at the workspace centre and its minimum over a grid of the operating
+box (``CSPR_API_OPERATING_BOX``); both are computed once at startup and cached.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import logging
+import math
+import time
+
+import numpy as np
+
+from cspr.jobs.schemas import Capability, PayloadAt
+from cspr.robot import Robot
+from cspr.settings import Settings
+from cspr.simulation import MotionLimits
+from cspr.tension_distribution import distribute
+
+log = logging.getLogger(__name__)
+
+#: The bus contract's upper bound of command.load's payload_kg.
+CONTRACT_PAYLOAD_MAX_KG = 1000.0
+#: Actions a job may contain, and the robot commands the API relays.
+SUPPORTED_ACTIONS = ("pick_and_place",)
+ROBOT_COMMANDS = ("pause", "resume", "abort", "estop", "reset", "home")
+
+
+def feasible(robot: Robot, pose: np.ndarray, payload_kg: float) -> bool:
+    """Cable lengths within the winch limits and admissible static tensions with the payload at pose (m, rad)."""
+    try:
+        W, lengths = robot.wrench_and_lengths(pose)
+    except ValueError:
+        return False
+    if np.any((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max)):
+        return False
+    return bool(distribute(W, robot.static_wrench(pose, payload_mass=payload_kg), robot.t_min, robot.t_max).ok)
+
+
+def payload_limit(robot: Robot, pose: np.ndarray, hi_kg: float = CONTRACT_PAYLOAD_MAX_KG, tol_kg: float = 1.0) -> float:
+    """Largest feasible payload [kg] at pose (m, rad), at most hi_kg; -1 if even the empty platform is infeasible."""
+    pose = np.asarray(pose, dtype=float)
+    if not feasible(robot, pose, 0.0):
+        return -1.0
+    if feasible(robot, pose, hi_kg):
+        return hi_kg
+    lo, hi = 0.0, hi_kg
+    while hi - lo > tol_kg:
+        mid = 0.5 * (lo + hi)
+        if feasible(robot, pose, mid):
+            lo = mid
+        else:
+            hi = mid
+    return math.floor(lo)
+
+
+def operating_box(settings: Settings) -> tuple[float, float, float, float, float, float]:
+    """The operating box (x0, x1, y0, y1, z0, z1) in m from settings.api_operating_box."""
+    vals = [float(v) for v in settings.api_operating_box.split(",")]
+    if len(vals) != 6 or vals[0] >= vals[1] or vals[2] >= vals[3] or vals[4] >= vals[5]:
+        raise ValueError(f"api_operating_box {settings.api_operating_box!r}: expected x0,x1,y0,y1,z0,z1 with x0<x1 ...")
+    return tuple(vals)  # type: ignore[return-value]
+
+
+def compute_capability(robot: Robot, robot_id: str, model: str, settings: Settings) -> Capability:
+    """The capability of one robot (about 0.1 s for a 5x5x5 grid)."""
+    t0 = time.perf_counter()
+    x0, x1, y0, y1, z0, z1 = operating_box(settings)
+    n = settings.api_capability_grid
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2, 0, 0, 0], dtype=float)
+    grid: list[PayloadAt] = []
+    for x, y, z in itertools.product(np.linspace(x0, x1, n), np.linspace(y0, y1, n), np.linspace(z0, z1, n)):
+        pose = np.array([x, y, z, 0, 0, 0], dtype=float)
+        grid.append(PayloadAt(pose=[round(float(v), 4) for v in pose], payload_max_kg=payload_limit(robot, pose)))
+    centre_kg = payload_limit(robot, centre)
+    workspace_kg = min(p.payload_max_kg for p in grid)
+    lim = MotionLimits.model_fields
+    cap = Capability(
+        robot_id=robot_id,
+        robot_model=model,
+        cables=robot.m,
+        platform_mass_kg=robot.mass,
+        units={"position": "m", "angle": "deg", "mass": "kg", "speed": "m/s", "tension": "N"},
+        workspace_bounds={
+            "min": [*robot.pose_min[:3].tolist(), *np.degrees(robot.pose_min[3:]).tolist()],
+            "max": [*robot.pose_max[:3].tolist(), *np.degrees(robot.pose_max[3:]).tolist()],
+        },
+        operating_box={"min": [x0, y0, z0], "max": [x1, y1, z1]},
+        payload_max_centre_kg=centre_kg,
+        payload_max_workspace_kg=workspace_kg,
+        payload_contract_max_kg=CONTRACT_PAYLOAD_MAX_KG,
+        payload_grid=grid,
+        speed_limits={
+            "speed_m_s_max": _bound(lim["v_max_lin"]),
+            "default_speed_m_s": MotionLimits().v_max_lin,
+            "a_max_lin_m_s2": MotionLimits().a_max_lin,
+            "v_max_ang_rad_s": MotionLimits().v_max_ang,
+        },
+        max_tilt_deg=settings.api_max_tilt_deg,
+        cable_length_limits_m=[robot.cable_length_min, robot.cable_length_max],
+        tension_limits_newton=[float(robot.t_min.min()), float(robot.t_max.max())],
+        supported_actions=list(SUPPORTED_ACTIONS),
+        robot_commands=list(ROBOT_COMMANDS),
+    )
+    log.info(
+        "capability of %s: payload %g kg at the centre, %g kg over the operating box (%d points, %.2f s)",
+        robot_id,
+        centre_kg,
+        workspace_kg,
+        len(grid),
+        time.perf_counter() - t0,
+    )
+    return cap
+
+
+def _bound(field: object) -> float:
+    for m in getattr(field, "metadata", []):
+        if hasattr(m, "le"):
+            return float(m.le)
+    return math.inf
+
+
+@functools.lru_cache(maxsize=8)
+def load_robot(model: str) -> Robot:
+    """The robot model (cached)."""
+    return Robot.load(model)

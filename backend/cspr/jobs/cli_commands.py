@@ -1,0 +1,103 @@
+"""``cspr api`` and ``cspr token``: wire into cspr.cli with ``add_api_parsers(sub)`` (they set ``func``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from typing import Any
+
+from cspr.settings import Settings, get_settings
+
+log = logging.getLogger(__name__)
+
+
+def _settings(args: argparse.Namespace) -> Settings:
+    update: dict[str, Any] = {}
+    for name, field in (
+        ("host", "api_host"),
+        ("port", "api_port"),
+        ("robots", "api_robots"),
+        ("connect", "api_zenoh_connect"),
+        ("database_url", "database_url"),
+    ):
+        value = getattr(args, name, None)
+        if value is not None:
+            update[field] = value
+    return get_settings().model_copy(update=update)
+
+
+def cmd_api(args: argparse.Namespace) -> int:
+    """Run the job service (FastAPI under uvicorn) until SIGINT / SIGTERM."""
+    import uvicorn
+
+    from cspr.jobs.app import create_app
+
+    settings = _settings(args)
+    app = create_app(settings)
+    log.info("job service on http://%s:%d (OpenAPI at /openapi.json)", settings.api_host, settings.api_port)
+    uvicorn.run(
+        app,
+        host=settings.api_host,
+        port=settings.api_port,
+        log_level=settings.log_level.lower(),
+        proxy_headers=False,
+        server_header=False,
+    )
+    return 0
+
+
+def cmd_token(args: argparse.Namespace) -> int:
+    """Create, list or revoke API tokens in the job database."""
+    from cspr.jobs.db import Database, database_url
+    from cspr.jobs.security import create_token, list_tokens, revoke_token
+
+    db = Database(database_url(_settings(args)))
+    try:
+        if args.action == "create":
+            token = create_token(db, args.role, args.name or "")
+            print(token)
+            log.info("token created (role %s); it is shown once, store it now", args.role)
+            return 0
+        if args.action == "list":
+            for t in list_tokens(db):
+                state = f"revoked {t['revoked']}" if t["revoked"] else "active"
+                print(f"{t['id']}\t{t['prefix']}...\t{t['role']}\t{t['name']}\t{t['created']}\t{state}")
+            return 0
+        if args.action == "revoke":
+            n = revoke_token(db, args.prefix)
+            print(f"{n} token(s) revoked")
+            return 0 if n else 2
+    finally:
+        db.close()
+    return 1
+
+
+def add_api_parsers(sub: Any) -> None:
+    """Add the ``api`` and ``token`` subcommands to the ``cspr`` parser's subparsers."""
+    api = sub.add_parser(
+        "api",
+        help="run the job service (REST API + WebSocket) that validates, queues and dispatches jobs",
+        description="The job service: REST API under /api/v1 (OpenAPI at /openapi.json, docs at /docs), persistent "
+        "queue (SQLite in CSPR_DATA_DIR or CSPR_DATABASE_URL), dispatch over the Zenoh bus. Binds 127.0.0.1 by "
+        "default.",
+    )
+    api.add_argument("--host", default=None, help="address to bind (default CSPR_API_HOST or 127.0.0.1)")
+    api.add_argument("--port", type=int, default=None, help="port (default CSPR_API_PORT or 8000)")
+    api.add_argument("--robots", default=None, help="robot ids, comma-separated (default CSPR_API_ROBOTS)")
+    api.add_argument(
+        "--connect", default=None, help="Zenoh endpoints of the control services (default CSPR_API_ZENOH_CONNECT)"
+    )
+    api.add_argument("--database-url", default=None, help="SQLAlchemy URL (default CSPR_DATABASE_URL or SQLite)")
+    api.set_defaults(func=cmd_api)
+
+    tok = sub.add_parser("token", help="API tokens of the job service: create (printed once), list, revoke")
+    tsub = tok.add_subparsers(dest="action", required=True)
+    create = tsub.add_parser("create", help="create a token and print it (only its hash is stored)")
+    create.add_argument("--role", required=True, choices=["viewer", "operator", "integrator"])
+    create.add_argument("--name", default=None, help="a label (who or what uses it)")
+    tsub.add_parser("list", help="list tokens (prefix, role, name; never the secret)")
+    revoke = tsub.add_parser("revoke", help="revoke a token by its first 10+ characters")
+    revoke.add_argument("prefix")
+    for p in (create, revoke, tok):
+        p.add_argument("--database-url", default=None, help="SQLAlchemy URL (default CSPR_DATABASE_URL or SQLite)")
+    tok.set_defaults(func=cmd_token)

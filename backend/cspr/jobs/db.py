@@ -1,0 +1,95 @@
+"""Engine, sessions and migrations of the job database.
+
+SQLite file ``<data_dir>/cspr-jobs.sqlite`` by default (WAL journal, a busy timeout so that concurrent writers wait
+instead of failing); ``CSPR_DATABASE_URL`` selects another database (PostgreSQL). The schema is created and kept up
+to date by the Alembic migrations in ``cspr/jobs/migrations``, applied by :func:`migrate` at startup.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+from cspr.settings import Settings
+
+log = logging.getLogger(__name__)
+
+MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+SQLITE_BUSY_TIMEOUT_MS = 10000
+
+
+def database_url(settings: Settings) -> str:
+    """The SQLAlchemy URL: settings.database_url, else the SQLite file in settings.data_dir (folder created)."""
+    if settings.database_url:
+        return settings.database_url
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{(settings.data_dir / 'cspr-jobs.sqlite').resolve()}"
+
+
+def make_engine(url: str) -> Engine:
+    """An engine; for SQLite: WAL, synchronous=FULL (a 201 means the job is on disk), foreign keys, busy timeout."""
+    if url.startswith("sqlite"):
+        engine = create_engine(
+            url, connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}, pool_size=20
+        )
+
+        @event.listens_for(engine, "connect")
+        def _pragmas(dbapi_conn: object, _record: object) -> None:
+            cur = dbapi_conn.cursor()  # type: ignore[attr-defined]
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA synchronous=FULL")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+            cur.close()
+            # let SQLAlchemy's "begin" open an IMMEDIATE transaction: writers queue instead of deadlocking
+            dbapi_conn.isolation_level = None  # type: ignore[attr-defined]
+
+        @event.listens_for(engine, "begin")
+        def _begin(conn: object) -> None:
+            conn.exec_driver_sql("BEGIN IMMEDIATE")  # type: ignore[attr-defined]
+
+        return engine
+    return create_engine(url, pool_pre_ping=True)
+
+
+def alembic_config(url: str) -> Config:
+    """The Alembic configuration of the job database (no alembic.ini needed)."""
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    cfg.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
+    return cfg
+
+
+def migrate(engine: Engine) -> None:
+    """Apply the migrations up to head on the engine's database (idempotent)."""
+    logging.getLogger("alembic").setLevel(max(logging.WARNING, logging.getLogger("alembic").getEffectiveLevel()))
+    cfg = alembic_config(str(engine.url.render_as_string(hide_password=False)))
+    with engine.connect() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, "head")
+        conn.commit()
+    log.info("job database at %s is up to date", engine.url.render_as_string(hide_password=True))
+
+
+class Database:
+    """The job database of one service: engine + session factory (migrated on creation)."""
+
+    def __init__(self, url: str, run_migrations: bool = True) -> None:
+        self.url = url
+        self.engine = make_engine(url)
+        if run_migrations:
+            migrate(self.engine)
+        self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+
+    def session(self) -> Session:
+        """A new session (use as a context manager; commit explicitly)."""
+        return self.sessions()
+
+    def close(self) -> None:
+        """Dispose of the engine's connections."""
+        self.engine.dispose()

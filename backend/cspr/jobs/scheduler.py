@@ -1,0 +1,308 @@
+"""The dispatcher: one thread that runs, per robot, one job at a time by priority then age, over the bus.
+
+Per robot, when no job is active, the queue is not paused, auto-advance is on (or one manual step was allowed) and
+the robot is idle: the next queued job becomes ``dispatched`` (committed), its first leg is sent (``load`` with
+``job_id = "<job id>.<leg>"``, then ``start``) and it becomes ``running``. The robot's events drive the rest:
+``completed`` of the last leg -> succeeded, of another leg -> the next leg after the dwell; ``aborted`` ->
+cancelled (if we asked) or failed; ``fault`` or an e-stop -> failed. A rejected load or start fails the job with the
+control service's reason.
+
+At startup, jobs left dispatched/running are reconciled with the robot's state: if the robot is still on the
+job's current leg, the scheduler follows it again; otherwise the job is ``interrupted`` (never re-run
+automatically: what happened while the service was down is unknown).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from sqlalchemy import select
+
+from cspr.jobs.db import Database
+from cspr.jobs.models import ACTIVE_STATES, Job
+from cspr.jobs.store import JobStore, transition
+
+log = logging.getLogger(__name__)
+
+TICK_S = 0.05
+STATE_POLL_S = 1.0
+#: An active job whose robot is seen idle without the job for this long, with no outcome event, is interrupted.
+LOST_OUTCOME_S = 3.0
+
+
+class Bus(Protocol):
+    """What the scheduler needs of the bus (cspr.bus.client.BusClient has it)."""
+
+    def state(self, robot_id: str, timeout: float = ...) -> dict: ...
+    def command(self, robot_id: str, verb: str, body: dict | None = ..., timeout: float = ...) -> dict: ...
+    def subscribe(self, robot_id: str, what: str, callback: Callable[[dict], None]) -> None: ...
+
+
+def bus_job_id(job_id: str, leg: int) -> str:
+    """The job id sent on the bus for one leg of a job."""
+    return f"{job_id}.{leg}"
+
+
+def parse_bus_job_id(value: str | None) -> tuple[str, int] | None:
+    """(job id, leg) of a bus job id, or None."""
+    if not value or "." not in value:
+        return None
+    jid, _, leg = value.rpartition(".")
+    return (jid, int(leg)) if leg.isdigit() else None
+
+
+@dataclass
+class RobotTrack:
+    """What the scheduler knows of one robot."""
+
+    robot_id: str
+    mode: str | None = None
+    reachable: bool = False
+    last_poll: float = 0.0
+    next_leg_at: float | None = None
+    abort_sent: bool = False
+    idle_without_job_since: float | None = None
+    reconciled: bool = False
+    events: queue.Queue = field(default_factory=queue.Queue)
+
+
+class Scheduler:
+    """Dispatches queued jobs to the robots and follows their events. ``start()``, ``stop()``."""
+
+    def __init__(self, db: Database, bus: Bus, robot_ids: Sequence[str]) -> None:
+        self.db = db
+        self.store = JobStore(db)
+        self.bus = bus
+        self.robots = {rid: RobotTrack(rid) for rid in robot_ids}
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread: threading.Thread | None = None
+        for rid, track in self.robots.items():
+            bus.subscribe(rid, "events", track.events.put)
+
+    def start(self) -> None:
+        """Start the dispatcher thread."""
+        self._thread = threading.Thread(target=self._run, name="cspr-jobs-scheduler", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the dispatcher thread (jobs stay as they are; the next start reconciles them)."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread:
+            self._thread.join(timeout=5.0)
+
+    def wake(self) -> None:
+        """Look at the queues now (after a submission or a queue change)."""
+        self._wake.set()
+
+    # --- the loop --------------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            for track in self.robots.values():
+                try:
+                    self._tick(track)
+                except Exception:
+                    log.exception("scheduler: robot %s", track.robot_id)
+            self._wake.wait(TICK_S)
+            self._wake.clear()
+
+    def _poll(self, track: RobotTrack, force: bool = False) -> dict | None:
+        now = time.monotonic()
+        if not force and now - track.last_poll < STATE_POLL_S:
+            return None
+        track.last_poll = now
+        try:
+            st = self.bus.state(track.robot_id, timeout=1.0)
+        except (TimeoutError, ValueError) as exc:
+            if track.reachable:
+                log.warning("robot %s unreachable: %s", track.robot_id, exc)
+            track.reachable = False
+            return None
+        track.reachable = True
+        track.mode = st["mode"]
+        return st
+
+    def _active(self, s: object, robot_id: str) -> Job | None:
+        return s.scalar(select(Job).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))  # type: ignore[attr-defined]
+
+    def _tick(self, track: RobotTrack) -> None:
+        if not track.reconciled:
+            self._reconcile(track)
+            if not track.reconciled:
+                return
+        while True:
+            try:
+                ev = track.events.get_nowait()
+            except queue.Empty:
+                break
+            self._on_event(track, ev)
+        with self.db.session() as s:
+            job = self._active(s, track.robot_id)
+            if job is not None:
+                self._follow(track, s, job)
+            else:
+                self._maybe_dispatch(track, s)
+            s.commit()
+
+    # --- reconciliation --------------------------------------------------------------------------------------
+    def _reconcile(self, track: RobotTrack) -> None:
+        with self.db.session() as s:
+            job = self._active(s, track.robot_id)
+            if job is None:
+                track.reconciled = True
+                return
+            st = self._poll(track, force=True)
+            if st is None:
+                return  # wait for the robot; nothing else is dispatched to it meanwhile
+            on = parse_bus_job_id(st["job"]["job_id"])
+            mode = st["mode"]
+            if on == (job.id, job.leg) and mode in ("running", "paused", "stopping"):
+                log.info(
+                    "job %s: robot %s still on leg %d (%s): following it again", job.id, track.robot_id, job.leg, mode
+                )
+                if job.state == "dispatched":
+                    transition(s, job, "running", f"reconciled at restart: robot {mode} on leg {job.leg}")
+            elif on == (job.id, job.leg) and mode == "ready":
+                self._send(track, s, job, "start")
+            else:
+                transition(
+                    s,
+                    job,
+                    "interrupted",
+                    f"job service restarted while the job was {job.state} (leg {job.leg}); the robot is {mode} "
+                    f"with {'job ' + st['job']['job_id'] if st['job']['job_id'] else 'no job'}: not re-run",
+                )
+            s.commit()
+            track.reconciled = True
+
+    # --- events ----------------------------------------------------------------------------------------------
+    def _on_event(self, track: RobotTrack, ev: dict) -> None:
+        track.mode = ev.get("mode", track.mode)
+        kind = ev.get("kind")
+        ref = parse_bus_job_id(ev.get("job_id"))
+        if ref is None or kind not in ("completed", "aborted", "fault", "mode"):
+            return
+        jid, leg = ref
+        with self.db.session() as s:
+            job = s.get(Job, jid)
+            if job is None or job.state not in ACTIVE_STATES or leg != job.leg:
+                return
+            if kind == "completed":
+                if leg + 1 >= job.legs_total:
+                    self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions)")
+                else:
+                    job.leg = leg + 1
+                    dwell = job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                    track.next_leg_at = time.monotonic() + dwell
+                    log.info("job %s: leg %d done, leg %d in %.2f s", jid, leg, job.leg, dwell)
+            elif kind == "aborted":
+                if job.cancel_requested:
+                    self._finish(s, job, "cancelled", f"cancelled while running (aborted on leg {leg})")
+                else:
+                    self._finish(s, job, "failed", f"aborted on leg {leg}: {ev.get('detail') or 'by the robot'}")
+            elif kind == "fault":
+                self._finish(s, job, "failed", f"fault on leg {leg}: {ev.get('detail') or 'fault'}")
+            elif kind == "mode" and ev.get("mode") in ("estopped", "faulted"):
+                self._finish(s, job, "failed", f"robot {ev['mode']} on leg {leg}")
+            elif kind == "mode" and ev.get("mode") == "running" and job.state == "dispatched":
+                transition(s, job, "running", f"robot running leg {leg}")
+            s.commit()
+
+    def _finish(self, s: object, job: Job, state: str, reason: str) -> None:
+        transition(s, job, state, reason)  # type: ignore[arg-type]
+        track = self.robots.get(job.robot_id)
+        if track:
+            track.next_leg_at = None
+            track.abort_sent = False
+            track.idle_without_job_since = None
+
+    # --- active job --------------------------------------------------------------------------------------------
+    def _follow(self, track: RobotTrack, s: object, job: Job) -> None:
+        now = time.monotonic()
+        if job.cancel_requested:
+            if track.next_leg_at is not None or track.mode in ("idle", None):
+                self._finish(s, job, "cancelled", f"cancelled between motions (before leg {job.leg})")
+                return
+            if not track.abort_sent:
+                track.abort_sent = True
+                reply = self._command(track, "abort", {})
+                if reply is not None and not reply["accepted"]:
+                    log.warning("abort of job %s rejected: %s", job.id, reply["reason"])
+                    track.abort_sent = False
+            return
+        if track.next_leg_at is not None:
+            if now >= track.next_leg_at and track.mode == "idle":
+                track.next_leg_at = None
+                self._dispatch_leg(track, s, job)
+            elif now >= track.next_leg_at:
+                self._poll(track)
+            return
+        # watchdog: an outcome event may have been lost
+        st = self._poll(track)
+        if st is not None:
+            on = parse_bus_job_id(st["job"]["job_id"])
+            if st["mode"] == "idle" and on != (job.id, job.leg):
+                track.idle_without_job_since = track.idle_without_job_since or now
+                if now - track.idle_without_job_since > LOST_OUTCOME_S:
+                    self._finish(s, job, "interrupted", f"robot idle without the job on leg {job.leg}: outcome lost")
+            else:
+                track.idle_without_job_since = None
+
+    def _maybe_dispatch(self, track: RobotTrack, s: object) -> None:
+        qs = self.store.queue_row(s, track.robot_id)  # type: ignore[arg-type]
+        if qs.paused or not (qs.auto_advance or qs.advance_credits > 0):
+            return
+        order = self.store.queue_order(s, track.robot_id)  # type: ignore[arg-type]
+        if not order:
+            return
+        st = self._poll(track, force=track.mode != "idle")
+        if st is None and track.mode != "idle":
+            return
+        if track.mode != "idle":
+            return
+        job = order[0]
+        if not qs.auto_advance:
+            qs.advance_credits = 0
+        transition(s, job, "dispatched", f"dispatched to {track.robot_id}")  # type: ignore[arg-type]
+        s.commit()  # type: ignore[attr-defined]
+        self._dispatch_leg(track, s, job)
+
+    def _dispatch_leg(self, track: RobotTrack, s: object, job: Job) -> None:
+        leg = job.plan["legs"][job.leg]
+        body = {
+            "waypoints": leg["waypoints_deg"],
+            "angle_unit": "deg",
+            "payload_kg": leg["payload_kg"],
+            "limits": leg["limits"],
+            "job_id": bus_job_id(job.id, job.leg),
+        }
+        if self._send(track, s, job, "load", body):
+            self._send(track, s, job, "start")
+
+    def _send(self, track: RobotTrack, s: object, job: Job, verb: str, body: dict | None = None) -> bool:
+        reply = self._command(track, verb, body or {})
+        leg_name = job.plan["legs"][job.leg]["name"]
+        if reply is None:
+            self._finish(s, job, "failed", f"{verb} of leg {job.leg} ({leg_name}): control service unreachable")
+            return False
+        if not reply["accepted"]:
+            self._finish(s, job, "failed", f"{verb} of leg {job.leg} ({leg_name}) rejected: {reply['reason']}")
+            return False
+        track.mode = reply["mode"]
+        if verb == "start" and job.state == "dispatched":
+            transition(s, job, "running", f"started leg {job.leg} ({leg_name})")  # type: ignore[arg-type]
+        return True
+
+    def _command(self, track: RobotTrack, verb: str, body: dict) -> dict | None:
+        try:
+            return self.bus.command(track.robot_id, verb, body, timeout=3.0)
+        except (TimeoutError, ValueError) as exc:
+            log.warning("robot %s: %s failed: %s", track.robot_id, verb, exc)
+            return None

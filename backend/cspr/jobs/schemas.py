@@ -1,0 +1,214 @@
+"""The REST API's pydantic models (requests, responses, errors).
+
+Units: positions in m, angles in DEGREES (XYZ Euler angles rx, ry, rz, the convention of the C core), masses in kg,
+speeds in m/s, times in s. Errors follow the spirit of VDA 5050's error model: a type, a level, references (field,
+path segment, pose, cable) and a human description plus a hint.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+RobotId = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id on the bus")]
+ClientRef = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9._:-]{0,63}$",
+        description="the client's reference of the job, used as idempotency key (unique over all jobs)",
+    ),
+]
+JobState = Literal["queued", "dispatched", "running", "succeeded", "failed", "cancelled", "interrupted"]
+Role = Literal["viewer", "operator", "integrator"]
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class PoseDeg(_In):
+    """A platform pose: position in m (base frame, z up from the ground), orientation in degrees (XYZ Euler)."""
+
+    x: float = Field(ge=-100.0, le=100.0, description="x [m]")
+    y: float = Field(ge=-100.0, le=100.0, description="y [m]")
+    z: float = Field(ge=-100.0, le=100.0, description="z [m]")
+    rx: float = Field(default=0.0, ge=-180.0, le=180.0, description="rotation about x [deg]")
+    ry: float = Field(default=0.0, ge=-180.0, le=180.0, description="rotation about y [deg]")
+    rz: float = Field(default=0.0, ge=-180.0, le=180.0, description="rotation about z [deg]")
+
+    def as_list(self) -> list[float]:
+        """[x, y, z, rx, ry, rz] (m, deg)."""
+        return [self.x, self.y, self.z, self.rx, self.ry, self.rz]
+
+
+class JobCreate(_In):
+    """A pick-and-place job. The path: approach above the pick pose (approach_height_m), descend to pick, grip
+    (dwell_s), lift (lift_height_m), transfer to above the place pose (approach_height_m), descend to place,
+    release (dwell_s), retreat up (retreat_height_m). The payload is carried from pick to place."""
+
+    client_ref: ClientRef
+    robot_id: RobotId | None = Field(default=None, description="robot to run it (default: the service's first)")
+    pick: PoseDeg = Field(description="platform pose at the grasp (m, deg)")
+    place: PoseDeg = Field(description="platform pose at the release (m, deg)")
+    payload_kg: float = Field(ge=0.0, le=1000.0, description="payload mass [kg], at the platform's centre of mass")
+    approach_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="approach above pick/place [m]")
+    lift_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="lift above the pick pose [m]")
+    retreat_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="retreat above the place pose [m]")
+    speed_m_s: float = Field(default=0.3, gt=0.0, le=5.0, description="linear speed limit [m/s]")
+    dwell_s: float = Field(default=0.5, ge=0.0, le=10.0, description="pause to grip and release [s]")
+    priority: int = Field(default=0, ge=-100, le=100, description="higher first; equal priorities by age")
+
+
+class PriorityUpdate(_In):
+    """Change the priority of a queued job."""
+
+    priority: int = Field(ge=-100, le=100)
+
+
+class ErrorReference(BaseModel):
+    """What an error is about (VDA 5050 errorReference)."""
+
+    reference_key: str = Field(description="e.g. field, segment, pose, cable, robot_id, job_id")
+    reference_value: str
+
+
+class ErrorItem(BaseModel):
+    """One error: machine-readable type and references, human description and hint."""
+
+    error_type: str = Field(description="e.g. validation_error, infeasible_tensions, cable_length, pose_limit")
+    error_level: Literal["WARNING", "FATAL"] = "FATAL"
+    error_description: str
+    error_references: list[ErrorReference] = Field(default_factory=list)
+    hint: str = ""
+
+
+class ErrorResponse(BaseModel):
+    """The body of every 4xx/5xx answer."""
+
+    message: str
+    errors: list[ErrorItem] = Field(default_factory=list)
+
+
+class Transition(BaseModel):
+    """One state change of a job."""
+
+    from_state: JobState | None
+    to_state: JobState
+    at: dt.datetime
+    reason: str
+
+
+class PlannedSegment(BaseModel):
+    """One segment of the planned path (poses in m and deg)."""
+
+    name: str
+    start: list[float]
+    end: list[float]
+    payload_kg: float
+
+
+class JobPublic(BaseModel):
+    """A job as the API shows it."""
+
+    id: str
+    client_ref: str
+    robot_id: str
+    state: JobState
+    priority: int
+    payload_kg: float
+    reason: str = Field(description="reason of the last transition")
+    leg: int = Field(description="motion being executed (0: to pick, 1: carry, 2: retreat)")
+    legs_total: int
+    created_by: str
+    created_at: dt.datetime
+    updated_at: dt.datetime
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+    request: JobCreate
+    segments: list[PlannedSegment]
+    transitions: list[Transition]
+
+
+class JobsPage(BaseModel):
+    """A page of jobs, newest first."""
+
+    items: list[JobPublic]
+    total: int
+    offset: int
+    limit: int
+
+
+class QueueStatePublic(BaseModel):
+    """A robot's queue switches and its queued jobs in dispatch order."""
+
+    robot_id: str
+    paused: bool
+    auto_advance: bool
+    queued: list[str] = Field(description="ids of the queued jobs in dispatch order")
+    active: str | None = Field(description="the dispatched or running job")
+
+
+class QueueUpdate(_In):
+    """Change a queue's switches (fields left out are unchanged)."""
+
+    paused: bool | None = None
+    auto_advance: bool | None = None
+
+
+class PayloadAt(BaseModel):
+    """The largest feasible payload at a pose (bisection on the tension distribution)."""
+
+    pose: list[float] = Field(description="[x, y, z, rx, ry, rz] (m, deg)")
+    payload_max_kg: float
+
+
+class Capability(BaseModel):
+    """What a robot accepts, found from its model (not hard-coded)."""
+
+    robot_id: str
+    robot_model: str
+    cables: int
+    platform_mass_kg: float
+    units: dict[str, str]
+    workspace_bounds: dict[str, list[float]] = Field(description="pose limits of the model (m, deg): min, max")
+    operating_box: dict[str, list[float]] = Field(description="box over which payload_max_workspace_kg holds (m)")
+    payload_max_centre_kg: float = Field(description="largest feasible payload at the workspace centre")
+    payload_max_workspace_kg: float = Field(description="largest payload feasible at every grid point of the box")
+    payload_contract_max_kg: float = Field(description="bus contract upper bound of payload_kg")
+    payload_grid: list[PayloadAt]
+    speed_limits: dict[str, float]
+    max_tilt_deg: float
+    cable_length_limits_m: list[float]
+    tension_limits_newton: list[float]
+    supported_actions: list[str]
+    robot_commands: list[str]
+
+
+class RobotPublic(BaseModel):
+    """A robot as the job service sees it."""
+
+    robot_id: str
+    alive: bool
+    state: dict[str, Any] | None = Field(description="the control service's cspr.state/1 message, if reachable")
+
+
+class CommandReply(BaseModel):
+    """The control service's reply to a command (cspr.reply/1)."""
+
+    robot_id: str
+    verb: str
+    accepted: bool
+    reason: str
+    mode_before: str
+    mode: str
+
+
+class TokenInfo(BaseModel):
+    """Who is calling."""
+
+    name: str
+    role: Role | Literal["anonymous"]

@@ -1,0 +1,130 @@
+"""API tokens and roles, and the write rate limit.
+
+Tokens are ``cspr_`` + 32 random bytes (``secrets.token_urlsafe``), shown once at creation; only their SHA-256 is
+stored. Roles are ordered viewer < operator < integrator: viewers read, operators run the robots and the queue
+(submit, cancel, reorder, pause, e-stop, ...), integrators may also manage tokens. Requests carry
+``Authorization: Bearer <token>``; without one a request gets ``CSPR_API_ANONYMOUS_ROLE`` ("none": 401).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+
+from sqlalchemy import select
+
+from cspr.jobs.db import Database
+from cspr.jobs.models import ApiToken, utcnow
+
+ROLES = ("viewer", "operator", "integrator")
+RANK = {"anonymous": -1, **{r: i for i, r in enumerate(ROLES)}}
+TOKEN_PREFIX = "cspr_"
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is calling: the token's name and role (``anonymous`` without a token)."""
+
+    name: str
+    role: str
+    key: str  # rate-limit key
+
+    def has(self, role: str) -> bool:
+        """True if this principal's role is at least ``role``."""
+        return RANK.get(self.role, -1) >= RANK[role]
+
+
+def hash_token(token: str) -> str:
+    """SHA-256 hex digest of a token (what the database stores)."""
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+def create_token(db: Database, role: str, name: str = "") -> str:
+    """Create a token with a role; returns the token itself (it cannot be recovered later)."""
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r}; expected one of {', '.join(ROLES)}")
+    token = TOKEN_PREFIX + secrets.token_urlsafe(32)
+    with db.session() as s:
+        s.add(ApiToken(name=name or role, role=role, token_sha256=hash_token(token), prefix=token[:10]))
+        s.commit()
+    return token
+
+
+def revoke_token(db: Database, prefix: str) -> int:
+    """Revoke the tokens starting with prefix (at least 10 characters); returns how many."""
+    if len(prefix) < 10:
+        raise ValueError("give at least the first 10 characters of the token")
+    with db.session() as s:
+        rows = s.scalars(select(ApiToken).where(ApiToken.prefix == prefix[:10], ApiToken.revoked_at.is_(None))).all()
+        for row in rows:
+            row.revoked_at = utcnow()
+        s.commit()
+        return len(rows)
+
+
+def list_tokens(db: Database) -> list[dict]:
+    """Tokens without their secret: id, name, role, prefix, created_at, revoked_at."""
+    with db.session() as s:
+        return [
+            {
+                "id": t.id,
+                "name": t.name,
+                "role": t.role,
+                "prefix": t.prefix,
+                "created": str(t.created_at),
+                "revoked": str(t.revoked_at) if t.revoked_at else "",
+            }
+            for t in s.scalars(select(ApiToken).order_by(ApiToken.id))
+        ]
+
+
+class TokenCache:
+    """Looks tokens up by hash (cached for ``ttl_s`` so a request costs no database round trip)."""
+
+    def __init__(self, db: Database, ttl_s: float = 5.0) -> None:
+        self.db = db
+        self.ttl_s = ttl_s
+        self._cache: dict[str, tuple[float, Principal | None]] = {}
+        self._lock = threading.Lock()
+
+    def lookup(self, token: str) -> Principal | None:
+        """The principal of a token, or None if unknown or revoked."""
+        digest = hash_token(token)
+        now = time.monotonic()
+        with self._lock:
+            hit = self._cache.get(digest)
+            if hit and now - hit[0] < self.ttl_s:
+                return hit[1]
+        with self.db.session() as s:
+            row = s.scalar(select(ApiToken).where(ApiToken.token_sha256 == digest, ApiToken.revoked_at.is_(None)))
+            principal = Principal(name=row.name, role=row.role, key=f"token:{row.id}") if row else None
+        with self._lock:
+            if len(self._cache) > 10000:
+                self._cache.clear()
+            self._cache[digest] = (now, principal)
+        return principal
+
+
+class RateLimiter:
+    """Token bucket per key: ``rate`` writes per second sustained, ``burst`` at once."""
+
+    def __init__(self, rate: float, burst: int) -> None:
+        self.rate = rate
+        self.burst = float(burst)
+        self._buckets: dict[str, tuple[float, float]] = {}
+        self._lock = threading.Lock()
+
+    def allow(self, key: str) -> tuple[bool, float]:
+        """Take one token from key's bucket: (allowed, seconds until the next token if not)."""
+        now = time.monotonic()
+        with self._lock:
+            level, last = self._buckets.get(key, (self.burst, now))
+            level = min(self.burst, level + (now - last) * self.rate)
+            if level >= 1.0:
+                self._buckets[key] = (level - 1.0, now)
+                return True, 0.0
+            self._buckets[key] = (level, now)
+            return False, (1.0 - level) / self.rate

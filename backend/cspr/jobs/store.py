@@ -1,0 +1,312 @@
+"""Queue operations and the job state machine, on the job database.
+
+Every transition is checked against :data:`cspr.jobs.models.TRANSITIONS` and recorded (time, reason) in the same
+transaction. A job submitted is committed (SQLite: synchronous=FULL) before the API answers 201. Dispatch order per
+robot: priority (high first), then ``order_key`` (submission time; "move to front" puts it before the others).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import hashlib
+import io
+import json
+import logging
+import time
+import uuid
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from cspr.jobs.db import Database
+from cspr.jobs.models import ACTIVE_STATES, TERMINAL_STATES, TRANSITIONS, Job, JobTransition, QueueState, utcnow
+from cspr.jobs.planning import Plan
+from cspr.jobs.schemas import JobCreate, JobPublic, JobsPage, PlannedSegment, QueueStatePublic, Transition
+
+log = logging.getLogger(__name__)
+
+
+class InvalidTransitionError(RuntimeError):
+    """A transition the state machine does not allow (e.g. cancelling a finished job)."""
+
+
+class IdempotencyConflictError(RuntimeError):
+    """A client_ref reused with a different request."""
+
+    def __init__(self, job_id: str) -> None:
+        self.job_id = job_id
+        super().__init__(f"client_ref already used by job {job_id} with a different request")
+
+
+class JobNotFoundError(KeyError):
+    """No such job."""
+
+
+def request_hash(job: JobCreate) -> str:
+    """Hash of a request without its priority (resubmitting with another priority is still the same job)."""
+    body = job.model_dump(mode="json", exclude={"priority"})
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _aware(t: dt.datetime | None) -> dt.datetime | None:
+    if t is not None and t.tzinfo is None:
+        return t.replace(tzinfo=dt.UTC)
+    return t
+
+
+def to_public(job: Job) -> JobPublic:
+    """The API's view of a job."""
+    return JobPublic(
+        id=job.id,
+        client_ref=job.client_ref,
+        robot_id=job.robot_id,
+        state=job.state,  # type: ignore[arg-type]
+        priority=job.priority,
+        payload_kg=job.payload_kg,
+        reason=job.reason,
+        leg=job.leg,
+        legs_total=job.legs_total,
+        created_by=job.created_by,
+        created_at=_aware(job.created_at),
+        updated_at=_aware(job.updated_at),
+        started_at=_aware(job.started_at),
+        finished_at=_aware(job.finished_at),
+        request=JobCreate.model_validate(job.request),
+        segments=[PlannedSegment(**s) for s in job.plan.get("segments", [])],
+        transitions=[
+            Transition(from_state=t.from_state, to_state=t.to_state, at=_aware(t.at), reason=t.reason)  # type: ignore[arg-type]
+            for t in job.transitions
+        ],
+    )
+
+
+def transition(s: Session, job: Job, to: str, reason: str) -> None:
+    """Move job to state ``to`` with a reason (checked; recorded; not committed)."""
+    if to not in TRANSITIONS[job.state]:
+        raise InvalidTransitionError(f"job {job.id} is {job.state}: cannot become {to}")
+    now = utcnow()
+    s.add(JobTransition(job_id=job.id, from_state=job.state, to_state=to, at=now, reason=reason))
+    log.info("job %s: %s -> %s (%s)", job.id, job.state, to, reason)
+    job.state = to
+    job.reason = reason
+    job.updated_at = now
+    if to == "running" and job.started_at is None:
+        job.started_at = now
+    if to in TERMINAL_STATES:
+        job.finished_at = now
+
+
+class JobStore:
+    """The persistent queue."""
+
+    def __init__(self, db: Database) -> None:
+        self.db = db
+
+    # --- submission ------------------------------------------------------------------------------------------
+    def submit(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> tuple[JobPublic, bool]:
+        """Store a validated job (state queued); (job, True) if created, (existing, False) for a resubmission of
+        the same client_ref with the same request; IdempotencyConflictError if the request differs."""
+        digest = request_hash(job)
+        existing = self._by_ref(job.client_ref, digest)
+        if existing is not None:
+            return existing, False
+        now = utcnow()
+        row = Job(
+            id="j" + uuid.uuid4().hex[:15],
+            client_ref=job.client_ref,
+            request_hash=digest,
+            robot_id=robot_id,
+            state="queued",
+            priority=job.priority,
+            order_key=time.time(),
+            payload_kg=job.payload_kg,
+            request=job.model_dump(mode="json"),
+            plan=plan.to_json(),
+            leg=0,
+            legs_total=len(plan.legs),
+            reason="accepted",
+            cancel_requested=False,
+            created_by=created_by,
+            created_at=now,
+            updated_at=now,
+        )
+        try:
+            with self.db.session() as s:
+                s.add(row)
+                s.add(JobTransition(job_id=row.id, from_state=None, to_state="queued", at=now, reason="accepted"))
+                s.commit()
+                s.refresh(row)
+                return to_public(row), True
+        except IntegrityError:
+            existing = self._by_ref(job.client_ref, digest)  # a concurrent submission of the same client_ref won
+            if existing is None:
+                raise
+            return existing, False
+
+    def _by_ref(self, client_ref: str, digest: str) -> JobPublic | None:
+        with self.db.session() as s:
+            row = s.scalar(select(Job).where(Job.client_ref == client_ref))
+            if row is None:
+                return None
+            if row.request_hash != digest:
+                raise IdempotencyConflictError(row.id)
+            return to_public(row)
+
+    # --- reading ---------------------------------------------------------------------------------------------
+    def get(self, job_id: str) -> JobPublic:
+        """One job (JobNotFoundError if none)."""
+        with self.db.session() as s:
+            row = s.get(Job, job_id)
+            if row is None:
+                raise JobNotFoundError(job_id)
+            return to_public(row)
+
+    def list(self, state: str | None = None, robot_id: str | None = None, offset: int = 0, limit: int = 50) -> JobsPage:
+        """Jobs newest first, filtered by state and robot."""
+        with self.db.session() as s:
+            q = select(Job)
+            if state:
+                q = q.where(Job.state == state)
+            if robot_id:
+                q = q.where(Job.robot_id == robot_id)
+            total = s.scalar(select(func.count()).select_from(q.subquery())) or 0
+            rows = s.scalars(q.order_by(Job.created_at.desc(), Job.id).offset(offset).limit(limit)).all()
+            return JobsPage(items=[to_public(r) for r in rows], total=total, offset=offset, limit=limit)
+
+    def export_csv(self, state: str | None = None, robot_id: str | None = None) -> str:
+        """The job history as CSV: one row per transition."""
+        out = io.StringIO()
+        w = csv.writer(out)
+        w.writerow(
+            ["job_id", "client_ref", "robot_id", "payload_kg", "priority", "from_state", "to_state", "at", "reason"]
+        )
+        with self.db.session() as s:
+            q = select(Job, JobTransition).join(JobTransition, JobTransition.job_id == Job.id)
+            if state:
+                q = q.where(Job.state == state)
+            if robot_id:
+                q = q.where(Job.robot_id == robot_id)
+            for job, t in s.execute(q.order_by(Job.created_at, JobTransition.id)):
+                w.writerow(
+                    [
+                        job.id,
+                        job.client_ref,
+                        job.robot_id,
+                        job.payload_kg,
+                        job.priority,
+                        t.from_state or "",
+                        t.to_state,
+                        _aware(t.at).isoformat(),
+                        t.reason,
+                    ]  # type: ignore[union-attr]
+                )
+        return out.getvalue()
+
+    # --- queue operations ------------------------------------------------------------------------------------
+    def _locked(self, s: Session, job_id: str) -> Job:
+        row = s.get(Job, job_id, with_for_update=True)
+        if row is None:
+            raise JobNotFoundError(job_id)
+        return row
+
+    def cancel(self, job_id: str, reason: str) -> JobPublic:
+        """Cancel a queued job now; for a dispatched/running one, ask the scheduler to abort it."""
+        with self.db.session() as s:
+            row = self._locked(s, job_id)
+            if row.state == "queued":
+                transition(s, row, "cancelled", reason)
+            elif row.state in ACTIVE_STATES:
+                row.cancel_requested = True
+                row.updated_at = utcnow()
+            else:
+                raise InvalidTransitionError(f"job {job_id} is {row.state}: it cannot be cancelled")
+            s.commit()
+            return to_public(row)
+
+    def remove(self, job_id: str, reason: str) -> JobPublic:
+        """Take a queued job off the queue (cancelled; its history is kept)."""
+        with self.db.session() as s:
+            row = self._locked(s, job_id)
+            if row.state != "queued":
+                raise InvalidTransitionError(f"job {job_id} is {row.state}: only queued jobs can be removed")
+            transition(s, row, "cancelled", reason)
+            s.commit()
+            return to_public(row)
+
+    def set_priority(self, job_id: str, priority: int) -> JobPublic:
+        """Change the priority of a queued job."""
+        with self.db.session() as s:
+            row = self._locked(s, job_id)
+            if row.state != "queued":
+                raise InvalidTransitionError(f"job {job_id} is {row.state}: only a queued job's priority can change")
+            row.priority = priority
+            row.updated_at = utcnow()
+            s.commit()
+            return to_public(row)
+
+    def move_to_front(self, job_id: str) -> JobPublic:
+        """Make a queued job the next one of its robot (highest priority of the queue, first among equals)."""
+        with self.db.session() as s:
+            row = self._locked(s, job_id)
+            if row.state != "queued":
+                raise InvalidTransitionError(f"job {job_id} is {row.state}: only a queued job can be moved")
+            q = select(func.max(Job.priority), func.min(Job.order_key)).where(
+                Job.robot_id == row.robot_id, Job.state == "queued"
+            )
+            top, first = s.execute(q).one()
+            row.priority = max(top, row.priority)
+            row.order_key = min(first, row.order_key) - 1.0
+            row.updated_at = utcnow()
+            s.commit()
+            return to_public(row)
+
+    def queue_order(self, s: Session, robot_id: str) -> list[Job]:
+        """Queued jobs of a robot in dispatch order."""
+        q = (
+            select(Job)
+            .where(Job.robot_id == robot_id, Job.state == "queued")
+            .order_by(Job.priority.desc(), Job.order_key, Job.id)
+        )
+        return list(s.scalars(q))
+
+    def queue_row(self, s: Session, robot_id: str) -> QueueState:
+        """The robot's queue switches (created on first use)."""
+        row = s.get(QueueState, robot_id)
+        if row is None:
+            row = QueueState(robot_id=robot_id, paused=False, auto_advance=True, advance_credits=0, updated_at=utcnow())
+            s.add(row)
+            s.flush()
+        return row
+
+    def queue_state(self, robot_id: str) -> QueueStatePublic:
+        """Switches, queued ids in order and the active job."""
+        with self.db.session() as s:
+            qs = self.queue_row(s, robot_id)
+            active = s.scalar(select(Job.id).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))
+            out = QueueStatePublic(
+                robot_id=robot_id,
+                paused=qs.paused,
+                auto_advance=qs.auto_advance,
+                queued=[j.id for j in self.queue_order(s, robot_id)],
+                active=active,
+            )
+            s.commit()
+            return out
+
+    def update_queue(
+        self, robot_id: str, paused: bool | None = None, auto_advance: bool | None = None, advance: bool = False
+    ) -> QueueStatePublic:
+        """Pause/resume dispatching, switch auto-advance, or allow one manual step (advance)."""
+        with self.db.session() as s:
+            qs = self.queue_row(s, robot_id)
+            if paused is not None:
+                qs.paused = paused
+            if auto_advance is not None:
+                qs.auto_advance = auto_advance
+            if advance:
+                qs.advance_credits = 1
+            qs.updated_at = utcnow()
+            s.commit()
+        return self.queue_state(robot_id)

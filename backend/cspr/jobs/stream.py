@@ -1,0 +1,80 @@
+"""Telemetry and events for browsers: ``WS /api/v1/robots/{robot_id}/stream``.
+
+The bus carries telemetry at 200 Hz; a browser draws at most a few tens of frames per second. The hub keeps the
+latest telemetry message per robot and each WebSocket sends it at most ``CSPR_API_STREAM_HZ`` times per second
+(20 by default, only when a newer one arrived), plus every event as it comes. Messages are JSON text frames:
+``{"type": "telemetry", "data": <cspr.telemetry/1>}`` and ``{"type": "event", "data": <cspr.event/1>}``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+from collections.abc import Sequence
+
+log = logging.getLogger(__name__)
+
+
+class Hub:
+    """Fan-out of one bus subscription per robot to any number of WebSocket clients."""
+
+    def __init__(self, bus: object, robot_ids: Sequence[str]) -> None:
+        self._latest: dict[str, dict] = {}
+        self._lock = threading.Lock()
+        self._clients: dict[str, set[tuple[asyncio.AbstractEventLoop, asyncio.Queue]]] = {r: set() for r in robot_ids}
+        for rid in robot_ids:
+            bus.subscribe(rid, "telemetry", lambda m, rid=rid: self._on_telemetry(rid, m))  # type: ignore[attr-defined]
+            bus.subscribe(rid, "events", lambda m, rid=rid: self._on_event(rid, m))  # type: ignore[attr-defined]
+
+    def _on_telemetry(self, robot_id: str, msg: dict) -> None:
+        with self._lock:
+            self._latest[robot_id] = msg
+
+    def _on_event(self, robot_id: str, msg: dict) -> None:
+        with self._lock:
+            clients = list(self._clients.get(robot_id, ()))
+        for loop, q in clients:
+            try:
+                loop.call_soon_threadsafe(q.put_nowait, msg)
+            except RuntimeError:  # loop closed
+                pass
+
+    def latest(self, robot_id: str) -> dict | None:
+        """The newest telemetry message of a robot."""
+        with self._lock:
+            return self._latest.get(robot_id)
+
+    def register(self, robot_id: str) -> tuple[asyncio.AbstractEventLoop, asyncio.Queue]:
+        """A new client's event queue (call from the event loop)."""
+        entry = (asyncio.get_running_loop(), asyncio.Queue(maxsize=1000))
+        with self._lock:
+            self._clients.setdefault(robot_id, set()).add(entry)
+        return entry
+
+    def unregister(self, robot_id: str, entry: tuple[asyncio.AbstractEventLoop, asyncio.Queue]) -> None:
+        """Forget a client."""
+        with self._lock:
+            self._clients.get(robot_id, set()).discard(entry)
+
+
+async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
+    """Send coalesced telemetry and every event to one WebSocket until it closes."""
+    entry = hub.register(robot_id)
+    _, q = entry
+    period = 1.0 / hz
+    last_seq = None
+    try:
+        while True:
+            try:
+                ev = await asyncio.wait_for(q.get(), timeout=period)
+                await websocket.send_json({"type": "event", "data": ev})  # type: ignore[attr-defined]
+                continue
+            except TimeoutError:
+                pass
+            tel = hub.latest(robot_id)
+            if tel is not None and tel.get("seq") != last_seq:
+                last_seq = tel.get("seq")
+                await websocket.send_json({"type": "telemetry", "data": tel})  # type: ignore[attr-defined]
+    finally:
+        hub.unregister(robot_id, entry)
