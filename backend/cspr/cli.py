@@ -438,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--json", action="store_true", help="print the result as JSON")
     td.set_defaults(func=cmd_td)
     _add_simulate_parser(sub)
+    from cspr.jobs.cli_commands import add_api_parsers
+
+    add_api_parsers(sub)  # `cspr api` (the job service) and `cspr token` (API tokens)
     return p
 
 

@@ -81,6 +81,8 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
     if (st != CSPR_OK) return st;
     cspr_controller_reset(&s->ctrl, t_model);
     s->phase = CSPR_MOTION_HOLD;
+    s->mass_target[0] = ctrl_model->mass;
+    s->mass_target[1] = plant_model->mass;
     return CSPR_OK;
 }
 
@@ -185,8 +187,10 @@ cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass
 {
     if (!(ctrl_mass > 0.0) || !(plant_mass > 0.0) || !isfinite(ctrl_mass) || !isfinite(plant_mass))
         return CSPR_INVALID_INPUT;
-    s->ctrl.model.mass = ctrl_mass;
-    s->plant.model.mass = plant_mass;
+    s->mass_target[0] = ctrl_mass;
+    s->mass_target[1] = plant_mass;
+    s->mass_rate[0] = fabs(ctrl_mass - s->ctrl.model.mass) / CSPR_SIM_MASS_RAMP_S;
+    s->mass_rate[1] = fabs(plant_mass - s->plant.model.mass) / CSPR_SIM_MASS_RAMP_S;
     return CSPR_OK;
 }
 
@@ -215,9 +219,19 @@ static double rotation_angle_between(const double a[3], const double b[3])
     return acos(c);
 }
 
+/* Move a mass towards its target at its ramp rate. */
+static double ramp_mass(double current, double target, double rate, double dt)
+{
+    const double step = rate * dt;
+    if (fabs(target - current) <= step) return target;
+    return current + (target > current ? step : -step);
+}
+
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
 {
     advance_path(s);
+    s->ctrl.model.mass = ramp_mass(s->ctrl.model.mass, s->mass_target[0], s->mass_rate[0], s->cfg.dt);
+    s->plant.model.mass = ramp_mass(s->plant.model.mass, s->mass_target[1], s->mass_rate[1], s->cfg.dt);
     cspr_controller_input in;
     double x[6], v[6], a[6];
     cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);

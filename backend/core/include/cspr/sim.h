@@ -45,6 +45,8 @@ typedef struct {
     int64_t finished_ticks;       /* consecutive ticks at rest after the end of the motion (for cspr_sim_run) */
     int64_t last_ctrl_ns;         /* controller compute time of the last tick [ns] */
     double last_err_pos;          /* position tracking error after the last tick [m] */
+    double mass_target[2];        /* controller and plant masses being ramped to [kg] */
+    double mass_rate[2];          /* their ramp rates [kg/s] */
 } cspr_sim;
 
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
@@ -92,7 +94,9 @@ cspr_status cspr_sim_load(cspr_sim *s, const cspr_trajectory *traj);
 /* Forget the motion and hold the current desired pose. */
 void cspr_sim_hold_here(cspr_sim *s);
 
-/* Masses of the controller's model and of the plant [kg] (payload picked or placed). */
+/* Masses of the controller's model and of the plant [kg] (payload picked or placed), reached by a linear ramp
+ * over CSPR_SIM_MASS_RAMP_S (a gripper takes or releases a load progressively; a step would jolt the loop). */
+#define CSPR_SIM_MASS_RAMP_S 0.5
 cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass);
 
 /* Clear latched stop reasons and the controller's integrator/filters (after a fault or an e-stop). */

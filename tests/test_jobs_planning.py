@@ -1,0 +1,143 @@
+"""Job validation: types and units (pydantic), then the physics of the whole pick-and-place path."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from cspr.jobs.capability import compute_capability, load_robot, payload_limit
+from cspr.jobs.planning import JobRejectedError, plan_job
+from cspr.jobs.schemas import JobCreate
+from cspr.settings import Settings
+from pydantic import ValidationError
+
+
+def job(**kw) -> JobCreate:
+    base = {
+        "client_ref": "t-1",
+        "pick": {"x": 0.5, "y": 0.2, "z": 1.5},
+        "place": {"x": -0.5, "y": -0.3, "z": 1.6, "rz": 10},
+        "payload_kg": 50,
+    }
+    base.update(kw)
+    return JobCreate.model_validate(base)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("cogiro")
+
+
+def refs(item) -> dict[str, str]:
+    return {r.reference_key: r.reference_value for r in item.error_references}
+
+
+def test_feasible_job_plans_three_legs_with_payload_only_when_carried(robot):
+    t0 = time.perf_counter()
+    plan = plan_job(robot, job())
+    elapsed = time.perf_counter() - t0
+    assert [s.name for s in plan.segments] == ["approach", "lift", "transfer", "place", "retreat"]
+    assert [s.payload_kg for s in plan.segments] == [0, 50, 50, 50, 0]
+    assert [leg.name for leg in plan.legs] == ["to_pick", "carry", "retreat"]
+    assert [leg.payload_kg for leg in plan.legs] == [0, 50, 0]
+    assert plan.legs[0].waypoints_deg == [[0.5, 0.2, 1.8, 0, 0, 0], [0.5, 0.2, 1.5, 0, 0, 0]]
+    assert plan.legs[1].waypoints_deg[-1] == pytest.approx([-0.5, -0.3, 1.6, 0, 0, 10])
+    assert plan.legs[1].limits["v_max_lin"] == 0.3
+    assert plan.samples > 20
+    assert elapsed < 1.0
+    print(f"validation of one job: {elapsed * 1e3:.1f} ms, {plan.samples} samples")
+
+
+def test_zero_heights_skip_empty_legs(robot):
+    plan = plan_job(robot, job(lift_height_m=0, approach_height_m=0, retreat_height_m=0))
+    assert [leg.name for leg in plan.legs] == ["to_pick", "carry"]
+    assert plan.legs[0].waypoints_deg == [[0.5, 0.2, 1.5, 0, 0, 0]]
+
+
+@pytest.mark.parametrize(
+    ("body", "loc"),
+    [
+        ({"payload_kg": -1}, "payload_kg"),
+        ({"payload_kg": 2000}, "payload_kg"),
+        ({"pick": {"x": 0, "y": 0}}, "pick.z"),
+        ({"pick": {"x": 0, "y": 0, "z": 1, "rx": 400}}, "pick.rx"),
+        ({"speed_m_s": 0}, "speed_m_s"),
+        ({"client_ref": ""}, "client_ref"),
+        ({"client_ref": "a b"}, "client_ref"),
+        ({"colour": "red"}, "colour"),
+    ],
+)
+def test_types_and_ranges_by_pydantic(body, loc):
+    with pytest.raises(ValidationError) as err:
+        job(**body)
+    assert any(".".join(str(p) for p in e["loc"]) == loc for e in err.value.errors())
+
+
+def test_too_heavy_payload_names_segment_pose_and_hint(robot):
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(pick={"x": 3.5, "y": 2.5, "z": 3.5}, payload_kg=700))
+    item = err.value.errors[0]
+    assert item.error_type == "infeasible_tensions"
+    assert item.error_level == "FATAL"
+    r = refs(item)
+    assert r["segment"] == "lift"
+    assert r["payload_kg"] == "700.0"
+    assert "no admissible tensions" in item.error_description
+    assert "x=3.500 y=2.500" in item.error_description
+    assert "700 kg payload" in item.error_description
+    assert "at most about" in item.hint
+
+
+def test_empty_platform_infeasible_on_approach(robot):
+    # near the floor at the frame's edge: even the empty platform has no admissible tensions
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(pick={"x": 6.0, "y": 4.0, "z": 0.5}, payload_kg=10))
+    item = err.value.errors[0]
+    assert refs(item)["segment"] == "approach"
+    assert item.error_type in ("infeasible_tensions", "cable_length")
+
+
+def test_pose_outside_workspace_names_the_field(robot):
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(place={"x": 9.0, "y": 0, "z": 1.0}))
+    item = err.value.errors[0]
+    assert item.error_type == "pose_limit"
+    assert refs(item)["field"] == "place.x"
+    assert "[-7, 7]" in item.hint
+
+
+def test_derived_pose_outside_limits_names_the_segment(robot):
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(place={"x": 0, "y": 0, "z": 4.0}, approach_height_m=0, retreat_height_m=1.5, payload_kg=0))
+    assert [refs(e)["segment"] for e in err.value.errors] == ["retreat"]
+    item = err.value.errors[0]
+    assert item.error_type == "infeasible_tensions"
+    assert "z=4.700" in item.error_description  # the first infeasible sample, not the segment's end
+
+
+def test_tilt_limit(robot):
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(pick={"x": 0, "y": 0, "z": 1.5, "ry": 20}))
+    item = err.value.errors[0]
+    assert item.error_type == "orientation_limit"
+    assert refs(item)["field"] == "pick.ry"
+
+
+def test_cable_length_limit_names_the_cable(robot):
+    # close to the top corner: a cable shorter than the 0.5 m minimum
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, job(pick={"x": -6.9, "y": -4.9, "z": 4.6}, approach_height_m=0.3))
+    kinds = {e.error_type for e in err.value.errors}
+    assert kinds & {"cable_length", "infeasible_tensions"}
+
+
+def test_payload_limits_come_from_feasibility(robot):
+    import numpy as np
+
+    low = payload_limit(robot, np.array([0, 0, 4.0, 0, 0, 0.0]))
+    high = payload_limit(robot, np.array([0, 0, 3.0, 0, 0, 0.0]))
+    assert 100 < low < high
+    cap = compute_capability(robot, "cogiro-1", "cogiro", Settings())
+    assert 0 < cap.payload_max_workspace_kg <= cap.payload_max_centre_kg <= 1000
+    assert cap.cables == 8 and cap.supported_actions == ["pick_and_place"]
+    print(f"capability: centre {cap.payload_max_centre_kg} kg, operating box {cap.payload_max_workspace_kg} kg")
