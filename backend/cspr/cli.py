@@ -1,7 +1,8 @@
 """The ``cspr`` command line (also ``python -m cspr``).
 
-Subcommands: ``td`` (tension distribution at one static pose) and ``simulate`` (a waypoint motion of the
-simulated robot under the dual-space feedforward controller, with its log, summary and figures).
+Subcommands: ``td`` (tension distribution at one static pose), ``workspace`` (the static wrench-feasible workspace
+on a grid at one height, orientation in degrees) and ``simulate`` (a waypoint motion of the simulated robot under the
+dual-space feedforward controller, with its log, summary and figures).
 
 Angles: ``--pose`` takes x y z [m] and phi theta psi in radians, or in degrees with ``--deg`` (XYZ Euler angles,
 R = Rx(phi) Ry(theta) Rz(psi)). ``simulate --waypoints FILE`` takes poses in m and DEGREES (the operators'
@@ -93,6 +94,76 @@ def cmd_td(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"plot: {args.plot}")
     return 0 if r.ok else 2
+
+
+# --- cspr workspace -----------------------------------------------------------------------------------------------
+def cmd_workspace(args: argparse.Namespace) -> int:
+    """The static wrench-feasible workspace on a grid at one height, orientation and payload."""
+    from cspr.workspace import plot_workspace, static_workspace
+
+    robot = Robot.load(args.robot)
+    rpy_deg = [float(v) for v in args.rpy]
+    grid = static_workspace(
+        robot,
+        args.z,
+        rpy=[math.radians(v) for v in rpy_deg],
+        payload_kg=args.payload,
+        x_range=args.x_range,
+        y_range=args.y_range,
+        nx=args.nx,
+        ny=args.ny,
+    )
+    extent = grid.feasible_extent()
+    n_points = grid.feasible.size
+    n_feasible = int(grid.feasible.sum())
+    if args.json:
+        out = {
+            "robot": robot.name,
+            "z_m": grid.z,
+            "rpy_deg": rpy_deg,
+            "payload_kg": grid.payload_kg,
+            "total_mass_kg": robot.mass + grid.payload_kg,
+            "t_min_N": robot.t_min.tolist(),
+            "t_max_N": robot.t_max.tolist(),
+            "nx": len(grid.xs),
+            "ny": len(grid.ys),
+            "x_range_m": [float(grid.xs[0]), float(grid.xs[-1])],
+            "y_range_m": [float(grid.ys[0]), float(grid.ys[-1])],
+            "feasible_fraction": grid.feasible_fraction,
+            "feasible_points": n_feasible,
+            "feasible_extent_m": None if extent is None else {"x": list(extent[:2]), "y": list(extent[2:])},
+            "compute_ns": grid.compute_ns,
+            "xs": grid.xs.tolist(),
+            "ys": grid.ys.tolist(),
+            "feasible": grid.feasible_rows(),
+            "margin_N": grid.margin_N.tolist(),
+        }
+        print(json.dumps(out))
+    else:
+        print(
+            f"robot {robot.name}: workspace at z = {grid.z:g} m, orientation (rx, ry, rz) = "
+            f"({rpy_deg[0]:g}, {rpy_deg[1]:g}, {rpy_deg[2]:g}) deg, payload {grid.payload_kg:g} kg "
+            f"(total {robot.mass + grid.payload_kg:g} kg), t in [{robot.t_min.min():g}, {robot.t_max.max():g}] N"
+        )
+        print(
+            f"grid {len(grid.xs)} x {len(grid.ys)}: x in [{grid.xs[0]:g}, {grid.xs[-1]:g}] m, "
+            f"y in [{grid.ys[0]:g}, {grid.ys[-1]:g}] m"
+        )
+        print(f"feasible: {100 * grid.feasible_fraction:.1f} % ({n_feasible} of {n_points} points)")
+        if extent is None:
+            print("feasible region: none on this grid")
+        else:
+            print(
+                f"feasible region (grid points): x in [{extent[0]:.3f}, {extent[1]:.3f}] m, "
+                f"y in [{extent[2]:.3f}, {extent[3]:.3f}] m"
+            )
+        per_point_us = grid.compute_ns / 1e3 / n_points
+        print(f"compute time: {grid.compute_ns / 1e6:.2f} ms in C ({per_point_us:.2f} µs per point)")
+    if args.plot:
+        plot_workspace(grid, args.plot, robot)
+        if not args.json:
+            print(f"plot: {args.plot}")
+    return 0
 
 
 # --- cspr simulate ------------------------------------------------------------------------------------------------
@@ -437,11 +508,58 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--plot", type=Path, default=None, help="write the polygon plot (PNG), as the paper's Fig. 1")
     td.add_argument("--json", action="store_true", help="print the result as JSON")
     td.set_defaults(func=cmd_td)
+    _add_workspace_parser(sub)
     _add_simulate_parser(sub)
     from cspr.jobs.cli_commands import add_api_parsers
 
     add_api_parsers(sub)  # `cspr api` (the job service) and `cspr token` (API tokens)
     return p
+
+
+def _add_workspace_parser(sub: Any) -> None:
+    ws = sub.add_parser(
+        "workspace",
+        help="static wrench-feasible workspace on an x-y grid at one height (fraction, extent, optional PNG)",
+        description=(
+            "The static wrench-feasible workspace on an nx x ny grid at height --z: a grid point is feasible when the "
+            "centroid tension distribution finds tensions within the robot's [t_min, t_max] that hold the platform "
+            "and payload still (cable length limits are not checked). Prints the feasible fraction, the C compute "
+            "time and the x/y extent of the feasible grid points. Exit code 0 when the grid was computed (even if "
+            "nothing is feasible), 1 on invalid input."
+        ),
+    )
+    ws.add_argument("--robot", default="cogiro", help="robot name in shared/robots or a path to a .toml file")
+    ws.add_argument("--z", type=float, required=True, metavar="M", help="platform height [m]")
+    ws.add_argument(
+        "--rpy",
+        nargs=3,
+        type=float,
+        default=[0.0, 0.0, 0.0],
+        metavar=("RX", "RY", "RZ"),
+        help="platform orientation in DEGREES (XYZ Euler angles, R = Rx(rx) Ry(ry) Rz(rz)); default 0 0 0",
+    )
+    ws.add_argument("--payload", type=float, default=0.0, metavar="KG", help="payload at the platform COM [kg]")
+    ws.add_argument("--nx", type=int, default=61, help="samples along x, 1 to 1024 (default 61)")
+    ws.add_argument("--ny", type=int, default=45, help="samples along y, 1 to 1024 (default 45)")
+    ws.add_argument(
+        "--x-range",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("X0", "X1"),
+        help="grid x range [m] (default: the robot's pose limits)",
+    )
+    ws.add_argument(
+        "--y-range",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("Y0", "Y1"),
+        help="grid y range [m] (default: the robot's pose limits)",
+    )
+    ws.add_argument("--plot", type=Path, default=None, help="write the workspace plot (PNG)")
+    ws.add_argument("--json", action="store_true", help="print the grid and the summary as JSON")
+    ws.set_defaults(func=cmd_workspace)
 
 
 def _add_simulate_parser(sub: Any) -> None:

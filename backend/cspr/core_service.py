@@ -127,8 +127,8 @@ class ControlService:
         self._pub_tel = s.declare_publisher(contract.key_telemetry(rid), encoding=contract.ENCODING)
         self._pub_ev = s.declare_publisher(contract.key_events(rid), encoding=contract.ENCODING)
         self._entities += [self._pub_tel, self._pub_ev]
-        for verb in contract.VERBS:
-            self._entities.append(s.declare_queryable(contract.key_cmd(rid, verb), self._on_command))
+        # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
+        self._entities.append(s.declare_queryable(contract.key_cmd_all(rid), self._on_command))
         self._entities.append(s.declare_queryable(contract.key_state(rid), self._on_state))
         self.rt_report = _core.svc_start(self._svc)
         for key in ("fifo", "mlock", "affinity"):
@@ -271,10 +271,14 @@ class ControlService:
         with self._latest_lock:
             return self._latest
 
+    def _mode(self) -> str:
+        """The loop's mode now (its atomic mirror), not the last telemetry's."""
+        return _core.svc_info(self._svc)["mode"]
+
     def state_message(self) -> dict:
         """The reply of the state queryable."""
         tel = self._current()
-        mode = tel["mode"] if tel else _core.svc_info(self._svc)["mode"]
+        mode = self._mode()
         return {
             "schema": f"cspr.state/{contract.SCHEMA_VERSION}",
             "robot_id": self.robot_id,
@@ -321,7 +325,7 @@ class ControlService:
 
     def _reject(self, verb: str, reason: str, request_id: str | None) -> dict:
         tel = self._current()
-        mode = tel["mode"] if tel else _core.svc_info(self._svc)["mode"]
+        mode = self._mode()
         log.info("command %s rejected: %s", verb, reason)
         return contract.make_reply(
             robot_id=self.robot_id,
@@ -341,7 +345,11 @@ class ControlService:
         try:
             req = contract.parse_command(self.robot_id, verb, payload)
         except contract.ContractError as exc:
-            return self._reject(verb, f"malformed request: {exc}", None)
+            if verb != "estop":
+                return self._reject(verb, f"malformed request: {exc}", None)
+            # an e-stop is honoured whatever came with it
+            log.warning("e-stop with a malformed request (%s): honoured", exc)
+            req = {"request_id": None}
         request_id = req.get("request_id")
         waypoints = None
         limits = None
@@ -382,8 +390,8 @@ class ControlService:
 
     def _plan_inputs(self, verb: str, req: dict, payload_kg: float) -> tuple[list, dict]:
         """Waypoints in rad starting at the held pose, checked before motion, and the limits."""
-        tel = self._current()
-        here = np.asarray(tel["pose"]["desired"] if tel else self.opt.start_pose or self.opt.home, dtype=float)
+        # the loop's own held pose (updated every tick), so a motion always starts exactly there
+        here = np.asarray(_core.svc_held_pose(self._svc), dtype=float)
         if verb == "home":
             target = [np.asarray(self.opt.home, dtype=float)]
         else:
@@ -392,8 +400,8 @@ class ControlService:
                 wp[:, 3:] = np.radians(wp[:, 3:])
             target = list(wp)
         rows = [here, *target]  # the motion starts where the robot holds
-        if len(rows) > 64:
-            raise SimulationInputError(f"{len(rows)} waypoints including the current pose: at most 64")
+        if len(rows) > _core.MAX_WAYPOINTS:
+            raise SimulationInputError(f"{len(rows) - 1} waypoints: at most {_core.MAX_WAYPOINTS - 1}")
         waypoints = np.vstack(rows)
         check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m, from_current=True)
         limits = self.opt.limits.model_dump()

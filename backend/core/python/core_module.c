@@ -322,6 +322,9 @@ PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap);
 PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args);
 PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap);
 PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs);
+PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap);
+/* workspace binding (workspace_binding.c) */
+PyObject *cspr_py_workspace_grid(PyObject *self, PyObject *args);
 
 static PyMethodDef methods[] = {
     {"sim_new", cspr_py_sim_new, METH_VARARGS, "sim_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, waypoints, limits)"},
@@ -334,6 +337,9 @@ static PyMethodDef methods[] = {
     {"static_wrench", py_static_wrench, METH_VARARGS, "static_wrench(mass, com, pose, gravity, f_out) -> status"},
     {"td_solve", py_td_solve, METH_VARARGS, "td_solve(...) -> tuple; see cspr.tension_distribution"},
     {"td_solve_batch", py_td_solve_batch, METH_VARARGS, "td_solve_batch(...) -> None; GIL released"},
+    {"workspace_grid", cspr_py_workspace_grid, METH_VARARGS,
+     "workspace_grid(a, b, m, mass, com, gravity, t_min, t_max, z, rpy, x_min, x_max, nx, y_min, y_max, ny, "
+     "feasible_out, margin_out|None) -> (status, compute_ns); GIL released"},
     {"bench", py_bench, METH_VARARGS, "bench(stage, ...) -> None; per-pass mean ns per call into ns_out"},
     {"svc_new", cspr_py_svc_new, METH_VARARGS, "svc_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, x0, home, rt, every)"},
     {"svc_start", cspr_py_svc_start, METH_O, "svc_start(svc) -> report dict"},
@@ -343,6 +349,7 @@ static PyMethodDef methods[] = {
     {"svc_poll_events", cspr_py_svc_poll_events, METH_O, "svc_poll_events(svc) -> [dict]"},
     {"svc_poll_telemetry", cspr_py_svc_poll_telemetry, METH_VARARGS, "svc_poll_telemetry(svc, max_n) -> [dict]"},
     {"svc_info", cspr_py_svc_info, METH_O, "svc_info(svc) -> dict"},
+    {"svc_held_pose", cspr_py_svc_held_pose, METH_O, "svc_held_pose(svc) -> [6] the pose held now [m, rad]"},
     {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
     {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
     {"status_message", py_status_message, METH_O, "status_message(code) -> str"},
@@ -356,6 +363,7 @@ static int exec_module(PyObject *mod)
     if (PyModule_AddIntConstant(mod, "WARM_START_SIZE", (long)sizeof(cspr_td_warm_start)) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "STATUS_COUNT", CSPR_STATUS_COUNT) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "SIM_SAMPLE_DOUBLES", CSPR_SIM_SAMPLE_DOUBLES) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "MAX_WAYPOINTS", CSPR_MAX_WAYPOINTS) < 0) return -1;
     return 0;
 }
 

@@ -242,6 +242,16 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
                          (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.plant.model.m);
 }
 
+PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap)
+{
+    (void)self;
+    cspr_robot_service *svc = svc_of(cap);
+    if (!svc) return NULL;
+    double x[6];
+    cspr_service_held_pose(svc, x);
+    return Py_BuildValue("[dddddd]", x[0], x[1], x[2], x[3], x[4], x[5]);
+}
+
 PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs)
 {
     (void)self;

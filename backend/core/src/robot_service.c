@@ -70,6 +70,7 @@ cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *c
     cspr_spsc_init(&svc->event_ring, svc->event_slots, CSPR_SVC_EVENT_CAP, sizeof(cspr_event));
     cspr_spsc_init(&svc->tel_ring, svc->tel_slots, CSPR_SVC_TELEMETRY_CAP, sizeof(cspr_telemetry));
     atomic_store(&svc->shared_mode, CSPR_MODE_IDLE);
+    for (int j = 0; j < 6; ++j) atomic_store(&svc->held_pose[j], x0[j]);
     return CSPR_OK;
 }
 
@@ -217,6 +218,9 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
     cspr_sim_sample smp;
     cspr_sim_step(&svc->sim, &smp);
     supervise(svc);
+    double held[6];
+    cspr_sim_desired_pose(&svc->sim, held);
+    for (int j = 0; j < 6; ++j) atomic_store_explicit(&svc->held_pose[j], held[j], memory_order_relaxed);
     const double nominal_ns = 1e9 / svc->rt.rate_hz;
     svc->tick_us_window = fmax(svc->tick_us_window, (double)tick_ns_prev / 1e3);
     if (period_ns > 0) svc->jitter_us_window = fmax(svc->jitter_us_window, fabs((double)period_ns - nominal_ns) / 1e3);
@@ -343,6 +347,11 @@ void cspr_service_stop(cspr_robot_service *svc)
     pthread_join(svc->thread, NULL);
     atomic_store(&svc->running, 0);
     if (svc->report.mlock_ok) munlockall();
+}
+
+void cspr_service_held_pose(cspr_robot_service *svc, double x[6])
+{
+    for (int j = 0; j < 6; ++j) x[j] = atomic_load_explicit(&svc->held_pose[j], memory_order_relaxed);
 }
 
 int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd) { return cspr_spsc_push(&svc->cmd_ring, cmd); }

@@ -200,7 +200,16 @@ void cspr_sim_clear_faults(cspr_sim *s)
     cspr_controller_reset(&s->ctrl, s->ctrl.t_last);
 }
 
-void cspr_sim_brake(cspr_sim *s, int on) { s->plant.brake = on ? 1 : 0; }
+void cspr_sim_brake(cspr_sim *s, int on)
+{
+    s->plant.brake = on ? 1 : 0;
+    if (on) {
+        /* the path stops where the brakes caught the platform: a later reset holds that pose, not one the path
+         * would have reached meanwhile */
+        s->phase = CSPR_MOTION_HOLD;
+        s->sigma_dot = s->sigma_ddot = 0.0;
+    }
+}
 
 int cspr_sim_finished(const cspr_sim *s)
 {

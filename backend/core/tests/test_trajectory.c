@@ -409,14 +409,14 @@ static void test_max_waypoints(void)
         w[k][5] = -0.01 * k;
     }
     cspr_trajectory tr;
-    plan_ok(&tr, w, CSPR_MAX_WAYPOINTS, &LIM_MIX, "64 waypoints");
-    check_all(&tr, w, &LIM_MIX, "64 waypoints");
+    plan_ok(&tr, w, CSPR_MAX_WAYPOINTS, &LIM_MIX, "CSPR_MAX_WAYPOINTS waypoints");
+    check_all(&tr, w, &LIM_MIX, "CSPR_MAX_WAYPOINTS waypoints");
 
     /* re-plan from the trajectory's own storage, with other limits: same as from a copy */
     cspr_traj_limits lim = LIM_MIX;
     lim.v_max_lin = 0.3;
     cspr_trajectory ref;
-    plan_ok(&ref, w, CSPR_MAX_WAYPOINTS, &lim, "64 waypoints, slower");
+    plan_ok(&ref, w, CSPR_MAX_WAYPOINTS, &lim, "CSPR_MAX_WAYPOINTS waypoints, slower");
     plan_ok(&tr, (const double(*)[6])tr.waypoints, tr.n, &lim, "re-plan in place");
     int same = tr.n == ref.n && tr.total == ref.total;
     for (int k = 0; k < CSPR_MAX_WAYPOINTS; ++k) same &= equal6(tr.waypoints[k], ref.waypoints[k]);
@@ -446,7 +446,7 @@ static void test_bad_input(void)
     char what[96];
     expect_invalid(W_MIX, 0, &LIM_MIX, "n = 0");
     expect_invalid(W_MIX, -1, &LIM_MIX, "n = -1");
-    expect_invalid(big, CSPR_MAX_WAYPOINTS + 1, &LIM_MIX, "n = 65");
+    expect_invalid(big, CSPR_MAX_WAYPOINTS + 1, &LIM_MIX, "n = CSPR_MAX_WAYPOINTS + 1");
     expect_invalid(NULL, 3, &LIM_MIX, "NULL waypoints");
     expect_invalid(W_MIX, 3, NULL, "NULL limits");
     CHECK(cspr_trajectory_plan(NULL, W_MIX, 3, &LIM_MIX) == CSPR_INVALID_INPUT, "NULL trajectory");

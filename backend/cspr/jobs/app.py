@@ -11,6 +11,7 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import Depends, FastAPI, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
@@ -38,10 +39,12 @@ from cspr.jobs.schemas import (
     QueueUpdate,
     RobotPublic,
     TokenInfo,
+    WorkspacePublic,
 )
 from cspr.jobs.security import Principal, RateLimiter, TokenCache
 from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobNotFoundError, JobStore
 from cspr.settings import Settings
+from cspr.workspace import static_workspace
 
 log = logging.getLogger(__name__)
 
@@ -553,6 +556,71 @@ def create_app(
     )
     def get_capability(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> Capability:
         return svc.capabilities[known_robot(svc, robot_id)]
+
+    @app.get(
+        f"{API}/robots/{{robot_id}}/workspace",
+        tags=["robots"],
+        responses={**READ, **_doc(404)},
+        summary="Static wrench-feasible workspace on an x-y grid at one height, orientation (deg) and payload",
+        description="The grid spans the robot model's pose limits in x and y (see the capability's "
+        "workspace_bounds); z must lie within them. Angles in DEGREES (XYZ Euler rx, ry, rz). At most 201 x 201 "
+        "points. The layout of `feasible` and `margin_N` is described in the response schema.",
+    )
+    def get_workspace(
+        robot_id: RobotIdPath,
+        _p: Viewer,
+        svc: Svc,
+        z: Annotated[float, Query(ge=-100.0, le=100.0, description="platform height [m]")],
+        rx: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about x [deg]")] = 0.0,
+        ry: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about y [deg]")] = 0.0,
+        rz: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about z [deg]")] = 0.0,
+        payload_kg: Annotated[float, Query(ge=0.0, le=1000.0, description="payload at the platform COM [kg]")] = 0.0,
+        nx: Annotated[int, Query(ge=2, le=201, description="samples along x")] = 41,
+        ny: Annotated[int, Query(ge=2, le=201, description="samples along y")] = 31,
+    ) -> WorkspacePublic:
+        known_robot(svc, robot_id)
+        robot = svc.robot
+        lo = [*robot.pose_min[:3], *np.degrees(robot.pose_min[3:])]
+        hi = [*robot.pose_max[:3], *np.degrees(robot.pose_max[3:])]
+        errors = [
+            _err(
+                "pose_limit",
+                f"{name} = {value:g} {unit} is outside the robot's workspace [{lo[k]:g}, {hi[k]:g}] {unit}",
+                f"choose {name} within [{lo[k]:g}, {hi[k]:g}] {unit} (see the capability endpoint)",
+                field=name,
+                location="query",
+                value=value,
+            )
+            for k, name, value, unit in (
+                (2, "z", z, "m"),
+                (3, "rx", rx, "deg"),
+                (4, "ry", ry, "deg"),
+                (5, "rz", rz, "deg"),
+            )
+            if not lo[k] <= value <= hi[k]
+        ]
+        if errors:
+            raise ApiError(422, "invalid request", errors)
+        grid = static_workspace(robot, z, rpy=np.radians([rx, ry, rz]), payload_kg=payload_kg, nx=nx, ny=ny)
+        return WorkspacePublic(
+            robot_id=robot_id,
+            robot_model=svc.settings.api_robot_model,
+            z_m=z,
+            rx_deg=rx,
+            ry_deg=ry,
+            rz_deg=rz,
+            payload_kg=payload_kg,
+            total_mass_kg=robot.mass + payload_kg,
+            tension_limits_newton=[float(robot.t_min.min()), float(robot.t_max.max())],
+            nx=nx,
+            ny=ny,
+            xs=grid.xs.tolist(),
+            ys=grid.ys.tolist(),
+            feasible=grid.feasible_rows(),
+            margin_N=np.round(grid.margin_N, 1).tolist(),
+            feasible_fraction=grid.feasible_fraction,
+            compute_ms=grid.compute_ns * 1e-6,
+        )
 
     @app.post(
         f"{API}/robots/{{robot_id}}/commands/{{verb}}",

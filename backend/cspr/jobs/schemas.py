@@ -188,6 +188,38 @@ class Capability(BaseModel):
     robot_commands: list[str]
 
 
+class WorkspacePublic(BaseModel):
+    """The static wrench-feasible workspace on an x-y grid at one height, orientation and payload (a browser
+    overlay). A grid point is feasible when admissible cable tensions hold the platform and payload still there
+    (centroid tension distribution of the C core; cable length limits are not part of the test).
+
+    Grid layout: ``xs`` (nx) and ``ys`` (ny) are the samples [m], evenly spaced over the robot's pose limits (ends
+    included). ``feasible`` has one string per row, row j for ``y = ys[j]``, with one character per column, character
+    i for ``x = xs[i]``: ``"1"`` feasible, ``"0"`` not. A browser decodes it with ``row.charCodeAt(i) === 49`` (a row
+    string is smaller and parses faster than a list of booleans). ``margin_N[j][i]`` is the tension margin [N] of the
+    same point, rounded to 0.1 N, 0 where infeasible."""
+
+    robot_id: str
+    robot_model: str
+    z_m: float = Field(description="platform height [m]")
+    rx_deg: float = Field(description="rotation about x [deg] (XYZ Euler angles)")
+    ry_deg: float = Field(description="rotation about y [deg]")
+    rz_deg: float = Field(description="rotation about z [deg]")
+    payload_kg: float = Field(description="payload at the platform's centre of mass [kg]")
+    total_mass_kg: float = Field(description="platform + payload [kg]")
+    tension_limits_newton: list[float] = Field(description="[t_min, t_max] [N] used")
+    nx: int = Field(description="samples along x (columns)")
+    ny: int = Field(description="samples along y (rows)")
+    xs: list[float] = Field(description="grid x [m], nx values, increasing")
+    ys: list[float] = Field(description="grid y [m], ny values, increasing")
+    feasible: list[str] = Field(description="ny strings of nx characters '0'/'1'; feasible[j][i] is (xs[i], ys[j])")
+    margin_N: list[list[float]] = Field(  # noqa: N815 (unit suffix)
+        description="ny rows of nx tension margins [N] (0.1 N), 0 where infeasible"
+    )
+    feasible_fraction: float = Field(description="share of the grid points that are feasible [0, 1]")
+    compute_ms: float = Field(description="time of the grid computation in the C core [ms]")
+
+
 class RobotPublic(BaseModel):
     """A robot as the job service sees it."""
 

@@ -135,6 +135,7 @@ typedef struct {
     _Atomic int stop_flag, running;
     _Atomic int64_t ticks, overruns;
     _Atomic int shared_mode;      /* mirror of mode for the non-RT side */
+    _Atomic double held_pose[6];  /* the pose being held or followed, updated every tick, for the non-RT side */
     cspr_rt_report report;
 } cspr_robot_service;
 
@@ -154,6 +155,9 @@ int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd);
 int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out);
 int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out);
 int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out);
+
+/* The pose the loop holds (or follows) now, as of its last tick [m, rad]: what a new motion must start from. */
+void cspr_service_held_pose(cspr_robot_service *svc, double x[6]);
 
 /* The loop body, one tick (exposed for deterministic tests without a thread). */
 void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns);

@@ -102,7 +102,7 @@ cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass
 /* Clear latched stop reasons and the controller's integrator/filters (after a fault or an e-stop). */
 void cspr_sim_clear_faults(cspr_sim *s);
 
-/* Engage (1) or release (0) the winch brakes; while engaged the controller is not run. */
+/* Engage (1) or release (0) the winch brakes; while engaged the controller is not run and the path is frozen. */
 void cspr_sim_brake(cspr_sim *s, int on);
 
 /* 1 when the trajectory is complete and the motion has come to rest. */

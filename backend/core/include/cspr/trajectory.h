@@ -31,7 +31,8 @@
 
 #include "cspr/status.h"
 
-#define CSPR_MAX_WAYPOINTS 64
+/* 64 waypoints of a job plus the pose the robot holds when the motion is loaded */
+#define CSPR_MAX_WAYPOINTS 65
 
 typedef struct {
     double v_max_lin; /* max linear speed of the platform reference point [m/s] (> 0) */
@@ -43,14 +44,14 @@ typedef struct {
 
 /* Filled by cspr_trajectory_plan (read-only for the caller). Unused entries are zero. */
 typedef struct {
-    int n;                                            /* number of waypoints, 0 (empty) or [1, 64] */
+    int n;                                            /* number of waypoints, 0 (empty) or [1, CSPR_MAX_WAYPOINTS] */
     double waypoints[CSPR_MAX_WAYPOINTS][6];          /* poses [m, rad] */
     double seg_start[CSPR_MAX_WAYPOINTS - 1];         /* t_k: start of segment k (waypoint k -> k + 1) [s] */
     double seg_duration[CSPR_MAX_WAYPOINTS - 1];      /* T_k [s]; 0 for a zero-length segment */
     double total;                                     /* end of the last segment [s]; 0 for n <= 1 */
 } cspr_trajectory;
 
-/* Plan a rest-to-rest motion through n waypoints (poses [x y z phi theta psi], m and rad), n in [1, 64].
+/* Plan a rest-to-rest motion through n waypoints (poses [x y z phi theta psi], m and rad), n in [1, CSPR_MAX_WAYPOINTS].
  * CSPR_INVALID_INPUT for a NULL pointer, n out of range, non-finite values, limits <= 0 or non-finite, negative or
  * non-finite dwell, or a duration that overflows; on error *tr (if not NULL) is left as an empty (n = 0) trajectory.
  * waypoints may point into tr->waypoints (re-planning a stored path with other limits). */

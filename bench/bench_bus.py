@@ -1,0 +1,169 @@
+"""Benchmark of the control service on the Zenoh bus (``make bench``).
+
+Starts one ``cspr core`` subprocess on a free loopback port, connects a client session (this process) and measures:
+
+- telemetry for ``--seconds`` (default 10) with nothing else going on: rate received, loss (gaps in ``seq``), and
+  latency from the message's ``wall_time`` to its receive time (same host, same clock) p50/p99/max;
+- command round trips (a get on the queryable until its reply) while telemetry keeps flowing: ``state`` and a
+  rejected ``start`` (the robot is idle), ``--commands`` of each, interleaved;
+- the core's real-time loop meanwhile, from the telemetry: ``loop.overruns`` at the start and the end,
+  ``loop.jitter_us_max`` and ``loop.tick_us_max`` maxima, ``loop.telemetry_dropped``.
+
+The machine (CPU model, cores, load average before and after: other processes on the host show up in the tails)
+is printed with the table; the figures are written to ``out/bench_bus.json``.
+
+Usage: python bench/bench_bus.py [--seconds S] [--commands N] [--out out/bench_bus.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import itertools
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from conftest_zenoh import Rig, get_json, percentiles_ms, seq_gaps
+from cspr.bus import contract
+
+
+def machine() -> dict:
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "kernel": platform.release(),
+        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def loop_figures(msgs: list[dict]) -> dict:
+    first, last = msgs[0]["loop"], msgs[-1]["loop"]
+    return {
+        "rate_hz": first["rate_hz"],
+        "overruns_start": first["overruns"],
+        "overruns_end": last["overruns"],
+        "overruns_during": last["overruns"] - first["overruns"],
+        "jitter_us_max": max(m["loop"]["jitter_us_max"] for m in msgs),
+        "tick_us_max": max(m["loop"]["tick_us_max"] for m in msgs),
+        "telemetry_dropped_during": last["telemetry_dropped"] - first["telemetry_dropped"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=10.0, help="telemetry window [s]")
+    ap.add_argument("--commands", type=int, default=200, help="round trips of each kind")
+    ap.add_argument("--robot-id", default="bench-1")
+    ap.add_argument("--fifo-priority", type=int, default=0, help="the core SCHED_FIFO priority (0: normal)")
+    ap.add_argument("--cpu", type=int, default=-1, help="pin the core's loop thread to this CPU (-1: no affinity)")
+    ap.add_argument("--gc", action="store_true", help="keep this process's garbage collector on while measuring")
+    ap.add_argument("--out", type=Path, default=Path("out/bench_bus.json"))
+    args = ap.parse_args()
+
+    host = machine()
+    extra = ["--fifo-priority", str(args.fifo_priority), "--cpu", str(args.cpu)]
+    host["core_args"] = extra
+    rig = Rig.start(args.robot_id, extra=extra)
+    try:
+        time.sleep(1.0)  # let the link settle
+        # a full collection of this process takes 50-100 ms and would be measured as bus latency: the collector is
+        # off during the measurements (--gc keeps it on, to see what a Python consumer sees)
+        gc.collect()
+        gc.freeze()
+        if not args.gc:
+            gc.disable()
+        # telemetry alone
+        i0 = len(rig.tel)
+        time.sleep(args.seconds)
+        items = rig.tel.snapshot(i0)
+        msgs = [m for _, m in items]
+        span = items[-1][0] - items[0][0]
+        missing, disordered = seq_gaps(msgs)
+        telemetry = {
+            "seconds": span,
+            "received": len(items),
+            "rate_hz": (len(items) - 1) / span,
+            "lost": missing,
+            "out_of_order": disordered,
+            "latency_ms": percentiles_ms(t - m["wall_time"] for t, m in items),
+            "publish_interval_ms": percentiles_ms(b["wall_time"] - a["wall_time"] for a, b in itertools.pairwise(msgs)),
+            "bytes_per_message": len(contract.encode(msgs[-1])),
+        }
+        # command round trips, telemetry still flowing
+        i1 = len(rig.tel)
+        rtt_state, rtt_start = [], []
+        for _ in range(args.commands):
+            reply, rtt = get_json(rig.session, contract.key_state(rig.rid))
+            assert reply is not None and reply["mode"] == "idle", reply
+            rtt_state.append(rtt)
+            r, rtt = rig.cmd_rtt("start")
+            assert not r["accepted"], r
+            rtt_start.append(rtt)
+        during = rig.tel.messages(i1)
+        commands = {
+            "state": percentiles_ms(rtt_state),
+            "start_rejected": percentiles_ms(rtt_start),
+            "telemetry_lost_meanwhile": seq_gaps(during)[0],
+        }
+        whole = rig.tel.messages(i0)
+        loop = loop_figures(whole)
+        loop["telemetry_lost_whole_run"] = seq_gaps(whole)[0]
+    finally:
+        gc.enable()
+        rig.close()
+    host["client_gc_during_measurements"] = bool(args.gc)
+    host["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
+
+    lat, gap = telemetry["latency_ms"], telemetry["publish_interval_ms"]
+    rows = [
+        ("machine", f"{host['cpu']}, {host['cores']} cores, load {host['loadavg_before']} -> {host['loadavg_after']}"),
+        ("client GC", "on" if args.gc else "off while measuring"),
+        ("telemetry rate", f"{telemetry['rate_hz']:.1f} Hz ({telemetry['received']} in {telemetry['seconds']:.2f} s)"),
+        ("telemetry lost", f"{telemetry['lost']} (out of order {telemetry['out_of_order']})"),
+        ("telemetry latency", f"p50 {lat['p50']:.3f} ms  p99 {lat['p99']:.3f} ms  max {lat['max']:.3f} ms"),
+        ("telemetry size", f"{telemetry['bytes_per_message']} B"),
+        (
+            "publish interval",
+            f"p50 {gap['p50']:.3f} ms  p99 {gap['p99']:.3f} ms  max {gap['max']:.3f} ms  (the core's pump)",
+        ),
+    ]
+    for name, key in (("state RTT", "state"), ("rejected start RTT", "start_rejected")):
+        p = commands[key]
+        rows.append((name, f"p50 {p['p50']:.3f} ms  p99 {p['p99']:.3f} ms  max {p['max']:.3f} ms  (n={p['n']})"))
+    rows += [
+        ("telemetry lost (cmds)", str(commands["telemetry_lost_meanwhile"])),
+        (
+            "loop overruns",
+            f"{loop['overruns_during']} during the run (counter {loop['overruns_start']} -> {loop['overruns_end']})",
+        ),
+        ("loop jitter max", f"{loop['jitter_us_max']:.1f} us (tick max {loop['tick_us_max']:.1f} us)"),
+        ("telemetry dropped", f"{loop['telemetry_dropped_during']} (by the loop's ring)"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    sched = f"SCHED_FIFO {args.fifo_priority}" if args.fifo_priority else "normal scheduling"
+    print(f"\nControl service on the Zenoh bus (loopback, {loop['rate_hz']:g} Hz loop, {sched}):")
+    for k, v in rows:
+        print(f"  {k:<{width}}  {v}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    result = {"machine": host, "telemetry": telemetry, "commands": commands, "loop": loop}
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"\nwritten {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

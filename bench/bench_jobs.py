@@ -1,0 +1,323 @@
+"""Benchmark of the job service (``make bench``): a real ``cspr core`` and a real ``cspr api`` on loopback.
+
+Starts ``python -m cspr core`` (Zenoh on a free port) and ``python -m cspr.jobs api`` (uvicorn on a free port, a
+temporary SQLite file: WAL, synchronous=FULL), creates an operator token with ``cspr token create``, pauses the
+robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive:
+
+- job submissions (``POST /api/v1/jobs``, each validated in full: types and ranges, then the physics of the whole
+  path with the C tension distribution, then committed to disk before the 201) with 1 client and with 8 concurrent
+  clients, ``--seconds`` each: jobs per second and latency p50/p99/max; the server's own validation time is read
+  from its log ("validated in X ms");
+- ``GET /api/v1/robots/{id}/capability`` (cached at startup: serialisation only) and ``GET /api/v1/jobs`` (first
+  page of 50 with the thousands of jobs just submitted), ``--reads`` requests each; ``GET /health`` as the
+  framework's floor.
+
+The write rate limit is raised for the run (CSPR_API_WRITE_RATE_PER_S, CSPR_API_WRITE_BURST): it would otherwise
+cap one token at 20 writes per second. The clients run in this process, on the same machine as the service: on a
+small machine they take CPU from it. The machine (CPU model, cores, load average before and after) is printed with
+the table; the figures are written to ``out/bench_jobs.json``.
+
+Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--out out/bench_jobs.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import platform
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+ROBOT = "bench-1"
+START_TIMEOUT_S = 30.0
+#: A feasible job with a 30 kg payload across 1 m: 5 segments, about 70 checked poses.
+JOB = {
+    "pick": {"x": 0.5, "y": 0.2, "z": 1.5},
+    "place": {"x": -0.5, "y": 0.0, "z": 1.5, "rz": 10},
+    "payload_kg": 30,
+}
+
+
+def machine() -> dict:
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "kernel": platform.release(),
+        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def percentiles_ms(samples_s: list[float]) -> dict:
+    a = np.asarray(samples_s) * 1e3
+    return {
+        "n": len(a),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+class Proc:
+    """A subprocess with its output in a log file; stopped with SIGTERM, then SIGKILL."""
+
+    def __init__(self, argv: list[str], env: dict[str, str], log: Path) -> None:
+        self.log = log
+        self.fh = log.open("wb")
+        self.p = subprocess.Popen(argv, env=env, stdout=self.fh, stderr=subprocess.STDOUT)
+
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    def stop(self) -> None:
+        if self.alive():
+            self.p.send_signal(signal.SIGTERM)
+            try:
+                self.p.wait(10)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        self.fh.close()
+
+    def tail(self) -> str:
+        return self.log.read_text(errors="replace")[-3000:]
+
+
+def wait_until(what: str, check, procs: list[Proc]) -> None:
+    end = time.monotonic() + START_TIMEOUT_S
+    while True:
+        try:
+            if check():
+                return
+        except httpx.HTTPError:
+            pass
+        for p in procs:
+            if not p.alive():
+                raise RuntimeError(f"{p.log.name} exited while waiting for {what}:\n{p.tail()}")
+        if time.monotonic() > end:
+            raise RuntimeError(f"timeout waiting for {what}:\n" + "\n".join(p.tail() for p in procs))
+        time.sleep(0.1)
+
+
+def submit_loop(url: str, headers: dict, prefix: str, until: float, lat: list, codes: dict, lock) -> None:
+    """One client: submit jobs back to back until ``until`` (monotonic)."""
+    mine, mine_codes = [], {}
+    with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+        for i in itertools.count():
+            if time.monotonic() >= until:
+                break
+            body = {"client_ref": f"{prefix}-{i}", **JOB}
+            t0 = time.perf_counter()
+            r = c.post("/api/v1/jobs", json=body)
+            mine.append(time.perf_counter() - t0)
+            mine_codes[r.status_code] = mine_codes.get(r.status_code, 0) + 1
+    with lock:
+        lat.extend(mine)
+        for k, v in mine_codes.items():
+            codes[k] = codes.get(k, 0) + v
+
+
+def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str) -> dict:
+    lat: list[float] = []
+    codes: dict[int, int] = {}
+    lock = threading.Lock()
+    t0 = time.monotonic()
+    until = t0 + seconds
+    threads = [
+        threading.Thread(target=submit_loop, args=(url, headers, f"{tag}-c{k}", until, lat, codes, lock))
+        for k in range(clients)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.monotonic() - t0
+    created = codes.get(201, 0)
+    return {
+        "clients": clients,
+        "seconds": wall,
+        "requests": len(lat),
+        "status_codes": {str(k): v for k, v in sorted(codes.items())},
+        "jobs_per_s": created / wall,
+        "latency_ms": percentiles_ms(lat),
+    }
+
+
+def reads(c: httpx.Client, path: str, n: int, max_s: float = 5.0) -> dict:
+    lat = []
+    end = time.monotonic() + max_s
+    size = 0
+    for _ in range(n):
+        t0 = time.perf_counter()
+        r = c.get(path)
+        lat.append(time.perf_counter() - t0)
+        r.raise_for_status()
+        size = len(r.content)
+        if time.monotonic() > end:
+            break
+    return {"path": path, "bytes": size, "latency_ms": percentiles_ms(lat)}
+
+
+def validation_times_ms(api_log: Path, skip: int) -> dict:
+    """The server's own "validated in X ms" figures (after the first ``skip``, the warm-up)."""
+    found = re.findall(r"validated in ([0-9.]+) ms", api_log.read_text(errors="replace"))
+    ms = [float(v) for v in found[skip:]]
+    return percentiles_ms([v / 1e3 for v in ms]) if ms else {"n": 0}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=10.0, help="duration of each submission phase [s]")
+    ap.add_argument("--clients", type=int, default=8, help="concurrent clients of the second phase")
+    ap.add_argument("--reads", type=int, default=300, help="requests of each read kind (at most 5 s each)")
+    ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
+    ap.add_argument("--out", type=Path, default=Path("out/bench_jobs.json"))
+    args = ap.parse_args()
+
+    t_start = time.monotonic()
+    host = machine()
+    tmp = Path(tempfile.mkdtemp(prefix="cspr-bench-jobs-"))
+    zport, hport = free_port(), free_port()
+    base_env = {k: v for k, v in os.environ.items() if not k.startswith("CSPR_")}
+    base_env["PYTHONUNBUFFERED"] = "1"
+    api_env = {
+        **base_env,
+        "CSPR_DATA_DIR": str(tmp),
+        "CSPR_API_ZENOH_CONNECT": f"tcp/127.0.0.1:{zport}",
+        "CSPR_API_ROBOTS": ROBOT,
+        "CSPR_API_WRITE_RATE_PER_S": "100000",
+        "CSPR_API_WRITE_BURST": "100000",
+    }
+    url = f"http://127.0.0.1:{hport}"
+    procs: list[Proc] = []
+    try:
+        core = Proc(
+            [sys.executable, "-m", "cspr", "core", "--robot-id", ROBOT, "--listen", f"tcp/127.0.0.1:{zport}"],
+            base_env,
+            tmp / "core.log",
+        )
+        procs.append(core)
+        token = subprocess.run(
+            [sys.executable, "-m", "cspr", "token", "create", "--role", "operator", "--name", "bench"],
+            env=api_env,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=60,
+        ).stdout.strip()
+        assert token.startswith("cspr_"), token
+        api = Proc([sys.executable, "-m", "cspr.jobs", "api", "--port", str(hport)], api_env, tmp / "api.log")
+        procs.append(api)
+        h = {"Authorization": f"Bearer {token}"}
+        wait_until("the job service", lambda: httpx.get(f"{url}/health", timeout=0.5).status_code == 200, procs)
+        wait_until(
+            "the robot",
+            lambda: httpx.get(f"{url}/api/v1/robots/{ROBOT}", headers=h, timeout=3).json()["alive"],
+            procs,
+        )
+        t_ready = time.monotonic() - t_start
+        with httpx.Client(base_url=url, headers=h, timeout=30) as c:
+            q = c.patch(f"/api/v1/robots/{ROBOT}/queue", json={"paused": True})
+            q.raise_for_status()
+            assert q.json()["paused"], q.text
+            for i in range(args.warmup):
+                r = c.post("/api/v1/jobs", json={"client_ref": f"warm-{i}", **JOB})
+                assert r.status_code == 201, r.text
+            single = submissions(url, h, 1, args.seconds, "one")
+            multi = submissions(url, h, args.clients, args.seconds, "many")
+            read = {
+                "health": reads(c, "/health", args.reads),
+                "capability": reads(c, f"/api/v1/robots/{ROBOT}/capability", args.reads),
+                "job_list": reads(c, "/api/v1/jobs", args.reads),
+            }
+            queue = c.get(f"/api/v1/robots/{ROBOT}/queue").json()
+            robot = c.get(f"/api/v1/robots/{ROBOT}").json()
+            total = c.get("/api/v1/jobs", params={"limit": 1}).json()["total"]
+        created = args.warmup + single["status_codes"].get("201", 0) + multi["status_codes"].get("201", 0)
+        checks = {
+            "jobs_in_database": total,
+            "jobs_created": created,
+            "queued": len(queue["queued"]),
+            "active": queue["active"],
+            "robot_mode_after": robot["state"]["mode"] if robot["state"] else None,
+        }
+        assert total == created == len(queue["queued"]) and queue["active"] is None, checks
+        validation = validation_times_ms(api.log, args.warmup)
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    host["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
+    shutil.rmtree(tmp, ignore_errors=True)
+
+    def lat(p: dict) -> str:
+        return f"p50 {p['p50']:.2f} ms  p99 {p['p99']:.2f} ms  max {p['max']:.2f} ms  (n={p['n']})"
+
+    rows = [
+        ("machine", f"{host['cpu']}, {host['cores']} cores, load {host['loadavg_before']} -> {host['loadavg_after']}"),
+        ("start-up", f"core + job service ready in {t_ready:.1f} s"),
+    ]
+    for name, ph in (("submit, 1 client", single), (f"submit, {args.clients} clients", multi)):
+        codes = ", ".join(f"{k}: {v}" for k, v in ph["status_codes"].items())
+        rows.append((name, f"{ph['jobs_per_s']:.1f} jobs/s over {ph['seconds']:.1f} s  ({codes})"))
+        rows.append(("  latency", lat(ph["latency_ms"])))
+    if validation.get("n"):
+        rows.append(("  server validation", lat(validation) + "  (its log)"))
+    rows += [
+        ("GET capability", lat(read["capability"]["latency_ms"]) + f"  {read['capability']['bytes']} B"),
+        (
+            "GET job list",
+            lat(read["job_list"]["latency_ms"]) + f"  50 of {total} jobs, {read['job_list']['bytes'] / 1e3:.0f} kB",
+        ),
+        ("GET health", lat(read["health"]["latency_ms"])),
+        ("after", f"{checks['queued']} jobs queued, none dispatched, robot {checks['robot_mode_after']}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    print("\nJob service (uvicorn, SQLite WAL + synchronous=FULL, loopback HTTP/1.1 keep-alive, queue paused):")
+    for k, v in rows:
+        print(f"  {k:<{width}}  {v}")
+    result = {
+        "machine": host,
+        "startup_s": t_ready,
+        "job": JOB,
+        "submit_1_client": single,
+        f"submit_{args.clients}_clients": multi,
+        "server_validation_ms": validation,
+        "reads": read,
+        "checks": checks,
+        "total_s": time.monotonic() - t_start,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"\nwritten {args.out} (whole run {result['total_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
