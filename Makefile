@@ -67,19 +67,27 @@ bench: build
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
 
-# `make run`: build, reproduce the paper's Table I motion and Fig. 1 polygon (plots in out/), then run the control
-# service of the simulated CoGiRo on the Zenoh bus until Ctrl-C (the job service and console come with issue #5).
+# `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
+# control service on the Zenoh bus and the job service (REST API) on 127.0.0.1 until Ctrl-C.
 CSPR_PORT ?= 7447
+CSPR_API_PORT ?= 8000
 run: build
 	$(VENV)/bin/cspr td --robot cogiro --pose 1 3 2.5 15 35 25 --deg --mass 40.9 --tmin 10 --tmax 1000 \
 	    --plot out/fig1_polygon.png
 	$(VENV)/bin/cspr simulate --scenario table1 --out out/table1
+	@mkdir -p var
+	@test -s var/operator.token || $(VENV)/bin/cspr token create --role operator --name make-run > var/operator.token
 	@echo
-	@echo "Results:  out/fig1_polygon.png, out/table1/{summary.json,log.csv,tensions.png,tracking_error.png,td_margin.png}"
+	@echo "Results:        out/fig1_polygon.png, out/table1/{summary.json,log.csv,tensions.png,tracking_error.png,td_margin.png}"
 	@echo "Control service: robot 'cogiro-1' on the Zenoh bus at tcp/127.0.0.1:$(CSPR_PORT) (peer, loopback only)"
-	@echo "  telemetry  cspr/cogiro-1/telemetry    state  cspr/cogiro-1/state    commands  cspr/cogiro-1/cmd/<verb>"
-	@echo "  try (another terminal):  .venv/bin/cspr bus state cogiro-1 --connect tcp/127.0.0.1:$(CSPR_PORT)   (Ctrl-C stops the service)"
-	$(VENV)/bin/cspr core --robot cogiro --robot-id cogiro-1 --listen tcp/127.0.0.1:$(CSPR_PORT)
+	@echo "                 cspr/cogiro-1/{telemetry,state,events,cmd/<verb>}; try: .venv/bin/cspr bus state cogiro-1 --connect tcp/127.0.0.1:$(CSPR_PORT)"
+	@echo "Job service:     http://127.0.0.1:$(CSPR_API_PORT)/docs (OpenAPI), http://127.0.0.1:$(CSPR_API_PORT)/api/v1/robots"
+	@echo "                 operator token in var/operator.token (send as 'Authorization: Bearer <token>')"
+	@echo "Ctrl-C stops both."
+	@$(VENV)/bin/cspr core --robot cogiro --robot-id cogiro-1 --listen tcp/127.0.0.1:$(CSPR_PORT) & C=$$!; \
+	  CSPR_API_ZENOH_CONNECT=tcp/127.0.0.1:$(CSPR_PORT) $(VENV)/bin/cspr api --port $(CSPR_API_PORT) & A=$$!; \
+	  trap '' INT; trap 'kill -TERM $$C $$A 2>/dev/null' TERM; \
+	  wait $$C; wait $$A; true
 
 clean:
 	rm -rf build $(VENV) backend/*.egg-info backend/cspr/*.so
