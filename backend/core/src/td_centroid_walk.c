@@ -157,7 +157,9 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
         if (l < 0) return CSPR_ITERATION_LIMIT; /* unbounded edge: impossible for a bounded polygon */
         const double vn[2] = {v[0] + alpha * d[0], v[1] + alpha * d[1]};
         const double back = fabs(vn[0] - v0[0]) + fabs(vn[1] - v0[1]);
-        if (((act0 & BIT(l)) && back <= close_tol) || (q >= 2 && back <= P->tol)) {
+        /* closed when the new vertex is v0 itself: both its lines (the edge walked and the blocking one) are active
+         * at v0, and it lies there; a sliver's far corner can be close to v0 but is not on both of v0's lines */
+        if (((act0 & BIT(l)) && (act0 & BIT(h)) && back <= close_tol) || (q >= 2 && back <= P->tol)) {
             out->n_vertices = q;
             return q >= 3 ? CSPR_OK : CSPR_DEGENERATE; /* closed: back at the first vertex */
         }
