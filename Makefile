@@ -66,6 +66,7 @@ bench: build
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
+	$(PY) bench/bench_jobs.py
 
 # `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
 # control service on the Zenoh bus and the job service (REST API) on 127.0.0.1 until Ctrl-C.

@@ -185,11 +185,33 @@ def reads(c: httpx.Client, path: str, n: int, max_s: float = 5.0) -> dict:
     return {"path": path, "bytes": size, "latency_ms": percentiles_ms(lat)}
 
 
-def validation_times_ms(api_log: Path, skip: int) -> dict:
-    """The server's own "validated in X ms" figures (after the first ``skip``, the warm-up)."""
-    found = re.findall(r"validated in ([0-9.]+) ms", api_log.read_text(errors="replace"))
-    ms = [float(v) for v in found[skip:]]
-    return percentiles_ms([v / 1e3 for v in ms]) if ms else {"n": 0}
+def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dict]:
+    """The server's own "validated in X ms" figures (one line per 201), split in phases of ``counts`` lines after
+    the first ``skip`` (the warm-up)."""
+    found = [float(v) for v in re.findall(r"validated in ([0-9.]+) ms", api_log.read_text(errors="replace"))]
+    out, i = [], skip
+    for n in counts:
+        ms = found[i : i + n]
+        i += n
+        out.append(percentiles_ms([v / 1e3 for v in ms]) if ms else {"n": 0})
+    return out
+
+
+def in_process_validation_ms(repeats: int = 30) -> dict:
+    """plan_job of the same job in this process (no HTTP, no database): the reference for the server's figure."""
+    from cspr.jobs.capability import load_robot
+    from cspr.jobs.planning import plan_job
+    from cspr.jobs.schemas import JobCreate
+
+    robot = load_robot("cogiro")
+    job = JobCreate.model_validate({"client_ref": "ref", **JOB})
+    plan = plan_job(robot, job)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan_job(robot, job)
+        ts.append(time.perf_counter() - t0)
+    return {**percentiles_ms(ts), "poses_checked": plan.samples}
 
 
 def main() -> int:
@@ -269,7 +291,11 @@ def main() -> int:
             "robot_mode_after": robot["state"]["mode"] if robot["state"] else None,
         }
         assert total == created == len(queue["queued"]) and queue["active"] is None, checks
-        validation = validation_times_ms(api.log, args.warmup)
+        n1, n8 = single["status_codes"].get("201", 0), multi["status_codes"].get("201", 0)
+        single["server_validation_ms"], multi["server_validation_ms"] = validation_times_ms(
+            api.log, args.warmup, [n1, n8]
+        )
+        reference = in_process_validation_ms()  # the core still runs: same conditions
     finally:
         for p in reversed(procs):
             p.stop()
@@ -287,9 +313,10 @@ def main() -> int:
         codes = ", ".join(f"{k}: {v}" for k, v in ph["status_codes"].items())
         rows.append((name, f"{ph['jobs_per_s']:.1f} jobs/s over {ph['seconds']:.1f} s  ({codes})"))
         rows.append(("  latency", lat(ph["latency_ms"])))
-    if validation.get("n"):
-        rows.append(("  server validation", lat(validation) + "  (its log)"))
+        if ph["server_validation_ms"].get("n"):
+            rows.append(("  of which validation", lat(ph["server_validation_ms"]) + "  (the server's log)"))
     rows += [
+        ("validation in-process", lat(reference) + f"  ({reference['poses_checked']} poses; no HTTP, no database)"),
         ("GET capability", lat(read["capability"]["latency_ms"]) + f"  {read['capability']['bytes']} B"),
         (
             "GET job list",
@@ -308,7 +335,7 @@ def main() -> int:
         "job": JOB,
         "submit_1_client": single,
         f"submit_{args.clients}_clients": multi,
-        "server_validation_ms": validation,
+        "validation_in_process_ms": reference,
         "reads": read,
         "checks": checks,
         "total_s": time.monotonic() - t_start,

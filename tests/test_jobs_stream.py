@@ -353,12 +353,6 @@ def test_token_not_written_to_the_server_log(server):
     assert not leaked, leaked
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="stream.py relay(): each event restarts the full 1/hz wait for the next event, and telemetry is sent only "
-    "when that wait times out, so events more frequent than CSPR_API_STREAM_HZ starve telemetry (1 message in 2 s "
-    "with events at 50 Hz)",
-)
 def test_telemetry_not_starved_by_frequent_events(server):
     with (
         telemetry(server["bus"], events_hz=50.0),
@@ -369,12 +363,6 @@ def test_telemetry_not_starved_by_frequent_events(server):
     assert len(of_type(items, "telemetry")) >= 20  # at least half the stream rate
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="stream.py relay() never reads the socket: a client that has gone is noticed only when a send fails, so "
-    "while no new telemetry comes (robot down) every closed connection stays registered in the hub and its task "
-    "keeps waking up every 1/hz s, until the next telemetry message",
-)
 def test_closed_clients_released_without_telemetry(server):
     hub = server["app"].state.svc.hub
     url = stream_url(server, OTHER, server["tokens"]["viewer"])  # nothing publishes OTHER's telemetry here
@@ -386,12 +374,6 @@ def test_closed_clients_released_without_telemetry(server):
     assert len(hub._clients[OTHER]) == before
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="consequence of the previous defect: uvicorn's shutdown waits for the relay task, which never ends while "
-    "no new telemetry comes, so `cspr api` hangs on SIGTERM ('Waiting for background tasks to complete') once a "
-    "stream client has connected while the robot is down (seen with the real CLI: still running 15 s after SIGTERM)",
-)
 def test_server_stops_with_a_stream_client_and_no_telemetry():
     tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-stream-stop-"))
     served = Served(Settings(data_dir=tmp, api_robots=ROBOT), InjectingBus(), graceful_s=None)
@@ -404,3 +386,21 @@ def test_server_stops_with_a_stream_client_and_no_telemetry():
         served.srv.force_exit = True  # let the daemon thread end whatever happened
         served.thread.join(5)
     assert stopped, "uvicorn still shutting down 5 s after should_exit"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="app.py stream(): an unknown or revoked token falls back to CSPR_API_ANONYMOUS_ROLE "
+    "(`role = p.role if p else ...`), so with anonymous reads on, a bad token is accepted on the stream while the "
+    "REST routes answer 401 for the same token",
+)
+def test_bad_token_refused_even_with_anonymous_reads():
+    tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-stream-anon-"))
+    served = Served(Settings(data_dir=tmp, api_robots=ROBOT, api_anonymous_role="viewer"), InjectingBus())
+    try:
+        url = f"ws://127.0.0.1:{served.port}/api/v1/robots/{ROBOT}/stream"
+        with open_stream(url):  # anonymous reads: accepted without a token, as intended
+            pass
+        assert refused_status(f"{url}?token=cspr_revoked-or-mistyped") == 403
+    finally:
+        served.stop()

@@ -336,6 +336,8 @@ def create_app(
 
     Viewer = Annotated[Principal, Depends(require("viewer"))]
     Operator = Annotated[Principal, Depends(require("operator", write=True))]
+    # stopping the robot is never rate-limited: estop, abort and pause go through whatever the write rate
+    OperatorUnlimited = Annotated[Principal, Depends(require("operator"))]
     Svc = Annotated[Service, Depends(svc_of)]
     JobIdPath = Annotated[str, Path(min_length=1, max_length=32, pattern=r"^[a-z0-9]+$", description="job id")]
     RobotIdPath = Annotated[str, Path(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id")]
@@ -628,7 +630,16 @@ def create_app(
         responses={**WRITE, **_doc(404, 409, 503)},
         summary="pause, resume, abort, estop, reset or home the robot (409 if the robot refuses)",
     )
-    def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: Operator, svc: Svc) -> CommandReply:
+    def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: OperatorUnlimited, svc: Svc) -> CommandReply:
+        if verb not in ("estop", "abort", "pause"):
+            ok, wait = svc.limiter.allow(p.key)
+            if not ok:
+                raise ApiError(
+                    429,
+                    "too many writes",
+                    [_err("rate_limited", f"retry in {wait:.2f} s")],
+                    {"Retry-After": str(max(1, round(wait + 0.5)))},
+                )
         known_robot(svc, robot_id)
         if svc.bus is None:
             raise ApiError(503, "no bus", [_err("robot_unreachable", "the job service has no bus connection")])

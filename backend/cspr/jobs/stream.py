@@ -59,22 +59,42 @@ class Hub:
 
 
 async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
-    """Send coalesced telemetry and every event to one WebSocket until it closes."""
+    """Send coalesced telemetry and every event to one WebSocket until it closes.
+
+    Telemetry goes out on a fixed clock (at most ``hz`` per second, only when newer), whatever the event rate;
+    events go out as they come. A reader task watches the socket, so a client that leaves is released at once
+    (and the server's shutdown does not wait for it)."""
     entry = hub.register(robot_id)
     _, q = entry
     period = 1.0 / hz
     last_seq = None
-    try:
+    loop = asyncio.get_running_loop()
+    next_tel = loop.time()
+
+    async def read_until_closed() -> None:
         while True:
-            try:
-                ev = await asyncio.wait_for(q.get(), timeout=period)
-                await websocket.send_json({"type": "event", "data": ev})  # type: ignore[attr-defined]
-                continue
-            except TimeoutError:
-                pass
-            tel = hub.latest(robot_id)
-            if tel is not None and tel.get("seq") != last_seq:
-                last_seq = tel.get("seq")
-                await websocket.send_json({"type": "telemetry", "data": tel})  # type: ignore[attr-defined]
+            msg = await websocket.receive()  # type: ignore[attr-defined]
+            if msg.get("type") == "websocket.disconnect":
+                return
+
+    reader = asyncio.ensure_future(read_until_closed())
+    try:
+        while not reader.done():
+            timeout = max(0.0, next_tel - loop.time())
+            getter = asyncio.ensure_future(q.get())
+            done, _ = await asyncio.wait({getter, reader}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+            if getter in done:
+                await websocket.send_json({"type": "event", "data": getter.result()})  # type: ignore[attr-defined]
+            else:
+                getter.cancel()
+            if reader.done():
+                break
+            if loop.time() >= next_tel:
+                next_tel = loop.time() + period
+                tel = hub.latest(robot_id)
+                if tel is not None and tel.get("seq") != last_seq:
+                    last_seq = tel.get("seq")
+                    await websocket.send_json({"type": "telemetry", "data": tel})  # type: ignore[attr-defined]
     finally:
+        reader.cancel()
         hub.unregister(robot_id, entry)
