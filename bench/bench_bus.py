@@ -22,32 +22,14 @@ import gc
 import itertools
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from bench_machine import machine
 from conftest_zenoh import Rig, get_json, percentiles_ms, seq_gaps
 from cspr.bus import contract
-
-
-def machine() -> dict:
-    model = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": model,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "kernel": platform.release(),
-        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
-    }
 
 
 def loop_figures(msgs: list[dict]) -> dict:

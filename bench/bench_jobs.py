@@ -26,7 +26,6 @@ import argparse
 import itertools
 import json
 import os
-import platform
 import re
 import shutil
 import signal
@@ -40,6 +39,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from bench_machine import machine
 
 ROBOT = "bench-1"
 START_TIMEOUT_S = 30.0
@@ -49,24 +49,6 @@ JOB = {
     "place": {"x": -0.5, "y": 0.0, "z": 1.5, "rz": 10},
     "payload_kg": 30,
 }
-
-
-def machine() -> dict:
-    model = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": model,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "kernel": platform.release(),
-        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
-    }
 
 
 def free_port() -> int:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import platform
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 import scipy
 import scipy.optimize
 import scipy.sparse
+from bench_machine import machine_line as machine
 from cspr import _core
 from cspr.robot import Robot
 
@@ -140,22 +140,6 @@ class OsqpQP:
         )
         res = self.solver.solve()
         return res.x if res.info.status_val in (1, 2) else None
-
-
-def machine() -> str:
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return (
-        f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()}"
-    )
 
 
 def main() -> None:
