@@ -7,8 +7,9 @@ robot: refused with HTTP 403; a viewer token in the query or the Authorization h
 most about 20 Hz over 2 s, always the newest message, nothing resent when nothing new came), events relayed in
 order and only to their robot's clients. One test runs a real ``cspr core`` over Zenoh behind the same app.
 
-The tests marked ``xfail(strict=True)`` show defects of backend/cspr/jobs (reported, not fixed here: see each
-reason); they fail as soon as the defect is fixed, and the marker must then go.
+The last tests are regression tests of defects found here and fixed in backend/cspr/jobs: the token redacted
+from the server log, a bad token refused even with anonymous reads, telemetry not starved by events, closed
+clients released, and a clean shutdown with a stream client connected.
 """
 
 from __future__ import annotations
@@ -325,12 +326,6 @@ def test_real_core_over_zenoh():
 
 
 # --- defects (reported) -------------------------------------------------------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="app.py stream(): the token travels in the URL (?token=, the only way a browser can send it) and uvicorn "
-    'logs the path with its query string at INFO (\'"WebSocket /api/v1/robots/cogiro-1/stream?token=cspr_..." '
-    "[accepted]', logger uvicorn.error, so --no-access-log does not help); `cspr api` runs at INFO by default",
-)
 def test_token_not_written_to_the_server_log(server):
     records: list[logging.LogRecord] = []
     handler = logging.Handler(logging.DEBUG)
@@ -388,12 +383,6 @@ def test_server_stops_with_a_stream_client_and_no_telemetry():
     assert stopped, "uvicorn still shutting down 5 s after should_exit"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="app.py stream(): an unknown or revoked token falls back to CSPR_API_ANONYMOUS_ROLE "
-    "(`role = p.role if p else ...`), so with anonymous reads on, a bad token is accepted on the stream while the "
-    "REST routes answer 401 for the same token",
-)
 def test_bad_token_refused_even_with_anonymous_reads():
     tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-stream-anon-"))
     served = Served(Settings(data_dir=tmp, api_robots=ROBOT, api_anonymous_role="viewer"), InjectingBus())

@@ -7,6 +7,7 @@ responses, whose body is :class:`ErrorResponse`. Units: m, degrees, kg, m/s, s.
 import asyncio
 import contextlib
 import logging
+import re
 import time
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any, Literal
@@ -198,11 +199,32 @@ def open_bus(settings: Settings) -> object:
     return BusClient(BusConfig(listen=(), connect=connect))
 
 
+class _RedactTokens(logging.Filter):
+    """Hide bearer tokens that travel in a URL (the stream's ?token=) from uvicorn's log lines."""
+
+    _pattern = re.compile(r"(token=)[^&\s\"']+")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if "token=" in msg:
+            record.msg = self._pattern.sub(r"\1<redacted>", msg)
+            record.args = ()
+        return True
+
+
+def _install_log_redaction() -> None:
+    for name in ("uvicorn", "uvicorn.error", "uvicorn.access"):
+        lg = logging.getLogger(name)
+        if not any(isinstance(f, _RedactTokens) for f in lg.filters):
+            lg.addFilter(_RedactTokens())
+
+
 def create_app(
     settings: Settings, bus: object | Literal["auto"] | None = "auto", start_scheduler: bool = True
 ) -> FastAPI:
     """The job service app. bus: a BusClient-like object, None (no robots: robot routes answer 503), or "auto"
     (connect to settings.api_zenoh_connect at startup)."""
+    _install_log_redaction()
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -681,7 +703,8 @@ def create_app(
         if not raw and auth.lower().startswith("bearer "):
             raw = auth[7:].strip()
         p = svc.tokens.lookup(raw) if raw else None
-        role = p.role if p else svc.settings.api_anonymous_role
+        # a token that was sent but is unknown or revoked is refused, as on the REST routes (no anonymous fallback)
+        role = p.role if p else ("none" if raw else svc.settings.api_anonymous_role)
         if role not in ("viewer", "operator", "integrator"):
             await websocket.close(code=1008, reason="authentication required")
             return

@@ -95,9 +95,12 @@ def add_api_parsers(sub: Any) -> None:
     create = tsub.add_parser("create", help="create a token and print it (only its hash is stored)")
     create.add_argument("--role", required=True, choices=["viewer", "operator", "integrator"])
     create.add_argument("--name", default=None, help="a label (who or what uses it)")
-    tsub.add_parser("list", help="list tokens (prefix, role, name; never the secret)")
+    lst = tsub.add_parser("list", help="list tokens (prefix, role, name; never the secret)")
     revoke = tsub.add_parser("revoke", help="revoke a token by its first 10+ characters")
     revoke.add_argument("prefix")
-    for p in (create, revoke, tok):
-        p.add_argument("--database-url", default=None, help="SQLAlchemy URL (default CSPR_DATABASE_URL or SQLite)")
+    url_help = "SQLAlchemy URL (default CSPR_DATABASE_URL or SQLite)"
+    tok.add_argument("--database-url", default=None, help=url_help)
+    # on the subcommands too, without a default of their own, so that `token --database-url X create` is kept
+    for p in (create, lst, revoke):
+        p.add_argument("--database-url", default=argparse.SUPPRESS, help=url_help)
     tok.set_defaults(func=cmd_token)
