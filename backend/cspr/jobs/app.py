@@ -321,6 +321,17 @@ def create_app(
             )
         return p
 
+    def check_write_rate(svc: Service, p: Principal) -> None:
+        """429 with Retry-After when the token's write bucket is empty."""
+        ok, wait = svc.limiter.allow(p.key)
+        if not ok:
+            raise ApiError(
+                429,
+                "too many writes",
+                [_err("rate_limited", f"retry in {wait:.2f} s")],
+                {"Retry-After": str(max(1, round(wait + 0.5)))},
+            )
+
     def require(role: str, write: bool = False) -> Callable[..., Principal]:
         def dep(request: Request, p: Annotated[Principal, Depends(principal)]) -> Principal:
             if not p.has(role):
@@ -344,14 +355,7 @@ def create_app(
                     ],
                 )
             if write:
-                ok, wait = svc_of(request).limiter.allow(p.key)
-                if not ok:
-                    raise ApiError(
-                        429,
-                        "too many writes",
-                        [_err("rate_limited", f"retry in {wait:.2f} s")],
-                        {"Retry-After": str(max(1, round(wait + 0.5)))},
-                    )
+                check_write_rate(svc_of(request), p)
             return p
 
         return dep
@@ -654,14 +658,7 @@ def create_app(
     )
     def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: OperatorUnlimited, svc: Svc) -> CommandReply:
         if verb not in ("estop", "abort", "pause"):
-            ok, wait = svc.limiter.allow(p.key)
-            if not ok:
-                raise ApiError(
-                    429,
-                    "too many writes",
-                    [_err("rate_limited", f"retry in {wait:.2f} s")],
-                    {"Retry-After": str(max(1, round(wait + 0.5)))},
-                )
+            check_write_rate(svc, p)
         known_robot(svc, robot_id)
         if svc.bus is None:
             raise ApiError(503, "no bus", [_err("robot_unreachable", "the job service has no bus connection")])
