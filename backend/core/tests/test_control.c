@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#define TEST_RNG_SEED 0x2545F4914F6CDD1Dull
 #include "test_support.h"
 #include "cspr/controller.h"
 #include "cspr/dynamics.h"
@@ -55,16 +56,6 @@ static void cogiro_model(cspr_robot_model *md)
     md->encoder_counts_per_rev = 1048576.0;
 }
 
-/* ---- seeded random numbers (xorshift64*) ------------------------------------------------------------------- */
-static uint64_t g_rng = 0x2545F4914F6CDD1Dull;
-static double urand(void)
-{
-    g_rng ^= g_rng >> 12;
-    g_rng ^= g_rng << 25;
-    g_rng ^= g_rng >> 27;
-    return (double)((g_rng * 2685821657736338717ull) >> 11) * (1.0 / 9007199254740992.0);
-}
-static double uniform(double lo, double hi) { return lo + (hi - lo) * urand(); }
 
 /* ---- small independent 3 x 3 algebra (row-major), written here rather than taken from src/vec3.h ------------- */
 static void mm3(const double X[9], const double Y[9], double Z[9])

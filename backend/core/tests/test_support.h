@@ -3,6 +3,7 @@
 #ifndef CSPR_TEST_SUPPORT_H
 #define CSPR_TEST_SUPPORT_H
 
+#include <stdint.h>
 #include <stdio.h>
 
 static int g_failures = 0, g_checks = 0;
@@ -24,6 +25,20 @@ static inline int test_summary(void)
     printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);
     return g_failures ? 1 : 0;
 }
+
+/* Seeded, reproducible random numbers (xorshift64*); a test file may define TEST_RNG_SEED before the include. */
+#ifndef TEST_RNG_SEED
+#define TEST_RNG_SEED 0x9E3779B97F4A7C15ull
+#endif
+static uint64_t g_rng = TEST_RNG_SEED;
+static inline double urand(void)
+{
+    g_rng ^= g_rng >> 12;
+    g_rng ^= g_rng << 25;
+    g_rng ^= g_rng >> 27;
+    return (double)((g_rng * 2685821657736338717ull) >> 11) * (1.0 / 9007199254740992.0);
+}
+static inline double uniform(double lo, double hi) { return lo + (hi - lo) * urand(); }
 
 /* CoGiRo frame exit points A_i (base frame) and platform attachment points B_i (platform frame) [m]. */
 static const double COGIRO_A[8][3] = {{-7.1775, -5.4361, 5.3911}, {-7.4594, -5.1504, 5.3999},

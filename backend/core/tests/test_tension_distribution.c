@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#define TEST_RNG_SEED 0x9E3779B97F4A7C15ull
 #include "test_support.h"
 #include "cspr/kinematics.h"
 #include "cspr/tension_distribution.h"
@@ -17,16 +18,6 @@
 
 static const double MASS = 91.058, COM[3] = {-0.034, -0.013, 0.264}, G[3] = {0.0, 0.0, -9.81};
 
-/* xorshift64*: seeded, reproducible */
-static uint64_t g_rng = 0x9E3779B97F4A7C15ull;
-static double urand(void)
-{
-    g_rng ^= g_rng >> 12;
-    g_rng ^= g_rng << 25;
-    g_rng ^= g_rng >> 27;
-    return (double)((g_rng * 2685821657736338717ull) >> 11) * (1.0 / 9007199254740992.0);
-}
-static double uniform(double lo, double hi) { return lo + (hi - lo) * urand(); }
 
 static double residual_rel(const double *W, const double *t, const double *f, int m)
 {
