@@ -18,7 +18,6 @@ import itertools
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -31,18 +30,12 @@ import numpy as np
 import zenoh
 from cspr.bus import contract
 from cspr.bus.zenoh_config import BusConfig, open_session
+from net_helpers import free_port
 
 #: How long a core may take to declare its liveliness token after its process starts (imports + robot + bus).
 CORE_START_TIMEOUT_S = 20.0
 #: Timeout of one command or state get.
 GET_TIMEOUT_S = 3.0
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bind to port 0)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint(port: int) -> str:

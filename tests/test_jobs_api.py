@@ -4,29 +4,20 @@ error bodies; and schemathesis against /openapi.json (bounded in time) with no 5
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import tempfile
-import threading
-import time
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
 from cspr.jobs.app import create_app
 from cspr.jobs.db import Database
 from cspr.jobs.models import TRANSITIONS
 from cspr.jobs.security import create_token, hash_token
 from cspr.jobs.store import InvalidTransitionError, transition
 from cspr.settings import Settings
+from net_helpers import serve_in_thread
 from sqlalchemy import text
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class FakeBus:
@@ -59,20 +50,11 @@ class FakeBus:
 def server():
     tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-api-"))
     settings = Settings(data_dir=tmp, api_write_rate_per_s=1000, api_write_burst=1000, api_max_body_bytes=4096)
-    port = free_port()
     app = create_app(settings, bus=FakeBus(), start_scheduler=False)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    end = time.monotonic() + 20
-    while not srv.started:
-        assert time.monotonic() < end
-        time.sleep(0.05)
-    db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
-    tokens = {r: create_token(db, r, f"t-{r}") for r in ("viewer", "operator", "integrator")}
-    yield {"url": f"http://127.0.0.1:{port}", "tokens": tokens, "db": db, "tmp": tmp}
-    srv.should_exit = True
-    th.join(10)
+    with serve_in_thread(app) as port:
+        db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
+        tokens = {r: create_token(db, r, f"t-{r}") for r in ("viewer", "operator", "integrator")}
+        yield {"url": f"http://127.0.0.1:{port}", "tokens": tokens, "db": db, "tmp": tmp}
     db.close()
 
 

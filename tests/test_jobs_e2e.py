@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -22,14 +21,9 @@ from cspr.bus.client import BusClient
 from cspr.bus.zenoh_config import BusConfig
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
+from net_helpers import free_port
 
 ROBOT = "cogiro-1"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def env(**extra: str) -> dict[str, str]:

@@ -20,7 +20,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,7 @@ from cspr.jobs.app import create_app
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
 from cspr.settings import Settings
+from net_helpers import free_port
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
@@ -43,12 +43,6 @@ ROBOT = "cogiro-1"
 OTHER = "cogiro-2"
 STREAM_HZ = 20.0  # the default of CSPR_API_STREAM_HZ
 TEL_HZ = 200.0  # the control service's telemetry rate
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class InjectingBus:

@@ -11,14 +11,12 @@ import math
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-import uvicorn
 from cspr.jobs.app import create_app
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
@@ -26,7 +24,8 @@ from cspr.robot import Robot
 from cspr.settings import Settings
 from cspr.tension_distribution import distribute
 from cspr.workspace import static_workspace
-from test_jobs_api import FakeBus, free_port
+from net_helpers import serve_in_thread
+from test_jobs_api import FakeBus
 
 PAYLOADS = (0.0, 200.0, 400.0, 600.0)
 
@@ -195,20 +194,11 @@ def server():
     """The job service in-process with tests/test_jobs_api.py's fake bus, and a viewer token."""
     tmp = Path(tempfile.mkdtemp(prefix="cspr-workspace-api-"))
     settings = Settings(data_dir=tmp)
-    port = free_port()
     app = create_app(settings, bus=FakeBus(), start_scheduler=False)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    end = time.monotonic() + 20
-    while not srv.started:
-        assert time.monotonic() < end
-        time.sleep(0.05)
-    db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
-    token = create_token(db, "viewer", "t-viewer")
-    yield {"url": f"http://127.0.0.1:{port}/api/v1/robots", "headers": {"Authorization": f"Bearer {token}"}}
-    srv.should_exit = True
-    th.join(10)
+    with serve_in_thread(app) as port:
+        db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
+        token = create_token(db, "viewer", "t-viewer")
+        yield {"url": f"http://127.0.0.1:{port}/api/v1/robots", "headers": {"Authorization": f"Bearer {token}"}}
     db.close()
 
 
