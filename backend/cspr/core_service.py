@@ -20,6 +20,7 @@ import math
 import signal
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -46,6 +47,7 @@ TD_STATUS = {i: _core.status_name(i) for i in range(_core.STATUS_COUNT)}
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
+MOTION_JOBS_KEPT = 256
 
 
 @dataclass
@@ -106,7 +108,9 @@ class ControlService:
         self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
         self._pending: dict[int, threading.Event] = {}
         self._replies: dict[int, dict] = {}
-        self._motion_jobs: dict[int, str | None] = {}
+        # job id of each motion (load/home command id), for telemetry and events; bounded: a motion is long gone
+        # after MOTION_JOBS_KEPT later loads
+        self._motion_jobs: OrderedDict[int, str | None] = OrderedDict()
         self._latest: dict | None = None
         self._latest_lock = threading.Lock()
         self._stop = threading.Event()
@@ -362,6 +366,8 @@ class ControlService:
         cid = next(self._ids)
         if verb in ("load", "home"):
             self._motion_jobs[cid] = req.get("job_id")
+            while len(self._motion_jobs) > MOTION_JOBS_KEPT:
+                self._motion_jobs.popitem(last=False)
         done = threading.Event()
         self._pending[cid] = done
         with self._send_lock:
