@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
-from cspr.jobs.capability import compute_capability, load_robot, payload_limit
+from cspr.jobs.capability import CONTRACT_PAYLOAD_MAX_KG, compute_capability, load_robot, payload_limit
 from cspr.jobs.planning import JobRejectedError, plan_job
 from cspr.jobs.schemas import JobCreate
+from cspr.robot import Robot
 from cspr.settings import Settings
 from pydantic import ValidationError
+from td_reference import lp_min_1norm
 
 
 def job(**kw) -> JobCreate:
@@ -112,7 +115,12 @@ def test_derived_pose_outside_limits_names_the_segment(robot):
     assert [refs(e)["segment"] for e in err.value.errors] == ["retreat"]
     item = err.value.errors[0]
     assert item.error_type == "infeasible_tensions"
-    assert "z=4.700" in item.error_description  # the first infeasible sample, not the segment's end
+    # the first infeasible sample, not the segment's end: infeasible there, feasible one step (5 cm) below, by an
+    # independent LP (HiGHS) on the rated tension limits
+    z = float(item.error_description.split(" z=")[1].split(" ")[0])
+    assert 4.0 < z < 5.5
+    assert not lp_feasible(robot, [0, 0, z, 0, 0, 0], 0.0)
+    assert lp_feasible(robot, [0, 0, z - 0.05, 0, 0, 0], 0.0)
 
 
 def test_tilt_limit(robot):
@@ -131,13 +139,46 @@ def test_cable_length_limit_names_the_cable(robot):
     assert kinds & {"cable_length", "infeasible_tensions"}
 
 
-def test_payload_limits_come_from_feasibility(robot):
-    import numpy as np
+def lp_feasible(robot, pose, payload_kg: float) -> bool:
+    """Independent check: an LP (HiGHS) finds t in [t_min, t_max] with W t = f, cable lengths in the winch limits."""
+    pose = np.asarray(pose, dtype=float)
+    W, lengths = robot.wrench_and_lengths(pose)
+    if np.any((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max)):
+        return False
+    return lp_min_1norm(W, robot.static_wrench(pose, payload_mass=payload_kg), robot.t_min, robot.t_max).ok
 
+
+def test_planning_model_is_the_rated_one(robot):
+    full = Robot.load("cogiro")
+    assert np.all(robot.t_max == full.t_max_rated) and np.all(robot.t_max < full.t_max)
+    assert np.all(robot.t_min == full.t_min)
+
+
+@pytest.mark.parametrize(
+    "pose", [[0, 0, 1.25, 0, 0, 0], [4, 3, 2, 0, 0, 0], [-4, 0, 0.5, 0, 0, 0], [1, -2, 3.5, 0.1, 0, 0.3]]
+)
+def test_payload_limit_agrees_with_an_independent_lp(robot, pose):
+    kg = payload_limit(robot, np.array(pose, dtype=float), tol_kg=0.5)
+    assert kg > 0
+    assert lp_feasible(robot, pose, kg)  # what it reports holds
+    assert not lp_feasible(robot, pose, kg + 2.0)  # and it is the limit, to the bisection tolerance
+
+
+def test_capability_finds_the_published_payloads(robot):
+    # LIRMM: "more than 300 kg over the whole workspace and 500 kg near its centre". Found by feasibility on the
+    # rated model over the default operating box, never configured.
     low = payload_limit(robot, np.array([0, 0, 4.0, 0, 0, 0.0]))
     high = payload_limit(robot, np.array([0, 0, 3.0, 0, 0, 0.0]))
-    assert 100 < low < high
+    assert 0 < low < high
     cap = compute_capability(robot, "cogiro-1", "cogiro", Settings())
-    assert 0 < cap.payload_max_workspace_kg <= cap.payload_max_centre_kg <= 1000
+    assert 500 <= cap.payload_max_centre_kg < CONTRACT_PAYLOAD_MAX_KG
+    assert 300 <= cap.payload_max_workspace_kg < 500
+    assert cap.payload_max_workspace_kg == min(p.payload_max_kg for p in cap.payload_grid)
+    assert cap.tension_limits_newton == [100.0, 2500.0]
+    assert cap.speed_limits["default_speed_m_s"] == JobCreate.model_fields["speed_m_s"].default
     assert cap.cables == 8 and cap.supported_actions == ["pick_and_place"]
+    # the weakest grid point is a real limit: an independent LP rejects 5 kg more there
+    weakest = min(cap.payload_grid, key=lambda p: p.payload_max_kg)
+    assert lp_feasible(robot, weakest.pose, weakest.payload_max_kg)
+    assert not lp_feasible(robot, weakest.pose, weakest.payload_max_kg + 5.0)
     print(f"capability: centre {cap.payload_max_centre_kg} kg, operating box {cap.payload_max_workspace_kg} kg")

@@ -388,6 +388,22 @@ def test_with_mass(robot: Robot):
 # ---- bad configuration files -------------------------------------------------------------------------------
 
 
+def test_rated_tension_limit(robot: Robot, base_doc: dict[str, Any], tmp_path: Path):
+    assert np.all(robot.t_max_rated == 2500.0) and np.all(robot.t_max == 5000.0)
+    rated = robot.rated()
+    assert np.all(rated.t_max == 2500.0) and np.all(rated.t_min == robot.t_min) and rated.rated() is rated
+    # without the key the rated limit is t_max
+    doc = copy.deepcopy(base_doc)
+    _del(doc, "tension.rated_t_max_N")
+    path = tmp_path / "unrated.toml"
+    path.write_text(dump_toml(doc))
+    plain = Robot.load(path)
+    assert np.all(plain.t_max_rated == plain.t_max) and plain.rated() is plain
+    # a lower t_max lowers the rated limit with it
+    assert np.all(robot.with_mass(t_max=1000.0).t_max_rated == 1000.0)
+    assert np.all(robot.with_mass(t_max=4000.0).t_max_rated == 2500.0)
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -508,6 +524,17 @@ BAD_CASES: list[tuple[str, Any, list[str]]] = [
         ["tension.t_min_N >= tension.t_max_N for cable 5: 6000.0 / 5000.0"],
     ),
     ("t_max length", lambda d: _set(d, "tension.t_max_N", [5000.0] * 7), ["tension.t_max_N has 7 values"]),
+    (
+        "rated above t_max",
+        lambda d: _set(d, "tension.rated_t_max_N", 6000.0),
+        ["tension.rated_t_max_N > tension.t_max_N for cables 0, 1, 2, 3, 4, 5, 6, 7: 6000.0 / 5000.0"],
+    ),
+    (
+        "rated below t_min",
+        lambda d: _set(d, "tension.rated_t_max_N", 50.0),
+        ["tension.t_min_N >= tension.rated_t_max_N for cables 0, 1, 2, 3, 4, 5, 6, 7: 100.0 / 50.0"],
+    ),
+    ("rated length", lambda d: _set(d, "tension.rated_t_max_N", [2500.0] * 3), ["tension.rated_t_max_N has 3 values"]),
     ("t_min negative", lambda d: _set(d, "tension.t_min_N", -1.0), ["tension.t_min_N is negative"]),
     ("t_max nan", lambda d: _set(d, "tension.t_max_N", math.nan), ["tension.t_max_N is not finite"]),
     (

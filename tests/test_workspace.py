@@ -145,7 +145,7 @@ def test_bad_arguments(robot):
     with pytest.raises(ValueError, match="invalid input"):
         static_workspace(robot, 2.0, payload_kg=1e13)  # beyond the TD's magnitude bound
     a, b = robot.frame_points[:6], robot.platform_points[:6]
-    six = dataclasses.replace(robot, frame_points=a, platform_points=b, t_min=100.0, t_max=5000.0)
+    six = dataclasses.replace(robot, frame_points=a, platform_points=b, t_min=100.0, t_max=5000.0, t_max_rated=None)
     with pytest.raises(ValueError, match="needs 8"):
         static_workspace(six, 2.0)
 
@@ -179,6 +179,17 @@ def test_cli_json_matches_the_library(robot):
     np.testing.assert_allclose(out["margin_N"], g.margin_N, rtol=1e-12)
     assert out["rpy_deg"] == [5.0, 0.0, 0.0] and out["total_mass_kg"] == pytest.approx(robot.mass + 250.0)
     assert out["feasible_points"] == int(g.feasible.sum())
+
+
+def test_cli_rated_is_the_job_services_model(robot):
+    p = run("workspace", "--z", "2", "--payload", "400", "--nx", "21", "--ny", "15", "--json", "--rated")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    rated = static_workspace(robot.rated(), 2.0, payload_kg=400.0, nx=21, ny=15)
+    full = static_workspace(robot, 2.0, payload_kg=400.0, nx=21, ny=15)
+    assert out["t_max_N"] == [2500.0] * 8 and out["feasible"] == rated.feasible_rows()
+    # derating shrinks the workspace: every rated-feasible point is feasible with t_max, not the reverse
+    assert np.all(full.feasible[rated.feasible]) and rated.feasible.sum() < full.feasible.sum()
 
 
 def test_cli_refuses_bad_input():
@@ -220,14 +231,15 @@ def test_endpoint_answers_the_grid(server, robot):
     assert (body["nx"], body["ny"], len(body["xs"]), len(body["ys"])) == (41, 31, 41, 31)
     assert len(body["feasible"]) == 31 and all(len(row) == 41 and set(row) <= {"0", "1"} for row in body["feasible"])
     assert np.shape(body["margin_N"]) == (31, 41) and body["compute_ms"] > 0
-    g = static_workspace(robot, 2.0, rpy=np.radians([0.0, 0.0, 15.0]), payload_kg=120.0, nx=41, ny=31)
+    # the job service answers with its planning model: static tensions within the rated limit
+    g = static_workspace(robot.rated(), 2.0, rpy=np.radians([0.0, 0.0, 15.0]), payload_kg=120.0, nx=41, ny=31)
     assert body["feasible"] == g.feasible_rows()
     np.testing.assert_allclose(body["margin_N"], g.margin_N, atol=0.05 + 1e-9)
     np.testing.assert_allclose(body["xs"], g.xs)
     np.testing.assert_allclose(body["ys"], g.ys)
     assert body["feasible_fraction"] == pytest.approx(g.feasible_fraction)
     assert body["total_mass_kg"] == pytest.approx(robot.mass + 120.0) and body["rz_deg"] == 15.0
-    assert body["tension_limits_newton"] == [100.0, 5000.0]
+    assert body["tension_limits_newton"] == [100.0, 2500.0]
 
 
 def test_endpoint_defaults_and_bounds(server):

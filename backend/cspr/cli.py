@@ -102,6 +102,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     from cspr.workspace import plot_workspace, static_workspace
 
     robot = Robot.load(args.robot)
+    if args.rated:
+        robot = robot.rated()
     rpy_deg = [float(v) for v in args.rpy]
     grid = static_workspace(
         robot,
@@ -556,6 +558,11 @@ def _add_workspace_parser(sub: Any) -> None:
         default=None,
         metavar=("Y0", "Y1"),
         help="grid y range [m] (default: the robot's pose limits)",
+    )
+    ws.add_argument(
+        "--rated",
+        action="store_true",
+        help="use the rated tension limit (tension.rated_t_max_N), as the job service does, instead of t_max",
     )
     ws.add_argument("--plot", type=Path, default=None, help="write the workspace plot (PNG)")
     ws.add_argument("--json", action="store_true", help="print the grid and the summary as JSON")

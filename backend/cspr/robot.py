@@ -259,6 +259,7 @@ class _PlatformTable(_Table):
 class _TensionTable(_Table):
     t_min_N: TensionSpec  # noqa: N815  # [N]
     t_max_N: TensionSpec  # noqa: N815  # [N]
+    rated_t_max_N: TensionSpec | None = None  # noqa: N815  # job planning / payload rating limit [N]; default t_max
 
 
 class _WorkspaceTable(_Table):
@@ -303,6 +304,16 @@ class _RobotFile(_Table):
         problems += p_min + p_max
         if t_min is not None and t_max is not None:
             problems += _check_tensions(t_min, t_max, "tension.t_min_N", "tension.t_max_N")
+            if self.tension.rated_t_max_N is not None:
+                rated, p_rated = _broadcast_tension(self.tension.rated_t_max_N, m, "tension.rated_t_max_N")
+                problems += p_rated
+                if rated is not None:
+                    problems += _check_tensions(t_min, rated, "tension.t_min_N", "tension.rated_t_max_N")
+                    over = rated > t_max
+                    if np.any(over):
+                        problems.append(
+                            f"tension.rated_t_max_N > tension.t_max_N for {_per_cable(over, rated, t_max)} N"
+                        )
         ws = self.workspace
         problems += _check_pose_limits(
             np.array(ws.q_min, dtype=np.float64),
@@ -411,6 +422,10 @@ class Robot:
     cable_length_max: float  # [m]
     source_path: Path | None = None  # the TOML file it was loaded from
     description: str = ""  # free text
+    #: (m,) rated maximum tensions [N] for job planning and the payload rating (t_min < rated <= t_max): the
+    #: static check of a planned path uses it so that the controller keeps [rated, t_max] for dynamics,
+    #: disturbances and feedback. None: t_max.
+    t_max_rated: FloatArray | None = None
 
     def __post_init__(self) -> None:
         """Normalise every field to its documented type and shape and check consistency."""
@@ -446,6 +461,17 @@ class Robot:
         put(self, "cable_length_min", _scalar(self.cable_length_min, "cable_length_min"))
         put(self, "cable_length_max", _scalar(self.cable_length_max, "cable_length_max"))
         problems = _check_tensions(self.t_min, self.t_max, "t_min", "t_max")
+        rated_in = self.t_max if self.t_max_rated is None else self.t_max_rated
+        rated, p_rated = _broadcast_tension(rated_in, m, "t_max_rated")
+        problems += p_rated
+        if rated is not None:
+            put(self, "t_max_rated", _frozen_array(rated, (m,), "t_max_rated"))
+            bad = (self.t_max_rated <= self.t_min) | (self.t_max_rated > self.t_max)
+            if np.any(bad):
+                problems.append(
+                    "t_max_rated must lie in (t_min, t_max] for "
+                    f"{_per_cable(bad, self.t_min, self.t_max_rated, self.t_max)} N (t_min / t_max_rated / t_max)"
+                )
         problems += _check_pose_limits(self.pose_min, self.pose_max, "pose_min", "pose_max")
         problems += _check_length_limits(
             self.cable_length_min, self.cable_length_max, "cable_length_min", "cable_length_max"
@@ -520,6 +546,7 @@ class Robot:
             cable_length_max=spec.workspace.max_cable_length_m,
             source_path=path,
             description=spec.description,
+            t_max_rated=None if spec.tension.rated_t_max_N is None else np.array(spec.tension.rated_t_max_N),
         )
 
     def with_mass(
@@ -556,9 +583,23 @@ class Robot:
             )
             if value is not None
         }
+        if t_max is not None:  # the rated limit never exceeds the new t_max
+            new_max = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (self.m,))
+            changes["t_max_rated"] = np.minimum(np.asarray(self.t_max_rated), new_max)
         robot = dataclasses.replace(self, **changes)
         logger.debug("robot %r: derived copy with %s", self.name, sorted(changes))
         return robot
+
+    def rated(self) -> Robot:
+        """The planning model: a copy whose ``t_max`` is the rated limit ``t_max_rated``.
+
+        The job service checks planned paths and finds payload limits with it, so that an accepted job's static
+        tensions stay at or below the rating and the controller has ``[t_max_rated, t_max]`` left for the
+        dynamics, disturbances and its feedback corrections.
+        """
+        if np.array_equal(self.t_max_rated, self.t_max):
+            return self
+        return dataclasses.replace(self, t_max=self.t_max_rated, t_max_rated=self.t_max_rated)
 
     # ----- properties --------------------------------------------------------------------------------------
 

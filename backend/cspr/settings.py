@@ -62,8 +62,9 @@ class Settings(BaseSettings):
     api_path_step_m: float = Field(default=0.05, gt=0.0, le=1.0)
     #: Largest platform tilt |rx|, |ry| a job may ask for [deg].
     api_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
-    #: Operating box for the capability's "whole workspace" payload (x0,x1,y0,y1,z0,z1 in m).
-    api_operating_box: str = "-4,4,-3,3,1,3"
+    #: Operating box for the capability's "whole workspace" payload (x0,x1,y0,y1,z0,z1 in m): where pick-and-place
+    #: work happens (the platform's origin, the bottom face of CoGiRo's cube, 0.5 m to 2 m above the floor).
+    api_operating_box: str = "-4,4,-3,3,0.5,2"
     #: Grid points per axis of the capability's payload search.
     api_capability_grid: int = Field(default=5, ge=2, le=21)
 

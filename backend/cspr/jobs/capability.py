@@ -1,9 +1,13 @@
 """What a robot accepts: payload limits found by bisection on the tension distribution, workspace, speeds.
 
-The payload limit at a pose is the largest mass (at the platform's centre of mass) for which the C tension
-distribution finds admissible tensions with the cable lengths in the winch limits; it is searched by bisection to
-within ``tol_kg``. The capability reports it at the workspace centre and its minimum over a grid of the operating
-box (``CSPR_API_OPERATING_BOX``); both are computed once at startup and cached.
+The job service plans with the robot's *rated* model (:meth:`cspr.robot.Robot.rated`): static tensions in
+``[t_min, t_max_rated]`` (CoGiRo: [100, 2500] N), so that the controller keeps ``[t_max_rated, t_max]`` for the
+dynamics, disturbances and its feedback. The payload limit at a pose is the largest mass (at the platform's centre
+of mass) for which the C tension distribution finds admissible tensions within those limits, with the cable
+lengths in the winch limits; it is searched by bisection to within ``tol_kg``. The capability reports it at the
+centre of the operating box (``CSPR_API_OPERATING_BOX``) and its minimum over a grid of the box; both are computed
+once at startup and cached. For CoGiRo this finds about 600 kg and 350 kg: the published "more than 300 kg over
+the whole workspace and 500 kg near its centre" follows from feasibility, no payload number is configured.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import time
 
 import numpy as np
 
-from cspr.jobs.schemas import Capability, PayloadAt
+from cspr.jobs.schemas import Capability, JobCreate, PayloadAt
 from cspr.robot import Robot
 from cspr.settings import Settings
 from cspr.simulation import MotionLimits
@@ -97,7 +101,7 @@ def compute_capability(robot: Robot, robot_id: str, model: str, settings: Settin
         payload_grid=grid,
         speed_limits={
             "speed_m_s_max": _bound(lim["v_max_lin"]),
-            "default_speed_m_s": MotionLimits().v_max_lin,
+            "default_speed_m_s": _default(JobCreate, "speed_m_s"),
             "a_max_lin_m_s2": MotionLimits().a_max_lin,
             "v_max_ang_rad_s": MotionLimits().v_max_ang,
         },
@@ -118,6 +122,10 @@ def compute_capability(robot: Robot, robot_id: str, model: str, settings: Settin
     return cap
 
 
+def _default(model: type, name: str) -> float:
+    return float(model.model_fields[name].default)
+
+
 def _bound(field: object) -> float:
     for m in getattr(field, "metadata", []):
         if hasattr(m, "le"):
@@ -127,5 +135,6 @@ def _bound(field: object) -> float:
 
 @functools.lru_cache(maxsize=8)
 def load_robot(model: str) -> Robot:
-    """The robot model (cached)."""
-    return Robot.load(model)
+    """The job service's planning model of a robot: loaded, then :meth:`Robot.rated` (cached)."""
+    return Robot.load(model).rated()
+
