@@ -93,7 +93,15 @@ WRITE = _doc(400, 401, 403, 413, 422, 429)
 
 
 class BodyLimit:
-    """ASGI middleware: 413 for a request body over max_bytes (Content-Length or counted while streaming)."""
+    """ASGI middleware: 413 (an ErrorResponse) for a request body over ``max_bytes``, with a Content-Length or
+    chunked (no Content-Length) alike.
+
+    The limit applies where a body is read. A route that takes a body reads it first, before the token is
+    checked, and its first read past the limit fails: at once for a Content-Length over the limit (before a
+    byte is read), at the chunk that passes it otherwise. Whatever the app answers after that (FastAPI turns a
+    failed read into a 400) is replaced by the 413, so no route acts on such a request. The 413 closes the
+    connection (``Connection: close``) rather than reading the rest of the body. Routes without a body never read
+    one and never answer 413."""
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:
         self.app = app
@@ -103,38 +111,47 @@ class BodyLimit:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        declared = None
         for k, v in scope.get("headers", []):
             if k == b"content-length":
-                try:
-                    too_big = int(v) > self.max_bytes
-                except ValueError:
-                    too_big = False
-                if too_big:
-                    await self._reject(send)
-                    return
+                with contextlib.suppress(ValueError):
+                    declared = int(v)
         seen = 0
-        started = False
+        over = False  # the app tried to read past the limit: its answer is replaced by the 413
+        started = False  # the app's answer went out before that (not the case for any route here)
+        rejected = False  # the 413 went out
 
-        async def counted() -> Message:
-            nonlocal seen
+        async def limited_receive() -> Message:
+            nonlocal seen, over
+            if over or (declared is not None and declared > self.max_bytes):
+                over = True
+                raise _TooLargeError
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > self.max_bytes:
+                    over = True
                     raise _TooLargeError
             return msg
 
-        async def tracking_send(msg: Message) -> None:
-            nonlocal started
+        async def guarded_send(msg: Message) -> None:
+            nonlocal started, rejected
+            if over and not started:
+                if not rejected:
+                    rejected = True
+                    await self._reject(send)
+                return
             if msg["type"] == "http.response.start":
                 started = True
             await send(msg)
 
         try:
-            await self.app(scope, counted, tracking_send)
+            await self.app(scope, limited_receive, guarded_send)
         except _TooLargeError:
-            if not started:
-                await self._reject(send)
+            if started:
+                raise
+        if over and not started and not rejected:
+            await self._reject(send)
 
     async def _reject(self, send: Send) -> None:
         body = ErrorResponse(
@@ -145,7 +162,11 @@ class BodyLimit:
             {
                 "type": "http.response.start",
                 "status": 413,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
+                ],
             }
         )
         await send({"type": "http.response.body", "body": body.encode()})
