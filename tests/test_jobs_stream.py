@@ -9,7 +9,8 @@ order and only to their robot's clients. One test runs a real ``cspr core`` over
 
 The last tests are regression tests of defects found here and fixed in backend/cspr/jobs: the token redacted
 from the server log, a bad token refused even with anonymous reads, telemetry not starved by events, closed
-clients released, and a clean shutdown with a stream client connected.
+clients released, a clean shutdown with a stream client connected, and the Origin check (browsers do not apply
+CORS to WebSockets: a handshake from a page of another site is refused, with HTTP 403, and logged).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 import uvicorn
 from cspr.bus import contract
@@ -41,6 +43,8 @@ from websockets.sync.client import ClientConnection, connect
 
 ROBOT = "cogiro-1"
 OTHER = "cogiro-2"
+CONSOLE = "http://127.0.0.1:5173"  # the default CSPR_API_CONSOLE_ORIGIN, the only origin CORS allows
+FOREIGN = ("http://evil.example", "null", "http://127.0.0.1:5174", "https://127.0.0.1:5173", "http://127.0.0.1")
 STREAM_HZ = 20.0  # the default of CSPR_API_STREAM_HZ
 TEL_HZ = 200.0  # the control service's telemetry rate
 
@@ -385,5 +389,76 @@ def test_bad_token_refused_even_with_anonymous_reads():
         with open_stream(url):  # anonymous reads: accepted without a token, as intended
             pass
         assert refused_status(f"{url}?token=cspr_revoked-or-mistyped") == 403
+    finally:
+        served.stop()
+
+
+@contextlib.contextmanager
+def app_log() -> Iterator[list[logging.LogRecord]]:
+    """The records of the app's logger (cspr.jobs.app) while the block runs."""
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler(logging.DEBUG)
+    handler.emit = records.append  # type: ignore[method-assign]
+    lg = logging.getLogger("cspr.jobs.app")
+    level = lg.level
+    lg.addHandler(handler)
+    lg.setLevel(logging.INFO)
+    try:
+        yield records
+    finally:
+        lg.removeHandler(handler)
+        lg.setLevel(level)
+
+
+def test_foreign_origin_refused_and_logged(server):
+    """A page of another site opening the stream (its browser sends its Origin): refused before accepting (HTTP
+    403 on the handshake) whatever the token, and logged with the origin."""
+    viewer = server["tokens"]["viewer"]
+    with app_log() as records:
+        for origin in FOREIGN:
+            assert refused_status(stream_url(server, token=viewer), {"Origin": origin}) == 403, origin
+        header = {"Origin": "http://evil.example", "Authorization": f"Bearer {server['tokens']['operator']}"}
+        assert refused_status(stream_url(server), header) == 403
+    warned = [r.getMessage() for r in records if r.levelno == logging.WARNING and "Origin" in r.getMessage()]
+    for origin in FOREIGN:
+        assert any(repr(origin) in m for m in warned), (origin, warned)
+    assert not any(viewer in m for m in warned)
+
+
+def test_console_origin_and_no_origin_accepted(server):
+    """The console's own origin, and clients without an Origin header (not browsers), subject to the token."""
+    viewer = server["tokens"]["viewer"]
+    with telemetry(server["bus"]):
+        for headers in ({"Origin": CONSOLE}, None):
+            with open_stream(stream_url(server, token=viewer), headers) as ws:
+                assert json.loads(ws.recv(timeout=2))["type"] == "telemetry"
+    # the allowed origin does not replace the token
+    assert refused_status(stream_url(server), {"Origin": CONSOLE}) == 403
+    assert refused_status(stream_url(server, token="cspr_not-a-token"), {"Origin": CONSOLE}) == 403
+
+
+def test_origin_rule_follows_the_cors_setting_with_anonymous_reads():
+    """With anonymous reads (no token needed) the Origin is what keeps other sites out; the allowed origins are
+    CSPR_API_CONSOLE_ORIGIN's, as for CORS."""
+    tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-stream-origin-"))
+    console = "https://console.plant.example"
+    settings = Settings(
+        data_dir=tmp, api_robots=ROBOT, api_anonymous_role="viewer", api_console_origin=f"{console}, {CONSOLE}"
+    )
+    served = Served(settings, InjectingBus())
+    try:
+        url = f"ws://127.0.0.1:{served.port}/api/v1/robots/{ROBOT}/stream"
+        for headers in ({"Origin": console}, {"Origin": CONSOLE}, None):
+            with open_stream(url, headers):
+                pass
+        for origin in FOREIGN:
+            assert refused_status(url, {"Origin": origin}) == 403, origin
+        # the CORS middleware answers the same origins
+        http = f"http://127.0.0.1:{served.port}/api/v1/jobs"
+        pre = {"Access-Control-Request-Method": "GET"}
+        for origin in (console, CONSOLE):
+            r = httpx.options(http, headers={**pre, "Origin": origin})
+            assert r.headers.get("access-control-allow-origin") == origin
+        assert "access-control-allow-origin" not in httpx.options(http, headers={**pre, "Origin": FOREIGN[0]}).headers
     finally:
         served.stop()

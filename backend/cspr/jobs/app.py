@@ -42,7 +42,7 @@ from cspr.jobs.schemas import (
     TokenInfo,
     WorkspacePublic,
 )
-from cspr.jobs.security import Principal, RateLimiter, TokenCache
+from cspr.jobs.security import Principal, RateLimiter, TokenCache, origin_allowed, parse_origins
 from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobNotFoundError, JobStore
 from cspr.settings import Settings
 from cspr.workspace import static_workspace
@@ -246,6 +246,7 @@ def create_app(
     """The job service app. bus: a BusClient-like object, None (no robots: robot routes answer 503), or "auto"
     (connect to settings.api_zenoh_connect at startup)."""
     _install_log_redaction()
+    origins = parse_origins(settings.api_console_origin)  # CORS and the stream's Origin rule
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -270,7 +271,7 @@ def create_app(
     )
     app.add_middleware(
         CORSMiddleware,
-        allow_origins=[o.strip() for o in settings.api_console_origin.split(",") if o.strip()],
+        allow_origins=origins,
         allow_methods=["GET", "POST", "PATCH", "DELETE"],
         allow_headers=["Authorization", "Content-Type"],
     )
@@ -712,10 +713,19 @@ def create_app(
 
     @app.websocket(f"{API}/robots/{{robot_id}}/stream")
     async def stream(websocket: WebSocket, robot_id: str, token: str | None = None) -> None:
-        """Telemetry (coalesced to CSPR_API_STREAM_HZ) and events. Auth: ?token=... or Authorization header."""
+        """Telemetry (coalesced to CSPR_API_STREAM_HZ) and events. Auth: ?token=... or Authorization header. A
+        handshake with an Origin header not allowed by CORS (CSPR_API_CONSOLE_ORIGIN) is refused and logged; one
+        without Origin (not a browser) is judged by its token alone."""
         from cspr.jobs.stream import relay
 
         svc: Service = websocket.app.state.svc
+        # browsers do not apply CORS to WebSockets, but always send Origin: only the origins CORS allows may connect
+        origin = websocket.headers.get("origin")
+        if not origin_allowed(origin, origins):
+            client = websocket.client.host if websocket.client else "?"
+            log.warning("stream of %r refused: Origin %r is not an allowed origin (from %s)", robot_id, origin, client)
+            await websocket.close(code=1008, reason="origin not allowed")
+            return
         raw = token
         auth = websocket.headers.get("authorization", "")
         if not raw and auth.lower().startswith("bearer "):

@@ -1,4 +1,4 @@
-"""API tokens and roles, and the write rate limit.
+"""API tokens and roles, the stream's Origin rule, and the write rate limit.
 
 Tokens are ``cspr_`` + 32 random bytes (``secrets.token_urlsafe``), shown once at creation; only their SHA-256 is
 stored. Roles are ordered viewer < operator < integrator: viewers read, operators run the robots and the queue
@@ -128,3 +128,17 @@ class RateLimiter:
                 return True, 0.0
             self._buckets[key] = (level, now)
             return False, (1.0 - level) / self.rate
+
+
+def parse_origins(text: str) -> list[str]:
+    """The browser origins a comma-separated setting allows (``CSPR_API_CONSOLE_ORIGIN``): the CORS middleware's
+    ``allow_origins`` and the stream's Origin rule."""
+    return [o.strip() for o in text.split(",") if o.strip()]
+
+
+def origin_allowed(origin: str | None, allowed: list[str]) -> bool:
+    """The stream's Origin rule. Browsers do not apply CORS to WebSockets, but they always send ``Origin`` on one:
+    a handshake with an Origin is allowed only from the origins CORS allows (compared exactly, ``*`` allows any, as
+    Starlette's CORS middleware does). A handshake without one (not a browser: a script, a plant system) passes
+    here, and the token rules still apply."""
+    return origin is None or "*" in allowed or origin in allowed
