@@ -210,7 +210,7 @@ def test_schemathesis_no_5xx(server):
         "--workers",
         "2",
         "-H",
-        f"Authorization: Bearer {server['tokens']['integrator']}",
+        f"Authorization: Bearer {server['tokens']['operator']}",  # the role allowed everything
     ]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=150, cwd=server["tmp"])
     out = p.stdout

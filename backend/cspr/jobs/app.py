@@ -10,7 +10,7 @@ import logging
 import re
 import time
 from collections.abc import AsyncIterator, Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import Depends, FastAPI, Path, Query, Request, WebSocket, WebSocketDisconnect
@@ -42,7 +42,17 @@ from cspr.jobs.schemas import (
     TokenInfo,
     WorkspacePublic,
 )
-from cspr.jobs.security import Principal, RateLimiter, TokenCache, origin_allowed, parse_origins
+from cspr.jobs.security import (
+    PERMISSIONS,
+    ROBOT_COMMANDS,
+    Principal,
+    RateLimiter,
+    TokenCache,
+    origin_allowed,
+    parse_origins,
+    roles_doc,
+    roles_table,
+)
 from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobNotFoundError, JobStore
 from cspr.settings import Settings
 from cspr.workspace import static_workspace
@@ -51,6 +61,7 @@ log = logging.getLogger(__name__)
 
 API = "/api/v1"
 RobotVerb = Literal["pause", "resume", "abort", "estop", "reset", "home"]
+assert set(get_args(RobotVerb)) == set(ROBOT_COMMANDS)
 
 
 class ApiError(Exception):
@@ -266,7 +277,14 @@ def create_app(
         version="1.0.0",
         description="Validates, queues and dispatches pick-and-place jobs to cable-suspended parallel robots. "
         "Units: positions m, angles degrees (XYZ Euler rx, ry, rz), masses kg, speeds m/s, times s. "
-        "Authorization: Bearer <token> (roles viewer < operator < integrator; `cspr token create --role ROLE`).",
+        "Authorization: Bearer <token> (`cspr token create --role ROLE`).\n\n"
+        "Roles: a **viewer** reads; an **integrator** (a plant system driving the robot through this API) also runs "
+        "jobs and queues and may stop the robot; an **operator** (a human at the console) may also restart it "
+        "(resume, reset, home): restarting motion after a stop is a deliberate human action at the machine. A "
+        "request its role does not allow gets 403, whose error names the role needed (reference `role`).\n\n"
+        + roles_table()
+        + "\n\nThe live stream (WebSocket `/api/v1/robots/{robot_id}/stream`, not in this description) needs the "
+        "read permission, and refuses a handshake whose `Origin` header is not one of the origins CORS allows.",
         lifespan=lifespan,
     )
     app.add_middleware(
@@ -354,38 +372,48 @@ def create_app(
                 {"Retry-After": str(max(1, round(wait + 0.5)))},
             )
 
-    def require(role: str, write: bool = False) -> Callable[..., Principal]:
-        def dep(request: Request, p: Annotated[Principal, Depends(principal)]) -> Principal:
-            if not p.has(role):
-                if p.role == "anonymous":
-                    raise ApiError(
-                        401,
-                        "authentication required",
-                        [_err("unauthorized", "send Authorization: Bearer <token>", f"a {role} token is needed")],
-                        {"WWW-Authenticate": "Bearer"},
-                    )
+    def authorize(svc: Service, p: Principal, permission: str, what: str = "") -> Principal:
+        """The caller if its role has the permission (401 without a token, else 403 naming the role needed), after
+        the write rate check (429) if the permission is rate-limited."""
+        perm = PERMISSIONS[permission]
+        what = what or perm.covers
+        if not p.may(permission):
+            if p.role == "anonymous":
                 raise ApiError(
-                    403,
-                    f"role {p.role} may not do this",
-                    [
-                        _err(
-                            "forbidden",
-                            f"needs role {role} or higher, the token is {p.role}",
-                            "use a token with a higher role",
-                            role=role,
-                        )
-                    ],
+                    401,
+                    "authentication required",
+                    [_err("unauthorized", "send Authorization: Bearer <token>", f"a {perm.lowest} token is needed")],
+                    {"WWW-Authenticate": "Bearer"},
                 )
-            if write:
-                check_write_rate(svc_of(request), p)
-            return p
+            needed = " or ".join(perm.roles)
+            raise ApiError(
+                403,
+                f"role {p.role} may not {what}: it needs role {needed}",
+                [
+                    _err(
+                        "forbidden",
+                        f"{what} needs role {needed}, the token's role is {p.role}",
+                        f"use a token with role {needed}",
+                        role=perm.lowest,
+                        allowed_roles=",".join(perm.roles),
+                    )
+                ],
+            )
+        if perm.rate_limited:
+            check_write_rate(svc, p)
+        return p
+
+    def require(permission: str) -> Callable[..., Principal]:
+        def dep(request: Request, p: Annotated[Principal, Depends(principal)]) -> Principal:
+            return authorize(svc_of(request), p, permission)
 
         return dep
 
-    Viewer = Annotated[Principal, Depends(require("viewer"))]
-    Operator = Annotated[Principal, Depends(require("operator", write=True))]
-    # stopping the robot is never rate-limited: estop, abort and pause go through whatever the write rate
-    OperatorUnlimited = Annotated[Principal, Depends(require("operator"))]
+    # who may do what is PERMISSIONS in cspr.jobs.security; the robot commands check their verb's in the route
+    Reader = Annotated[Principal, Depends(require("read"))]
+    JobWriter = Annotated[Principal, Depends(require("jobs"))]
+    QueueWriter = Annotated[Principal, Depends(require("queue"))]
+    Caller = Annotated[Principal, Depends(principal)]
     Svc = Annotated[Service, Depends(svc_of)]
     JobIdPath = Annotated[str, Path(min_length=1, max_length=32, pattern=r"^[a-z0-9]+$", description="job id")]
     RobotIdPath = Annotated[str, Path(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id")]
@@ -425,8 +453,14 @@ def create_app(
     def health() -> dict[str, str]:
         return {"status": "ok"}
 
-    @app.get(f"{API}/whoami", tags=["service"], responses=READ, summary="The caller's token name and role")
-    def whoami(p: Viewer) -> TokenInfo:
+    @app.get(
+        f"{API}/whoami",
+        tags=["service"],
+        responses=READ,
+        summary="The caller's token name and role",
+        description=roles_doc("read"),
+    )
+    def whoami(p: Reader) -> TokenInfo:
         return TokenInfo(name=p.name, role=p.role)  # type: ignore[arg-type]
 
     @app.post(
@@ -438,8 +472,9 @@ def create_app(
             200: {"model": JobPublic, "description": "Resubmission of a known client_ref: the same job"},
             **_doc(400, 401, 403, 404, 409, 413, 422, 429),
         },
+        description=roles_doc("jobs"),
     )
-    def submit_job(body: JobCreate, p: Operator, svc: Svc, response: Response) -> JobPublic:
+    def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> JobPublic:
         robot_id = known_robot(svc, body.robot_id or svc.robot_ids[0])
         t0 = time.perf_counter()
         try:
@@ -476,9 +511,15 @@ def create_app(
             response.status_code = 200
         return job
 
-    @app.get(f"{API}/jobs", tags=["jobs"], responses=READ, summary="List jobs, newest first")
+    @app.get(
+        f"{API}/jobs",
+        tags=["jobs"],
+        responses=READ,
+        summary="List jobs, newest first",
+        description=roles_doc("read"),
+    )
     def list_jobs(
-        _p: Viewer,
+        _p: Reader,
         svc: Svc,
         state: Annotated[JobState | None, Query()] = None,
         robot_id: Annotated[str | None, Query(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$")] = None,
@@ -492,10 +533,14 @@ def create_app(
         tags=["jobs"],
         summary="Job history as CSV (one row per transition)",
         response_class=Response,
-        responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV"}, **READ},
+        responses={
+            200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV"},
+            **READ,
+        },
+        description=roles_doc("read"),
     )
     def export_jobs(
-        _p: Viewer,
+        _p: Reader,
         svc: Svc,
         state: Annotated[JobState | None, Query()] = None,
         robot_id: Annotated[str | None, Query(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$")] = None,
@@ -506,8 +551,14 @@ def create_app(
             headers={"Content-Disposition": 'attachment; filename="cspr-jobs.csv"'},
         )
 
-    @app.get(f"{API}/jobs/{{job_id}}", tags=["jobs"], responses={**READ, **_doc(404)}, summary="One job")
-    def get_job(job_id: JobIdPath, _p: Viewer, svc: Svc) -> JobPublic:
+    @app.get(
+        f"{API}/jobs/{{job_id}}",
+        tags=["jobs"],
+        responses={**READ, **_doc(404)},
+        summary="One job",
+        description=roles_doc("read"),
+    )
+    def get_job(job_id: JobIdPath, _p: Reader, svc: Svc) -> JobPublic:
         return job_or_404(lambda: svc.store.get(job_id))
 
     @app.post(
@@ -515,8 +566,9 @@ def create_app(
         tags=["jobs"],
         responses={**WRITE, **_doc(404, 409)},
         summary="Cancel a job (queued: at once; running: the robot is aborted, then the job is cancelled)",
+        description=roles_doc("jobs"),
     )
-    def cancel_job(job_id: JobIdPath, p: Operator, svc: Svc) -> JobPublic:
+    def cancel_job(job_id: JobIdPath, p: JobWriter, svc: Svc) -> JobPublic:
         out = job_or_404(lambda: svc.store.cancel(job_id, f"cancelled by {p.name}"))
         wake(svc)
         return out
@@ -526,8 +578,9 @@ def create_app(
         tags=["queue"],
         responses={**WRITE, **_doc(404, 409)},
         summary="Remove a queued job from the queue (it stays in the history as cancelled)",
+        description=roles_doc("jobs"),
     )
-    def remove_job(job_id: JobIdPath, p: Operator, svc: Svc) -> JobPublic:
+    def remove_job(job_id: JobIdPath, p: JobWriter, svc: Svc) -> JobPublic:
         return job_or_404(lambda: svc.store.remove(job_id, f"removed from the queue by {p.name}"))
 
     @app.patch(
@@ -535,8 +588,9 @@ def create_app(
         tags=["queue"],
         responses={**WRITE, **_doc(404, 409)},
         summary="Change a queued job's priority",
+        description=roles_doc("jobs"),
     )
-    def patch_job(job_id: JobIdPath, body: PriorityUpdate, _p: Operator, svc: Svc) -> JobPublic:
+    def patch_job(job_id: JobIdPath, body: PriorityUpdate, _p: JobWriter, svc: Svc) -> JobPublic:
         return job_or_404(lambda: svc.store.set_priority(job_id, body.priority))
 
     @app.post(
@@ -544,8 +598,9 @@ def create_app(
         tags=["queue"],
         responses={**WRITE, **_doc(404, 409)},
         summary="Make a queued job the next of its robot",
+        description=roles_doc("jobs"),
     )
-    def front_job(job_id: JobIdPath, _p: Operator, svc: Svc) -> JobPublic:
+    def front_job(job_id: JobIdPath, _p: JobWriter, svc: Svc) -> JobPublic:
         return job_or_404(lambda: svc.store.move_to_front(job_id))
 
     @app.get(
@@ -553,8 +608,9 @@ def create_app(
         tags=["queue"],
         responses={**READ, **_doc(404)},
         summary="A robot's queue: switches, queued jobs in dispatch order, the active job",
+        description=roles_doc("read"),
     )
-    def get_queue(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> QueueStatePublic:
+    def get_queue(robot_id: RobotIdPath, _p: Reader, svc: Svc) -> QueueStatePublic:
         return svc.store.queue_state(known_robot(svc, robot_id))
 
     @app.patch(
@@ -562,8 +618,9 @@ def create_app(
         tags=["queue"],
         responses={**WRITE, **_doc(404)},
         summary="Pause/resume dispatching (the running job goes on) or switch auto-advance",
+        description=roles_doc("queue"),
     )
-    def patch_queue(robot_id: RobotIdPath, body: QueueUpdate, _p: Operator, svc: Svc) -> QueueStatePublic:
+    def patch_queue(robot_id: RobotIdPath, body: QueueUpdate, _p: QueueWriter, svc: Svc) -> QueueStatePublic:
         out = svc.store.update_queue(known_robot(svc, robot_id), body.paused, body.auto_advance)
         wake(svc)
         return out
@@ -573,8 +630,9 @@ def create_app(
         tags=["queue"],
         responses={**WRITE, **_doc(404)},
         summary="With auto-advance off: dispatch the next job once the robot is idle",
+        description=roles_doc("queue"),
     )
-    def advance_queue(robot_id: RobotIdPath, _p: Operator, svc: Svc) -> QueueStatePublic:
+    def advance_queue(robot_id: RobotIdPath, _p: QueueWriter, svc: Svc) -> QueueStatePublic:
         out = svc.store.update_queue(known_robot(svc, robot_id), advance=True)
         wake(svc)
         return out
@@ -588,14 +646,24 @@ def create_app(
         except (TimeoutError, ValueError):
             return RobotPublic(robot_id=rid, alive=False, state=None)
 
-    @app.get(f"{API}/robots", tags=["robots"], responses=READ, summary="The robots and their live state")
-    async def list_robots(_p: Viewer, svc: Svc) -> list[RobotPublic]:
+    @app.get(
+        f"{API}/robots",
+        tags=["robots"],
+        responses=READ,
+        summary="The robots and their live state",
+        description=roles_doc("read"),
+    )
+    async def list_robots(_p: Reader, svc: Svc) -> list[RobotPublic]:
         return list(await asyncio.gather(*(asyncio.to_thread(robot_public, svc, r) for r in svc.robot_ids)))
 
     @app.get(
-        f"{API}/robots/{{robot_id}}", tags=["robots"], responses={**READ, **_doc(404)}, summary="One robot's live state"
+        f"{API}/robots/{{robot_id}}",
+        tags=["robots"],
+        responses={**READ, **_doc(404)},
+        summary="One robot's live state",
+        description=roles_doc("read"),
     )
-    def get_robot(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> RobotPublic:
+    def get_robot(robot_id: RobotIdPath, _p: Reader, svc: Svc) -> RobotPublic:
         return robot_public(svc, known_robot(svc, robot_id))
 
     @app.get(
@@ -603,8 +671,9 @@ def create_app(
         tags=["robots"],
         responses={**READ, **_doc(404)},
         summary="What the robot accepts: payload limits (from feasibility), workspace, speeds, actions",
+        description=roles_doc("read"),
     )
-    def get_capability(robot_id: RobotIdPath, _p: Viewer, svc: Svc) -> Capability:
+    def get_capability(robot_id: RobotIdPath, _p: Reader, svc: Svc) -> Capability:
         return svc.capabilities[known_robot(svc, robot_id)]
 
     @app.get(
@@ -612,13 +681,14 @@ def create_app(
         tags=["robots"],
         responses={**READ, **_doc(404)},
         summary="Static wrench-feasible workspace on an x-y grid at one height, orientation (deg) and payload",
-        description="The grid spans the robot model's pose limits in x and y (see the capability's "
-        "workspace_bounds); z must lie within them. Angles in DEGREES (XYZ Euler rx, ry, rz). At most 201 x 201 "
-        "points. The layout of `feasible` and `margin_N` is described in the response schema.",
+        description=roles_doc("read")
+        + "\n\nThe grid spans the robot model's pose limits in x and y (see the capability's workspace_bounds); z "
+        "must lie within them. Angles in DEGREES (XYZ Euler rx, ry, rz). At most 201 x 201 points. The layout of "
+        "`feasible` and `margin_N` is described in the response schema.",
     )
     def get_workspace(
         robot_id: RobotIdPath,
-        _p: Viewer,
+        _p: Reader,
         svc: Svc,
         z: Annotated[float, Query(ge=-100.0, le=100.0, description="platform height [m]")],
         rx: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about x [deg]")] = 0.0,
@@ -677,10 +747,10 @@ def create_app(
         tags=["robots"],
         responses={**WRITE, **_doc(404, 409, 503)},
         summary="pause, resume, abort, estop, reset or home the robot (409 if the robot refuses)",
+        description=roles_doc("robot_stop", "robot_restart"),
     )
-    def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: OperatorUnlimited, svc: Svc) -> CommandReply:
-        if verb not in ("estop", "abort", "pause"):
-            check_write_rate(svc, p)
+    def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: Caller, svc: Svc) -> CommandReply:
+        authorize(svc, p, ROBOT_COMMANDS[verb], f"send the robot command {verb}")
         known_robot(svc, robot_id)
         if svc.bus is None:
             raise ApiError(503, "no bus", [_err("robot_unreachable", "the job service has no bus connection")])
@@ -713,9 +783,9 @@ def create_app(
 
     @app.websocket(f"{API}/robots/{{robot_id}}/stream")
     async def stream(websocket: WebSocket, robot_id: str, token: str | None = None) -> None:
-        """Telemetry (coalesced to CSPR_API_STREAM_HZ) and events. Auth: ?token=... or Authorization header. A
-        handshake with an Origin header not allowed by CORS (CSPR_API_CONSOLE_ORIGIN) is refused and logged; one
-        without Origin (not a browser) is judged by its token alone."""
+        """Telemetry (coalesced to CSPR_API_STREAM_HZ) and events. Auth: ?token=... or Authorization header, the
+        read permission. A handshake with an Origin header not allowed by CORS (CSPR_API_CONSOLE_ORIGIN) is refused
+        and logged; one without Origin (not a browser) is judged by its token alone."""
         from cspr.jobs.stream import relay
 
         svc: Service = websocket.app.state.svc
@@ -733,7 +803,7 @@ def create_app(
         p = svc.tokens.lookup(raw) if raw else None
         # a token that was sent but is unknown or revoked is refused, as on the REST routes (no anonymous fallback)
         role = p.role if p else ("none" if raw else svc.settings.api_anonymous_role)
-        if role not in ("viewer", "operator", "integrator"):
+        if role not in PERMISSIONS["read"].roles:
             await websocket.close(code=1008, reason="authentication required")
             return
         if robot_id not in svc.robot_ids or svc.hub is None:

@@ -23,7 +23,7 @@ ClientRef = Annotated[
     ),
 ]
 JobState = Literal["queued", "dispatched", "running", "succeeded", "failed", "cancelled", "interrupted"]
-Role = Literal["viewer", "operator", "integrator"]
+Role = Literal["viewer", "integrator", "operator"]  # in the order of their rights (cspr.jobs.security.PERMISSIONS)
 
 
 class _In(BaseModel):

@@ -1,9 +1,20 @@
-"""API tokens and roles, the stream's Origin rule, and the write rate limit.
+"""API tokens, roles and what each role may do, the stream's Origin rule, and the write rate limit.
 
 Tokens are ``cspr_`` + 32 random bytes (``secrets.token_urlsafe``), shown once at creation; only their SHA-256 is
-stored. Roles are ordered viewer < operator < integrator: viewers read, operators run the robots and the queue
-(submit, cancel, reorder, pause, e-stop, ...), integrators may also manage tokens. Requests carry
-``Authorization: Bearer <token>``; without one a request gets ``CSPR_API_ANONYMOUS_ROLE`` ("none": 401).
+stored. Requests carry ``Authorization: Bearer <token>``; without one a request gets ``CSPR_API_ANONYMOUS_ROLE``
+("none": 401).
+
+Roles: :data:`PERMISSIONS` is the one table of who may do what; the API checks it (``cspr.jobs.app``) and writes it
+into the OpenAPI descriptions. Each role may do all that the roles before it in :data:`ROLES` may:
+
+- ``viewer``: read (jobs, queues, robots, capability, workspace, the live stream);
+- ``integrator`` (a plant system driving the robot through the REST API): read, every job and queue operation, and
+  the robot stop commands pause, abort and estop;
+- ``operator`` (a human at the console): all of that, and the commands that restart motion after a stop (resume,
+  reset, home). Restarting a machine after a stop is a deliberate human action at the machine, as industrial robot
+  safety practice requires, so a plant system may stop the robot but not restart it.
+
+Tokens are managed only with ``cspr token``, which needs access to the database, never through the API.
 """
 
 from __future__ import annotations
@@ -19,9 +30,78 @@ from sqlalchemy import select
 from cspr.jobs.db import Database
 from cspr.jobs.models import ApiToken, utcnow
 
-ROLES = ("viewer", "operator", "integrator")
-RANK = {"anonymous": -1, **{r: i for i, r in enumerate(ROLES)}}
+ROLES = ("viewer", "integrator", "operator")  # each may do all that the ones before it may
 TOKEN_PREFIX = "cspr_"
+
+
+@dataclass(frozen=True)
+class Permission:
+    """A group of API operations, the roles allowed them and whether they count against the write rate limit."""
+
+    roles: tuple[str, ...]  # lowest first
+    covers: str  # what it allows, for error messages and the OpenAPI descriptions
+    rate_limited: bool
+
+    @property
+    def lowest(self) -> str:
+        """The lowest role allowed."""
+        return self.roles[0]
+
+
+#: Who may do what: the API's only role check.
+PERMISSIONS: dict[str, Permission] = {
+    "read": Permission(
+        ("viewer", "integrator", "operator"),
+        "read jobs, queues, robots, capability and workspace, and open the live stream",
+        rate_limited=False,
+    ),
+    "jobs": Permission(
+        ("integrator", "operator"),
+        "submit, cancel, remove, reprioritise and move jobs to the front",
+        rate_limited=True,
+    ),
+    "queue": Permission(
+        ("integrator", "operator"),
+        "pause or resume dispatching, switch auto-advance and advance a queue",
+        rate_limited=True,
+    ),
+    "robot_stop": Permission(
+        ("integrator", "operator"),
+        "stop the robot with pause, abort or estop, never rate-limited",
+        rate_limited=False,
+    ),
+    "robot_restart": Permission(
+        ("operator",),
+        "restart the robot's motion after a stop with resume, reset or home, a deliberate human action at the machine",
+        rate_limited=True,
+    ),
+}
+
+#: The permission each robot command needs.
+ROBOT_COMMANDS: dict[str, str] = {
+    "pause": "robot_stop",
+    "abort": "robot_stop",
+    "estop": "robot_stop",
+    "resume": "robot_restart",
+    "reset": "robot_restart",
+    "home": "robot_restart",
+}
+
+assert all(r in ROLES for p in PERMISSIONS.values() for r in p.roles)
+assert set(ROBOT_COMMANDS.values()) <= set(PERMISSIONS)
+
+
+def roles_doc(*permissions: str) -> str:
+    """One line per permission for an OpenAPI description: the roles allowed and what it covers."""
+    return "\n\n".join(f"**Roles:** {', '.join(PERMISSIONS[k].roles)} ({PERMISSIONS[k].covers})." for k in permissions)
+
+
+def roles_table() -> str:
+    """The roles and what each may do, as a Markdown table (for the API's description)."""
+    rows = ["| role | may |", "|---|---|"]
+    for role in ROLES:
+        rows.append(f"| {role} | " + "; ".join(p.covers for p in PERMISSIONS.values() if role in p.roles) + " |")
+    return "\n".join(rows)
 
 
 @dataclass(frozen=True)
@@ -32,9 +112,9 @@ class Principal:
     role: str
     key: str  # rate-limit key
 
-    def has(self, role: str) -> bool:
-        """True if this principal's role is at least ``role``."""
-        return RANK.get(self.role, -1) >= RANK[role]
+    def may(self, permission: str) -> bool:
+        """True if this principal's role has ``permission`` (a key of :data:`PERMISSIONS`)."""
+        return self.role in PERMISSIONS[permission].roles
 
 
 def hash_token(token: str) -> str:
