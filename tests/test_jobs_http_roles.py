@@ -176,6 +176,8 @@ def test_roles_written_in_the_openapi_descriptions(server):
     stop, restart = cmd["description"].split("**Roles:**")[1:]
     assert stop.strip().startswith("integrator, operator") and all(v in stop for v in STOP)
     assert restart.strip().startswith("operator (") and all(v in restart for v in RESTART)
+    assert "pause, abort, estop need integrator or operator" in cmd["responses"]["403"]["description"]
+    assert "resume, reset, home need operator" in cmd["responses"]["403"]["description"]
     info = spec["info"]["description"]
     for row in ("| viewer |", "| integrator |", "| operator |"):
         assert row in info

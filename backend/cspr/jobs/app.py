@@ -45,6 +45,7 @@ from cspr.jobs.schemas import (
 from cspr.jobs.security import (
     PERMISSIONS,
     ROBOT_COMMANDS,
+    ROLES,
     Principal,
     RateLimiter,
     TokenCache,
@@ -84,23 +85,39 @@ def _err(error_type: str, description: str, hint: str = "", **refs: object) -> E
     )
 
 
-def _doc(*codes: int) -> dict[int | str, dict[str, Any]]:
-    text = {
-        400: "Malformed request",
-        401: "Missing or unknown token",
-        403: "The token's role is not allowed to do this",
-        404: "No such job or robot",
-        409: "Conflict: the job's state does not allow it, or the client_ref was used for another request",
-        413: "Request body too large",
-        422: "Invalid request: the field, path segment, pose and reason in `errors`",
-        429: "Too many writes: retry after the Retry-After header's seconds",
-        503: "The robot's control service does not answer",
-    }
-    return {c: {"model": ErrorResponse, "description": text[c]} for c in codes}
+_STATUS_TEXT = {
+    400: "Malformed request: the body could not be read (e.g. not UTF-8)",
+    401: "Missing, malformed, unknown or revoked token",
+    403: "The token's role may not do this",
+    404: "No such job or robot",
+    409: "Conflict: the job's state does not allow it, or the client_ref was used for another request",
+    413: "Request body too large (with a Content-Length or chunked)",
+    422: "Invalid request: the field, path segment, pose and reason in `errors`",
+    429: "Too many writes: retry after the Retry-After header's seconds",
+    503: "The robot's control service does not answer",
+}
 
 
-READ = _doc(400, 401, 403, 413, 422, 429)
-WRITE = _doc(400, 401, 403, 413, 422, 429)
+def _responses(
+    *permissions: str, codes: tuple[int, ...] = (), body: bool = False, text: dict[int, str] | None = None
+) -> dict[int | str, dict[str, Any]]:
+    """The error responses a route can really give (OpenAPI ``responses``).
+
+    From the permissions the route checks: 401 always (a malformed, unknown or revoked token is refused whatever
+    the anonymous role), 403 if some role lacks one of them, 429 if one is rate-limited. From ``body``: 400, 413 and
+    422. Then the route's own ``codes`` (404, 409, 422 of a path or query, 503); ``text`` overrides descriptions."""
+    out = {401, *codes}
+    if any(set(ROLES) - set(PERMISSIONS[k].roles) for k in permissions):
+        out.add(403)
+    if any(PERMISSIONS[k].rate_limited for k in permissions):
+        out.add(429)
+    if body:
+        out |= {400, 413, 422}
+    desc = dict(_STATUS_TEXT)
+    if len(permissions) == 1:
+        desc[403] = f"The token's role may not do this: it needs {' or '.join(PERMISSIONS[permissions[0]].roles)}"
+    desc.update(text or {})
+    return {c: {"model": ErrorResponse, "description": desc[c]} for c in sorted(out)}
 
 
 class BodyLimit:
@@ -456,7 +473,7 @@ def create_app(
     @app.get(
         f"{API}/whoami",
         tags=["service"],
-        responses=READ,
+        responses=_responses("read"),
         summary="The caller's token name and role",
         description=roles_doc("read"),
     )
@@ -470,7 +487,7 @@ def create_app(
         summary="Submit a pick-and-place job (validated: types, ranges, then the physics of the whole path)",
         responses={
             200: {"model": JobPublic, "description": "Resubmission of a known client_ref: the same job"},
-            **_doc(400, 401, 403, 404, 409, 413, 422, 429),
+            **_responses("jobs", body=True, codes=(404, 409)),
         },
         description=roles_doc("jobs"),
     )
@@ -514,7 +531,7 @@ def create_app(
     @app.get(
         f"{API}/jobs",
         tags=["jobs"],
-        responses=READ,
+        responses=_responses("read", codes=(422,)),
         summary="List jobs, newest first",
         description=roles_doc("read"),
     )
@@ -535,7 +552,7 @@ def create_app(
         response_class=Response,
         responses={
             200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV"},
-            **READ,
+            **_responses("read", codes=(422,)),
         },
         description=roles_doc("read"),
     )
@@ -554,7 +571,7 @@ def create_app(
     @app.get(
         f"{API}/jobs/{{job_id}}",
         tags=["jobs"],
-        responses={**READ, **_doc(404)},
+        responses=_responses("read", codes=(404, 422)),
         summary="One job",
         description=roles_doc("read"),
     )
@@ -564,7 +581,7 @@ def create_app(
     @app.post(
         f"{API}/jobs/{{job_id}}/cancel",
         tags=["jobs"],
-        responses={**WRITE, **_doc(404, 409)},
+        responses=_responses("jobs", codes=(404, 409, 422)),
         summary="Cancel a job (queued: at once; running: the robot is aborted, then the job is cancelled)",
         description=roles_doc("jobs"),
     )
@@ -576,7 +593,7 @@ def create_app(
     @app.delete(
         f"{API}/jobs/{{job_id}}",
         tags=["queue"],
-        responses={**WRITE, **_doc(404, 409)},
+        responses=_responses("jobs", codes=(404, 409, 422)),
         summary="Remove a queued job from the queue (it stays in the history as cancelled)",
         description=roles_doc("jobs"),
     )
@@ -586,7 +603,7 @@ def create_app(
     @app.patch(
         f"{API}/jobs/{{job_id}}",
         tags=["queue"],
-        responses={**WRITE, **_doc(404, 409)},
+        responses=_responses("jobs", body=True, codes=(404, 409)),
         summary="Change a queued job's priority",
         description=roles_doc("jobs"),
     )
@@ -596,7 +613,7 @@ def create_app(
     @app.post(
         f"{API}/jobs/{{job_id}}/move-to-front",
         tags=["queue"],
-        responses={**WRITE, **_doc(404, 409)},
+        responses=_responses("jobs", codes=(404, 409, 422)),
         summary="Make a queued job the next of its robot",
         description=roles_doc("jobs"),
     )
@@ -606,7 +623,7 @@ def create_app(
     @app.get(
         f"{API}/robots/{{robot_id}}/queue",
         tags=["queue"],
-        responses={**READ, **_doc(404)},
+        responses=_responses("read", codes=(404, 422)),
         summary="A robot's queue: switches, queued jobs in dispatch order, the active job",
         description=roles_doc("read"),
     )
@@ -616,7 +633,7 @@ def create_app(
     @app.patch(
         f"{API}/robots/{{robot_id}}/queue",
         tags=["queue"],
-        responses={**WRITE, **_doc(404)},
+        responses=_responses("queue", body=True, codes=(404,)),
         summary="Pause/resume dispatching (the running job goes on) or switch auto-advance",
         description=roles_doc("queue"),
     )
@@ -628,12 +645,18 @@ def create_app(
     @app.post(
         f"{API}/robots/{{robot_id}}/queue/advance",
         tags=["queue"],
-        responses={**WRITE, **_doc(404)},
+        responses=_responses(
+            "queue", codes=(404, 409, 422), text={409: "The queue's auto-advance is on: there is nothing to advance"}
+        ),
         summary="With auto-advance off: dispatch the next job once the robot is idle",
         description=roles_doc("queue"),
     )
     def advance_queue(robot_id: RobotIdPath, _p: QueueWriter, svc: Svc) -> QueueStatePublic:
-        out = svc.store.update_queue(known_robot(svc, robot_id), advance=True)
+        rid = known_robot(svc, robot_id)
+        try:
+            out = svc.store.update_queue(rid, advance=True)
+        except InvalidTransitionError as exc:
+            raise ApiError(409, str(exc), [_err("invalid_transition", str(exc), robot_id=rid)]) from None
         wake(svc)
         return out
 
@@ -649,7 +672,7 @@ def create_app(
     @app.get(
         f"{API}/robots",
         tags=["robots"],
-        responses=READ,
+        responses=_responses("read"),
         summary="The robots and their live state",
         description=roles_doc("read"),
     )
@@ -659,7 +682,7 @@ def create_app(
     @app.get(
         f"{API}/robots/{{robot_id}}",
         tags=["robots"],
-        responses={**READ, **_doc(404)},
+        responses=_responses("read", codes=(404, 422)),
         summary="One robot's live state",
         description=roles_doc("read"),
     )
@@ -669,7 +692,7 @@ def create_app(
     @app.get(
         f"{API}/robots/{{robot_id}}/capability",
         tags=["robots"],
-        responses={**READ, **_doc(404)},
+        responses=_responses("read", codes=(404, 422)),
         summary="What the robot accepts: payload limits (from feasibility), workspace, speeds, actions",
         description=roles_doc("read"),
     )
@@ -679,7 +702,7 @@ def create_app(
     @app.get(
         f"{API}/robots/{{robot_id}}/workspace",
         tags=["robots"],
-        responses={**READ, **_doc(404)},
+        responses=_responses("read", codes=(404, 422)),
         summary="Static wrench-feasible workspace on an x-y grid at one height, orientation (deg) and payload",
         description=roles_doc("read")
         + "\n\nThe grid spans the robot model's pose limits in x and y (see the capability's workspace_bounds); z "
@@ -745,7 +768,21 @@ def create_app(
     @app.post(
         f"{API}/robots/{{robot_id}}/commands/{{verb}}",
         tags=["robots"],
-        responses={**WRITE, **_doc(404, 409, 503)},
+        responses=_responses(
+            "robot_stop",
+            "robot_restart",
+            codes=(404, 409, 422, 503),
+            text={
+                403: "The token's role may not send this command: "
+                + "; ".join(
+                    f"{', '.join(v for v, k in ROBOT_COMMANDS.items() if k == perm)} need "
+                    + " or ".join(PERMISSIONS[perm].roles)
+                    for perm in ("robot_stop", "robot_restart")
+                ),
+                409: "The robot refused the command in its mode",
+                429: "Too many writes (resume, reset and home only): retry after the Retry-After header's seconds",
+            },
+        ),
         summary="pause, resume, abort, estop, reset or home the robot (409 if the robot refuses)",
         description=roles_doc("robot_stop", "robot_restart"),
     )
