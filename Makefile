@@ -12,7 +12,7 @@ CORE_HDR := $(wildcard $(CORE)/include/cspr/*.h $(CORE)/src/*.h)
 CFLAGS_COMMON := -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -I$(CORE)/include -I$(CORE)/src
 BUILD := build/c
 
-.PHONY: all venv build run test test-c test-c-asan test-py bench lint clean
+.PHONY: all venv build run test test-c test-c-asan test-py system-deps bench lint clean
 
 all: build
 
@@ -53,7 +53,18 @@ test-c-asan: $(C_TEST_ASAN_BINS)
 	@set -e; for t in $(C_TEST_ASAN_BINS); do echo "== $$t"; \
 	    ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 $$t; done
 
-test-py: build
+# Debian packages the tests need, installed with apt-get when missing: PostgreSQL (the job service's plant
+# database; the tests start a throw-away server of their own on 127.0.0.1).
+APT_GET := $(if $(filter 0,$(shell id -u)),apt-get,sudo apt-get)
+system-deps:
+	@if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then \
+	    echo "installing Debian's postgresql (the job-store tests run a real PostgreSQL server)"; \
+	    DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends postgresql \
+	    || { DEBIAN_FRONTEND=noninteractive $(APT_GET) update && \
+	         DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends postgresql; }; \
+	fi
+
+test-py: build system-deps
 	$(PY) -m pytest -q
 
 test: test-c test-c-asan test-py

@@ -17,7 +17,11 @@ cap one token at 20 writes per second. The clients run in this process, on the s
 small machine they take CPU from it. The machine (CPU model, cores, load average before and after) is printed with
 the table; the figures are written to ``out/bench_jobs.json``.
 
-Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--out out/bench_jobs.json]
+With ``--database postgresql`` (or ``both``, the default) the same run is made against a throw-away PostgreSQL
+server on 127.0.0.1 (tests/pg_server.py: Debian's PostgreSQL, ``make test`` installs it), one after the other.
+
+Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--database sqlite|postgresql|both]
+       [--out out/bench_jobs.json]
 """
 
 from __future__ import annotations
@@ -202,9 +206,29 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=8, help="concurrent clients of the second phase")
     ap.add_argument("--reads", type=int, default=300, help="requests of each read kind (at most 5 s each)")
     ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
+    ap.add_argument("--database", choices=("sqlite", "postgresql", "both"), default="both")
     ap.add_argument("--out", type=Path, default=Path("out/bench_jobs.json"))
     args = ap.parse_args()
+    kinds = ("sqlite", "postgresql") if args.database == "both" else (args.database,)
+    results = {}
+    for kind in kinds:
+        if kind == "postgresql":
+            sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+            from pg_server import PostgresServer
 
+            with PostgresServer() as pg:
+                results[kind] = measure(args, kind, pg.create_database("bench"))
+        else:
+            results[kind] = measure(args, kind, None)
+    out = results[kinds[0]] if len(kinds) == 1 else {"by_database": results}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"\nwritten {args.out}")
+    return 0
+
+
+def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> dict:
+    """One whole run against one database; prints its table, returns its figures."""
     t_start = time.monotonic()
     host = machine()
     tmp = Path(tempfile.mkdtemp(prefix="cspr-bench-jobs-"))
@@ -219,6 +243,8 @@ def main() -> int:
         "CSPR_API_WRITE_RATE_PER_S": "100000",
         "CSPR_API_WRITE_BURST": "100000",
     }
+    if database_url:
+        api_env["CSPR_DATABASE_URL"] = database_url
     url = f"http://127.0.0.1:{hport}"
     procs: list[Proc] = []
     try:
@@ -308,10 +334,12 @@ def main() -> int:
         ("after", f"{checks['queued']} jobs queued, none dispatched, robot {checks['robot_mode_after']}"),
     ]
     width = max(len(k) for k, _ in rows)
-    print("\nJob service (uvicorn, SQLite WAL + synchronous=FULL, loopback HTTP/1.1 keep-alive, queue paused):")
+    store = "SQLite WAL + synchronous=FULL" if kind == "sqlite" else "PostgreSQL 15 on 127.0.0.1 (fsync on)"
+    print(f"\nJob service (uvicorn, {store}, loopback HTTP/1.1 keep-alive, queue paused):")
     for k, v in rows:
         print(f"  {k:<{width}}  {v}")
     result = {
+        "database": kind,
         "machine": host,
         "startup_s": t_ready,
         "job": JOB,
@@ -322,10 +350,8 @@ def main() -> int:
         "checks": checks,
         "total_s": time.monotonic() - t_start,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"\nwritten {args.out} (whole run {result['total_s']:.0f} s)")
-    return 0
+    print(f"  (whole run {result['total_s']:.0f} s)")
+    return result
 
 
 if __name__ == "__main__":

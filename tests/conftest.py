@@ -78,3 +78,12 @@ def td_reference_single(td_problems, td_subsample) -> dict[int, ref.RefResult]:
         int(k): ref.reference_centroid(td_problems.W[k], td_problems.f[k], td_problems.t_min, td_problems.t_max)
         for k in td_subsample
     }
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """A throw-away PostgreSQL server on 127.0.0.1 for the whole session (tests/pg_server.py)."""
+    from pg_server import PostgresServer
+
+    with PostgresServer() as pg:
+        yield pg

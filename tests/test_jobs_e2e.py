@@ -6,9 +6,7 @@ idempotent resubmission; a restart of the job service mid-job (the job is follow
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -22,38 +20,9 @@ from cspr.bus.zenoh_config import BusConfig
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
 from net_helpers import free_port
+from service_procs import Proc, env
 
 ROBOT = "cogiro-1"
-
-
-def env(**extra: str) -> dict[str, str]:
-    e = {k: v for k, v in os.environ.items() if not k.startswith("CSPR_")}
-    e["PYTHONUNBUFFERED"] = "1"
-    e.update(extra)
-    return e
-
-
-class Proc:
-    def __init__(self, argv: list[str], environ: dict[str, str], name: str) -> None:
-        self.argv, self.env = argv, environ
-        self.log = Path(tempfile.mkstemp(prefix=f"cspr-{name}-", suffix=".log")[1])
-        self.p: subprocess.Popen | None = None
-
-    def start(self) -> None:
-        fh = self.log.open("ab")
-        self.p = subprocess.Popen(self.argv, env=self.env, stdout=fh, stderr=subprocess.STDOUT)
-
-    def stop(self, sig: int = signal.SIGTERM) -> None:
-        if self.p and self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(10)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
-
-    def tail(self) -> str:
-        return self.log.read_text(errors="replace")[-3000:]
 
 
 class Stack:
@@ -80,6 +49,7 @@ class Stack:
         db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
         self.operator = create_token(db, "operator", "e2e-operator")
         self.viewer = create_token(db, "viewer", "e2e-viewer")
+        self.integrator = create_token(db, "integrator", "e2e-integrator")
         db.close()
         self.h = {"Authorization": f"Bearer {self.operator}"}
 
@@ -262,6 +232,27 @@ def test_restart_while_robot_idle_interrupts(stack):
     assert "not re-run" in done["reason"]
     time.sleep(1.0)
     assert len(loads_of(stack, job["id"])) == 1
+    # an operator who has checked the robot requeues it (an integrator may not): it runs again, from leg 0
+    integ = {"Authorization": f"Bearer {stack.integrator}"}
+    assert httpx.post(f"{stack.url}/api/v1/jobs/{job['id']}/requeue", headers=integ).status_code == 403
+    r = httpx.post(f"{stack.url}/api/v1/jobs/{job['id']}/requeue", headers=h)
+    assert r.status_code == 200 and r.json()["state"] == "queued" and r.json()["leg"] == 0, r.text
+    done = wait_state(stack, job["id"], {"succeeded", "failed", "cancelled", "interrupted"})
+    assert done["state"] == "succeeded", done["reason"]
+    assert [t["to_state"] for t in done["transitions"]] == [
+        "queued",
+        "dispatched",
+        "running",
+        "interrupted",
+        "queued",
+        "dispatched",
+        "running",
+        "succeeded",
+    ]
+    assert done["transitions"][4]["reason"] == "requeued by e2e-operator"
+    j = job["id"]
+    assert loads_of(stack, j) == [f"{j}.0", f"{j}.0", f"{j}.1", f"{j}.2"]  # the interrupted leg 0, then the rerun
+    assert httpx.post(f"{stack.url}/api/v1/jobs/{j}/requeue", headers=h).status_code == 409  # succeeded: no
 
 
 def test_50_concurrent_clients(stack):

@@ -42,6 +42,7 @@ EXPECTED: dict[tuple[str, str], set[int]] = {
     ("delete", JOB): {401, 403, 404, 409, 422, 429},
     ("patch", JOB): {400, 401, 403, 404, 409, 413, 422, 429},
     ("post", f"{JOB}/move-to-front"): {401, 403, 404, 409, 422, 429},
+    ("post", f"{JOB}/requeue"): {401, 403, 404, 409, 422, 429},
     ("get", QUEUE): {401, 404, 422},
     ("patch", QUEUE): {400, 401, 403, 404, 413, 422, 429},
     # 409: an advance with auto-advance on, refused by JobStore.update_queue (a rule of the store, not of the API)
@@ -52,8 +53,8 @@ EXPECTED: dict[tuple[str, str], set[int]] = {
     ("get", f"{ROBOT_P}/workspace"): {401, 404, 422},
     ("post", CMD): {401, 403, 404, 409, 422, 429, 503},
 }
-# produced by the store's rule, not triggered here (it is being changed together with the store)
-NOT_TRIGGERED = {("post", f"{QUEUE}/advance", 409)}
+# documented codes no request here can produce (none)
+NOT_TRIGGERED: set[tuple[str, str, int]] = set()
 
 
 class Bus:
@@ -196,6 +197,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
         if 409 in codes and p.startswith(JOB)
     },
     ("post", CMD, 409): as_role("post", CMD, "operator", verb="pause"),
+    ("post", f"{QUEUE}/advance", 409): as_role("post", f"{QUEUE}/advance", "operator"),  # auto-advance is on
     # 422: a path, query or body that does not validate
     ("post", JOBS, 422): lambda c: req(c, "post", JOBS, json=job("resp-422", payload_kg=-1)),
     ("get", JOBS, 422): lambda c: req(c, "get", JOBS, params={"limit": 0}),

@@ -67,6 +67,9 @@ class Settings(BaseSettings):
     api_operating_box: str = "-4,4,-3,3,0.5,2"
     #: Grid points per axis of the capability's payload search.
     api_capability_grid: int = Field(default=5, ge=2, le=21)
+    #: Dispatch lease [s] of an instance over its robots when several share the database: how long a dead
+    #: instance's robots wait before another instance takes them over (it renews every second).
+    api_dispatch_lease_s: float = Field(default=10.0, ge=2.0, le=600.0)
 
     @field_validator("log_level")
     @classmethod

@@ -229,7 +229,12 @@ class Service:
 
             self.hub = Hub(bus, self.robot_ids)
             if start_scheduler:
-                self.scheduler = Scheduler(self.db, bus, self.robot_ids)  # type: ignore[arg-type]
+                self.scheduler = Scheduler(
+                    self.db,
+                    bus,  # type: ignore[arg-type]
+                    self.robot_ids,
+                    lease_s=settings.api_dispatch_lease_s,
+                )
 
     def close(self) -> None:
         if self.scheduler:
@@ -430,6 +435,7 @@ def create_app(
     Reader = Annotated[Principal, Depends(require("read"))]
     JobWriter = Annotated[Principal, Depends(require("jobs"))]
     QueueWriter = Annotated[Principal, Depends(require("queue"))]
+    Requeuer = Annotated[Principal, Depends(require("requeue"))]
     Caller = Annotated[Principal, Depends(principal)]
     Svc = Annotated[Service, Depends(svc_of)]
     JobIdPath = Annotated[str, Path(min_length=1, max_length=32, pattern=r"^[a-z0-9]+$", description="job id")]
@@ -590,6 +596,20 @@ def create_app(
         wake(svc)
         return out
 
+    @app.post(
+        f"{API}/jobs/{{job_id}}/requeue",
+        tags=["jobs"],
+        responses=_responses("requeue", codes=(404, 409, 422)),
+        summary="Put a failed or interrupted job back in the queue (runs again from its first motion)",
+        description="Never automatic: what happened to an interrupted job while nobody followed it is unknown, so "
+        "an operator decides after checking the robot and the part. The job keeps its id, client_ref, priority and "
+        "history; it is queued behind the jobs of its priority. " + roles_doc("requeue"),
+    )
+    def requeue_job(job_id: JobIdPath, p: Requeuer, svc: Svc) -> JobPublic:
+        out = job_or_404(lambda: svc.store.requeue(job_id, f"requeued by {p.name}"))
+        wake(svc)
+        return out
+
     @app.delete(
         f"{API}/jobs/{{job_id}}",
         tags=["queue"],
@@ -628,7 +648,11 @@ def create_app(
         description=roles_doc("read"),
     )
     def get_queue(robot_id: RobotIdPath, _p: Reader, svc: Svc) -> QueueStatePublic:
-        return svc.store.queue_state(known_robot(svc, robot_id))
+        rid = known_robot(svc, robot_id)
+        out = svc.store.queue_state(rid)
+        if svc.scheduler is not None:
+            out.dispatching_here = svc.scheduler.leads(rid)
+        return out
 
     @app.patch(
         f"{API}/robots/{{robot_id}}/queue",

@@ -71,8 +71,14 @@ def operating_box(settings: Settings) -> tuple[float, float, float, float, float
     return tuple(vals)  # type: ignore[return-value]
 
 
-def compute_capability(robot: Robot, robot_id: str, model: str, settings: Settings) -> Capability:
-    """The capability of one robot (about 0.1 s for a 5x5x5 grid)."""
+def compute_capability(
+    robot: Robot, robot_id: str, model: str, settings: Settings, control_t_max: float | None = None
+) -> Capability:
+    """The capability of one robot (about 0.15 s for a 5x5x5 grid). ``robot`` is the planning (rated) model;
+    ``control_t_max`` the controller's largest t_max [N] (default: the model file's)."""
+    if control_t_max is None:
+        source = Robot.load(robot.source_path) if robot.source_path else robot
+        control_t_max = float(source.t_max.max())
     t0 = time.perf_counter()
     x0, x1, y0, y1, z0, z1 = operating_box(settings)
     n = settings.api_capability_grid
@@ -108,6 +114,7 @@ def compute_capability(robot: Robot, robot_id: str, model: str, settings: Settin
         max_tilt_deg=settings.api_max_tilt_deg,
         cable_length_limits_m=[robot.cable_length_min, robot.cable_length_max],
         tension_limits_newton=[float(robot.t_min.min()), float(robot.t_max.max())],
+        tension_limits_control_newton=[float(robot.t_min.min()), control_t_max],
         supported_actions=list(SUPPORTED_ACTIONS),
         robot_commands=list(ROBOT_COMMANDS),
     )
@@ -137,4 +144,3 @@ def _bound(field: object) -> float:
 def load_robot(model: str) -> Robot:
     """The job service's planning model of a robot: loaded, then :meth:`Robot.rated` (cached)."""
     return Robot.load(model).rated()
-

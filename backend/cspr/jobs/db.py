@@ -1,8 +1,14 @@
 """Engine, sessions and migrations of the job database.
 
 SQLite file ``<data_dir>/cspr-jobs.sqlite`` by default (WAL journal, a busy timeout so that concurrent writers wait
-instead of failing); ``CSPR_DATABASE_URL`` selects another database (PostgreSQL). The schema is created and kept up
-to date by the Alembic migrations in ``cspr/jobs/migrations``, applied by :func:`migrate` at startup.
+instead of failing); ``CSPR_DATABASE_URL`` selects another database, PostgreSQL
+(``postgresql+psycopg://user:password@host:5432/cspr``) for a plant with several service instances. The schema is
+created and kept up to date by the Alembic migrations in ``cspr/jobs/migrations``, applied by :func:`migrate` at
+startup (on PostgreSQL under an advisory lock, so that instances starting together migrate once).
+
+Sessions: :meth:`Database.session` for work that writes (SQLite: ``BEGIN IMMEDIATE``, so writers queue for the
+lock instead of failing on upgrade), :meth:`Database.read_session` for reads (SQLite: a deferred ``BEGIN``, a
+consistent WAL snapshot that does not wait for writers).
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ log = logging.getLogger(__name__)
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 SQLITE_BUSY_TIMEOUT_MS = 10000
+#: pg_advisory_lock key held while migrating (any constant shared by every instance).
+PG_MIGRATION_LOCK = 0x63737072  # "cspr"
 
 
 def database_url(settings: Settings) -> str:
@@ -31,8 +39,9 @@ def database_url(settings: Settings) -> str:
     return f"sqlite:///{(settings.data_dir / 'cspr-jobs.sqlite').resolve()}"
 
 
-def make_engine(url: str) -> Engine:
-    """An engine; for SQLite: WAL, synchronous=FULL (a 201 means the job is on disk), foreign keys, busy timeout."""
+def make_engine(url: str, read_only: bool = False) -> Engine:
+    """An engine; for SQLite: WAL, synchronous=FULL (a 201 means the job is on disk), foreign keys, busy timeout,
+    and transactions that begin IMMEDIATE (writers) or deferred (``read_only``: readers never wait for writers)."""
     if url.startswith("sqlite"):
         engine = create_engine(
             url, connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}, pool_size=20
@@ -49,12 +58,15 @@ def make_engine(url: str) -> Engine:
             # let SQLAlchemy's "begin" open an IMMEDIATE transaction: writers queue instead of deadlocking
             dbapi_conn.isolation_level = None  # type: ignore[attr-defined]
 
+        begin = "BEGIN" if read_only else "BEGIN IMMEDIATE"
+
         @event.listens_for(engine, "begin")
         def _begin(conn: object) -> None:
-            conn.exec_driver_sql("BEGIN IMMEDIATE")  # type: ignore[attr-defined]
+            conn.exec_driver_sql(begin)  # type: ignore[attr-defined]
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    # PostgreSQL (or another server): READ COMMITTED; queue operations lock their rows (SELECT ... FOR UPDATE)
+    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
 
 
 def alembic_config(url: str) -> Config:
@@ -70,9 +82,18 @@ def migrate(engine: Engine) -> None:
     logging.getLogger("alembic").setLevel(max(logging.WARNING, logging.getLogger("alembic").getEffectiveLevel()))
     cfg = alembic_config(str(engine.url.render_as_string(hide_password=False)))
     with engine.connect() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, "head")
-        conn.commit()
+        postgres = engine.dialect.name == "postgresql"
+        if postgres:  # instances starting together: one migrates, the others wait and find it done
+            conn.exec_driver_sql(f"SELECT pg_advisory_lock({PG_MIGRATION_LOCK})")
+            conn.commit()
+        try:
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, "head")
+            conn.commit()
+        finally:
+            if postgres:
+                conn.exec_driver_sql(f"SELECT pg_advisory_unlock({PG_MIGRATION_LOCK})")
+                conn.commit()
     log.info("job database at %s is up to date", engine.url.render_as_string(hide_password=True))
 
 
@@ -85,11 +106,25 @@ class Database:
         if run_migrations:
             migrate(self.engine)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+        # SQLite: a second engine whose transactions begin deferred; elsewhere the same engine
+        self.read_engine = make_engine(url, read_only=True) if self.engine.dialect.name == "sqlite" else self.engine
+        self.read_sessions = sessionmaker(self.read_engine, expire_on_commit=False)
+
+    @property
+    def dialect(self) -> str:
+        """``sqlite`` or ``postgresql``."""
+        return self.engine.dialect.name
 
     def session(self) -> Session:
-        """A new session (use as a context manager; commit explicitly)."""
+        """A new session for work that writes (use as a context manager; commit explicitly)."""
         return self.sessions()
 
+    def read_session(self) -> Session:
+        """A new session for reads only (use as a context manager)."""
+        return self.read_sessions()
+
     def close(self) -> None:
-        """Dispose of the engine's connections."""
+        """Dispose of the engines' connections."""
         self.engine.dispose()
+        if self.read_engine is not self.engine:
+            self.read_engine.dispose()

@@ -7,7 +7,8 @@ import datetime as dt
 from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-#: Job states; the terminal ones end a job's life.
+#: Job states; the terminal ones end a run (the scheduler never leaves them; an operator may requeue a failed or
+#: interrupted job).
 JOB_STATES = ("queued", "dispatched", "running", "succeeded", "failed", "cancelled", "interrupted")
 TERMINAL_STATES = frozenset({"succeeded", "failed", "cancelled", "interrupted"})
 ACTIVE_STATES = frozenset({"dispatched", "running"})
@@ -17,9 +18,9 @@ TRANSITIONS: dict[str, frozenset[str]] = {
     "dispatched": frozenset({"running", "failed", "cancelled", "interrupted"}),
     "running": frozenset({"succeeded", "failed", "cancelled", "interrupted"}),
     "succeeded": frozenset(),
-    "failed": frozenset(),
+    "failed": frozenset({"queued"}),  # requeue: an operator's decision, never automatic
     "cancelled": frozenset(),
-    "interrupted": frozenset(),
+    "interrupted": frozenset({"queued"}),  # requeue, as for failed
 }
 
 
@@ -96,7 +97,8 @@ class ApiToken(Base):
 
 
 class QueueState(Base):
-    """Per-robot queue switches: paused (no new dispatch; the running job goes on) and auto-advance."""
+    """Per-robot queue switches: paused (no new dispatch; the running job goes on) and auto-advance; and the
+    dispatch lease that lets one of several service instances sharing the database dispatch the robot's jobs."""
 
     __tablename__ = "queue_state"
 
@@ -105,3 +107,6 @@ class QueueState(Base):
     auto_advance: Mapped[bool] = mapped_column(Boolean, nullable=False, default=True)
     advance_credits: Mapped[int] = mapped_column(Integer, nullable=False, default=0)  # manual steps pending
     updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), nullable=False, default=utcnow)
+    # The dispatch lease: the instance (job service process) that dispatches this robot's jobs, until when (UTC).
+    leader: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    lease_until: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

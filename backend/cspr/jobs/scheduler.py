@@ -8,16 +8,28 @@ cancelled (if we asked) or failed; ``fault`` or an e-stop -> failed. A rejected 
 control service's reason.
 
 At startup, jobs left dispatched/running are reconciled with the robot's state: if the robot is still on the
-job's current leg, the scheduler follows it again; otherwise the job is ``interrupted`` (never re-run
-automatically: what happened while the service was down is unknown).
+job's current leg, the scheduler follows it again; if it is idle at the end of that leg (progress 1), the leg is
+taken as completed; otherwise the job is ``interrupted`` (never re-run automatically: what happened while the
+service was down is unknown).
+
+Several instances may share one database (PostgreSQL, or one SQLite file on one host): per robot, only the holder
+of the dispatch lease (``queue_state.leader`` / ``lease_until``, renewed every ``LEASE_RENEW_S``) dispatches and
+follows the robot's jobs; the others serve the API and drop the robot's events. When the holder stops it releases
+the lease; when it dies the lease runs out (``lease_s``) and another instance takes it, reconciles the active job
+as at a restart and goes on. The lease is checked again, row-locked, in the transaction that dispatches a job.
+Instances compare lease times on their own clocks: hosts sharing a database must be NTP-synchronised.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import logging
+import os
 import queue
+import socket
 import threading
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -25,7 +37,7 @@ from typing import Protocol
 from sqlalchemy import select
 
 from cspr.jobs.db import Database
-from cspr.jobs.models import ACTIVE_STATES, Job
+from cspr.jobs.models import ACTIVE_STATES, Job, QueueState, utcnow
 from cspr.jobs.store import JobStore, transition
 
 log = logging.getLogger(__name__)
@@ -34,6 +46,10 @@ TICK_S = 0.05
 STATE_POLL_S = 1.0
 #: An active job whose robot is seen idle without the job for this long, with no outcome event, is interrupted.
 LOST_OUTCOME_S = 3.0
+#: Default dispatch lease [s]: how long a dead instance keeps its robots before another one takes them over.
+LEASE_S = 10.0
+#: The holder renews its lease this often [s].
+LEASE_RENEW_S = 1.0
 
 
 class Bus(Protocol):
@@ -42,6 +58,13 @@ class Bus(Protocol):
     def state(self, robot_id: str, timeout: float = ...) -> dict: ...
     def command(self, robot_id: str, verb: str, body: dict | None = ..., timeout: float = ...) -> dict: ...
     def subscribe(self, robot_id: str, what: str, callback: Callable[[dict], None]) -> None: ...
+
+
+def _aware(t: dt.datetime | None) -> dt.datetime | None:
+    """SQLite returns naive datetimes (stored as UTC)."""
+    if t is not None and t.tzinfo is None:
+        return t.replace(tzinfo=dt.UTC)
+    return t
 
 
 def bus_job_id(job_id: str, leg: int) -> str:
@@ -69,17 +92,22 @@ class RobotTrack:
     abort_sent: bool = False
     idle_without_job_since: float | None = None
     reconciled: bool = False
+    leader: bool = False
+    renew_at: float = 0.0
     events: queue.Queue = field(default_factory=queue.Queue)
 
 
 class Scheduler:
     """Dispatches queued jobs to the robots and follows their events. ``start()``, ``stop()``."""
 
-    def __init__(self, db: Database, bus: Bus, robot_ids: Sequence[str]) -> None:
+    def __init__(self, db: Database, bus: Bus, robot_ids: Sequence[str], lease_s: float = LEASE_S) -> None:
         self.db = db
         self.store = JobStore(db)
         self.bus = bus
         self.robots = {rid: RobotTrack(rid) for rid in robot_ids}
+        self.lease_s = float(lease_s)
+        self.instance_id = f"{socket.gethostname()[:40]}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.store.ensure_queue_rows(list(self.robots))
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
@@ -92,11 +120,74 @@ class Scheduler:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the dispatcher thread (jobs stay as they are; the next start reconciles them)."""
+        """Stop the dispatcher thread and release the leases (jobs stay as they are; whoever dispatches next
+        reconciles them)."""
         self._stop.set()
         self._wake.set()
         if self._thread:
             self._thread.join(timeout=5.0)
+        self._release_leases()
+
+    def leads(self, robot_id: str) -> bool:
+        """Whether this instance holds the robot's dispatch lease."""
+        return self.robots[robot_id].leader
+
+    # --- the dispatch lease ------------------------------------------------------------------------------------
+    def _hold_lease(self, track: RobotTrack) -> bool:
+        """Take or renew the robot's lease if free, ours or run out; whether we hold it."""
+        if track.leader and time.monotonic() < track.renew_at:
+            return True
+        with self.db.session() as s:
+            qs = self.store.queue_row(s, track.robot_id, lock=True)
+            now = utcnow()
+            until = _aware(qs.lease_until)
+            if qs.leader in (None, self.instance_id) or until is None or until < now:
+                if qs.leader not in (None, self.instance_id):
+                    log.warning(
+                        "robot %s: the dispatch lease of %s ran out at %s; %s takes over",
+                        track.robot_id,
+                        qs.leader,
+                        until,
+                        self.instance_id,
+                    )
+                qs.leader = self.instance_id
+                qs.lease_until = now + dt.timedelta(seconds=self.lease_s)
+                s.commit()
+                if not track.leader:
+                    log.info("robot %s: %s dispatches (lease %.1f s)", track.robot_id, self.instance_id, self.lease_s)
+                    track.leader = True
+                    track.reconciled = False  # follow what the previous holder left
+                    track.next_leg_at = None
+                    track.abort_sent = False
+                    track.idle_without_job_since = None
+                track.renew_at = time.monotonic() + LEASE_RENEW_S
+                return True
+            s.commit()
+        if track.leader:
+            log.warning("robot %s: lost the dispatch lease to %s", track.robot_id, qs.leader)
+        track.leader = False
+        return False
+
+    def _lease_valid(self, s: object, robot_id: str) -> bool:
+        """In a dispatching transaction: the lease is ours and running (the row stays locked to the commit)."""
+        qs = self.store.queue_row(s, robot_id, lock=True)  # type: ignore[arg-type]
+        until = _aware(qs.lease_until)
+        return qs.leader == self.instance_id and until is not None and until > utcnow()
+
+    def _release_leases(self) -> None:
+        try:
+            with self.db.session() as s:
+                for track in self.robots.values():
+                    if not track.leader:
+                        continue
+                    qs = s.get(QueueState, track.robot_id, with_for_update=True)
+                    if qs is not None and qs.leader == self.instance_id:
+                        qs.leader = None
+                        qs.lease_until = None
+                    track.leader = False
+                s.commit()
+        except Exception:  # the database may be gone at shutdown: the lease then runs out
+            log.exception("scheduler: could not release the dispatch leases")
 
     def wake(self) -> None:
         """Look at the queues now (after a submission or a queue change)."""
@@ -133,6 +224,10 @@ class Scheduler:
         return s.scalar(select(Job).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))  # type: ignore[attr-defined]
 
     def _tick(self, track: RobotTrack) -> None:
+        if not self._hold_lease(track):
+            while not track.events.empty():  # another instance follows this robot
+                track.events.get_nowait()
+            return
         if not track.reconciled:
             self._reconcile(track)
             if not track.reconciled:
@@ -171,6 +266,20 @@ class Scheduler:
                     transition(s, job, "running", f"reconciled at restart: robot {mode} on leg {job.leg}")
             elif on == (job.id, job.leg) and mode == "ready":
                 self._send(track, s, job, "start")
+            elif on == (job.id, job.leg) and mode == "idle" and st["job"]["progress"] >= 1.0 - 1e-9:
+                # the leg completed while nobody followed it: go on from there
+                if job.state == "dispatched":
+                    transition(s, job, "running", f"reconciled: robot completed leg {job.leg}")
+                if job.leg + 1 >= job.legs_total:
+                    self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions; seen at reconciliation)")
+                else:
+                    job.leg += 1
+                    track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                    log.info("job %s: leg %d completed unseen; leg %d next", job.id, job.leg - 1, job.leg)
+            elif on == (job.id, job.leg - 1) and mode == "idle" and st["job"]["progress"] >= 1.0 - 1e-9:
+                # the previous holder saw leg - 1 complete and was waiting the dwell before this leg
+                track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
             else:
                 transition(
                     s,
@@ -268,6 +377,9 @@ class Scheduler:
         if track.mode != "idle":
             return
         job = order[0]
+        if not self._lease_valid(s, track.robot_id):
+            track.leader = False  # re-taken (or not) at the next tick
+            return
         if not qs.auto_advance:
             qs.advance_credits = 0
         transition(s, job, "dispatched", f"dispatched to {track.robot_id}")  # type: ignore[arg-type]

@@ -150,6 +150,13 @@ class QueueStatePublic(BaseModel):
     auto_advance: bool
     queued: list[str] = Field(description="ids of the queued jobs in dispatch order")
     active: str | None = Field(description="the dispatched or running job")
+    dispatcher: str | None = Field(
+        default=None,
+        description="the service instance holding this robot's dispatch lease (host:pid:id), if any and unexpired",
+    )
+    dispatching_here: bool | None = Field(
+        default=None, description="whether the instance that answered dispatches this robot's jobs"
+    )
 
 
 class QueueUpdate(_In):
@@ -183,7 +190,12 @@ class Capability(BaseModel):
     speed_limits: dict[str, float]
     max_tilt_deg: float
     cable_length_limits_m: list[float]
-    tension_limits_newton: list[float]
+    tension_limits_newton: list[float] = Field(
+        description="[t_min, rated t_max] [N]: the static tension limits jobs are checked and payloads rated with"
+    )
+    tension_limits_control_newton: list[float] = Field(
+        description="[t_min, t_max] [N] of the controller: the rated limit leaves the rest for dynamics and feedback"
+    )
     supported_actions: list[str]
     robot_commands: list[str]
 

@@ -10,9 +10,10 @@ into the OpenAPI descriptions. Each role may do all that the roles before it in 
 - ``viewer``: read (jobs, queues, robots, capability, workspace, the live stream);
 - ``integrator`` (a plant system driving the robot through the REST API): read, every job and queue operation, and
   the robot stop commands pause, abort and estop;
-- ``operator`` (a human at the console): all of that, and the commands that restart motion after a stop (resume,
-  reset, home). Restarting a machine after a stop is a deliberate human action at the machine, as industrial robot
-  safety practice requires, so a plant system may stop the robot but not restart it.
+- ``operator`` (a human at the console): all of that, the commands that restart motion after a stop (resume,
+  reset, home), and requeueing a failed or interrupted job. Restarting a machine after a stop is a deliberate
+  human action at the machine, as industrial robot safety practice requires, so a plant system may stop the
+  robot but not restart it.
 
 Tokens are managed only with ``cspr token``, which needs access to the database, never through the API.
 """
@@ -63,6 +64,11 @@ PERMISSIONS: dict[str, Permission] = {
     "queue": Permission(
         ("integrator", "operator"),
         "pause or resume dispatching, switch auto-advance and advance a queue",
+        rate_limited=True,
+    ),
+    "requeue": Permission(
+        ("operator",),
+        "requeue a failed or interrupted job, to run again from its first motion, after checking the robot",
         rate_limited=True,
     ),
     "robot_stop": Permission(
@@ -178,7 +184,7 @@ class TokenCache:
             hit = self._cache.get(digest)
             if hit and now - hit[0] < self.ttl_s:
                 return hit[1]
-        with self.db.session() as s:
+        with self.db.read_session() as s:
             row = s.scalar(select(ApiToken).where(ApiToken.token_sha256 == digest, ApiToken.revoked_at.is_(None)))
             principal = Principal(name=row.name, role=row.role, key=f"token:{row.id}") if row else None
         with self._lock:

@@ -87,7 +87,8 @@ def transition(s: Session, job: Job, to: str, reason: str) -> None:
     if to not in TRANSITIONS[job.state]:
         raise InvalidTransitionError(f"job {job.id} is {job.state}: cannot become {to}")
     now = utcnow()
-    s.add(JobTransition(job_id=job.id, from_state=job.state, to_state=to, at=now, reason=reason))
+    # through the relationship, so that the job's loaded history includes it (to_public after the commit)
+    job.transitions.append(JobTransition(job_id=job.id, from_state=job.state, to_state=to, at=now, reason=reason))
     log.info("job %s: %s -> %s (%s)", job.id, job.state, to, reason)
     job.state = to
     job.reason = reason
@@ -146,7 +147,7 @@ class JobStore:
             return existing, False
 
     def _by_ref(self, client_ref: str, digest: str) -> JobPublic | None:
-        with self.db.session() as s:
+        with self.db.read_session() as s:
             row = s.scalar(select(Job).where(Job.client_ref == client_ref))
             if row is None:
                 return None
@@ -157,7 +158,7 @@ class JobStore:
     # --- reading ---------------------------------------------------------------------------------------------
     def get(self, job_id: str) -> JobPublic:
         """One job (JobNotFoundError if none)."""
-        with self.db.session() as s:
+        with self.db.read_session() as s:
             row = s.get(Job, job_id)
             if row is None:
                 raise JobNotFoundError(job_id)
@@ -165,7 +166,7 @@ class JobStore:
 
     def list(self, state: str | None = None, robot_id: str | None = None, offset: int = 0, limit: int = 50) -> JobsPage:
         """Jobs newest first, filtered by state and robot."""
-        with self.db.session() as s:
+        with self.db.read_session() as s:
             q = select(Job)
             if state:
                 q = q.where(Job.state == state)
@@ -182,7 +183,7 @@ class JobStore:
         w.writerow(
             ["job_id", "client_ref", "robot_id", "payload_kg", "priority", "from_state", "to_state", "at", "reason"]
         )
-        with self.db.session() as s:
+        with self.db.read_session() as s:
             q = select(Job, JobTransition).join(JobTransition, JobTransition.job_id == Job.id)
             if state:
                 q = q.where(Job.state == state)
@@ -271,42 +272,86 @@ class JobStore:
         )
         return list(s.scalars(q))
 
-    def queue_row(self, s: Session, robot_id: str) -> QueueState:
-        """The robot's queue switches (created on first use)."""
-        row = s.get(QueueState, robot_id)
+    def queue_row(self, s: Session, robot_id: str, lock: bool = False) -> QueueState:
+        """The robot's queue switches (created on first use; ``lock``: SELECT ... FOR UPDATE on PostgreSQL)."""
+        row = s.get(QueueState, robot_id, with_for_update=lock)
         if row is None:
-            row = QueueState(robot_id=robot_id, paused=False, auto_advance=True, advance_credits=0, updated_at=utcnow())
-            s.add(row)
-            s.flush()
+            try:
+                with s.begin_nested():  # another instance may create it at the same moment
+                    s.add(
+                        QueueState(
+                            robot_id=robot_id, paused=False, auto_advance=True, advance_credits=0, updated_at=utcnow()
+                        )
+                    )
+            except IntegrityError:
+                pass
+            row = s.get(QueueState, robot_id, with_for_update=lock, populate_existing=True)
+            assert row is not None
         return row
 
-    def queue_state(self, robot_id: str) -> QueueStatePublic:
-        """Switches, queued ids in order and the active job."""
+    def ensure_queue_rows(self, robot_ids: list[str]) -> None:
+        """Create the queue rows of these robots if missing (at startup)."""
         with self.db.session() as s:
-            qs = self.queue_row(s, robot_id)
+            for rid in robot_ids:
+                self.queue_row(s, rid)
+            s.commit()
+
+    def queue_state(self, robot_id: str) -> QueueStatePublic:
+        """Switches, queued ids in order, the active job and the dispatch lease."""
+        with self.db.read_session() as s:
+            qs = s.get(QueueState, robot_id)
             active = s.scalar(select(Job.id).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))
-            out = QueueStatePublic(
+            until = _aware(qs.lease_until) if qs else None
+            return QueueStatePublic(
                 robot_id=robot_id,
-                paused=qs.paused,
-                auto_advance=qs.auto_advance,
+                paused=qs.paused if qs else False,
+                auto_advance=qs.auto_advance if qs else True,
                 queued=[j.id for j in self.queue_order(s, robot_id)],
                 active=active,
+                dispatcher=qs.leader if qs and until and until > utcnow() else None,
             )
-            s.commit()
-            return out
 
     def update_queue(
         self, robot_id: str, paused: bool | None = None, auto_advance: bool | None = None, advance: bool = False
     ) -> QueueStatePublic:
-        """Pause/resume dispatching, switch auto-advance, or allow one manual step (advance)."""
+        """Pause/resume dispatching, switch auto-advance, or allow one manual step (``advance``).
+
+        A step is only remembered while auto-advance is off (with it on there is nothing to step: every job is
+        dispatched in turn), and switching auto-advance on forgets a pending one; InvalidTransitionError if
+        ``advance`` is asked with auto-advance on after the update.
+        """
         with self.db.session() as s:
-            qs = self.queue_row(s, robot_id)
+            qs = self.queue_row(s, robot_id, lock=True)
             if paused is not None:
                 qs.paused = paused
             if auto_advance is not None:
                 qs.auto_advance = auto_advance
-            if advance:
+            if qs.auto_advance:
+                qs.advance_credits = 0
+                if advance:
+                    raise InvalidTransitionError(
+                        f"queue of {robot_id}: advance steps a queue with auto_advance off; auto_advance is on"
+                    )
+            elif advance:
                 qs.advance_credits = 1
             qs.updated_at = utcnow()
             s.commit()
         return self.queue_state(robot_id)
+
+    def requeue(self, job_id: str, reason: str) -> JobPublic:
+        """Put a failed or interrupted job back in the queue, to run again from its first motion (an operator's
+        decision after checking the robot; never automatic). Its history is kept; it keeps its priority."""
+        with self.db.session() as s:
+            row = self._locked(s, job_id)
+            if row.state not in ("failed", "interrupted"):
+                raise InvalidTransitionError(
+                    f"job {job_id} is {row.state}: only a failed or interrupted job can be requeued"
+                )
+            transition(s, row, "queued", reason)
+            row.leg = 0
+            row.cancel_requested = False
+            row.started_at = None
+            row.finished_at = None
+            row.order_key = time.time()
+            s.commit()
+            return to_public(row)

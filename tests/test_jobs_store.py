@@ -1,0 +1,201 @@
+"""The persistent queue on both databases it supports: a SQLite file and a real PostgreSQL server.
+
+Migrations, the state machine, idempotent submission under concurrency, queue operations, requeue, the manual
+step rule, and the dispatch lease that lets several service instances share one database.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+import threading
+from pathlib import Path
+
+import pytest
+from cspr.jobs.capability import load_robot
+from cspr.jobs.db import Database
+from cspr.jobs.models import QueueState
+from cspr.jobs.planning import plan_job
+from cspr.jobs.scheduler import Scheduler
+from cspr.jobs.schemas import JobCreate
+from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobStore, transition
+from sqlalchemy import inspect
+
+ROBOT = "cogiro-1"
+_names = itertools.count()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db(request):
+    if request.param == "sqlite":
+        url = f"sqlite:///{Path(tempfile.mkdtemp(prefix='cspr-store-')) / 'jobs.sqlite'}"
+    else:
+        url = request.getfixturevalue("postgres").create_database(f"store_{next(_names)}")
+    database = Database(url)
+    yield database
+    database.close()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_job(load_robot("cogiro"), job("plan"))
+
+
+def job(ref: str, **kw) -> JobCreate:
+    body = {
+        "client_ref": ref,
+        "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
+        "place": {"x": -0.1, "y": 0.0, "z": 1.9},
+        "payload_kg": 10,
+    }
+    body.update(kw)
+    return JobCreate.model_validate(body)
+
+
+def test_migrations_create_the_schema(db):
+    insp = inspect(db.engine)
+    assert {"jobs", "job_transitions", "api_tokens", "queue_state", "alembic_version"} <= set(insp.get_table_names())
+    assert {"leader", "lease_until"} <= {c["name"] for c in insp.get_columns("queue_state")}
+    Database(db.url).close()  # migrating again is a no-op
+
+
+def test_submit_is_idempotent_and_durable(db, plan):
+    store = JobStore(db)
+    a, created = store.submit(job("s-1"), ROBOT, plan, "t")
+    assert created and a.state == "queued" and [t.to_state for t in a.transitions] == ["queued"]
+    b, created = store.submit(job("s-1", priority=5), ROBOT, plan, "t")  # priority is not part of the identity
+    assert not created and b.id == a.id
+    with pytest.raises(IdempotencyConflictError):
+        store.submit(job("s-1", payload_kg=11), ROBOT, plan, "t")
+    # another connection (a new Database object) sees it: it is committed
+    other = Database(db.url, run_migrations=False)
+    assert JobStore(other).get(a.id).client_ref == "s-1"
+    other.close()
+
+
+def test_concurrent_submissions_nothing_lost_or_duplicated(db, plan):
+    store = JobStore(db)
+    results: list[tuple[str, bool]] = []
+    lock = threading.Lock()
+
+    def submit(i: int) -> None:
+        out, created = store.submit(job(f"c-{i % 20}"), ROBOT, plan, "t")  # every ref twice or thrice
+        with lock:
+            results.append((out.id, created))
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(50)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 50
+    assert sum(created for _, created in results) == 20
+    assert len({jid for jid, _ in results}) == 20
+    assert store.list(state="queued", limit=500).total == 20
+
+
+def test_queue_operations_and_state_machine(db, plan):
+    store = JobStore(db)
+    a = store.submit(job("q-a"), ROBOT, plan, "t")[0]
+    b = store.submit(job("q-b"), ROBOT, plan, "t")[0]
+    c = store.submit(job("q-c", priority=3), ROBOT, plan, "t")[0]
+    assert store.queue_state(ROBOT).queued == [c.id, a.id, b.id]  # priority, then age
+    store.move_to_front(b.id)
+    assert store.queue_state(ROBOT).queued == [b.id, c.id, a.id]
+    store.set_priority(a.id, 9)
+    assert store.queue_state(ROBOT).queued[0] == a.id
+    assert store.remove(c.id, "operator").state == "cancelled"
+    with pytest.raises(InvalidTransitionError):
+        store.remove(c.id, "again")
+    with pytest.raises(InvalidTransitionError):
+        store.requeue(a.id, "not failed")
+    # run a to a failure, then requeue it: back in the queue from its first motion, history kept
+    with db.session() as s:
+        row = store._locked(s, a.id)
+        transition(s, row, "dispatched", "test")
+        transition(s, row, "running", "test")
+        row.leg = 1
+        transition(s, row, "failed", "fault on leg 1")
+        s.commit()
+    r = store.requeue(a.id, "operator requeued after inspection")
+    assert r.state == "queued" and r.leg == 0 and r.finished_at is None
+    assert [t.to_state for t in r.transitions] == ["queued", "dispatched", "running", "failed", "queued"]
+    assert r.transitions[-1].reason == "operator requeued after inspection"
+    assert store.queue_state(ROBOT).queued == [a.id, b.id]  # requeued with its priority (9)
+
+
+def test_manual_step_only_without_auto_advance(db):
+    store = JobStore(db)
+    with pytest.raises(InvalidTransitionError, match="auto_advance is on"):
+        store.update_queue(ROBOT, advance=True)
+    store.update_queue(ROBOT, auto_advance=False, advance=True)
+    with db.session() as s:
+        assert s.get(QueueState, ROBOT).advance_credits == 1
+    store.update_queue(ROBOT, auto_advance=True)  # switching it on forgets the pending step
+    with db.session() as s:
+        assert s.get(QueueState, ROBOT).advance_credits == 0
+    assert store.queue_state("cogiro-unknown").auto_advance  # an unused robot reads as the defaults
+
+
+class NoBus:
+    """The scheduler's bus, unreachable: these tests exercise the lease only."""
+
+    def state(self, robot_id: str, timeout: float = 1.0) -> dict:
+        raise TimeoutError("no bus")
+
+    def command(self, robot_id: str, verb: str, body: dict | None = None, timeout: float = 1.0) -> dict:
+        raise TimeoutError("no bus")
+
+    def subscribe(self, robot_id: str, what: str, callback) -> None:
+        pass
+
+
+def test_dispatch_lease_one_holder_and_takeover(db):
+    one = Scheduler(db, NoBus(), [ROBOT], lease_s=2.0)
+    two = Scheduler(Database(db.url, run_migrations=False), NoBus(), [ROBOT], lease_s=2.0)
+    t1, t2 = one.robots[ROBOT], two.robots[ROBOT]
+    assert one._hold_lease(t1) and not two._hold_lease(t2)
+    assert one.leads(ROBOT) and not two.leads(ROBOT)
+    with db.session() as s:
+        qs = s.get(QueueState, ROBOT)
+        assert qs.leader == one.instance_id and qs.lease_until is not None
+    # the holder renews; the other still cannot take it
+    t1.renew_at = 0.0
+    assert one._hold_lease(t1) and not two._hold_lease(t2)
+    # a clean stop releases it at once
+    one._release_leases()
+    assert not one.leads(ROBOT) and two._hold_lease(t2) and two.leads(ROBOT)
+    assert not t2.reconciled  # a new holder reconciles the active job first
+    # a dead holder's lease runs out: pretend the lease ended a second ago
+    import datetime as dt
+
+    with db.session() as s:
+        qs = s.get(QueueState, ROBOT, with_for_update=True)
+        qs.lease_until = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=1)
+        s.commit()
+    t1.renew_at = 0.0
+    assert one._hold_lease(t1) and one.leads(ROBOT)
+    t2.renew_at = 0.0
+    assert not two._hold_lease(t2) and not two.leads(ROBOT)
+    two.db.close()
+
+
+def test_dispatch_lease_race(db):
+    """Ten instances race for a free lease at the same moment: exactly one wins."""
+    dbs = [Database(db.url, run_migrations=False) for _ in range(10)]
+    scheds = [Scheduler(d, NoBus(), [ROBOT], lease_s=5.0) for d in dbs]
+    wins: list[bool] = [False] * 10
+    barrier = threading.Barrier(10)
+
+    def race(i: int) -> None:
+        barrier.wait()
+        wins[i] = scheds[i]._hold_lease(scheds[i].robots[ROBOT])
+
+    threads = [threading.Thread(target=race, args=(i,)) for i in range(10)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sum(wins) == 1
+    for d in dbs:
+        d.close()
