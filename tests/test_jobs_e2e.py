@@ -109,9 +109,7 @@ def small_job(ref: str, **kw) -> dict:
         "client_ref": ref,
         "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
         "place": {"x": -0.1, "y": 0.0, "z": 1.9},
-        # 0 kg: the simulated core faults (td_failure) now and then on the empty retreat right after a carry with
-        # a payload (reproduced with plain bus commands, without the job service: a core issue, reported)
-        "payload_kg": 0,
+        "payload_kg": 30,
         "approach_height_m": 0.1,
         "lift_height_m": 0.1,
         "retreat_height_m": 0.1,
@@ -142,7 +140,14 @@ def loads_of(st: Stack, job_id: str) -> list[str]:
 
 
 def test_job_runs_to_success(stack):
-    r = httpx.post(f"{stack.url}/api/v1/jobs", json=small_job("e2e-ok"), headers=stack.h, timeout=10)
+    carried: dict[str, float] = {}  # bus job id -> largest payload the robot reported while on it [kg]
+
+    def on_telemetry(msg: dict) -> None:
+        if msg.get("job_id"):
+            carried[msg["job_id"]] = max(carried.get(msg["job_id"], 0.0), msg["payload_kg"])
+
+    stack.bus.subscribe(ROBOT, "telemetry", on_telemetry)
+    r = httpx.post(f"{stack.url}/api/v1/jobs", json=small_job("e2e-ok", payload_kg=250), headers=stack.h, timeout=10)
     assert r.status_code == 201, r.text
     job = r.json()
     assert job["state"] == "queued"
@@ -150,8 +155,12 @@ def test_job_runs_to_success(stack):
     assert done["state"] == "succeeded", done["reason"]
     assert [t["to_state"] for t in done["transitions"]] == ["queued", "dispatched", "running", "succeeded"]
     assert loads_of(stack, job["id"]) == [f"{job['id']}.0", f"{job['id']}.1", f"{job['id']}.2"]
+    # the robot carried the 250 kg on the carry leg only (lift, transfer, place)
+    assert carried[job["id"] + ".1"] == pytest.approx(250.0)
+    assert carried[job["id"] + ".0"] == 0.0
     # resubmission: same job, 200
-    again = httpx.post(f"{stack.url}/api/v1/jobs", json=small_job("e2e-ok"), headers=stack.h, timeout=10)
+    body = small_job("e2e-ok", payload_kg=250)
+    again = httpx.post(f"{stack.url}/api/v1/jobs", json=body, headers=stack.h, timeout=10)
     assert again.status_code == 200 and again.json()["id"] == job["id"]
     # same client_ref, another request: 409
     other = httpx.post(f"{stack.url}/api/v1/jobs", json=small_job("e2e-ok", payload_kg=1), headers=stack.h)

@@ -120,7 +120,7 @@ def job_body(ref: str, **kw) -> dict:
         "client_ref": ref,
         "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
         "place": {"x": -0.1, "y": 0.0, "z": 1.9},
-        "payload_kg": 0,
+        "payload_kg": 30,
         "approach_height_m": 0.1,
         "lift_height_m": 0.1,
         "retreat_height_m": 0.1,
