@@ -14,6 +14,9 @@ consistent WAL snapshot that does not wait for writers).
 from __future__ import annotations
 
 import logging
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
@@ -109,15 +112,26 @@ class Database:
         # SQLite: a second engine whose transactions begin deferred; elsewhere the same engine
         self.read_engine = make_engine(url, read_only=True) if self.engine.dialect.name == "sqlite" else self.engine
         self.read_sessions = sessionmaker(self.read_engine, expire_on_commit=False)
+        # SQLite: writers of this process take turns on a lock, woken at once when it is free, instead of
+        # SQLite's busy handler, which polls by sleeping (up to 100 ms at a time: the tail under concurrency).
+        # Other processes on the same file still meet the busy handler.
+        self._write_lock = threading.RLock() if self.engine.dialect.name == "sqlite" else None
 
     @property
     def dialect(self) -> str:
         """``sqlite`` or ``postgresql``."""
         return self.engine.dialect.name
 
-    def session(self) -> Session:
-        """A new session for work that writes (use as a context manager; commit explicitly)."""
-        return self.sessions()
+    @contextmanager
+    def session(self) -> Iterator[Session]:
+        """A session for work that writes: ``with db.session() as s: ...; s.commit()`` (SQLite: one writer of this
+        process at a time)."""
+        if self._write_lock is None:
+            with self.sessions() as s:
+                yield s
+            return
+        with self._write_lock, self.sessions() as s:
+            yield s
 
     def read_session(self) -> Session:
         """A new session for reads only (use as a context manager)."""
