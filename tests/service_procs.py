@@ -7,7 +7,10 @@ import os
 import signal
 import subprocess
 import tempfile
+import time
 from pathlib import Path
+
+import httpx
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -39,5 +42,44 @@ class Proc:
                 self.p.kill()
                 self.p.wait(5)
 
+    def wait_healthy(self, url: str, timeout: float = 20.0) -> None:
+        """Wait until ``url``/health answers 200 (an assertion with the log's tail if the process dies or times out)."""
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                if httpx.get(f"{url}/health", timeout=0.5).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            assert time.monotonic() < end and self.p is not None and self.p.poll() is None, self.tail()
+            time.sleep(0.1)
+
     def tail(self) -> str:
         return self.log.read_text(errors="replace")[-3000:]
+
+
+def small_job(ref: str, **kw: object) -> dict:
+    """A short pick-and-place job near the centre (30 kg, 10 cm heights, 0.5 m/s): three motions of about a second."""
+    body = {
+        "client_ref": ref,
+        "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
+        "place": {"x": -0.1, "y": 0.0, "z": 1.9},
+        "payload_kg": 30,
+        "approach_height_m": 0.1,
+        "lift_height_m": 0.1,
+        "retreat_height_m": 0.1,
+        "speed_m_s": 0.5,
+        "dwell_s": 0.1,
+    }
+    body.update(kw)
+    return body
+
+
+def loads_of(source: object, job_id: str) -> list[str]:
+    """Bus job ids of the motions loaded for a job (one 'mode ready' event per accepted load), from the event list
+    of ``source`` (an object with ``events``: the bus events received so far)."""
+    return [
+        e["job_id"]
+        for e in source.events  # type: ignore[attr-defined]
+        if e["kind"] == "mode" and e["mode"] == "ready" and (e["job_id"] or "").startswith(job_id + ".")
+    ]

@@ -20,7 +20,7 @@ from cspr.bus.zenoh_config import BusConfig
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
 from net_helpers import free_port
-from service_procs import Proc, env
+from service_procs import Proc, env, loads_of, small_job
 
 ROBOT = "cogiro-1"
 
@@ -66,15 +66,7 @@ class Stack:
     def start_api(self) -> None:
         self.api = self._api_proc()
         self.api.start()
-        end = time.monotonic() + 20
-        while True:
-            try:
-                if httpx.get(f"{self.url}/health", timeout=0.5).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < end and self.api.p.poll() is None, self.api.tail()
-            time.sleep(0.1)
+        self.api.wait_healthy(self.url)
 
 
 @pytest.fixture(autouse=True)
@@ -104,22 +96,6 @@ def stack():
         bus.close()
 
 
-def small_job(ref: str, **kw) -> dict:
-    body = {
-        "client_ref": ref,
-        "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
-        "place": {"x": -0.1, "y": 0.0, "z": 1.9},
-        "payload_kg": 30,
-        "approach_height_m": 0.1,
-        "lift_height_m": 0.1,
-        "retreat_height_m": 0.1,
-        "speed_m_s": 0.5,
-        "dwell_s": 0.1,
-    }
-    body.update(kw)
-    return body
-
-
 def wait_state(st: Stack, job_id: str, states: set[str], timeout: float = 40.0) -> dict:
     end = time.monotonic() + timeout
     while True:
@@ -128,15 +104,6 @@ def wait_state(st: Stack, job_id: str, states: set[str], timeout: float = 40.0) 
             return job
         assert time.monotonic() < end, f"job {job_id} stuck in {job['state']}: {job['reason']}\n{st.api.tail()}"
         time.sleep(0.1)
-
-
-def loads_of(st: Stack, job_id: str) -> list[str]:
-    """Bus job ids of the motions loaded for a job (one 'mode ready' event per accepted load)."""
-    return [
-        e["job_id"]
-        for e in st.events
-        if e["kind"] == "mode" and e["mode"] == "ready" and (e["job_id"] or "").startswith(job_id + ".")
-    ]
 
 
 def test_job_runs_to_success(stack):

@@ -21,7 +21,7 @@ from cspr.jobs.db import Database
 from cspr.jobs.models import QueueState
 from cspr.jobs.security import create_token
 from net_helpers import free_port
-from service_procs import Proc, env
+from service_procs import Proc, env, loads_of, small_job
 
 ROBOT = "cogiro-1"
 LEASE_S = 3.0
@@ -59,15 +59,7 @@ class Cluster:
         self.h: dict[str, str] = {}
 
     def wait_http(self, i: int) -> None:
-        end = time.monotonic() + 30
-        while True:
-            try:
-                if httpx.get(f"{self.urls[i]}/health", timeout=0.5).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < end and self.apis[i].p.poll() is None, self.apis[i].tail()
-            time.sleep(0.1)
+        self.apis[i].wait_healthy(self.urls[i], timeout=30.0)
 
     def leader(self) -> int | None:
         """Index of the instance holding the robot's dispatch lease (from the database), or None."""
@@ -115,22 +107,6 @@ def cluster(postgres):
         bus.close()
 
 
-def job_body(ref: str, **kw) -> dict:
-    body = {
-        "client_ref": ref,
-        "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
-        "place": {"x": -0.1, "y": 0.0, "z": 1.9},
-        "payload_kg": 30,
-        "approach_height_m": 0.1,
-        "lift_height_m": 0.1,
-        "retreat_height_m": 0.1,
-        "speed_m_s": 0.5,
-        "dwell_s": 0.1,
-    }
-    body.update(kw)
-    return body
-
-
 def get_job(c: Cluster, i: int, job_id: str) -> dict:
     return httpx.get(f"{c.urls[i]}/api/v1/jobs/{job_id}", headers=c.h, timeout=5).json()
 
@@ -145,15 +121,6 @@ def wait_done(c: Cluster, i: int, job_id: str, timeout: float = 60.0) -> dict:
         time.sleep(0.1)
 
 
-def loads_of(c: Cluster, job_id: str) -> list[str]:
-    """Bus job ids of the motions loaded for a job (one 'mode ready' event per accepted load)."""
-    return [
-        e["job_id"]
-        for e in c.events
-        if e["kind"] == "mode" and e["mode"] == "ready" and (e["job_id"] or "").startswith(job_id + ".")
-    ]
-
-
 def test_both_serve_one_dispatches_each_job_runs_once(cluster):
     c = cluster
     end = time.monotonic() + 10
@@ -162,11 +129,11 @@ def test_both_serve_one_dispatches_each_job_runs_once(cluster):
         time.sleep(0.1)
     ids = []
     for k in range(4):  # alternate the instances
-        r = httpx.post(f"{c.urls[k % 2]}/api/v1/jobs", json=job_body(f"inst-{k}"), headers=c.h, timeout=10)
+        r = httpx.post(f"{c.urls[k % 2]}/api/v1/jobs", json=small_job(f"inst-{k}"), headers=c.h, timeout=10)
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
     # a resubmission to the other instance is the same job
-    again = httpx.post(f"{c.urls[1]}/api/v1/jobs", json=job_body("inst-0"), headers=c.h, timeout=10)
+    again = httpx.post(f"{c.urls[1]}/api/v1/jobs", json=small_job("inst-0"), headers=c.h, timeout=10)
     assert again.status_code == 200 and again.json()["id"] == ids[0]
     for jid in ids:
         done = wait_done(c, 0, jid)
@@ -184,9 +151,9 @@ def test_holder_killed_mid_job_the_other_takes_over(cluster):
     assert lead is not None, c.tails()
     other = 1 - lead
     # a long job submitted to the instance that does NOT dispatch, and one queued behind it
-    long = job_body("inst-long", place={"x": -1.2, "y": 0.0, "z": 1.9}, speed_m_s=0.25)
+    long = small_job("inst-long", place={"x": -1.2, "y": 0.0, "z": 1.9}, speed_m_s=0.25)
     a = httpx.post(f"{c.urls[other]}/api/v1/jobs", json=long, headers=c.h, timeout=10).json()
-    b = httpx.post(f"{c.urls[other]}/api/v1/jobs", json=job_body("inst-next"), headers=c.h, timeout=10).json()
+    b = httpx.post(f"{c.urls[other]}/api/v1/jobs", json=small_job("inst-next"), headers=c.h, timeout=10).json()
     end = time.monotonic() + 30
     while get_job(c, other, a["id"])["leg"] < 1:  # on the carry leg (about 5 s)
         assert time.monotonic() < end, c.tails()
