@@ -24,7 +24,7 @@ from net_helpers import free_port
 from service_procs import Proc, env, loads_of, small_job
 
 ROBOT = "cogiro-1"
-LEASE_S = 3.0
+LEASE_S = 5.0  # renewed every second: 4 s of margin for a stall on a loaded machine
 DONE = {"succeeded", "failed", "cancelled", "interrupted"}
 
 

@@ -6,9 +6,11 @@ step rule, and the dispatch lease that lets several service instances share one 
 
 from __future__ import annotations
 
+import datetime as dt
 import itertools
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -150,34 +152,124 @@ class NoBus:
         pass
 
 
+def look(sched: Scheduler) -> bool:
+    """The scheduler looks at its robot's lease now (not at its next renewal time)."""
+    track = sched.robots[ROBOT]
+    track.renew_at = 0.0
+    return sched._hold_lease(track)
+
+
 def test_dispatch_lease_one_holder_and_takeover(db):
     one = Scheduler(db, NoBus(), [ROBOT], lease_s=2.0)
     two = Scheduler(Database(db.url, run_migrations=False), NoBus(), [ROBOT], lease_s=2.0)
-    t1, t2 = one.robots[ROBOT], two.robots[ROBOT]
-    assert one._hold_lease(t1) and not two._hold_lease(t2)
+    assert look(one) and not look(two)
     assert one.leads(ROBOT) and not two.leads(ROBOT)
     with db.session() as s:
         qs = s.get(QueueState, ROBOT)
         assert qs.leader == one.instance_id and qs.lease_until is not None
     # the holder renews; the other still cannot take it
-    t1.renew_at = 0.0
-    assert one._hold_lease(t1) and not two._hold_lease(t2)
+    assert look(one) and not look(two)
     # a clean stop releases it at once
     one._release_leases()
-    assert not one.leads(ROBOT) and two._hold_lease(t2) and two.leads(ROBOT)
-    assert not t2.reconciled  # a new holder reconciles the active job first
+    assert not one.leads(ROBOT) and look(two) and two.leads(ROBOT)
+    assert not two.robots[ROBOT].reconciled  # a new holder reconciles the active job first
     # a dead holder's lease runs out: pretend the lease ended a second ago
-    import datetime as dt
+    expire_lease(db)
+    assert look(one) and one.leads(ROBOT)
+    assert not look(two) and not two.leads(ROBOT)
+    two.db.close()
 
+
+def expire_lease(db) -> None:
     with db.session() as s:
         qs = s.get(QueueState, ROBOT, with_for_update=True)
         qs.lease_until = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=1)
         s.commit()
-    t1.renew_at = 0.0
-    assert one._hold_lease(t1) and one.leads(ROBOT)
-    t2.renew_at = 0.0
-    assert not two._hold_lease(t2) and not two.leads(ROBOT)
-    two.db.close()
+
+
+class RecordingBus(NoBus):
+    """An idle robot that accepts every command, and records them."""
+
+    def __init__(self, on_state=None, job_id: str | None = None, progress: float = 0.0) -> None:
+        self.sent: list[str] = []
+        self.bodies: list[dict] = []
+        self.on_state = on_state
+        self.job = {"job_id": job_id, "progress": progress}
+
+    def state(self, robot_id: str, timeout: float = 1.0) -> dict:
+        if self.on_state:
+            self.on_state()
+        return {"robot_id": robot_id, "mode": "idle", "job": dict(self.job)}
+
+    def command(self, robot_id: str, verb: str, body: dict | None = None, timeout: float = 1.0) -> dict:
+        self.sent.append(verb)
+        self.bodies.append(body or {})
+        mode = {"load": "ready", "start": "running"}.get(verb, "idle")
+        return {"accepted": True, "reason": "", "mode": mode, "mode_before": "idle", "verb": verb}
+
+
+def test_a_holder_whose_lease_was_taken_does_nothing(db, plan):
+    """The fence: a stalled holder that still believes it leads (cached) sends no command and writes no job."""
+    store = JobStore(db)
+    job_a = store.submit(job("fence-a"), ROBOT, plan, "t")[0]
+    bus_a, bus_b = RecordingBus(), RecordingBus()
+    a = Scheduler(db, bus_a, [ROBOT], lease_s=2.0)
+    b = Scheduler(Database(db.url, run_migrations=False), bus_b, [ROBOT], lease_s=2.0)
+    assert look(a)
+    a.robots[ROBOT].reconciled = True
+    expire_lease(db)  # a stalls past its lease ...
+    assert look(b)  # ... b takes over
+    store.update_queue(ROBOT, paused=True)  # (b must not dispatch either in this test)
+    a.robots[ROBOT].renew_at = 1e12  # a still believes it holds the lease
+    store.update_queue(ROBOT, paused=False)
+    a._tick(a.robots[ROBOT])
+    assert bus_a.sent == [] and not a.leads(ROBOT)
+    assert store.get(job_a.id).state == "queued"
+    b.db.close()
+
+
+def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
+    """A cancel committed while the scheduler polls the robot wins: a cancelled job is never dispatched."""
+    store = JobStore(db)
+    victim = store.submit(job("race-victim"), ROBOT, plan, "t")[0]
+    cancelled: list[threading.Thread] = []
+
+    def cancel_now() -> None:  # another API request, on its own connection, while the robot is being polled
+        if not cancelled:
+            t = threading.Thread(target=lambda: JobStore(other).cancel(victim.id, "operator"))
+            t.start()
+            cancelled.append(t)
+            t.join(timeout=0.5)  # PostgreSQL: commits at once; SQLite: waits for the scheduler's write lock
+
+    other = Database(db.url, run_migrations=False)
+    bus = RecordingBus(on_state=cancel_now)
+    sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
+    assert look(sched)
+    sched.robots[ROBOT].reconciled = True
+    sched.robots[ROBOT].mode = "busy"  # forces the poll before the dispatch
+    sched._tick(sched.robots[ROBOT])
+    cancelled[0].join(timeout=15)
+    final = store.get(victim.id)
+    states = [t.to_state for t in final.transitions]
+    # never "cancelled" followed by anything: either not dispatched at all, or dispatched then cancel requested
+    assert "cancelled" not in states or states[-1] == "cancelled", states
+    assert states.count("cancelled") <= 1
+    if states == ["queued", "cancelled"]:
+        assert bus.sent == []  # nothing was sent for it
+    other.close()
+
+
+def test_stop_releases_the_lease_and_takes_none_after(db):
+    sched = Scheduler(db, NoBus(), [ROBOT], lease_s=5.0)
+    sched.start()
+    end = time.monotonic() + 10
+    while not sched.leads(ROBOT):
+        assert time.monotonic() < end
+        time.sleep(0.02)
+    sched.stop()
+    with db.session() as s:
+        assert s.get(QueueState, ROBOT).leader is None
+    assert not look(sched)
 
 
 def test_dispatch_lease_race(db):
@@ -199,3 +291,44 @@ def test_dispatch_lease_race(db):
     assert sum(wins) == 1
     for d in dbs:
         d.close()
+
+
+def _as(db, store: JobStore, job_id: str, *states: str) -> None:
+    with db.session() as s:
+        row = store._locked(s, job_id)
+        for st in states:
+            transition(s, row, st, "test")
+        s.commit()
+
+
+def test_reconcile_takes_a_leg_completed_unseen(db, plan):
+    """A new holder finds the robot idle at the end of the job's current leg: the next leg follows (not re-run)."""
+    store = JobStore(db)
+    j = store.submit(job("unseen"), ROBOT, plan, "t")[0]
+    _as(db, store, j.id, "dispatched", "running")  # leg 0 was started by the previous holder
+    bus = RecordingBus(job_id=f"{j.id}.0", progress=1.0)
+    sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
+    assert look(sched)
+    sched._tick(sched.robots[ROBOT])  # reconciles
+    assert store.get(j.id).leg == 1 and store.get(j.id).state == "running"
+    end = time.monotonic() + 5
+    while "start" not in bus.sent:  # after the dwell, leg 1 is loaded and started
+        assert time.monotonic() < end, bus.sent
+        sched._tick(sched.robots[ROBOT])
+        time.sleep(0.02)
+    assert bus.sent == ["load", "start"] and bus.bodies[0]["job_id"] == f"{j.id}.1"
+
+
+def test_reconcile_does_not_take_an_old_run_for_this_one(db, plan):
+    """A requeued job reuses its bus job ids: the robot idle at the end of the PREVIOUS run's leg 0, with the job
+    only dispatched in this run, is not taken as leg 0 done: the job is interrupted, nothing is sent."""
+    store = JobStore(db)
+    j = store.submit(job("old-run"), ROBOT, plan, "t")[0]
+    _as(db, store, j.id, "dispatched", "running", "failed")
+    store.requeue(j.id, "operator")
+    _as(db, store, j.id, "dispatched")  # the previous holder died before its load
+    bus = RecordingBus(job_id=f"{j.id}.0", progress=1.0)
+    sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
+    assert look(sched)
+    sched._tick(sched.robots[ROBOT])
+    assert store.get(j.id).state == "interrupted" and bus.sent == []

@@ -402,6 +402,8 @@ def test_rated_tension_limit(robot: Robot, base_doc: dict[str, Any], tmp_path: P
     # a lower t_max lowers the rated limit with it
     assert np.all(robot.with_mass(t_max=1000.0).t_max_rated == 1000.0)
     assert np.all(robot.with_mass(t_max=4000.0).t_max_rated == 2500.0)
+    # a t_min at or above the rated limit leaves no derating (it was valid before the rated limit existed)
+    assert np.all(robot.with_mass(t_min=3000.0).t_max_rated == 5000.0)
 
 
 def _toml_value(value: Any) -> str:

@@ -422,9 +422,9 @@ class Robot:
     cable_length_max: float  # [m]
     source_path: Path | None = None  # the TOML file it was loaded from
     description: str = ""  # free text
-    #: (m,) rated maximum tensions [N] for job planning and the payload rating (t_min < rated <= t_max): the
-    #: static check of a planned path uses it so that the controller keeps [rated, t_max] for dynamics,
-    #: disturbances and feedback. None: t_max.
+    #: (m,) rated maximum tensions [N] for job planning and the payload rating (t_min < rated <= t_max): a planned
+    #: pose must be statically feasible within [t_min, rated], which keeps a reserve in the feasible set for
+    #: dynamics, disturbances and feedback (the controller's centroid may still lie above it). None: t_max.
     t_max_rated: FloatArray | None = None
 
     def __post_init__(self) -> None:
@@ -583,9 +583,13 @@ class Robot:
             )
             if value is not None
         }
-        if t_max is not None:  # the rated limit never exceeds the new t_max
-            new_max = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (self.m,))
-            changes["t_max_rated"] = np.minimum(np.asarray(self.t_max_rated), new_max)
+        if t_min is not None or t_max is not None:
+            # the rated limit stays within (t_min, t_max]: lowered with t_max; no derating left (= t_max) when the
+            # new t_min reaches it
+            new_min = np.broadcast_to(np.asarray(self.t_min if t_min is None else t_min, dtype=np.float64), (self.m,))
+            new_max = np.broadcast_to(np.asarray(self.t_max if t_max is None else t_max, dtype=np.float64), (self.m,))
+            rated = np.minimum(np.asarray(self.t_max_rated), new_max)
+            changes["t_max_rated"] = np.where(rated <= new_min, new_max, rated)
         robot = dataclasses.replace(self, **changes)
         logger.debug("robot %r: derived copy with %s", self.name, sorted(changes))
         return robot
@@ -593,9 +597,9 @@ class Robot:
     def rated(self) -> Robot:
         """The planning model: a copy whose ``t_max`` is the rated limit ``t_max_rated``.
 
-        The job service checks planned paths and finds payload limits with it, so that an accepted job's static
-        tensions stay at or below the rating and the controller has ``[t_max_rated, t_max]`` left for the
-        dynamics, disturbances and its feedback corrections.
+        The job service checks planned paths and finds payload limits with it: an accepted pose can be held with
+        every cable at most ``t_max_rated``, a reserve within ``[t_min, t_max]`` for the dynamics, disturbances
+        and the feedback. It does not bound the tensions the controller picks (its centroid on the full range).
         """
         if np.array_equal(self.t_max_rated, self.t_max):
             return self

@@ -1,8 +1,10 @@
 """What a robot accepts: payload limits found by bisection on the tension distribution, workspace, speeds.
 
-The job service plans with the robot's *rated* model (:meth:`cspr.robot.Robot.rated`): static tensions in
-``[t_min, t_max_rated]`` (CoGiRo: [100, 2500] N), so that the controller keeps ``[t_max_rated, t_max]`` for the
-dynamics, disturbances and its feedback. The payload limit at a pose is the largest mass (at the platform's centre
+The job service plans with the robot's *rated* model (:meth:`cspr.robot.Robot.rated`): a pose is accepted only if
+its static wrench can be balanced with tensions in ``[t_min, t_max_rated]`` (CoGiRo: [100, 2500] N), a reserve in
+the feasible set for the dynamics, disturbances and the feedback. The controller's own (centroid) distribution on
+``[t_min, t_max]`` is another point of that set and may lie above the rating (CoGiRo at the rated payload limit:
+largest static tension 2.5-3.2 kN, measured at three poses). The payload limit at a pose is the largest mass (at the platform's centre
 of mass) for which the C tension distribution finds admissible tensions within those limits, with the cable
 lengths in the winch limits; it is searched by bisection to within ``tol_kg``. The capability reports it at the
 centre of the operating box (``CSPR_API_OPERATING_BOX``) and its minimum over a grid of the box; both are computed

@@ -95,6 +95,7 @@ def migrate(engine: Engine) -> None:
             conn.commit()
         finally:
             if postgres:
+                conn.rollback()  # after a failed upgrade the transaction is aborted: unlock in a fresh one
                 conn.exec_driver_sql(f"SELECT pg_advisory_unlock({PG_MIGRATION_LOCK})")
                 conn.commit()
     log.info("job database at %s is up to date", engine.url.render_as_string(hide_password=True))

@@ -48,7 +48,7 @@ STATE_POLL_S = 1.0
 LOST_OUTCOME_S = 3.0
 #: Default dispatch lease [s]: how long a dead instance keeps its robots before another one takes them over.
 LEASE_S = 10.0
-#: The holder renews its lease this often [s].
+#: The holder renews its lease this often [s] (at most a third of the lease); a follower looks this often.
 LEASE_RENEW_S = 1.0
 
 
@@ -93,7 +93,7 @@ class RobotTrack:
     idle_without_job_since: float | None = None
     reconciled: bool = False
     leader: bool = False
-    renew_at: float = 0.0
+    renew_at: float = 0.0  # monotonic time of the next renewal (holder) or look at the lease (follower)
     events: queue.Queue = field(default_factory=queue.Queue)
 
 
@@ -106,6 +106,7 @@ class Scheduler:
         self.bus = bus
         self.robots = {rid: RobotTrack(rid) for rid in robot_ids}
         self.lease_s = float(lease_s)
+        self.renew_s = min(LEASE_RENEW_S, self.lease_s / 3.0)
         self.instance_id = f"{socket.gethostname()[:40]}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.store.ensure_queue_rows(list(self.robots))
         self._stop = threading.Event()
@@ -120,13 +121,16 @@ class Scheduler:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the dispatcher thread and release the leases (jobs stay as they are; whoever dispatches next
-        reconciles them)."""
+        """Stop the dispatcher thread; it releases its leases as it ends (jobs stay as they are; whoever dispatches
+        next reconciles them). Waits for the tick in progress (its bus commands time out within seconds)."""
         self._stop.set()
         self._wake.set()
         if self._thread:
-            self._thread.join(timeout=5.0)
-        self._release_leases()
+            self._thread.join(timeout=30.0)
+            if self._thread.is_alive():
+                log.error("scheduler: the dispatcher thread did not end; its leases run out on their own")
+        else:
+            self._release_leases()
 
     def leads(self, robot_id: str) -> bool:
         """Whether this instance holds the robot's dispatch lease."""
@@ -134,13 +138,19 @@ class Scheduler:
 
     # --- the dispatch lease ------------------------------------------------------------------------------------
     def _hold_lease(self, track: RobotTrack) -> bool:
-        """Take or renew the robot's lease if free, ours or run out; whether we hold it."""
-        if track.leader and time.monotonic() < track.renew_at:
-            return True
+        """Take or renew the robot's lease if free, ours or run out; whether we hold it. Never once stopping."""
+        if self._stop.is_set():
+            return False
+        if time.monotonic() < track.renew_at:  # holder: renewed recently; follower: looked recently
+            return track.leader
         with self.db.session() as s:
             qs = self.store.queue_row(s, track.robot_id, lock=True)
             now = utcnow()
             until = _aware(qs.lease_until)
+            if track.leader and (qs.leader != self.instance_id or until is None or until < now):
+                # ours ran out (a stall): whoever held it since may have moved the robot; start afresh
+                log.warning("robot %s: %s's dispatch lease had run out; re-taking it", track.robot_id, self.instance_id)
+                track.leader = False
             if qs.leader in (None, self.instance_id) or until is None or until < now:
                 if qs.leader not in (None, self.instance_id):
                     log.warning(
@@ -160,19 +170,31 @@ class Scheduler:
                     track.next_leg_at = None
                     track.abort_sent = False
                     track.idle_without_job_since = None
-                track.renew_at = time.monotonic() + LEASE_RENEW_S
+                track.renew_at = time.monotonic() + self.renew_s
                 return True
             s.commit()
         if track.leader:
             log.warning("robot %s: lost the dispatch lease to %s", track.robot_id, qs.leader)
         track.leader = False
+        track.renew_at = time.monotonic() + self.renew_s
         return False
 
-    def _lease_valid(self, s: object, robot_id: str) -> bool:
-        """In a dispatching transaction: the lease is ours and running (the row stays locked to the commit)."""
-        qs = self.store.queue_row(s, robot_id, lock=True)  # type: ignore[arg-type]
+    def _fence(self, s: object, track: RobotTrack) -> bool:
+        """In the transaction that is about to act for a robot (send commands, write its jobs): lock the queue row
+        (SELECT ... FOR UPDATE, fresh values) and check that the lease is still ours and running. The row stays
+        locked until the transaction ends, so no other instance can take the lease over meanwhile: it waits, then
+        sees the lease renewed here. False (and we no longer lead) otherwise."""
+        qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
         until = _aware(qs.lease_until)
-        return qs.leader == self.instance_id and until is not None and until > utcnow()
+        now = utcnow()
+        if qs.leader == self.instance_id and until is not None and until > now:
+            if until - now < dt.timedelta(seconds=self.lease_s - self.renew_s):
+                qs.lease_until = now + dt.timedelta(seconds=self.lease_s)  # committed with the transaction
+            return True
+        log.warning("robot %s: the dispatch lease is no longer ours (holder %s)", track.robot_id, qs.leader)
+        track.leader = False
+        track.renew_at = 0.0
+        return False
 
     def _release_leases(self) -> None:
         try:
@@ -195,14 +217,17 @@ class Scheduler:
 
     # --- the loop --------------------------------------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop.is_set():
-            for track in self.robots.values():
-                try:
-                    self._tick(track)
-                except Exception:
-                    log.exception("scheduler: robot %s", track.robot_id)
-            self._wake.wait(TICK_S)
-            self._wake.clear()
+        try:
+            while not self._stop.is_set():
+                for track in self.robots.values():
+                    try:
+                        self._tick(track)
+                    except Exception:
+                        log.exception("scheduler: robot %s", track.robot_id)
+                self._wake.wait(TICK_S)
+                self._wake.clear()
+        finally:
+            self._release_leases()  # by the thread itself, after its last tick
 
     def _poll(self, track: RobotTrack, force: bool = False) -> dict | None:
         now = time.monotonic()
@@ -228,17 +253,20 @@ class Scheduler:
             while not track.events.empty():  # another instance follows this robot
                 track.events.get_nowait()
             return
-        if not track.reconciled:
-            self._reconcile(track)
-            if not track.reconciled:
-                return
-        while True:
-            try:
-                ev = track.events.get_nowait()
-            except queue.Empty:
-                break
-            self._on_event(track, ev)
         with self.db.session() as s:
+            # everything this tick does for the robot (commands, job writes) happens under the lease row's lock
+            if not self._fence(s, track):
+                return
+            if not track.reconciled:
+                self._reconcile(track, s)
+                s.commit()
+                return
+            while True:
+                try:
+                    ev = track.events.get_nowait()
+                except queue.Empty:
+                    break
+                self._on_event(track, ev, s)
             job = self._active(s, track.robot_id)
             if job is not None:
                 self._follow(track, s, job)
@@ -247,82 +275,79 @@ class Scheduler:
             s.commit()
 
     # --- reconciliation --------------------------------------------------------------------------------------
-    def _reconcile(self, track: RobotTrack) -> None:
-        with self.db.session() as s:
-            job = self._active(s, track.robot_id)
-            if job is None:
-                track.reconciled = True
-                return
-            st = self._poll(track, force=True)
-            if st is None:
-                return  # wait for the robot; nothing else is dispatched to it meanwhile
-            on = parse_bus_job_id(st["job"]["job_id"])
-            mode = st["mode"]
-            if on == (job.id, job.leg) and mode in ("running", "paused", "stopping"):
-                log.info(
-                    "job %s: robot %s still on leg %d (%s): following it again", job.id, track.robot_id, job.leg, mode
-                )
-                if job.state == "dispatched":
-                    transition(s, job, "running", f"reconciled at restart: robot {mode} on leg {job.leg}")
-            elif on == (job.id, job.leg) and mode == "ready":
-                self._send(track, s, job, "start")
-            elif on == (job.id, job.leg) and mode == "idle" and st["job"]["progress"] >= 1.0 - 1e-9:
-                # the leg completed while nobody followed it: go on from there
-                if job.state == "dispatched":
-                    transition(s, job, "running", f"reconciled: robot completed leg {job.leg}")
-                if job.leg + 1 >= job.legs_total:
-                    self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions; seen at reconciliation)")
-                else:
-                    job.leg += 1
-                    track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
-                    log.info("job %s: leg %d completed unseen; leg %d next", job.id, job.leg - 1, job.leg)
-            elif on == (job.id, job.leg - 1) and mode == "idle" and st["job"]["progress"] >= 1.0 - 1e-9:
-                # the previous holder saw leg - 1 complete and was waiting the dwell before this leg
-                track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
-                log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
-            else:
-                transition(
-                    s,
-                    job,
-                    "interrupted",
-                    f"job service restarted while the job was {job.state} (leg {job.leg}); the robot is {mode} "
-                    f"with {'job ' + st['job']['job_id'] if st['job']['job_id'] else 'no job'}: not re-run",
-                )
-            s.commit()
+    def _reconcile(self, track: RobotTrack, s: object) -> None:
+        job = self._active(s, track.robot_id)
+        if job is None:
             track.reconciled = True
+            return
+        st = self._poll(track, force=True)
+        if st is None:
+            return  # wait for the robot; nothing else is dispatched to it meanwhile
+        on = parse_bus_job_id(st["job"]["job_id"])
+        mode = st["mode"]
+        if on == (job.id, job.leg) and mode in ("running", "paused", "stopping"):
+            log.info("job %s: robot %s still on leg %d (%s): following it again", job.id, track.robot_id, job.leg, mode)
+            if job.state == "dispatched":
+                transition(s, job, "running", f"reconciled at restart: robot {mode} on leg {job.leg}")
+        elif on == (job.id, job.leg) and mode == "ready":
+            self._send(track, s, job, "start")
+        elif (
+            on == (job.id, job.leg)
+            and mode == "idle"
+            and st["job"]["progress"] >= 1.0 - 1e-9
+            and job.state == "running"  # started in this run (a requeued job reuses its bus job ids)
+        ):
+            # the leg completed while nobody followed it: go on from there
+            if job.leg + 1 >= job.legs_total:
+                self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions; seen at reconciliation)")
+            else:
+                job.leg += 1
+                track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                log.info("job %s: leg %d completed unseen; leg %d next", job.id, job.leg - 1, job.leg)
+        elif on == (job.id, job.leg - 1) and mode == "idle" and st["job"]["progress"] >= 1.0 - 1e-9:
+            # the previous holder saw leg - 1 complete and was waiting the dwell before this leg
+            track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+            log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
+        else:
+            transition(
+                s,
+                job,
+                "interrupted",
+                f"job service restarted while the job was {job.state} (leg {job.leg}); the robot is {mode} "
+                f"with {'job ' + st['job']['job_id'] if st['job']['job_id'] else 'no job'}: not re-run",
+            )
+        track.reconciled = True
 
     # --- events ----------------------------------------------------------------------------------------------
-    def _on_event(self, track: RobotTrack, ev: dict) -> None:
+    def _on_event(self, track: RobotTrack, ev: dict, s: object) -> None:
         track.mode = ev.get("mode", track.mode)
         kind = ev.get("kind")
         ref = parse_bus_job_id(ev.get("job_id"))
         if ref is None or kind not in ("completed", "aborted", "fault", "mode"):
             return
         jid, leg = ref
-        with self.db.session() as s:
-            job = s.get(Job, jid)
-            if job is None or job.state not in ACTIVE_STATES or leg != job.leg:
-                return
-            if kind == "completed":
-                if leg + 1 >= job.legs_total:
-                    self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions)")
-                else:
-                    job.leg = leg + 1
-                    dwell = job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
-                    track.next_leg_at = time.monotonic() + dwell
-                    log.info("job %s: leg %d done, leg %d in %.2f s", jid, leg, job.leg, dwell)
-            elif kind == "aborted":
-                if job.cancel_requested:
-                    self._finish(s, job, "cancelled", f"cancelled while running (aborted on leg {leg})")
-                else:
-                    self._finish(s, job, "failed", f"aborted on leg {leg}: {ev.get('detail') or 'by the robot'}")
-            elif kind == "fault":
-                self._finish(s, job, "failed", f"fault on leg {leg}: {ev.get('detail') or 'fault'}")
-            elif kind == "mode" and ev.get("mode") in ("estopped", "faulted"):
-                self._finish(s, job, "failed", f"robot {ev['mode']} on leg {leg}")
-            elif kind == "mode" and ev.get("mode") == "running" and job.state == "dispatched":
-                transition(s, job, "running", f"robot running leg {leg}")
-            s.commit()
+        job = s.get(Job, jid)  # type: ignore[attr-defined]
+        if job is None or job.state not in ACTIVE_STATES or leg != job.leg:
+            return
+        if kind == "completed":
+            if leg + 1 >= job.legs_total:
+                self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions)")
+            else:
+                job.leg = leg + 1
+                dwell = job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                track.next_leg_at = time.monotonic() + dwell
+                log.info("job %s: leg %d done, leg %d in %.2f s", jid, leg, job.leg, dwell)
+        elif kind == "aborted":
+            if job.cancel_requested:
+                self._finish(s, job, "cancelled", f"cancelled while running (aborted on leg {leg})")
+            else:
+                self._finish(s, job, "failed", f"aborted on leg {leg}: {ev.get('detail') or 'by the robot'}")
+        elif kind == "fault":
+            self._finish(s, job, "failed", f"fault on leg {leg}: {ev.get('detail') or 'fault'}")
+        elif kind == "mode" and ev.get("mode") in ("estopped", "faulted"):
+            self._finish(s, job, "failed", f"robot {ev['mode']} on leg {leg}")
+        elif kind == "mode" and ev.get("mode") == "running" and job.state == "dispatched":
+            transition(s, job, "running", f"robot running leg {leg}")  # type: ignore[arg-type]
 
     def _finish(self, s: object, job: Job, state: str, reason: str) -> None:
         transition(s, job, state, reason)  # type: ignore[arg-type]
@@ -376,14 +401,20 @@ class Scheduler:
             return
         if track.mode != "idle":
             return
-        job = order[0]
-        if not self._lease_valid(s, track.robot_id):
-            track.leader = False  # re-taken (or not) at the next tick
+        # The poll took time: take the job's row lock and read it (and the switches) afresh, so that a cancel,
+        # a removal or a pause committed meanwhile wins over the dispatch.
+        qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
+        if qs.paused or not (qs.auto_advance or qs.advance_credits > 0):
             return
+        job = s.get(Job, order[0].id, with_for_update=True, populate_existing=True)  # type: ignore[attr-defined]
+        if job is None or job.state != "queued":
+            return  # the next tick looks at the queue again
         if not qs.auto_advance:
             qs.advance_credits = 0
         transition(s, job, "dispatched", f"dispatched to {track.robot_id}")  # type: ignore[arg-type]
         s.commit()  # type: ignore[attr-defined]
+        if not self._fence(s, track):  # the commit released the lease row: take it again before any command
+            return  # the job stays dispatched; the lease's holder reconciles it
         self._dispatch_leg(track, s, job)
 
     def _dispatch_leg(self, track: RobotTrack, s: object, job: Job) -> None:

@@ -273,8 +273,9 @@ class JobStore:
         return list(s.scalars(q))
 
     def queue_row(self, s: Session, robot_id: str, lock: bool = False) -> QueueState:
-        """The robot's queue switches (created on first use; ``lock``: SELECT ... FOR UPDATE on PostgreSQL)."""
-        row = s.get(QueueState, robot_id, with_for_update=lock)
+        """The robot's queue switches (created on first use; ``lock``: SELECT ... FOR UPDATE on PostgreSQL, and the
+        values read afresh, not those of an earlier read in the same session)."""
+        row = s.get(QueueState, robot_id, with_for_update=lock, populate_existing=lock)
         if row is None:
             try:
                 with s.begin_nested():  # another instance may create it at the same moment
