@@ -196,7 +196,10 @@ def test_restart_mid_job_follows_not_reruns(stack):
 def test_restart_while_robot_idle_interrupts(stack):
     h = stack.h
     httpx.patch(f"{stack.url}/api/v1/robots/{ROBOT}/queue", json={"paused": False}, headers=h)
-    job = httpx.post(f"{stack.url}/api/v1/jobs", json=small_job("e2e-int"), headers=h).json()
+    # a first motion of several seconds (the pick 1.2 m from the centre, 0.25 m/s), so that the abort below lands
+    # in it whatever the robot's pose before
+    body = small_job("e2e-int", pick={"x": 1.2, "y": 0.0, "z": 1.9}, speed_m_s=0.25)
+    job = httpx.post(f"{stack.url}/api/v1/jobs", json=body, headers=h).json()
     wait_state(stack, job["id"], {"running"})
     stack.api.stop(signal.SIGKILL)
     time.sleep(0.5)
