@@ -4,12 +4,12 @@ The job service plans with the robot's *rated* model (:meth:`cspr.robot.Robot.ra
 its static wrench can be balanced with tensions in ``[t_min, t_max_rated]`` (CoGiRo: [100, 2500] N), a reserve in
 the feasible set for the dynamics, disturbances and the feedback. The controller's own (centroid) distribution on
 ``[t_min, t_max]`` is another point of that set and may lie above the rating (CoGiRo at the rated payload limit:
-largest static tension 2.5-3.2 kN, measured at three poses). The payload limit at a pose is the largest mass (at the platform's centre
-of mass) for which the C tension distribution finds admissible tensions within those limits, with the cable
-lengths in the winch limits; it is searched by bisection to within ``tol_kg``. The capability reports it at the
-centre of the operating box (``CSPR_API_OPERATING_BOX``) and its minimum over a grid of the box; both are computed
-once at startup and cached. For CoGiRo this finds about 600 kg and 350 kg: the published "more than 300 kg over
-the whole workspace and 500 kg near its centre" follows from feasibility, no payload number is configured.
+largest static tension 2.5-3.2 kN, measured at three poses). The payload limit at a pose is the largest mass (at the
+platform's centre of mass) for which the C tension distribution finds admissible tensions within those limits, with
+the cable lengths in the winch limits; it is searched by bisection to within ``tol_kg``. The capability reports it
+at the centre of the operating box (``CSPR_API_OPERATING_BOX``) and its minimum over a grid of the box; both are
+computed once at startup and cached. For CoGiRo this finds about 600 kg and 350 kg: the published "more than 300 kg
+over the whole workspace and 500 kg near its centre" follows from feasibility, no payload number is configured.
 """
 
 from __future__ import annotations
