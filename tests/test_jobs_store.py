@@ -229,12 +229,12 @@ def test_a_holder_whose_lease_was_taken_does_nothing(db, plan):
 
 
 def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
-    """A cancel committed while the scheduler polls the robot wins: a cancelled job is never dispatched."""
+    """A cancel committed after the scheduler read the queue wins: a cancelled job is never dispatched."""
     store = JobStore(db)
     victim = store.submit(job("race-victim"), ROBOT, plan, "t")[0]
     cancelled: list[threading.Thread] = []
 
-    def cancel_now() -> None:  # another API request, on its own connection, while the robot is being polled
+    def cancel_now() -> None:  # another API request, on its own connection
         if not cancelled:
             t = threading.Thread(target=lambda: JobStore(other).cancel(victim.id, "operator"))
             t.start()
@@ -242,11 +242,19 @@ def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
             t.join(timeout=0.5)  # PostgreSQL: commits at once; SQLite: waits for the scheduler's write lock
 
     other = Database(db.url, run_migrations=False)
-    bus = RecordingBus(on_state=cancel_now)
+    bus = RecordingBus()
     sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
+    read_queue = sched.store.queue_order
+
+    def queue_order_then_cancel(session, robot_id):  # the cancel lands just after the scheduler read the queue
+        order = read_queue(session, robot_id)
+        cancel_now()
+        return order
+
+    sched.store.queue_order = queue_order_then_cancel
     assert look(sched)
     sched.robots[ROBOT].reconciled = True
-    sched.robots[ROBOT].mode = "busy"  # forces the poll before the dispatch
+    sched.robots[ROBOT].mode = "idle"
     sched._tick(sched.robots[ROBOT])
     cancelled[0].join(timeout=15)
     final = store.get(victim.id)
@@ -332,3 +340,25 @@ def test_reconcile_does_not_take_an_old_run_for_this_one(db, plan):
     assert look(sched)
     sched._tick(sched.robots[ROBOT])
     assert store.get(j.id).state == "interrupted" and bus.sent == []
+
+
+def test_polling_the_robot_holds_no_lock(db, plan):
+    """The scheduler asks the robot's state outside its transaction: a queue write of another connection commits
+    while the poll is in progress (it would wait for the tick's commit if the poll held the lock)."""
+    other = Database(db.url, run_migrations=False)
+    committed_during_poll: list[bool] = []
+
+    def write_meanwhile() -> None:
+        if committed_during_poll:
+            return
+        t = threading.Thread(target=lambda: JobStore(other).update_queue(ROBOT, paused=False))
+        t.start()
+        t.join(timeout=3.0)  # a guard: it commits at once unless something holds the lock
+        committed_during_poll.append(not t.is_alive())
+        t.join()
+
+    sched = Scheduler(db, RecordingBus(on_state=write_meanwhile), [ROBOT], lease_s=5.0)
+    assert look(sched)
+    sched._tick(sched.robots[ROBOT])  # not reconciled yet: a forced poll
+    assert committed_during_poll == [True]
+    other.close()

@@ -253,12 +253,16 @@ class Scheduler:
             while not track.events.empty():  # another instance follows this robot
                 track.events.get_nowait()
             return
+        # Ask the robot's state before the transaction (up to 1 s when it does not answer): no lock is held
+        # meanwhile, so the API's writes do not wait for it. Forced while reconciling, else once a second; the
+        # robot's events keep track.mode current in between.
+        st = self._poll(track, force=not track.reconciled)
         with self.db.session() as s:
             # everything this tick does for the robot (commands, job writes) happens under the lease row's lock
             if not self._fence(s, track):
                 return
             if not track.reconciled:
-                self._reconcile(track, s)
+                self._reconcile(track, s, st)
                 s.commit()
                 return
             while True:
@@ -269,18 +273,17 @@ class Scheduler:
                 self._on_event(track, ev, s)
             job = self._active(s, track.robot_id)
             if job is not None:
-                self._follow(track, s, job)
+                self._follow(track, s, job, st)
             else:
                 self._maybe_dispatch(track, s)
             s.commit()
 
     # --- reconciliation --------------------------------------------------------------------------------------
-    def _reconcile(self, track: RobotTrack, s: object) -> None:
+    def _reconcile(self, track: RobotTrack, s: object, st: dict | None) -> None:
         job = self._active(s, track.robot_id)
         if job is None:
             track.reconciled = True
             return
-        st = self._poll(track, force=True)
         if st is None:
             return  # wait for the robot; nothing else is dispatched to it meanwhile
         on = parse_bus_job_id(st["job"]["job_id"])
@@ -358,7 +361,8 @@ class Scheduler:
             track.idle_without_job_since = None
 
     # --- active job --------------------------------------------------------------------------------------------
-    def _follow(self, track: RobotTrack, s: object, job: Job) -> None:
+    def _follow(self, track: RobotTrack, s: object, job: Job, st: dict | None) -> None:
+        """``st``: the robot's state if it was polled this tick, else None."""
         now = time.monotonic()
         if job.cancel_requested:
             if track.next_leg_at is not None or track.mode in ("idle", None):
@@ -375,11 +379,8 @@ class Scheduler:
             if now >= track.next_leg_at and track.mode == "idle":
                 track.next_leg_at = None
                 self._dispatch_leg(track, s, job)
-            elif now >= track.next_leg_at:
-                self._poll(track)
             return
         # watchdog: an outcome event may have been lost
-        st = self._poll(track)
         if st is not None:
             on = parse_bus_job_id(st["job"]["job_id"])
             if st["mode"] == "idle" and on != (job.id, job.leg):
@@ -396,13 +397,10 @@ class Scheduler:
         order = self.store.queue_order(s, track.robot_id)  # type: ignore[arg-type]
         if not order:
             return
-        st = self._poll(track, force=track.mode != "idle")
-        if st is None and track.mode != "idle":
+        if track.mode != "idle":  # polled once a second and set by the robot's events
             return
-        if track.mode != "idle":
-            return
-        # The poll took time: take the job's row lock and read it (and the switches) afresh, so that a cancel,
-        # a removal or a pause committed meanwhile wins over the dispatch.
+        # Take the job's row lock and read it (and the switches) afresh, so that a cancel, a removal or a pause
+        # committed since the queue was read wins over the dispatch.
         qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
         if qs.paused or not (qs.auto_advance or qs.advance_credits > 0):
             return
