@@ -73,7 +73,7 @@ lint: build
 	$(VENV)/bin/ruff check backend tests bench
 	$(VENV)/bin/ruff format --check backend tests bench
 
-bench: build
+bench: build system-deps
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
