@@ -29,6 +29,13 @@ def utcnow() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
+def as_utc(t: dt.datetime | None) -> dt.datetime | None:
+    """A stored time as timezone-aware UTC (SQLite returns the stored UTC times naive; PostgreSQL aware)."""
+    if t is not None and t.tzinfo is None:
+        return t.replace(tzinfo=dt.UTC)
+    return t
+
+
 class Base(DeclarativeBase):
     """Declarative base of the job database."""
 

@@ -16,7 +16,9 @@ Several instances may share one database (PostgreSQL, or one SQLite file on one 
 of the dispatch lease (``queue_state.leader`` / ``lease_until``, renewed every ``LEASE_RENEW_S``) dispatches and
 follows the robot's jobs; the others serve the API and drop the robot's events. When the holder stops it releases
 the lease; when it dies the lease runs out (``lease_s``) and another instance takes it, reconciles the active job
-as at a restart and goes on. The lease is checked again, row-locked, in the transaction that dispatches a job.
+as at a restart and goes on. Every tick that acts for a robot (commands, job writes) runs in a transaction that
+first locks the robot's queue row and checks the lease (:meth:`Scheduler._fence`); the robot's state is polled
+before that transaction, holding no lock.
 Instances compare lease times on their own clocks: hosts sharing a database must be NTP-synchronised.
 """
 
@@ -37,7 +39,7 @@ from typing import Protocol
 from sqlalchemy import select
 
 from cspr.jobs.db import Database
-from cspr.jobs.models import ACTIVE_STATES, Job, QueueState, utcnow
+from cspr.jobs.models import ACTIVE_STATES, Job, QueueState, as_utc, utcnow
 from cspr.jobs.store import JobStore, transition
 
 log = logging.getLogger(__name__)
@@ -58,13 +60,6 @@ class Bus(Protocol):
     def state(self, robot_id: str, timeout: float = ...) -> dict: ...
     def command(self, robot_id: str, verb: str, body: dict | None = ..., timeout: float = ...) -> dict: ...
     def subscribe(self, robot_id: str, what: str, callback: Callable[[dict], None]) -> None: ...
-
-
-def _aware(t: dt.datetime | None) -> dt.datetime | None:
-    """SQLite returns naive datetimes (stored as UTC)."""
-    if t is not None and t.tzinfo is None:
-        return t.replace(tzinfo=dt.UTC)
-    return t
 
 
 def bus_job_id(job_id: str, leg: int) -> str:
@@ -146,7 +141,7 @@ class Scheduler:
         with self.db.session() as s:
             qs = self.store.queue_row(s, track.robot_id, lock=True)
             now = utcnow()
-            until = _aware(qs.lease_until)
+            until = as_utc(qs.lease_until)
             if track.leader and (qs.leader != self.instance_id or until is None or until < now):
                 # ours ran out (a stall): whoever held it since may have moved the robot; start afresh
                 log.warning("robot %s: %s's dispatch lease had run out; re-taking it", track.robot_id, self.instance_id)
@@ -185,7 +180,7 @@ class Scheduler:
         locked until the transaction ends, so no other instance can take the lease over meanwhile: it waits, then
         sees the lease renewed here. False (and we no longer lead) otherwise."""
         qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
-        until = _aware(qs.lease_until)
+        until = as_utc(qs.lease_until)
         now = utcnow()
         if qs.leader == self.instance_id and until is not None and until > now:
             if until - now < dt.timedelta(seconds=self.lease_s - self.renew_s):

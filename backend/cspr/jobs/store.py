@@ -8,7 +8,6 @@ robot: priority (high first), then ``order_key`` (submission time; "move to fron
 from __future__ import annotations
 
 import csv
-import datetime as dt
 import hashlib
 import io
 import json
@@ -21,7 +20,16 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from cspr.jobs.db import Database
-from cspr.jobs.models import ACTIVE_STATES, TERMINAL_STATES, TRANSITIONS, Job, JobTransition, QueueState, utcnow
+from cspr.jobs.models import (
+    ACTIVE_STATES,
+    TERMINAL_STATES,
+    TRANSITIONS,
+    Job,
+    JobTransition,
+    QueueState,
+    as_utc,
+    utcnow,
+)
 from cspr.jobs.planning import Plan
 from cspr.jobs.schemas import JobCreate, JobPublic, JobsPage, PlannedSegment, QueueStatePublic, Transition
 
@@ -50,12 +58,6 @@ def request_hash(job: JobCreate) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
-def _aware(t: dt.datetime | None) -> dt.datetime | None:
-    if t is not None and t.tzinfo is None:
-        return t.replace(tzinfo=dt.UTC)
-    return t
-
-
 def to_public(job: Job) -> JobPublic:
     """The API's view of a job."""
     return JobPublic(
@@ -69,14 +71,14 @@ def to_public(job: Job) -> JobPublic:
         leg=job.leg,
         legs_total=job.legs_total,
         created_by=job.created_by,
-        created_at=_aware(job.created_at),
-        updated_at=_aware(job.updated_at),
-        started_at=_aware(job.started_at),
-        finished_at=_aware(job.finished_at),
+        created_at=as_utc(job.created_at),
+        updated_at=as_utc(job.updated_at),
+        started_at=as_utc(job.started_at),
+        finished_at=as_utc(job.finished_at),
         request=JobCreate.model_validate(job.request),
         segments=[PlannedSegment(**s) for s in job.plan.get("segments", [])],
         transitions=[
-            Transition(from_state=t.from_state, to_state=t.to_state, at=_aware(t.at), reason=t.reason)  # type: ignore[arg-type]
+            Transition(from_state=t.from_state, to_state=t.to_state, at=as_utc(t.at), reason=t.reason)  # type: ignore[arg-type]
             for t in job.transitions
         ],
     )
@@ -199,7 +201,7 @@ class JobStore:
                         job.priority,
                         t.from_state or "",
                         t.to_state,
-                        _aware(t.at).isoformat(),
+                        as_utc(t.at).isoformat(),
                         t.reason,
                     ]  # type: ignore[union-attr]
                 )
@@ -302,7 +304,7 @@ class JobStore:
         with self.db.read_session() as s:
             qs = s.get(QueueState, robot_id)
             active = s.scalar(select(Job.id).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))
-            until = _aware(qs.lease_until) if qs else None
+            until = as_utc(qs.lease_until) if qs else None
             return QueueStatePublic(
                 robot_id=robot_id,
                 paused=qs.paused if qs else False,
