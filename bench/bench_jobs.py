@@ -185,11 +185,11 @@ def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dic
 
 def in_process_validation_ms(repeats: int = 30) -> dict:
     """plan_job of the same job in this process (no HTTP, no database): the reference for the server's figure."""
-    from cspr.jobs.capability import load_robot
+    from cspr.jobs.capability import planning_robot
     from cspr.jobs.planning import plan_job
     from cspr.jobs.schemas import JobCreate
 
-    robot = load_robot("cogiro")
+    robot = planning_robot("cogiro")
     job = JobCreate.model_validate({"client_ref": "ref", **JOB})
     plan = plan_job(robot, job)
     ts = []

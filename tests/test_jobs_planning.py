@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from cspr.jobs.capability import CONTRACT_PAYLOAD_MAX_KG, compute_capability, load_robot, payload_limit
+from cspr.jobs.capability import CONTRACT_PAYLOAD_MAX_KG, compute_capability, payload_limit, planning_robot
 from cspr.jobs.planning import JobRejectedError, plan_job
 from cspr.jobs.schemas import JobCreate
 from cspr.robot import Robot
@@ -28,7 +28,7 @@ def job(**kw) -> JobCreate:
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_robot("cogiro")
+    return planning_robot("cogiro")
 
 
 def refs(item) -> dict[str, str]:

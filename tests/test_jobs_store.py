@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from cspr.jobs.capability import load_robot
+from cspr.jobs.capability import planning_robot
 from cspr.jobs.db import Database
 from cspr.jobs.models import QueueState
 from cspr.jobs.planning import plan_job
@@ -40,7 +40,7 @@ def db(request):
 
 @pytest.fixture(scope="module")
 def plan():
-    return plan_job(load_robot("cogiro"), job("plan"))
+    return plan_job(planning_robot("cogiro"), job("plan"))
 
 
 def job(ref: str, **kw) -> JobCreate:

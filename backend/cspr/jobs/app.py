@@ -22,7 +22,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from cspr.bus import contract
-from cspr.jobs.capability import compute_capability, load_robot
+from cspr.jobs.capability import compute_capability, planning_robot
 from cspr.jobs.db import Database, database_url
 from cspr.jobs.planning import JobRejectedError, plan_job
 from cspr.jobs.schemas import (
@@ -214,7 +214,7 @@ class Service:
         self.store = JobStore(self.db)
         self.tokens = TokenCache(self.db)
         self.limiter = RateLimiter(settings.api_write_rate_per_s, settings.api_write_burst)
-        self.robot = load_robot(settings.api_robot_model)
+        self.robot = planning_robot(settings.api_robot_model)
         t0 = time.perf_counter()
         self.capabilities = {
             rid: compute_capability(self.robot, rid, settings.api_robot_model, settings) for rid in self.robot_ids

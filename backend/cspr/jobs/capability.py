@@ -143,6 +143,7 @@ def _bound(field: object) -> float:
 
 
 @functools.lru_cache(maxsize=8)
-def load_robot(model: str) -> Robot:
-    """The job service's planning model of a robot: loaded, then :meth:`Robot.rated` (cached)."""
+def planning_robot(model: str) -> Robot:
+    """The job service's planning model of a robot (cached): the model file with ``t_max`` = its rated limit
+    (:meth:`Robot.rated`). Paths, payload limits and the workspace endpoint use it; the controller does not."""
     return Robot.load(model).rated()
