@@ -16,41 +16,16 @@ from cspr.jobs.models import TRANSITIONS
 from cspr.jobs.security import create_token, hash_token
 from cspr.jobs.store import InvalidTransitionError, transition
 from cspr.settings import Settings
+from fake_bus import FakeBus
 from net_helpers import serve_in_thread
 from sqlalchemy import text
-
-
-class FakeBus:
-    """Answers like an idle control service (the real one is in test_jobs_e2e.py)."""
-
-    def state(self, robot_id, timeout=1.0):
-        return {
-            "robot_id": robot_id,
-            "mode": "idle",
-            "valid_commands": ["load", "home", "estop"],
-            "job": {"job_id": None, "motion_id": 0, "progress": 0.0, "segment": 0},
-        }
-
-    def command(self, robot_id, verb, body=None, timeout=3.0):
-        ok = verb in ("home", "estop")
-        return {
-            "robot_id": robot_id,
-            "verb": verb,
-            "accepted": ok,
-            "reason": "" if ok else f"{verb} not valid in idle",
-            "mode_before": "idle",
-            "mode": "idle",
-        }
-
-    def subscribe(self, robot_id, what, callback):
-        pass
 
 
 @pytest.fixture(scope="module")
 def server():
     tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-api-"))
     settings = Settings(data_dir=tmp, api_write_rate_per_s=1000, api_write_burst=1000, api_max_body_bytes=4096)
-    app = create_app(settings, bus=FakeBus(), start_scheduler=False)
+    app = create_app(settings, bus=FakeBus(accept=("home", "estop")), start_scheduler=False)
     with serve_in_thread(app) as port:
         db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")
         tokens = {r: create_token(db, r, f"t-{r}") for r in ("viewer", "operator", "integrator")}

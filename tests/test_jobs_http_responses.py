@@ -14,13 +14,16 @@ from pathlib import Path
 
 import httpx
 import pytest
+from cspr.bus.contract import VERBS
 from cspr.jobs.app import create_app
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
 from cspr.settings import Settings
+from fake_bus import FakeBus
 from net_helpers import serve_in_thread
 
 ROBOT, SILENT = "cogiro-1", "cogiro-2"  # SILENT's control service never answers a command
+VERBS_BUT_PAUSE = tuple(v for v in VERBS if v != "pause")  # ROBOT refuses pause (it is idle): a 409
 LIMIT = 4096
 NOJOB = "j0000000000000000"
 
@@ -57,35 +60,10 @@ EXPECTED: dict[tuple[str, str], set[int]] = {
 NOT_TRIGGERED: set[tuple[str, str, int]] = set()
 
 
-class Bus:
-    """ROBOT refuses pause (mode idle) and accepts the rest; SILENT's control service never answers."""
-
-    def state(self, robot_id, timeout=1.0):
-        if robot_id == SILENT:
-            raise TimeoutError("no answer")
-        return {"robot_id": robot_id, "mode": "idle", "valid_commands": [], "job": {}}
-
-    def command(self, robot_id, verb, body=None, timeout=3.0):
-        if robot_id == SILENT:
-            raise TimeoutError(f"{robot_id}: no reply to {verb}")
-        ok = verb != "pause"
-        reason = "" if ok else "pause not valid in idle"
-        return {
-            "robot_id": robot_id,
-            "verb": verb,
-            "accepted": ok,
-            "reason": reason,
-            "mode_before": "idle",
-            "mode": "idle",
-        }
-
-    def subscribe(self, robot_id, what, callback):
-        pass
-
-
 def serve(tmp: Path, **kw):
     settings = Settings(data_dir=tmp, api_robots=f"{ROBOT},{SILENT}", api_max_body_bytes=LIMIT, **kw)
-    return serve_in_thread(create_app(settings, bus=Bus(), start_scheduler=False))
+    bus = FakeBus(accept=VERBS_BUT_PAUSE, silent={SILENT})
+    return serve_in_thread(create_app(settings, bus=bus, start_scheduler=False))
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ request gets 403 whose error names the role needed; the split is written in the 
 from __future__ import annotations
 
 import tempfile
-import threading
 from pathlib import Path
 
 import httpx
@@ -19,6 +18,7 @@ from cspr.jobs.app import create_app
 from cspr.jobs.db import Database
 from cspr.jobs.security import create_token
 from cspr.settings import Settings
+from fake_bus import FakeBus
 from net_helpers import serve_in_thread
 
 ROBOT = "cogiro-1"
@@ -26,37 +26,11 @@ STOP = ("pause", "abort", "estop")
 RESTART = ("resume", "reset", "home")
 
 
-class AcceptingBus:
-    """A control service that accepts every command and remembers which it got."""
-
-    def __init__(self) -> None:
-        self.got: list[tuple[str, str]] = []
-        self._lock = threading.Lock()
-
-    def state(self, robot_id, timeout=1.0):
-        return {"robot_id": robot_id, "mode": "idle", "valid_commands": [], "job": {}}
-
-    def command(self, robot_id, verb, body=None, timeout=3.0):
-        with self._lock:
-            self.got.append((robot_id, verb))
-        return {
-            "robot_id": robot_id,
-            "verb": verb,
-            "accepted": True,
-            "reason": "",
-            "mode_before": "idle",
-            "mode": "idle",
-        }
-
-    def subscribe(self, robot_id, what, callback):
-        pass
-
-
 @pytest.fixture(scope="module")
 def server():
     tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-roles-"))
     settings = Settings(data_dir=tmp, api_write_rate_per_s=1000, api_write_burst=1000)
-    bus = AcceptingBus()
+    bus = FakeBus()  # accepts every command and records it
     app = create_app(settings, bus=bus, start_scheduler=False)
     with serve_in_thread(app) as port:
         db = Database(f"sqlite:///{tmp / 'cspr-jobs.sqlite'}")

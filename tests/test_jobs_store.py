@@ -21,6 +21,7 @@ from cspr.jobs.planning import plan_job
 from cspr.jobs.scheduler import Scheduler
 from cspr.jobs.schemas import JobCreate
 from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobStore, transition
+from fake_bus import FakeBus
 from sqlalchemy import inspect
 
 ROBOT = "cogiro-1"
@@ -139,19 +140,6 @@ def test_manual_step_only_without_auto_advance(db):
     assert store.queue_state("cogiro-unknown").auto_advance  # an unused robot reads as the defaults
 
 
-class NoBus:
-    """The scheduler's bus, unreachable: these tests exercise the lease only."""
-
-    def state(self, robot_id: str, timeout: float = 1.0) -> dict:
-        raise TimeoutError("no bus")
-
-    def command(self, robot_id: str, verb: str, body: dict | None = None, timeout: float = 1.0) -> dict:
-        raise TimeoutError("no bus")
-
-    def subscribe(self, robot_id: str, what: str, callback) -> None:
-        pass
-
-
 def look(sched: Scheduler) -> bool:
     """The scheduler looks at its robot's lease now (not at its next renewal time)."""
     track = sched.robots[ROBOT]
@@ -160,8 +148,8 @@ def look(sched: Scheduler) -> bool:
 
 
 def test_dispatch_lease_one_holder_and_takeover(db):
-    one = Scheduler(db, NoBus(), [ROBOT], lease_s=2.0)
-    two = Scheduler(Database(db.url, run_migrations=False), NoBus(), [ROBOT], lease_s=2.0)
+    one = Scheduler(db, FakeBus(silent={ROBOT}), [ROBOT], lease_s=2.0)
+    two = Scheduler(Database(db.url, run_migrations=False), FakeBus(silent={ROBOT}), [ROBOT], lease_s=2.0)
     assert look(one) and not look(two)
     assert one.leads(ROBOT) and not two.leads(ROBOT)
     with db.session() as s:
@@ -187,32 +175,11 @@ def expire_lease(db) -> None:
         s.commit()
 
 
-class RecordingBus(NoBus):
-    """An idle robot that accepts every command, and records them."""
-
-    def __init__(self, on_state=None, job_id: str | None = None, progress: float = 0.0) -> None:
-        self.sent: list[str] = []
-        self.bodies: list[dict] = []
-        self.on_state = on_state
-        self.job = {"job_id": job_id, "progress": progress}
-
-    def state(self, robot_id: str, timeout: float = 1.0) -> dict:
-        if self.on_state:
-            self.on_state()
-        return {"robot_id": robot_id, "mode": "idle", "job": dict(self.job)}
-
-    def command(self, robot_id: str, verb: str, body: dict | None = None, timeout: float = 1.0) -> dict:
-        self.sent.append(verb)
-        self.bodies.append(body or {})
-        mode = {"load": "ready", "start": "running"}.get(verb, "idle")
-        return {"accepted": True, "reason": "", "mode": mode, "mode_before": "idle", "verb": verb}
-
-
 def test_a_holder_whose_lease_was_taken_does_nothing(db, plan):
     """The fence: a stalled holder that still believes it leads (cached) sends no command and writes no job."""
     store = JobStore(db)
     job_a = store.submit(job("fence-a"), ROBOT, plan, "t")[0]
-    bus_a, bus_b = RecordingBus(), RecordingBus()
+    bus_a, bus_b = FakeBus(), FakeBus()
     a = Scheduler(db, bus_a, [ROBOT], lease_s=2.0)
     b = Scheduler(Database(db.url, run_migrations=False), bus_b, [ROBOT], lease_s=2.0)
     assert look(a)
@@ -242,7 +209,7 @@ def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
             t.join(timeout=0.5)  # PostgreSQL: commits at once; SQLite: waits for the scheduler's write lock
 
     other = Database(db.url, run_migrations=False)
-    bus = RecordingBus()
+    bus = FakeBus()
     sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
     read_queue = sched.store.queue_order
 
@@ -268,7 +235,7 @@ def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
 
 
 def test_stop_releases_the_lease_and_takes_none_after(db):
-    sched = Scheduler(db, NoBus(), [ROBOT], lease_s=5.0)
+    sched = Scheduler(db, FakeBus(silent={ROBOT}), [ROBOT], lease_s=5.0)
     sched.start()
     end = time.monotonic() + 10
     while not sched.leads(ROBOT):
@@ -283,7 +250,7 @@ def test_stop_releases_the_lease_and_takes_none_after(db):
 def test_dispatch_lease_race(db):
     """Ten instances race for a free lease at the same moment: exactly one wins."""
     dbs = [Database(db.url, run_migrations=False) for _ in range(10)]
-    scheds = [Scheduler(d, NoBus(), [ROBOT], lease_s=5.0) for d in dbs]
+    scheds = [Scheduler(d, FakeBus(silent={ROBOT}), [ROBOT], lease_s=5.0) for d in dbs]
     wins: list[bool] = [False] * 10
     barrier = threading.Barrier(10)
 
@@ -314,7 +281,7 @@ def test_reconcile_takes_a_leg_completed_unseen(db, plan):
     store = JobStore(db)
     j = store.submit(job("unseen"), ROBOT, plan, "t")[0]
     _as(db, store, j.id, "dispatched", "running")  # leg 0 was started by the previous holder
-    bus = RecordingBus(job_id=f"{j.id}.0", progress=1.0)
+    bus = FakeBus(job_id=f"{j.id}.0", progress=1.0)
     sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
     assert look(sched)
     sched._tick(sched.robots[ROBOT])  # reconciles
@@ -335,7 +302,7 @@ def test_reconcile_does_not_take_an_old_run_for_this_one(db, plan):
     _as(db, store, j.id, "dispatched", "running", "failed")
     store.requeue(j.id, "operator")
     _as(db, store, j.id, "dispatched")  # the previous holder died before its load
-    bus = RecordingBus(job_id=f"{j.id}.0", progress=1.0)
+    bus = FakeBus(job_id=f"{j.id}.0", progress=1.0)
     sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
     assert look(sched)
     sched._tick(sched.robots[ROBOT])
@@ -357,7 +324,7 @@ def test_polling_the_robot_holds_no_lock(db, plan):
         committed_during_poll.append(not t.is_alive())
         t.join()
 
-    sched = Scheduler(db, RecordingBus(on_state=write_meanwhile), [ROBOT], lease_s=5.0)
+    sched = Scheduler(db, FakeBus(on_state=write_meanwhile), [ROBOT], lease_s=5.0)
     assert look(sched)
     sched._tick(sched.robots[ROBOT])  # not reconciled yet: a forced poll
     assert committed_during_poll == [True]

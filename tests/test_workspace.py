@@ -24,8 +24,8 @@ from cspr.robot import Robot
 from cspr.settings import Settings
 from cspr.tension_distribution import distribute
 from cspr.workspace import static_workspace
+from fake_bus import FakeBus
 from net_helpers import serve_in_thread
-from test_jobs_api import FakeBus
 
 PAYLOADS = (0.0, 200.0, 400.0, 600.0)
 
@@ -202,7 +202,7 @@ def test_cli_refuses_bad_input():
 # --- job service ------------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def server():
-    """The job service in-process with tests/test_jobs_api.py's fake bus, and a viewer token."""
+    """The job service in-process with a fake bus (tests/fake_bus.py), and a viewer token."""
     tmp = Path(tempfile.mkdtemp(prefix="cspr-workspace-api-"))
     settings = Settings(data_dir=tmp)
     app = create_app(settings, bus=FakeBus(), start_scheduler=False)
