@@ -10,6 +10,8 @@ Problem counts and seeds are adjustable (ruckig-style) through the environment:
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +19,35 @@ import td_reference as ref
 
 TD_PROBLEMS = int(os.environ.get("CSPR_TD_PROBLEMS", "10000"))
 TD_SEED = int(os.environ.get("CSPR_TD_SEED", "20130506"))
+
+# A clone is self-contained: nothing may read a folder beside the checkout (a developer machine may have the
+# project's reference folder there; a user's clone has not). Every file the test process opens is checked: one
+# beside the checkout fails the session (tests/test_self_contained.py checks the sources too).
+REPO_ROOT = Path(__file__).resolve().parents[1]
+_OUTSIDE_READS: list[str] = []
+
+
+def _audit_open(event: str, args: tuple) -> None:
+    if event != "open" or not args or not isinstance(args[0], str | bytes | os.PathLike):
+        return
+    try:
+        path = Path(os.fsdecode(args[0])).resolve()
+    except (OSError, ValueError):
+        return
+    if path.is_relative_to(REPO_ROOT.parent) and not path.is_relative_to(REPO_ROOT):
+        _OUTSIDE_READS.append(str(path))
+
+
+sys.addaudithook(_audit_open)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if _OUTSIDE_READS:
+        shown = ", ".join(sorted(set(_OUTSIDE_READS))[:10])
+        session.config.get_terminal_writer().line(
+            f"ERROR: the tests read files outside the checkout ({len(_OUTSIDE_READS)} opens): {shown}", red=True
+        )
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture(scope="session")

@@ -46,8 +46,8 @@ except ImportError:  # pragma: no cover - depends on the environment
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-# The shared folder beside the checkout (/work/shared when the checkout is /work/main).
-SHARED_JSON = REPO_ROOT.parent / "shared" / "data" / "cogiro.json"
+# The published CoGiRo data (geometry, mass, reference static cases), kept in the repository with its sources.
+COGIRO_JSON = REPO_ROOT / "shared" / "data" / "cogiro.json"
 PROJECT_TOML = REPO_ROOT / "shared" / "robots" / "cogiro.toml"
 
 # The paper's Fig. 1: pose [1 3 2.5 15 35 25] (m, deg), 40.9 kg platform, t in [10, 1000] N.
@@ -102,7 +102,7 @@ class Geometry:
 
 def load_cogiro_json(path: Path | None = None) -> dict[str, Any]:
     """The raw CoGiRo data file (geometry and reference_static_cases)."""
-    p = Path(path) if path is not None else SHARED_JSON
+    p = Path(path) if path is not None else COGIRO_JSON
     with p.open(encoding="utf-8") as fh:
         return json.load(fh)
 
@@ -128,7 +128,7 @@ def geometry_from_json(data: dict[str, Any] | None = None) -> Geometry:
         com=np.asarray(data["com_m"], dtype=float),
         t_min=float(data.get("t_min_N", 100.0)),
         t_max=float(data.get("t_max_N", 5000.0)),
-        source=str(SHARED_JSON),
+        source=str(COGIRO_JSON),
     )
 
 

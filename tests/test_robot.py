@@ -2,9 +2,8 @@
 
 The kinematics tests call the C core (``cspr._core``) through ``Robot.cable_lengths`` and
 ``Robot.wrench_matrix`` and compare it with an independent numpy construction written here. The published
-data file ``shared/data/cogiro.json`` lives beside the checkout (``../shared``); the tests that read it are
-skipped when it is absent (or point ``CSPR_COGIRO_JSON`` at it). The reference cases are also embedded below,
-so the main regression values are checked without it.
+data file ``shared/data/cogiro.json`` (in the repository, with its sources) is read by the tests; the reference
+cases are also embedded below, so a change to either is caught.
 """
 
 from __future__ import annotations
@@ -24,10 +23,7 @@ from cspr.settings import DEFAULT_ROBOTS_DIR, Settings, get_settings
 
 REPO = Path(__file__).resolve().parents[1]
 COGIRO_TOML = REPO / "shared" / "robots" / "cogiro.toml"
-# ../shared beside the checkout: <checkout>/tests/test_robot.py -> parents[2] is the checkout's parent.
-COGIRO_JSON = Path(
-    os.environ.get("CSPR_COGIRO_JSON", Path(__file__).resolve().parents[2] / "shared" / "data" / "cogiro.json")
-)
+COGIRO_JSON = REPO / "shared" / "data" / "cogiro.json"
 
 G = 9.81  # [m/s^2]
 
@@ -127,8 +123,6 @@ def robot() -> Robot:
 
 @pytest.fixture(scope="module")
 def data() -> dict[str, Any]:
-    if not COGIRO_JSON.is_file():
-        pytest.skip(f"{COGIRO_JSON} not found (shared data beside the checkout)")
     return json.loads(COGIRO_JSON.read_text())
 
 
