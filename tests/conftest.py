@@ -21,9 +21,11 @@ TD_PROBLEMS = int(os.environ.get("CSPR_TD_PROBLEMS", "10000"))
 TD_SEED = int(os.environ.get("CSPR_TD_SEED", "20130506"))
 
 # A clone is self-contained: nothing may read a folder beside the checkout (a developer machine may have the
-# project's reference folder there; a user's clone has not). Every file the test process opens is checked: one
-# beside the checkout fails the session (tests/test_self_contained.py checks the sources too).
+# project's reference folder ``shared`` there; a user's clone has not). Every file the test process opens is
+# checked: one in that folder fails the session (tests/test_self_contained.py checks the sources too). Only that
+# folder is watched: the checkout's parent may be /tmp or a home directory that tests legitimately use.
 REPO_ROOT = Path(__file__).resolve().parents[1]
+BESIDE_CHECKOUT = REPO_ROOT.parent / "shared"
 _OUTSIDE_READS: list[str] = []
 
 
@@ -34,7 +36,7 @@ def _audit_open(event: str, args: tuple) -> None:
         path = Path(os.fsdecode(args[0])).resolve()
     except (OSError, ValueError):
         return
-    if path.is_relative_to(REPO_ROOT.parent) and not path.is_relative_to(REPO_ROOT):
+    if path.is_relative_to(BESIDE_CHECKOUT):
         _OUTSIDE_READS.append(str(path))
 
 
