@@ -37,6 +37,7 @@ JOBS, JOB, QUEUE, ROBOT_P, CMD = (
 EXPECTED: dict[tuple[str, str], set[int]] = {
     ("get", "/health"): set(),
     ("get", "/api/v1/whoami"): {401},
+    ("get", "/api/v1/session"): {401},
     ("post", JOBS): {400, 401, 403, 404, 409, 413, 422, 429},
     ("get", JOBS): {401, 422},
     ("get", f"{JOBS}/export.csv"): {401, 422},

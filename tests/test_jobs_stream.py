@@ -395,11 +395,11 @@ def test_bad_token_refused_even_with_anonymous_reads():
 
 @contextlib.contextmanager
 def app_log() -> Iterator[list[logging.LogRecord]]:
-    """The records of the app's logger (cspr.jobs.app) while the block runs."""
+    """The records of the job service's loggers (cspr.jobs, the routes' included) while the block runs."""
     records: list[logging.LogRecord] = []
     handler = logging.Handler(logging.DEBUG)
     handler.emit = records.append  # type: ignore[method-assign]
-    lg = logging.getLogger("cspr.jobs.app")
+    lg = logging.getLogger("cspr.jobs")
     level = lg.level
     lg.addHandler(handler)
     lg.setLevel(logging.INFO)

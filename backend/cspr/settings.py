@@ -18,6 +18,8 @@ DEFAULT_ROBOTS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "rob
 DEFAULT_SCHEMAS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "schemas"
 #: Where the job service keeps its SQLite database by default: <repo>/var.
 DEFAULT_DATA_DIR: Path = Path(__file__).resolve().parents[2] / "var"
+#: Where the built operator console is by default: <repo>/frontend/dist (``npm run build`` in frontend/).
+DEFAULT_CONSOLE_DIR: Path = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
 _LOG_LEVELS: tuple[str, ...] = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG", "NOTSET")
 
@@ -44,6 +46,9 @@ class Settings(BaseSettings):
     api_port: int = Field(default=8000, ge=0, le=65535)
     #: The operator console's origin, the only one CORS allows (comma-separated for several).
     api_console_origin: str = "http://127.0.0.1:5173"
+    #: Folder of the built operator console the job service serves at ``/`` (its index.html and assets/); when
+    #: it holds no index.html, ``/`` answers a page saying how to build it.
+    api_console_dir: Path = DEFAULT_CONSOLE_DIR
     #: Largest request body accepted [bytes] (413 above).
     api_max_body_bytes: int = Field(default=65536, ge=1024)
     #: Write rate limit per token (token bucket): sustained writes per second and burst.

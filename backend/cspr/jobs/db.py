@@ -19,12 +19,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from alembic import command
-from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from cspr.settings import Settings
+
+# alembic logs its plugin registry (seven "setup plugin" INFO lines of alembic.runtime.plugins) when it is first
+# imported, and each migration step at every start: keep its loggers at WARNING, set before the import below
+for _name in ("alembic", "alembic.runtime.plugins", "alembic.runtime.migration"):
+    logging.getLogger(_name).setLevel(logging.WARNING)
+
+from alembic import command  # noqa: E402  (after the levels above)
+from alembic.config import Config  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +88,6 @@ def alembic_config(url: str) -> Config:
 
 def migrate(engine: Engine) -> None:
     """Apply the migrations up to head on the engine's database (idempotent)."""
-    logging.getLogger("alembic").setLevel(max(logging.WARNING, logging.getLogger("alembic").getEffectiveLevel()))
     cfg = alembic_config(str(engine.url.render_as_string(hide_password=False)))
     with engine.connect() as conn:
         postgres = engine.dialect.name == "postgresql"

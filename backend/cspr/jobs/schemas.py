@@ -256,3 +256,22 @@ class TokenInfo(BaseModel):
 
     name: str
     role: Role | Literal["anonymous"]
+
+
+class PermissionPublic(BaseModel):
+    """One permission of :data:`cspr.jobs.security.PERMISSIONS` as it applies to the caller."""
+
+    permission: str = Field(description="its key: read, jobs, queue, requeue, robot_stop, robot_restart")
+    covers: str = Field(description="what it allows")
+    roles: list[Role] = Field(description="the roles that have it, lowest first")
+    allowed: bool = Field(description="whether the caller's role has it")
+    reason: str = Field(description="empty if allowed, else the role needed, in an operator's words")
+
+
+class SessionPublic(BaseModel):
+    """The caller's role and what it may do: a console disables what the role may not do, with the reason."""
+
+    name: str = Field(description="the token's name (anonymous without a token)")
+    role: Role | Literal["anonymous"]
+    permissions: list[PermissionPublic]
+    robot_commands: dict[str, str] = Field(description="robot command verb -> the permission it needs")

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from sqlalchemy import select
 
+from cspr.bus import contract
 from cspr.jobs.db import Database
 from cspr.jobs.models import ApiToken, utcnow
 
@@ -83,18 +84,21 @@ PERMISSIONS: dict[str, Permission] = {
     ),
 }
 
-#: The permission each robot command needs.
-ROBOT_COMMANDS: dict[str, str] = {
-    "pause": "robot_stop",
-    "abort": "robot_stop",
-    "estop": "robot_stop",
-    "resume": "robot_restart",
-    "reset": "robot_restart",
-    "home": "robot_restart",
-}
+#: The robot commands the API relays (``POST /robots/{id}/commands/{verb}``): the bus contract's verbs but the two
+#: that run jobs (load, start: the scheduler's alone). The one list: the route's verb type, the capability's
+#: ``robot_commands`` and :data:`ROBOT_COMMANDS` come from it.
+ROBOT_COMMAND_VERBS: tuple[str, ...] = getattr(
+    contract, "ROBOT_COMMAND_VERBS", tuple(v for v in contract.VERBS if v not in ("load", "start"))
+)
+#: The commands that stop motion (any role that may run jobs may send them, never rate-limited).
+STOP_VERBS: tuple[str, ...] = getattr(contract, "STOP_VERBS", ("pause", "abort", "estop"))
+
+#: The permission each robot command needs: a stop command robot_stop, the others (restarting motion) robot_restart.
+ROBOT_COMMANDS: dict[str, str] = {v: "robot_stop" if v in STOP_VERBS else "robot_restart" for v in ROBOT_COMMAND_VERBS}
 
 assert all(r in ROLES for p in PERMISSIONS.values() for r in p.roles)
 assert set(ROBOT_COMMANDS.values()) <= set(PERMISSIONS)
+assert set(STOP_VERBS) <= set(ROBOT_COMMAND_VERBS)
 
 
 def roles_doc(*permissions: str) -> str:

@@ -1,0 +1,144 @@
+"""``/api/v1/jobs``: submit, list, export, read, cancel and requeue jobs."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+
+from cspr.jobs.api import API
+from cspr.jobs.api.deps import (
+    ROBOT_ID_PATTERN,
+    JobIdPath,
+    JobWriter,
+    Reader,
+    Requeuer,
+    Svc,
+    job_or_404,
+    known_robot,
+)
+from cspr.jobs.api.errors import ApiError, err, responses
+from cspr.jobs.planning import JobRejectedError, plan_job
+from cspr.jobs.schemas import JobCreate, JobPublic, JobsPage, JobState
+from cspr.jobs.security import roles_doc
+from cspr.jobs.store import IdempotencyConflictError
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(prefix=f"{API}/jobs", tags=["jobs"])
+
+
+@router.post(
+    "",
+    status_code=201,
+    summary="Submit a pick-and-place job (validated: types, ranges, then the physics of the whole path)",
+    responses={
+        200: {"model": JobPublic, "description": "Resubmission of a known client_ref: the same job"},
+        **responses("jobs", body=True, codes=(404, 409)),
+    },
+    description=roles_doc("jobs"),
+)
+def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> JobPublic:
+    robot_id = known_robot(svc, body.robot_id or svc.robot_ids[0])
+    t0 = time.perf_counter()
+    try:
+        plan = plan_job(svc.robot, body, svc.settings.api_path_step_m, svc.settings.api_max_tilt_deg)
+    except JobRejectedError as exc:
+        raise ApiError(422, "the job is not feasible", exc.errors) from None
+    dt_ms = (time.perf_counter() - t0) * 1e3
+    try:
+        job, created = svc.store.submit(body, robot_id, plan, p.name)
+    except IdempotencyConflictError as exc:
+        raise ApiError(
+            409,
+            str(exc),
+            [
+                err(
+                    "idempotency_conflict",
+                    str(exc),
+                    "use a new client_ref",
+                    client_ref=body.client_ref,
+                    job_id=exc.job_id,
+                )
+            ],
+        ) from None
+    log.info(
+        "job %s %s (%s, validated in %.1f ms)", job.id, "created" if created else "resubmitted", body.client_ref, dt_ms
+    )
+    if created:
+        svc.wake()
+    else:
+        response.status_code = 200
+    return job
+
+
+@router.get(
+    "", responses=responses("read", codes=(422,)), summary="List jobs, newest first", description=roles_doc("read")
+)
+def list_jobs(
+    _p: Reader,
+    svc: Svc,
+    state: Annotated[JobState | None, Query()] = None,
+    robot_id: Annotated[str | None, Query(pattern=ROBOT_ID_PATTERN)] = None,
+    offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+) -> JobsPage:
+    return svc.store.list(state, robot_id, offset, limit)
+
+
+@router.get(
+    "/export.csv",
+    summary="Job history as CSV (one row per transition)",
+    response_class=Response,
+    responses={
+        200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "CSV"},
+        **responses("read", codes=(422,)),
+    },
+    description=roles_doc("read"),
+)
+def export_jobs(
+    _p: Reader,
+    svc: Svc,
+    state: Annotated[JobState | None, Query()] = None,
+    robot_id: Annotated[str | None, Query(pattern=ROBOT_ID_PATTERN)] = None,
+) -> Response:
+    return Response(
+        svc.store.export_csv(state, robot_id),
+        media_type="text/csv",
+        headers={"Content-Disposition": 'attachment; filename="cspr-jobs.csv"'},
+    )
+
+
+@router.get(
+    "/{job_id}", responses=responses("read", codes=(404, 422)), summary="One job", description=roles_doc("read")
+)
+def get_job(job_id: JobIdPath, _p: Reader, svc: Svc) -> JobPublic:
+    return job_or_404(lambda: svc.store.get(job_id))
+
+
+@router.post(
+    "/{job_id}/cancel",
+    responses=responses("jobs", codes=(404, 409, 422)),
+    summary="Cancel a job (queued: at once; running: the robot is aborted, then the job is cancelled)",
+    description=roles_doc("jobs"),
+)
+def cancel_job(job_id: JobIdPath, p: JobWriter, svc: Svc) -> JobPublic:
+    out = job_or_404(lambda: svc.store.cancel(job_id, f"cancelled by {p.name}"))
+    svc.wake()
+    return out
+
+
+@router.post(
+    "/{job_id}/requeue",
+    responses=responses("requeue", codes=(404, 409, 422)),
+    summary="Put a failed or interrupted job back in the queue (runs again from its first motion)",
+    description="Never automatic: what happened to an interrupted job while nobody followed it is unknown, so "
+    "an operator decides after checking the robot and the part. The job keeps its id, client_ref, priority and "
+    "history; it is queued behind the jobs of its priority. " + roles_doc("requeue"),
+)
+def requeue_job(job_id: JobIdPath, p: Requeuer, svc: Svc) -> JobPublic:
+    out = job_or_404(lambda: svc.store.requeue(job_id, f"requeued by {p.name}"))
+    svc.wake()
+    return out

@@ -1,0 +1,71 @@
+"""What one running job service holds (:class:`Service`): settings, database, store, token cache, rate limiter,
+bus, scheduler, stream hub and the capability cache. The app keeps it in ``app.state.svc``; the routes reach it
+through :data:`cspr.jobs.api.deps.Svc`."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from cspr.bus import contract
+from cspr.jobs.capability import compute_capability, planning_robot
+from cspr.jobs.db import Database, database_url
+from cspr.jobs.security import RateLimiter, TokenCache
+from cspr.jobs.store import JobStore
+from cspr.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+class Service:
+    """Everything one running app holds: settings, database, store, bus, scheduler, hub, capability cache."""
+
+    def __init__(self, settings: Settings, bus: object | None, start_scheduler: bool) -> None:
+        self.settings = settings
+        self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
+        self.db = Database(database_url(settings))
+        self.store = JobStore(self.db)
+        self.tokens = TokenCache(self.db)
+        self.limiter = RateLimiter(settings.api_write_rate_per_s, settings.api_write_burst)
+        self.robot = planning_robot(settings.api_robot_model)
+        t0 = time.perf_counter()
+        self.capabilities = {
+            rid: compute_capability(self.robot, rid, settings.api_robot_model, settings) for rid in self.robot_ids
+        }
+        log.info("capabilities computed in %.2f s", time.perf_counter() - t0)
+        self.bus = bus
+        self.scheduler = None
+        self.hub = None
+        if bus is not None:
+            from cspr.jobs.scheduler import Scheduler
+            from cspr.jobs.stream import Hub
+
+            self.hub = Hub(bus, self.robot_ids)
+            if start_scheduler:
+                self.scheduler = Scheduler(
+                    self.db,
+                    bus,  # type: ignore[arg-type]
+                    self.robot_ids,
+                    lease_s=settings.api_dispatch_lease_s,
+                )
+
+    def wake(self) -> None:
+        """Let the scheduler look at the queues now (after a write that may start a job)."""
+        if self.scheduler:
+            self.scheduler.wake()
+
+    def close(self) -> None:
+        if self.scheduler:
+            self.scheduler.stop()
+        if self.bus is not None and hasattr(self.bus, "close"):
+            self.bus.close()
+        self.db.close()
+
+
+def open_bus(settings: Settings) -> object:
+    """A BusClient connecting to settings.api_zenoh_connect (listening nowhere)."""
+    from cspr.bus.client import BusClient
+    from cspr.bus.zenoh_config import BusConfig
+
+    connect = tuple(e.strip() for e in settings.api_zenoh_connect.split(",") if e.strip())
+    return BusClient(BusConfig(listen=(), connect=connect))
