@@ -1,4 +1,4 @@
-"""The control service: one robot's real-time core as a process on the Zenoh bus (``cspr core``).
+"""The control service: one robot's real-time loop (the C core) as a process on the Zenoh bus (``cspr core``).
 
 The C loop thread (``cspr/robot_service.h``) owns the controller, the simulated plant and the mode state machine;
 this module only moves data between its lock-free rings and the bus:
@@ -8,8 +8,8 @@ this module only moves data between its lock-free rings and the bus:
 - queryables ``cspr/<id>/cmd/<verb>`` validate a request against the bus contract, check a motion before it is
   loaded (pose and cable limits, admissible tensions with the payload), hand it to the loop and answer with the
   loop's own decision (accepted, or rejected with the reason and the current mode);
-- the queryable ``cspr/<id>/state`` answers mode, job progress and faults;
-- a liveliness token ``cspr/<id>/alive`` lets services see the core appear and vanish.
+- the queryable ``cspr/<id>/state`` answers mode, job progress, faults and the last finished motion;
+- a liveliness token ``cspr/<id>/alive`` lets services see the control service appear and vanish.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ from cspr.simulation import (
 
 log = logging.getLogger(__name__)
 
-TD_STATUS = {i: _core.status_name(i) for i in range(_core.STATUS_COUNT)}
+#: The C core's status names by code (the telemetry's ``td.status``).
+TD_STATUS = dict(enumerate(contract.STATUSES))
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
@@ -76,6 +77,7 @@ class ControlService:
         self.bus = bus
         self.opt = options or ServiceOptions()
         self.robot_id = contract.check_robot_id(self.opt.robot_id)
+        contract.check_schemas()  # fail at start, not at the first command, if the schemas disagree with the core
         home = np.asarray(self.opt.home, dtype=float)
         x0 = np.asarray(self.opt.start_pose if self.opt.start_pose is not None else self.opt.home, dtype=float)
         check_motion(robot, np.vstack([x0, home]))  # both statically feasible before anything starts
@@ -102,8 +104,8 @@ class ControlService:
         if status != 0:
             raise SimulationInputError(f"control service initialisation failed: {_core.status_message(status)}")
         self._svc = handle
-        names = _core.svc_names()
-        self._verb_code = {name: i + 1 for i, name in enumerate(names["commands"])}
+        # the C core's verb codes: VERBS is its table in enum order, from 1 (0 is no command)
+        self._verb_code = {name: i + 1 for i, name in enumerate(contract.VERBS)}
         self._ids = itertools.count(1)
         self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
         self._pending: dict[int, threading.Event] = {}
@@ -139,7 +141,7 @@ class ControlService:
             log.info("control loop: %s", self.rt_report[key])
         self._pump = threading.Thread(target=self._pump_loop, name=f"cspr-pump-{rid}", daemon=True)
         self._pump.start()
-        # the token last: a core is "alive" once it answers
+        # the token last: a control service is "alive" once it answers
         self._token = s.liveliness().declare_token(contract.key_alive(rid))
         log.info(
             "control service '%s' up: robot %s, %g Hz loop, telemetry %g Hz, bus %s",
@@ -209,40 +211,43 @@ class ControlService:
             time.sleep(period)
 
     def _telemetry_message(self, r: dict, info: dict) -> dict:
-        verts = r["vertices"]
-        return {
-            "schema": f"cspr.telemetry/{contract.SCHEMA_VERSION}",
-            "robot_id": self.robot_id,
-            "seq": self._seq_tel,
-            "t": r["t"],
-            "wall_time": time.time(),
-            "mode": r["mode"],
-            "motion_id": r["motion_id"],
-            "job_id": self._motion_jobs.get(r["motion_id"]),
-            "progress": min(max(r["progress"], 0.0), 1.0),
-            "segment": max(r["segment"], 0),
-            "payload_kg": r["payload_kg"],
-            "pose": {"desired": r["x_d"], "actual": r["x"]},
-            "velocity": {"desired": r["xd_d"], "actual": r["xd"]},
-            "cable_lengths": r["lengths"],
-            "tensions": {"commanded": r["t_cmd"], "simulated": r["t_sim"], "t_min": r["t_min"], "t_max": r["t_max"]},
-            "td": {
-                "status": TD_STATUS.get(r["td_status"], "unknown"),
-                "vertices": [[verts[2 * i], verts[2 * i + 1]] for i in range(len(verts) // 2)],
-                "centroid": r["centroid"] if verts else None,
-                "margin_N": r["margin_lambda"],
-            },
-            "tracking_error": {"position_mm": r["err_pos"] * 1e3, "orientation_deg": math.degrees(r["err_ori"])},
-            "faults": contract.names_from_bits(r["faults"], contract.FAULTS),
-            "stop_reasons": contract.names_from_bits(r["stop_reasons"], contract.STOP_REASONS),
-            "loop": {
-                "rate_hz": self.opt.rate_hz,
-                "tick_us_max": r["tick_us_max"],
-                "jitter_us_max": r["jitter_us_max"],
-                "overruns": r["overruns"],
-                "telemetry_dropped": info["telemetry_dropped"],
-            },
-        }
+        """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
+        has_polygon = bool(r["vertices"])
+        return contract.make_telemetry(
+            self.robot_id,
+            seq=self._seq_tel,
+            t=r["t"],
+            mode=r["mode"],
+            motion_id=r["motion_id"],
+            job_id=self._motion_jobs.get(r["motion_id"]),
+            progress=r["progress"],
+            segment=r["segment"],
+            payload_kg=r["payload_kg"],
+            pose_desired=r["x_d"],
+            pose_actual=r["x"],
+            velocity_desired=r["xd_d"],
+            velocity_actual=r["xd"],
+            cable_lengths=r["lengths"],
+            tensions_commanded=r["t_cmd"],
+            tensions_simulated=r["t_sim"],
+            t_min=r["t_min"],
+            t_max=r["t_max"],
+            td_status=TD_STATUS.get(r["td_status"], "unknown"),
+            td_vertices=r["vertices"],  # flat [l1, l2, l1, l2, ...] [N]
+            td_centroid=r["centroid"] if has_polygon else None,
+            td_margin_N=r["margin_lambda"],
+            td_tp=r.get("tp"),  # absent from a core built before the TD's tp and N were in its records
+            td_nullspace=r.get("nullspace"),  # flat row-major m x 2
+            position_error_mm=r["err_pos"] * 1e3,  # [m] -> [mm]
+            orientation_error_deg=math.degrees(r["err_ori"]),
+            faults=r["faults"],
+            stop_reasons=r["stop_reasons"],
+            rate_hz=self.opt.rate_hz,
+            tick_us_max=r["tick_us_max"],
+            jitter_us_max=r["jitter_us_max"],
+            overruns=r["overruns"],
+            telemetry_dropped=info["telemetry_dropped"],
+        )
 
     def _publish_telemetry(self, rec: dict, info: dict) -> None:
         msg = self._telemetry_message(rec, info)
@@ -280,33 +285,33 @@ class ControlService:
         return _core.svc_info(self._svc)["mode"]
 
     def state_message(self) -> dict:
-        """The reply of the state queryable."""
+        """The reply of the state queryable (the mode and the last finished motion from the loop now, the job
+        progress and faults from the last telemetry)."""
         tel = self._current()
-        mode = self._mode()
-        return {
-            "schema": f"cspr.state/{contract.SCHEMA_VERSION}",
-            "robot_id": self.robot_id,
-            "t": tel["t"] if tel else 0.0,
-            "wall_time": time.time(),
-            "mode": mode,
-            "valid_commands": list(VALID_COMMANDS[mode]),
-            "job": {
-                "job_id": tel["job_id"] if tel else None,
-                "motion_id": tel["motion_id"] if tel else 0,
-                "progress": tel["progress"] if tel else 0.0,
-                "segment": tel["segment"] if tel else 0,
-            },
-            "faults": tel["faults"] if tel else [],
-            "stop_reasons": tel["stop_reasons"] if tel else [],
-            "uptime_s": time.time() - self._t_start,
-            "robot": {
-                "name": self.robot.name,
-                "m": self.robot.m,
-                "t_min": self.robot.t_min.tolist(),
-                "t_max": self.robot.t_max.tolist(),
-            },
-            "zenoh": self.bus.describe(),
-        }
+        info = _core.svc_info(self._svc)
+        mode = info["mode"]
+        last_id = int(info.get("last_motion_id", 0))  # absent from a core built before it reported them
+        return contract.make_state(
+            self.robot_id,
+            t=tel["t"] if tel else 0.0,
+            mode=mode,
+            valid_commands=VALID_COMMANDS[mode],
+            job_id=tel["job_id"] if tel else None,
+            motion_id=tel["motion_id"] if tel else 0,
+            progress=tel["progress"] if tel else 0.0,
+            segment=tel["segment"] if tel else 0,
+            faults=tel["faults"] if tel else (),
+            stop_reasons=tel["stop_reasons"] if tel else (),
+            uptime_s=time.time() - self._t_start,
+            robot_name=self.robot.name,
+            t_min=self.robot.t_min,
+            t_max=self.robot.t_max,
+            zenoh=self.bus.describe(),
+            last_motion_id=last_id,
+            last_motion_job_id=self._motion_jobs.get(last_id),
+            last_motion_outcome=info.get("last_motion_outcome", ""),
+            last_motion_t=info.get("last_motion_t", 0.0),
+        )
 
     def _on_state(self, query: object) -> None:
         try:
@@ -319,7 +324,7 @@ class ControlService:
         verb = key.rsplit("/", 1)[-1]
         try:
             reply = self.command(verb, query.payload)
-        except Exception as exc:  # never let a malformed request harm the core
+        except Exception as exc:  # never let a malformed request harm the control service
             log.exception("command %s failed", verb)
             reply = self._reject(verb, f"internal error: {exc}", None)
         try:

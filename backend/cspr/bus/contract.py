@@ -33,6 +33,7 @@ from jsonschema.exceptions import ValidationError, best_match
 from referencing import Registry, Resource
 from referencing.jsonschema import DRAFT202012
 
+from cspr import _core
 from cspr.settings import get_settings
 
 __all__ = [
@@ -43,11 +44,20 @@ __all__ = [
     "KINDS",
     "MAX_PAYLOAD_BYTES",
     "MODES",
+    "MOTION_OUTCOMES",
+    "PAYLOAD_MAX_KG",
+    "ROBOT_COMMAND_VERBS",
+    "ROBOT_ID_PATTERN",
     "SCHEMA_VERSION",
+    "STATUSES",
     "STOP_REASONS",
+    "STOP_VERBS",
+    "TD_METHODS",
     "VERBS",
     "ContractError",
+    "SchemaMismatchError",
     "check_robot_id",
+    "check_schemas",
     "decode",
     "encode",
     "key_alive",
@@ -66,6 +76,7 @@ __all__ = [
     "parse_key",
     "schema",
     "schema_dir",
+    "schema_mismatches",
     "schema_name",
     "validate",
     "waypoints_rad",
@@ -73,28 +84,74 @@ __all__ = [
 
 #: Version of the bus contract (the ``/1`` of ``"cspr.telemetry/1"``; the folder ``shared/schemas/bus/v1``).
 SCHEMA_VERSION = 1
-#: Command verbs: the last chunk of ``cspr/<robot_id>/cmd/<verb>``.
-VERBS = ("load", "start", "pause", "resume", "abort", "estop", "reset", "home")
-#: Operating modes of the control service.
-MODES = ("idle", "ready", "running", "paused", "stopping", "faulted", "estopped")
-#: Fault flag names, in bit order (bit i of the C core's fault mask is ``FAULTS[i]``; cspr.simulation.FAULT_*).
-FAULTS = ("td_failed", "pid_dropped", "td_hold", "torque_limit", "kinematics")
-#: Stop reason names, in bit order (cspr.simulation.STOP_REASONS).
-STOP_REASONS = ("td_failure", "tracking_error", "requested")
-#: Values of an event's ``kind``.
-EVENT_KINDS = ("mode", "completed", "aborted", "fault", "progress", "command")
+
+
+def _core_names() -> dict[str, tuple[str, ...]]:
+    """The name tables of the C core (``cspr._core.names()``): the one source of the names on the bus."""
+    names = getattr(_core, "names", None)
+    if names is None:  # a core built before names() existed: TRANSITIONAL, goes when the seams-c branch lands
+        return _names_of_an_older_core()
+    return {key: tuple(values) for key, values in names().items()}
+
+
+def _names_of_an_older_core() -> dict[str, tuple[str, ...]]:
+    svc = _core.svc_names()
+    return {
+        "modes": tuple(svc["modes"]),
+        "commands": tuple(svc["commands"]),
+        "faults": ("td_failed", "pid_dropped", "td_hold", "torque_limit", "kinematics"),
+        "stop_reasons": ("td_failure", "tracking_error", "requested"),
+        "event_kinds": ("mode", "completed", "aborted", "fault", "progress"),
+        "td_methods": ("centroid", "enumeration", "closed_form"),
+        "statuses": tuple(_core.status_name(i) for i in range(_core.STATUS_COUNT)),
+    }
+
+
+_NAMES = _core_names()
+#: Command verbs, in the C core's enum order (code i + 1): the last chunk of ``cspr/<robot_id>/cmd/<verb>``.
+VERBS: tuple[str, ...] = _NAMES["commands"]
+#: Operating modes of the control service, in the C core's enum order.
+MODES: tuple[str, ...] = _NAMES["modes"]
+#: Fault flag names, in bit order (bit i of the C core's fault mask is ``FAULTS[i]``).
+FAULTS: tuple[str, ...] = _NAMES["faults"]
+#: Stop reason names, in bit order (bit i of the C core's CSPR_STOP_* mask is ``STOP_REASONS[i]``).
+STOP_REASONS: tuple[str, ...] = _NAMES["stop_reasons"]
+#: Event kinds the control service adds to the C loop's own: "command" (a command was accepted) is a bus-side
+#: notice that the C loop never emits, so it is declared here and only here.
+_SERVICE_EVENT_KINDS = ("command",)
+#: Values of an event's ``kind``: the C loop's kinds, then the control service's.
+EVENT_KINDS: tuple[str, ...] = (
+    *_NAMES["event_kinds"],
+    *(k for k in _SERVICE_EVENT_KINDS if k not in _NAMES["event_kinds"]),
+)
+#: Tension distribution methods, in the C core's enum order (code i is ``TD_METHODS[i]``).
+TD_METHODS: tuple[str, ...] = _NAMES["td_methods"]
+#: The C core's status names, in code order (telemetry ``td.status`` is one of them).
+STATUSES: tuple[str, ...] = _NAMES["statuses"]
+#: The verbs that stop a motion (a REST client's stop permission; never rate-limited).
+STOP_VERBS: tuple[str, ...] = tuple(v for v in ("pause", "abort", "estop") if v in VERBS)
+#: The verbs a REST client of the job service may send to a robot: every verb but load and start, which only the
+#: job service's scheduler sends (a motion is a job).
+ROBOT_COMMAND_VERBS: tuple[str, ...] = tuple(v for v in VERBS if v not in ("load", "start"))
 #: Message kinds accepted by :func:`validate` and :func:`schema`.
 KINDS = ("telemetry", "state", "event", "reply", *(f"command.{v}" for v in VERBS))
+#: Outcomes of a finished motion (the state's ``last_motion.outcome``).
+MOTION_OUTCOMES = ("completed", "aborted", "fault", "estop")
 #: Zenoh encoding to put on every payload.
 ENCODING = "application/json"
 #: Largest payload :func:`decode` accepts (a 64-waypoint command is a few kB).
 MAX_PAYLOAD_BYTES = 1 << 20
+#: Pattern of a robot id: one safe key-expression chunk (also ``common.schema.json#/$defs/robot_id``; the schemas
+#: are checked against it when loaded).
+ROBOT_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,62}$"
+#: Largest payload a command may carry [kg] (also ``common.schema.json#/$defs/payload_kg``, checked when loaded).
+PAYLOAD_MAX_KG = 1000.0
 
 KEY_PREFIX = "cspr"
 #: Liveliness tokens of every robot (subscribe with history to see the robots on the bus).
 KEY_ALIVE_ALL = f"{KEY_PREFIX}/*/alive"
 
-_ROBOT_ID = re.compile(r"[a-z0-9][a-z0-9_-]{0,62}")
+_ROBOT_ID = re.compile(ROBOT_ID_PATTERN.removeprefix("^").removesuffix("$"))
 _PER_CABLE_TELEMETRY = (
     ("cable_lengths",),
     ("tensions", "commanded"),
@@ -102,6 +159,8 @@ _PER_CABLE_TELEMETRY = (
     ("tensions", "t_min"),
     ("tensions", "t_max"),
 )
+#: Optional per-cable fields of telemetry (absent from producers older than them): checked when present.
+_PER_CABLE_TELEMETRY_OPTIONAL = (("td", "tp"), ("td", "nullspace"))
 
 
 class ContractError(ValueError):
@@ -118,6 +177,11 @@ class ContractError(ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"{kind}: {path}: {reason}" if path else f"{kind}: {reason}")
+
+
+class SchemaMismatchError(RuntimeError):
+    """The JSON Schemas of the bus disagree with the C core's names (a verb, mode, fault ... added on one side
+    only): a deployment error, not a bad message."""
 
 
 # --- key expressions -------------------------------------------------------------------------------------------
@@ -300,10 +364,75 @@ def _load(directory: Path) -> tuple[dict[str, dict], Registry]:
         contents = json.loads(path.read_text(encoding="utf-8"))
         schemas[path.name.removesuffix(".schema.json")] = contents
         resources.append((contents["$id"], Resource.from_contents(contents, default_specification=DRAFT202012)))
-    missing = [k for k in KINDS if k not in schemas]
+    missing = [k for k in ("common", "telemetry", "state", "event", "reply") if k not in schemas]
     if missing:
         raise FileNotFoundError(f"bus schemas missing in {directory}: {', '.join(missing)}")
+    problems = schema_mismatches(schemas)
+    if problems:
+        raise SchemaMismatchError(f"the bus schemas in {directory} disagree with the C core: " + "; ".join(problems))
     return schemas, Registry().with_resources(resources)
+
+
+def _at(tree: Mapping[str, Any], *path: str) -> Any:
+    node: Any = tree
+    for part in path:
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def schema_mismatches(
+    schemas: Mapping[str, Mapping[str, Any]], names: Mapping[str, Sequence[str]] | None = None
+) -> list[str]:
+    """What the loaded schemas (kind -> schema, plus ``common``) say differently from the names of the C core
+    (``names``: a ``cspr._core.names()`` dict; default the core's own) and from this module's constants: verbs,
+    modes, faults, stop reasons, event kinds, motion outcomes, the robot-id pattern and the payload cap. Also a
+    ``command.<verb>`` schema for each verb and none for another. Returns one sentence per difference ([] if none)."""
+    n = {key: tuple(v) for key, v in (names or _NAMES).items()}
+    verbs = n["commands"]
+    event_kinds = (*n["event_kinds"], *(k for k in _SERVICE_EVENT_KINDS if k not in n["event_kinds"]))
+    common = schemas.get("common", {})
+    expected: list[tuple[str, Any, Any]] = [
+        ("common.schema.json#/$defs/verb/enum", _at(common, "$defs", "verb", "enum"), verbs),
+        ("common.schema.json#/$defs/mode/enum", _at(common, "$defs", "mode", "enum"), n["modes"]),
+        ("common.schema.json#/$defs/faults/items/enum", _at(common, "$defs", "faults", "items", "enum"), n["faults"]),
+        (
+            "common.schema.json#/$defs/stop_reasons/items/enum",
+            _at(common, "$defs", "stop_reasons", "items", "enum"),
+            n["stop_reasons"],
+        ),
+        (
+            "event.schema.json#/properties/kind/enum",
+            _at(schemas.get("event", {}), "properties", "kind", "enum"),
+            event_kinds,
+        ),
+        (
+            "state.schema.json#/properties/last_motion/properties/outcome/enum",
+            _at(schemas.get("state", {}), "properties", "last_motion", "properties", "outcome", "enum"),
+            MOTION_OUTCOMES,
+        ),
+        ("common.schema.json#/$defs/robot_id/pattern", _at(common, "$defs", "robot_id", "pattern"), ROBOT_ID_PATTERN),
+        ("common.schema.json#/$defs/payload_kg/maximum", _at(common, "$defs", "payload_kg", "maximum"), PAYLOAD_MAX_KG),
+    ]
+    out = []
+    for where, got, want in expected:
+        same = (tuple(got) == tuple(want)) if isinstance(want, tuple) and isinstance(got, list) else got == want
+        if not same:
+            out.append(f"{where} is {got!r}, expected {list(want) if isinstance(want, tuple) else want!r}")
+    files = {k.removeprefix("command.") for k in schemas if k.startswith("command.")}
+    for verb in verbs:
+        if verb not in files:
+            out.append(f"no command.{verb}.schema.json for the C core's verb {verb!r}")
+    for verb in sorted(files - set(verbs)):
+        out.append(f"command.{verb}.schema.json for a verb the C core does not have")
+    return out
+
+
+def check_schemas() -> None:
+    """Load this version's schemas (once) and check them against the C core's names (see schema_mismatches);
+    raise FileNotFoundError or SchemaMismatchError. The control service calls it before it starts."""
+    _load(schema_dir())
 
 
 @functools.lru_cache(maxsize=64)
@@ -407,7 +536,9 @@ def validate(kind: str, message: dict) -> dict:
         except ValueError as exc:
             raise ContractError(kind, "/robot_id", str(exc)) from None
     if kind == "telemetry":
-        _same_length(kind, message, _PER_CABLE_TELEMETRY, None)
+        td = message["td"]
+        present = tuple(p for p in _PER_CABLE_TELEMETRY_OPTIONAL if p[1] in td)
+        _same_length(kind, message, _PER_CABLE_TELEMETRY + present, None)
     elif kind == "state":
         _same_length(kind, message, (("robot", "t_min"), ("robot", "t_max")), message["robot"]["m"])
     return message
@@ -489,10 +620,21 @@ def names_from_bits(bits: int | Sequence[str], names: Sequence[str]) -> list[str
     return [name for i, name in enumerate(names) if mask & (1 << i)]
 
 
-def _floats(values: Any) -> list:
+def _floats(values: Any) -> list[float]:
+    """A flat list of floats from a sequence or numpy array (the hot path of telemetry: no recursion)."""
     if hasattr(values, "tolist"):
         values = values.tolist()
-    return [float(v) if not isinstance(v, list | tuple) else _floats(v) for v in values]
+    return list(map(float, values))
+
+
+def _pairs(values: Any) -> list[list[float]]:
+    """Rows of 2 floats from rows of 2, or from a flat row-major sequence of 2 k numbers (the C core's layout)."""
+    if hasattr(values, "tolist"):
+        values = values.tolist()
+    if len(values) and not isinstance(values[0], list | tuple):
+        flat = iter(map(float, values))
+        return [[a, b] for a, b in zip(flat, flat, strict=True)]
+    return [[float(a), float(b)] for a, b in values]
 
 
 def make_reply(
@@ -565,6 +707,8 @@ def make_telemetry(
     td_vertices: Sequence[Sequence[float]] = (),
     td_centroid: Sequence[float] | None = None,
     td_margin_N: float = 0.0,
+    td_tp: Sequence[float] | None = None,
+    td_nullspace: Sequence[Sequence[float]] | Sequence[float] | None = None,
     position_error_mm: float = 0.0,
     orientation_error_deg: float = 0.0,
     faults: int | Sequence[str] = 0,
@@ -582,7 +726,20 @@ def make_telemetry(
     wall_time: float | None = None,
 ) -> dict:
     """A telemetry message from plain values or numpy arrays (converted to lists of floats). faults and
-    stop_reasons may be the C core's bit masks (see FAULTS, STOP_REASONS) or lists of names."""
+    stop_reasons may be the C core's bit masks (see FAULTS, STOP_REASONS) or lists of names. td_vertices and
+    td_nullspace are rows of 2 or the C core's flat row-major arrays. td_tp (m values [N]) and td_nullspace (m x 2)
+    are the TD's particular solution and nullspace basis (t = tp + N lambda); omitted from the message when None.
+    progress is clipped to [0, 1] and segment to >= 0, so the message is valid by construction."""
+    td: dict[str, Any] = {
+        "status": td_status,
+        "vertices": _pairs(td_vertices),
+        "centroid": None if td_centroid is None else _floats(td_centroid),
+        "margin_N": float(td_margin_N),
+    }
+    if td_tp is not None:
+        td["tp"] = _floats(td_tp)
+    if td_nullspace is not None:
+        td["nullspace"] = _pairs(td_nullspace)
     return {
         "schema": schema_name("telemetry"),
         "robot_id": robot_id,
@@ -592,8 +749,8 @@ def make_telemetry(
         "mode": mode,
         "motion_id": int(motion_id),
         "job_id": job_id,
-        "progress": float(progress),
-        "segment": int(segment),
+        "progress": min(max(float(progress), 0.0), 1.0),
+        "segment": max(int(segment), 0),
         "payload_kg": float(payload_kg),
         "pose": {"desired": _floats(pose_desired), "actual": _floats(pose_actual)},
         "velocity": {"desired": _floats(velocity_desired), "actual": _floats(velocity_actual)},
@@ -604,12 +761,7 @@ def make_telemetry(
             "t_min": _floats(t_min),
             "t_max": _floats(t_max),
         },
-        "td": {
-            "status": td_status,
-            "vertices": _floats(td_vertices),
-            "centroid": None if td_centroid is None else _floats(td_centroid),
-            "margin_N": float(td_margin_N),
-        },
+        "td": td,
         "tracking_error": {"position_mm": float(position_error_mm), "orientation_deg": float(orientation_error_deg)},
         "faults": names_from_bits(faults, FAULTS),
         "stop_reasons": names_from_bits(stop_reasons, STOP_REASONS),
@@ -640,9 +792,23 @@ def make_state(
     segment: int = 0,
     faults: int | Sequence[str] = 0,
     stop_reasons: int | Sequence[str] = 0,
+    last_motion_id: int = 0,
+    last_motion_job_id: str | None = None,
+    last_motion_outcome: str = "",
+    last_motion_t: float = 0.0,
     wall_time: float | None = None,
 ) -> dict:
-    """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min)."""
+    """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min).
+    ``last_motion`` is the last finished motion (id, its job id, outcome one of MOTION_OUTCOMES, loop time t [s]),
+    or null while none has finished (last_motion_id 0 or last_motion_outcome "", as the C core reports it)."""
+    last_motion = None
+    if last_motion_id and last_motion_outcome:
+        last_motion = {
+            "id": int(last_motion_id),
+            "job_id": last_motion_job_id,
+            "outcome": last_motion_outcome,
+            "t": float(last_motion_t),
+        }
     return {
         "schema": schema_name("state"),
         "robot_id": robot_id,
@@ -650,10 +816,16 @@ def make_state(
         "wall_time": time.time() if wall_time is None else float(wall_time),
         "mode": mode,
         "valid_commands": list(valid_commands),
-        "job": {"job_id": job_id, "motion_id": int(motion_id), "progress": float(progress), "segment": int(segment)},
+        "job": {
+            "job_id": job_id,
+            "motion_id": int(motion_id),
+            "progress": min(max(float(progress), 0.0), 1.0),
+            "segment": max(int(segment), 0),
+        },
         "faults": names_from_bits(faults, FAULTS),
         "stop_reasons": names_from_bits(stop_reasons, STOP_REASONS),
         "uptime_s": float(uptime_s),
         "robot": {"name": robot_name, "m": len(t_min), "t_min": _floats(t_min), "t_max": _floats(t_max)},
         "zenoh": dict(zenoh),
+        "last_motion": last_motion,
     }
