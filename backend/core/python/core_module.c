@@ -323,6 +323,7 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args);
 PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap);
 PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs);
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap);
+PyObject *cspr_py_names(PyObject *self, PyObject *noargs);
 /* workspace binding (workspace_binding.c) */
 PyObject *cspr_py_workspace_grid(PyObject *self, PyObject *args);
 
@@ -351,6 +352,8 @@ static PyMethodDef methods[] = {
     {"svc_info", cspr_py_svc_info, METH_O, "svc_info(svc) -> dict"},
     {"svc_held_pose", cspr_py_svc_held_pose, METH_O, "svc_held_pose(svc) -> [6] the pose held now [m, rad]"},
     {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
+    {"names", cspr_py_names, METH_NOARGS,
+     "names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses}: tuples of the C tables"},
     {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
     {"status_message", py_status_message, METH_O, "status_message(code) -> str"},
     {NULL, NULL, 0, NULL},

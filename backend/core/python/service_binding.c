@@ -154,18 +154,6 @@ PyObject *cspr_py_svc_poll_replies(PyObject *self, PyObject *cap)
     return list;
 }
 
-static const char *event_name(int kind)
-{
-    switch (kind) {
-    case CSPR_EVENT_MODE: return "mode";
-    case CSPR_EVENT_COMPLETED: return "completed";
-    case CSPR_EVENT_ABORTED: return "aborted";
-    case CSPR_EVENT_FAULT: return "fault";
-    case CSPR_EVENT_PROGRESS: return "progress";
-    default: return "unknown";
-    }
-}
-
 PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap)
 {
     (void)self;
@@ -174,7 +162,7 @@ PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap)
     PyObject *list = PyList_New(0);
     cspr_event e;
     while (cspr_service_poll_event(svc, &e)) {
-        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L}", "t", e.t, "kind", event_name(e.kind), "mode",
+        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L}", "t", e.t, "kind", cspr_event_name(e.kind), "mode",
                                     cspr_mode_name(e.mode), "detail", e.detail, "motion_id", (long long)e.motion_id);
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
@@ -209,7 +197,7 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
     for (int k = 0; k < max_n && cspr_service_poll_telemetry(svc, &t); ++k) {
         PyObject *d = Py_BuildValue(
             "{s:d,s:L,s:s,s:L,s:d,s:i,s:d,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:i,s:i,s:i,s:N,s:N,s:d,s:d,s:d,s:d,s:d,"
-            "s:L}",
+            "s:L,s:N,s:N}",
             "t", t.t, "tick", (long long)t.tick, "mode", cspr_mode_name(t.mode), "motion_id", (long long)t.motion_id,
             "progress", t.progress, "segment", t.segment, "payload_kg", t.payload_kg, "x_d", doubles(t.x_d, 6), "xd_d",
             doubles(t.xd_d, 6), "x", doubles(t.x, 6), "xd", doubles(t.xd, 6), "lengths", doubles(t.lengths, m), "t_cmd",
@@ -217,7 +205,8 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
             doubles(t.t_max, m), "td_status", t.td_status, "faults", t.faults, "stop_reasons", t.stop_reasons,
             "vertices", doubles(t.vertices, 2 * t.n_vertices), "centroid", doubles(t.centroid, 2), "margin_lambda",
             t.margin_lambda, "err_pos", t.err_pos, "err_ori", t.err_ori, "tick_us_max", t.tick_us_max,
-            "jitter_us_max", t.jitter_us_max, "overruns", (long long)t.overruns);
+            "jitter_us_max", t.jitter_us_max, "overruns", (long long)t.overruns, "tp", doubles(t.tp, m), "nullspace",
+            doubles(t.nullspace, 2 * m));
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
             Py_DECREF(list);
@@ -233,13 +222,19 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
     (void)self;
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
-    return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i}", "mode",
+    int64_t last_id;
+    int last_outcome;
+    double last_t;
+    cspr_service_last_motion(svc, &last_id, &last_outcome, &last_t);
+    return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i,s:L,s:s,s:d}", "mode",
                          cspr_mode_name(atomic_load(&svc->shared_mode)), "ticks", (long long)atomic_load(&svc->ticks),
                          "overruns", (long long)atomic_load(&svc->overruns), "telemetry_dropped",
                          (unsigned long long)atomic_load(&svc->tel_ring.dropped), "events_dropped",
                          (unsigned long long)atomic_load(&svc->event_ring.dropped), "replies_dropped",
                          (unsigned long long)atomic_load(&svc->reply_ring.dropped), "commands_dropped",
-                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.plant.model.m);
+                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.plant.model.m,
+                         "last_motion_id", (long long)last_id, "last_motion_outcome", cspr_outcome_name(last_outcome),
+                         "last_motion_t", last_t);
 }
 
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap)
@@ -271,4 +266,35 @@ PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs)
         Py_DECREF(list);
     }
     return Py_BuildValue("{s:N,s:N,s:N}", "modes", modes, "commands", cmds, "valid", valid);
+}
+
+/* A tuple of names[0 .. n-1] from one of the C tables. */
+static PyObject *name_tuple(const char *(*name)(int), int first, int n)
+{
+    PyObject *t = PyTuple_New(n - first);
+    if (!t) return NULL;
+    for (int i = first; i < n; ++i) {
+        PyObject *s = PyUnicode_FromString(name(i));
+        if (!s) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i - first, s);
+    }
+    return t;
+}
+
+/* names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses, drive_faults, outcomes}:
+ * the C core's own name tables (enum / bit / code order), so that adding a verb touches the C table only. */
+PyObject *cspr_py_names(PyObject *self, PyObject *noargs)
+{
+    (void)self;
+    (void)noargs;
+    return Py_BuildValue("{s:N,s:N,s:N,s:N,s:N,s:N,s:N}", "modes", name_tuple(cspr_mode_name, 0, CSPR_MODE_COUNT),
+                         "commands", name_tuple(cspr_command_name, 1, CSPR_CMD_COUNT), "faults",
+                         name_tuple(cspr_ctrl_fault_name, 0, CSPR_CTRL_FAULT_COUNT), "stop_reasons",
+                         name_tuple(cspr_stop_reason_name, 0, CSPR_STOP_COUNT), "event_kinds",
+                         name_tuple(cspr_event_name, 1, CSPR_EVENT_COUNT), "td_methods",
+                         name_tuple(cspr_td_method_name, 0, CSPR_TD_METHOD_COUNT), "statuses",
+                         name_tuple(cspr_status_name, 0, CSPR_STATUS_COUNT));
 }

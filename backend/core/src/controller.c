@@ -12,6 +12,12 @@
 #include "td_internal.h"
 #include "vec3.h"
 
+/* Names of the CSPR_CTRL_FAULT_* bits, bit order (the bus and the Python side take them from here). */
+static const char *const FAULT_NAMES[CSPR_CTRL_FAULT_COUNT] = {"td_failed", "pid_dropped", "td_hold", "torque_limit",
+                                                               "kinematics"};
+
+const char *cspr_ctrl_fault_name(int k) { return (k >= 0 && k < CSPR_CTRL_FAULT_COUNT) ? FAULT_NAMES[k] : "unknown"; }
+
 #define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
 
 void cspr_controller_default_config(cspr_controller_config *cfg)
@@ -137,6 +143,9 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
 static void hold_last(const cspr_controller *c, cspr_controller_output *out)
 {
     for (int i = 0; i < c->model.m; ++i) out->tensions[i] = c->t_last[i];
+    /* no polygon this tick: no particular solution / nullspace to draw either */
+    memset(out->tp, 0, sizeof out->tp);
+    memset(out->nullspace, 0, sizeof out->nullspace);
     if (torques(c, c->t_last, out, out->torque)) out->faults |= CSPR_CTRL_FAULT_TORQUE_LIMIT;
 }
 
@@ -259,6 +268,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         memcpy(out->vertices, td.vertices, sizeof(double) * 2 * (size_t)td.n_vertices);
         out->centroid[0] = td.centroid[0];
         out->centroid[1] = td.centroid[1];
+        memcpy(out->tp, td.t_p, sizeof(double) * (size_t)m);
+        memcpy(out->nullspace, td.N, sizeof(double) * 2 * (size_t)m);
         out->margin_lambda = td.margin_lambda;
         out->margin_tension = td.margin_tension;
         if (torques(c, out->tensions, out, out->torque)) out->faults |= CSPR_CTRL_FAULT_TORQUE_LIMIT;

@@ -18,6 +18,15 @@ static const char *const MODE_NAMES[CSPR_MODE_COUNT] = {"idle",    "ready",   "r
 static const char *const CMD_NAMES[CSPR_CMD_COUNT] = {"none",  "load",  "start", "pause", "resume",
                                                       "abort", "estop", "reset", "home"};
 
+static const char *const EVENT_NAMES[CSPR_EVENT_COUNT] = {"none",    "mode",  "completed",
+                                                          "aborted", "fault", "progress"};
+static const char *const OUTCOME_NAMES[CSPR_OUTCOME_COUNT] = {"", "completed", "aborted", "fault", "estop"};
+
+const char *cspr_event_name(int kind) { return (kind > 0 && kind < CSPR_EVENT_COUNT) ? EVENT_NAMES[kind] : "unknown"; }
+const char *cspr_outcome_name(int outcome)
+{
+    return (outcome >= 0 && outcome < CSPR_OUTCOME_COUNT) ? OUTCOME_NAMES[outcome] : "unknown";
+}
 const char *cspr_mode_name(int mode) { return (mode >= 0 && mode < CSPR_MODE_COUNT) ? MODE_NAMES[mode] : "unknown"; }
 const char *cspr_command_name(int verb) { return (verb > 0 && verb < CSPR_CMD_COUNT) ? CMD_NAMES[verb] : "unknown"; }
 
@@ -88,6 +97,32 @@ static void set_mode(cspr_robot_service *svc, int mode)
     emit(svc, CSPR_EVENT_MODE, mode);
 }
 
+/* Remember how the current motion ended (loop thread only: the single writer of the seqlock). */
+static void finish_motion(cspr_robot_service *svc, int outcome)
+{
+    if (svc->motion_id == 0) return;
+    const uint64_t seq = atomic_load_explicit(&svc->last_seq, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_seq, seq + 1, memory_order_relaxed);
+    atomic_thread_fence(memory_order_release);
+    atomic_store_explicit(&svc->last_motion_id, svc->motion_id, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_outcome, outcome, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_motion_t, svc->sim.t, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_seq, seq + 2, memory_order_release);
+}
+
+void cspr_service_last_motion(cspr_robot_service *svc, int64_t *motion_id, int *outcome, double *t)
+{
+    uint64_t s0, s1;
+    do {
+        s0 = atomic_load_explicit(&svc->last_seq, memory_order_acquire);
+        *motion_id = atomic_load_explicit(&svc->last_motion_id, memory_order_relaxed);
+        *outcome = atomic_load_explicit(&svc->last_outcome, memory_order_relaxed);
+        *t = atomic_load_explicit(&svc->last_motion_t, memory_order_relaxed);
+        atomic_thread_fence(memory_order_acquire);
+        s1 = atomic_load_explicit(&svc->last_seq, memory_order_relaxed);
+    } while ((s0 & 1u) || s0 != s1);
+}
+
 static int load_motion(cspr_robot_service *svc, const cspr_command *c, char *reason, size_t n)
 {
     if (!(c->payload_kg >= 0.0) || !isfinite(c->payload_kg)) {
@@ -150,6 +185,7 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
         case CSPR_CMD_ABORT:
             if (svc->mode == CSPR_MODE_READY) {
                 cspr_sim_hold_here(&svc->sim);
+                finish_motion(svc, CSPR_OUTCOME_ABORTED);
                 svc->motion_id = 0;
                 set_mode(svc, CSPR_MODE_IDLE);
             } else {
@@ -159,6 +195,7 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
             }
             break;
         case CSPR_CMD_ESTOP:
+            if (svc->mode != CSPR_MODE_FAULTED && svc->mode != CSPR_MODE_IDLE) finish_motion(svc, CSPR_OUTCOME_ESTOP);
             cspr_sim_brake(&svc->sim, 1);
             set_mode(svc, CSPR_MODE_ESTOPPED);
             break;
@@ -195,6 +232,7 @@ static void supervise(cspr_robot_service *svc)
         }
         if (cspr_sim_finished(s)) {
             emit(svc, CSPR_EVENT_COMPLETED, 0);
+            finish_motion(svc, CSPR_OUTCOME_COMPLETED);
             cspr_sim_hold_here(s);
             svc->motion_id = 0;
             set_mode(svc, CSPR_MODE_IDLE);
@@ -202,9 +240,11 @@ static void supervise(cspr_robot_service *svc)
     } else if (svc->mode == CSPR_MODE_STOPPING && s->phase == CSPR_MOTION_HOLD) {
         cspr_sim_hold_here(s);
         if (svc->stopping_to_fault) {
+            finish_motion(svc, CSPR_OUTCOME_FAULT);
             set_mode(svc, CSPR_MODE_FAULTED);
         } else {
             emit(svc, CSPR_EVENT_ABORTED, 0);
+            finish_motion(svc, CSPR_OUTCOME_ABORTED);
             svc->motion_id = 0;
             set_mode(svc, CSPR_MODE_IDLE);
         }
@@ -256,6 +296,8 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         memcpy(tl.vertices, smp.vertices, sizeof tl.vertices);
         tl.centroid[0] = smp.centroid[0];
         tl.centroid[1] = smp.centroid[1];
+        memcpy(tl.tp, s->last_tp, sizeof tl.tp);
+        memcpy(tl.nullspace, s->last_nullspace, sizeof tl.nullspace);
         tl.margin_lambda = smp.margin_lambda;
         tl.err_pos = smp.err_pos;
         tl.err_ori = smp.err_ori;

@@ -26,6 +26,10 @@ static const field_t FIELDS[] = {
     FIELD(err_pos, 1), FIELD(err_ori, 1), FIELD(ctrl_ns, 1), FIELD(slack_mask, 1),
 };
 
+static const char *const STOP_NAMES[CSPR_STOP_COUNT] = {"td_failure", "tracking_error", "requested"};
+
+const char *cspr_stop_reason_name(int k) { return (k >= 0 && k < CSPR_STOP_COUNT) ? STOP_NAMES[k] : "unknown"; }
+
 int cspr_sim_sample_field(int index, const char **name, int *offset, int *length)
 {
     if (index < 0 || index >= (int)(sizeof FIELDS / sizeof FIELDS[0])) return 0;
@@ -278,6 +282,8 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     const double ep[3] = {in.x_d[0] - xa[0], in.x_d[1] - xa[1], in.x_d[2] - xa[2]};
     const double err_pos = norm3(ep);
     s->last_ctrl_ns = out.compute_ns;
+    memcpy(s->last_tp, out.tp, sizeof s->last_tp);
+    memcpy(s->last_nullspace, out.nullspace, sizeof s->last_nullspace);
     s->last_err_pos = err_pos;
     if (err_pos > s->cfg.max_position_error_m && !(s->stop_reasons & CSPR_STOP_TRACKING_ERROR)) {
         s->stop_reasons |= CSPR_STOP_TRACKING_ERROR;

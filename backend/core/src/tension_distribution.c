@@ -11,6 +11,13 @@
 #include "td_internal.h"
 #include "td_polygon.h"
 
+static const char *const METHOD_NAMES[CSPR_TD_METHOD_COUNT] = {"centroid", "enumeration", "closed_form"};
+
+const char *cspr_td_method_name(int method)
+{
+    return (method >= 0 && method < CSPR_TD_METHOD_COUNT) ? METHOD_NAMES[method] : "unknown";
+}
+
 /* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
 #define MAX_INPUT_MAGNITUDE 1e12
 

@@ -234,6 +234,13 @@ static void test_lifecycle(void)
     completed = drain_events(svc, CSPR_EVENT_COMPLETED);
     CHECK(svc->mode == CSPR_MODE_IDLE && completed == 1, "completes into idle (mode %s, %d events)",
           cspr_mode_name(svc->mode), completed);
+    int64_t last_id;
+    int outcome;
+    double t_end;
+    cspr_service_last_motion(svc, &last_id, &outcome, &t_end);
+    CHECK(last_id == r.id - 1 && outcome == CSPR_OUTCOME_COMPLETED && t_end > 1.0 && t_end <= svc->sim.t,
+          "last motion: id %lld (load was %lld), %s at %g s", (long long)last_id, (long long)(r.id - 1),
+          cspr_outcome_name(outcome), t_end);
     double x[6];
     cspr_sim_desired_pose(&svc->sim, x);
     CHECK(fabs(x[0] - 0.5) < 1e-9, "holds the end pose (x = %g)", x[0]);
@@ -242,14 +249,25 @@ static void test_lifecycle(void)
     ticks(svc, 100);
     int n = 0;
     cspr_telemetry t;
-    while (cspr_service_poll_telemetry(svc, &t)) ++n;
+    double worst = 0.0;
+    while (cspr_service_poll_telemetry(svc, &t)) {
+        ++n;
+        /* the particular solution and nullspace of the TD give back the commanded tensions: t = t_p + N lambda_c */
+        for (int i = 0; i < 8; ++i) {
+            const double ti = t.tp[i] + t.nullspace[2 * i] * t.centroid[0] + t.nullspace[2 * i + 1] * t.centroid[1];
+            worst = fmax(worst, fabs(ti - t.t_cmd[i]));
+        }
+    }
     CHECK(n == 10, "10 telemetry records per 100 ticks, got %d", n);
+    CHECK(worst < 1e-6 && t.tp[0] > 0.0, "t_cmd = t_p + N lambda_c to %g N", worst);
     /* a motion that does not start at the held pose is refused with a reason */
     r = command(svc, CSPR_CMD_LOAD, 0.2); /* starts at x = 0, the robot holds x = 0.5 */
     CHECK(!r.accepted && strstr(r.reason, "held pose"), "load from elsewhere: '%s'", r.reason);
     /* e-stop: brakes on, motors held, the platform stays (cables hold it) */
     r = command(svc, CSPR_CMD_ESTOP, 0);
     CHECK(r.accepted && svc->sim.plant.brake, "estop engages the brakes");
+    cspr_service_last_motion(svc, &last_id, &outcome, &t_end);
+    CHECK(outcome == CSPR_OUTCOME_COMPLETED, "an e-stop at rest ends no motion (%s)", cspr_outcome_name(outcome));
     double q0[8];
     memcpy(q0, svc->sim.plant.q, sizeof q0);
     ticks(svc, 2000);
@@ -271,8 +289,55 @@ static void test_lifecycle(void)
     free(svc);
 }
 
+/* The name tables are complete, in enum order, and say "unknown" past their end. */
+static void test_names(void)
+{
+    CHECK(strcmp(cspr_command_name(CSPR_CMD_LOAD), "load") == 0 && strcmp(cspr_command_name(CSPR_CMD_HOME), "home") == 0,
+          "verbs");
+    CHECK(strcmp(cspr_command_name(CSPR_CMD_COUNT), "unknown") == 0, "past the verbs");
+    CHECK(strcmp(cspr_mode_name(CSPR_MODE_ESTOPPED), "estopped") == 0 && strcmp(cspr_mode_name(-1), "unknown") == 0,
+          "modes");
+    CHECK(strcmp(cspr_event_name(CSPR_EVENT_PROGRESS), "progress") == 0 && strcmp(cspr_event_name(0), "unknown") == 0,
+          "events");
+    CHECK(strcmp(cspr_ctrl_fault_name(4), "kinematics") == 0 && (1 << 4) == CSPR_CTRL_FAULT_KINEMATICS &&
+              strcmp(cspr_ctrl_fault_name(CSPR_CTRL_FAULT_COUNT), "unknown") == 0,
+          "fault bits");
+    CHECK(strcmp(cspr_stop_reason_name(1), "tracking_error") == 0 && (1 << 1) == CSPR_STOP_TRACKING_ERROR &&
+              strcmp(cspr_stop_reason_name(CSPR_STOP_COUNT), "unknown") == 0,
+          "stop reasons");
+    CHECK(strcmp(cspr_td_method_name(CSPR_TD_CLOSED_FORM), "closed_form") == 0, "td methods");
+    CHECK(strcmp(cspr_status_name(CSPR_DEGENERATE_GEOMETRY), "degenerate_geometry") == 0, "statuses");
+    CHECK(strcmp(cspr_outcome_name(CSPR_OUTCOME_ESTOP), "estop") == 0 && cspr_outcome_name(0)[0] == '\0', "outcomes");
+    for (int k = 0; k < CSPR_STATUS_COUNT; ++k) CHECK(strcmp(cspr_status_name(k), "unknown") != 0, "status %d named", k);
+}
+
+/* How a motion ended is remembered: aborted before start, e-stopped while running. */
+static void test_last_motion(void)
+{
+    int64_t id;
+    int outcome;
+    double t;
+    cspr_robot_service *svc = make_service();
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == 0 && outcome == CSPR_OUTCOME_NONE, "nothing finished yet");
+    cspr_reply r = command(svc, CSPR_CMD_LOAD, 0.5);
+    command(svc, CSPR_CMD_ABORT, 0);
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == r.id && outcome == CSPR_OUTCOME_ABORTED, "unloaded: %s", cspr_outcome_name(outcome));
+    r = command(svc, CSPR_CMD_LOAD, 0.5);
+    command(svc, CSPR_CMD_START, 0);
+    ticks(svc, 100);
+    command(svc, CSPR_CMD_ESTOP, 0);
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == r.id && outcome == CSPR_OUTCOME_ESTOP && fabs(t - svc->sim.t) < 1e-3, "e-stopped: %s at %g s",
+          cspr_outcome_name(outcome), t);
+    free(svc);
+}
+
 int main(void)
 {
+    test_last_motion();
+    test_names();
     test_ring();
     test_transition_table();
     test_lifecycle();

@@ -25,6 +25,10 @@
 #define CSPR_CTRL_FAULT_TD_HOLD 4         /* held the last admissible tensions */
 #define CSPR_CTRL_FAULT_TORQUE_LIMIT 8    /* a motor torque was clamped to its limit */
 #define CSPR_CTRL_FAULT_KINEMATICS 16     /* IK / W failed at x_d (degenerate geometry, rank) */
+#define CSPR_CTRL_FAULT_COUNT 5           /* number of fault bits above */
+
+/* Name of fault bit index k (bit 1 << k): "td_failed", "pid_dropped", ...; "unknown" out of range. The one table. */
+const char *cspr_ctrl_fault_name(int k);
 
 typedef struct {
     double dt;                    /* control period [s] (0.5 ms at 2 kHz) */
@@ -79,6 +83,8 @@ typedef struct {
     int n_vertices;                       /* feasible polygon, in the TD's lambda plane */
     double vertices[CSPR_MAX_VERTICES * 2];
     double centroid[2];
+    double tp[CSPR_MAX_CABLES];           /* particular solution t_p = W+ f of that same TD call [N] */
+    double nullspace[CSPR_MAX_CABLES * 2];/* its nullspace basis N, m x 2 row-major: t = t_p + N lambda */
     double margin_lambda;                 /* distance of the TD solution to the polygon boundary [N] */
     double margin_tension;                /* min distance of the tensions to their bounds [N] */
     int64_t compute_ns;                   /* this call [ns] */

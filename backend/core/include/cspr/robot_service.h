@@ -55,6 +55,22 @@ typedef enum {
     CSPR_EVENT_FAULT = 4,     /* supervisor fault (detail: CSPR_STOP_* bits) */
     CSPR_EVENT_PROGRESS = 5   /* a waypoint reached (detail: segment index) */
 } cspr_event_kind;
+#define CSPR_EVENT_COUNT 6        /* kinds 1 .. 5 (0 unused) */
+
+/* How the last motion ended (cspr_service_last_motion). */
+typedef enum {
+    CSPR_OUTCOME_NONE = 0,      /* no motion has finished yet */
+    CSPR_OUTCOME_COMPLETED = 1, /* reached its last waypoint */
+    CSPR_OUTCOME_ABORTED = 2,   /* aborted (stopped on the path, or unloaded before start) */
+    CSPR_OUTCOME_FAULT = 3,     /* stopped by the supervisor */
+    CSPR_OUTCOME_ESTOP = 4      /* emergency stop */
+} cspr_motion_outcome;
+#define CSPR_OUTCOME_COUNT 5
+
+/* "mode", "completed", ... for kinds 1 .. CSPR_EVENT_COUNT - 1; "unknown" otherwise. */
+const char *cspr_event_name(int kind);
+/* "", "completed", "aborted", "fault", "estop"; "unknown" out of range. */
+const char *cspr_outcome_name(int outcome);
 
 const char *cspr_mode_name(int mode);
 /* 1 if the command verb is valid in the mode (the table above), else 0. */
@@ -100,6 +116,8 @@ typedef struct {
     int td_status, faults, stop_reasons;
     int n_vertices;
     double vertices[CSPR_MAX_VERTICES * 2], centroid[2];
+    double tp[CSPR_MAX_CABLES];           /* particular solution t_p of the same TD call [N] */
+    double nullspace[CSPR_MAX_CABLES * 2];/* its nullspace basis N, m x 2 row-major (t = t_p + N lambda) */
     double margin_lambda, err_pos, err_ori;
     double tick_us_max;           /* largest tick compute time since the previous telemetry record [us] */
     double jitter_us_max;         /* largest |period - nominal| since the previous record [us] */
@@ -137,6 +155,11 @@ typedef struct {
     _Atomic int shared_mode;      /* mirror of mode for the non-RT side */
     _Atomic double held_pose[6];  /* the pose being held or followed, updated every tick, for the non-RT side */
     cspr_rt_report report;
+    /* the last finished motion, for the non-RT side (seqlock: odd while the loop writes it) */
+    _Atomic uint64_t last_seq;
+    _Atomic int64_t last_motion_id;
+    _Atomic int last_outcome;     /* cspr_motion_outcome */
+    _Atomic double last_motion_t; /* loop time it ended [s] */
 } cspr_robot_service;
 
 /* Initialise (the caller owns the memory; large: allocate it once, e.g. with malloc, before real time). The plant
@@ -158,6 +181,9 @@ int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out);
 
 /* The pose the loop holds (or follows) now, as of its last tick [m, rad]: what a new motion must start from. */
 void cspr_service_held_pose(cspr_robot_service *svc, double x[6]);
+
+/* The last finished motion: its id (0: none), outcome (cspr_motion_outcome) and loop time [s]. Consistent triple. */
+void cspr_service_last_motion(cspr_robot_service *svc, int64_t *motion_id, int *outcome, double *t);
 
 /* The loop body, one tick (exposed for deterministic tests without a thread). */
 void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns);

@@ -21,6 +21,10 @@ typedef enum {
 #define CSPR_STOP_TD_FAILURE 1
 #define CSPR_STOP_TRACKING_ERROR 2
 #define CSPR_STOP_REQUESTED 4
+#define CSPR_STOP_COUNT 3
+
+/* Name of stop reason bit index k (bit 1 << k): "td_failure", "tracking_error", "requested"; "unknown" past it. */
+const char *cspr_stop_reason_name(int k);
 
 typedef struct {
     double dt;                    /* control period [s] */
@@ -47,6 +51,8 @@ typedef struct {
     double last_err_pos;          /* position tracking error after the last tick [m] */
     double mass_target[2];        /* controller and plant masses being ramped to [kg] */
     double mass_rate[2];          /* their ramp rates [kg/s] */
+    double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
+    double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
 } cspr_sim;
 
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */

@@ -21,6 +21,10 @@
 #include "cspr/status.h"
 
 typedef enum { CSPR_TD_CENTROID = 0, CSPR_TD_ENUMERATION = 1, CSPR_TD_CLOSED_FORM = 2 } cspr_td_method;
+#define CSPR_TD_METHOD_COUNT 3
+
+/* "centroid", "enumeration", "closed_form" (enum order); "unknown" out of range. */
+const char *cspr_td_method_name(int method);
 
 /* Half-plane ids: 2k is "t_k <= t_max_k", 2k + 1 is "t_k >= t_min_k". A vertex is the crossing of two of them. */
 #define CSPR_HALFPLANE(cable, is_min) (2 * (cable) + (is_min))
