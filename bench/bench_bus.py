@@ -6,7 +6,7 @@ Starts one ``cspr core`` subprocess on a free loopback port, connects a client s
   latency from the message's ``wall_time`` to its receive time (same host, same clock) p50/p99/max;
 - command round trips (a get on the queryable until its reply) while telemetry keeps flowing: ``state`` and a
   rejected ``start`` (the robot is idle), ``--commands`` of each, interleaved;
-- the core's real-time loop meanwhile, from the telemetry: ``loop.overruns`` at the start and the end,
+- the control service's real-time loop meanwhile, from the telemetry: ``loop.overruns`` at the start and the end,
   ``loop.jitter_us_max`` and ``loop.tick_us_max`` maxima, ``loop.telemetry_dropped``.
 
 The machine (CPU model, cores, load average before and after: other processes on the host show up in the tails)
@@ -28,8 +28,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from bench_machine import machine
-from conftest_zenoh import Rig, get_json, percentiles_ms, seq_gaps
 from cspr.bus import contract
+from zenoh_procs import Rig, get_json, percentiles_ms, seq_gaps
 
 
 def loop_figures(msgs: list[dict]) -> dict:
@@ -50,8 +50,12 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="telemetry window [s]")
     ap.add_argument("--commands", type=int, default=200, help="round trips of each kind")
     ap.add_argument("--robot-id", default="bench-1")
-    ap.add_argument("--fifo-priority", type=int, default=0, help="the core SCHED_FIFO priority (0: normal)")
-    ap.add_argument("--cpu", type=int, default=-1, help="pin the core's loop thread to this CPU (-1: no affinity)")
+    ap.add_argument(
+        "--fifo-priority", type=int, default=0, help="the control service's SCHED_FIFO priority (0: normal)"
+    )
+    ap.add_argument(
+        "--cpu", type=int, default=-1, help="pin the control service's loop thread to this CPU (-1: no affinity)"
+    )
     ap.add_argument("--gc", action="store_true", help="keep this process's garbage collector on while measuring")
     ap.add_argument("--out", type=Path, default=Path("out/bench_bus.json"))
     args = ap.parse_args()
@@ -120,7 +124,7 @@ def main() -> int:
         ("telemetry size", f"{telemetry['bytes_per_message']} B"),
         (
             "publish interval",
-            f"p50 {gap['p50']:.3f} ms  p99 {gap['p99']:.3f} ms  max {gap['max']:.3f} ms  (the core's pump)",
+            f"p50 {gap['p50']:.3f} ms  p99 {gap['p99']:.3f} ms  max {gap['max']:.3f} ms  (the control service's pump)",
         ),
     ]
     for name, key in (("state RTT", "state"), ("rejected start RTT", "start_rejected")):

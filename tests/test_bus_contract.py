@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 import zenoh
 from cspr.bus import contract as bus
+from cspr.bus import zenoh_config
 from cspr.bus.zenoh_config import DEFAULT_LISTEN, BusConfig, BusError, check_endpoint, open_session
-from cspr.settings import DEFAULT_SCHEMAS_DIR, get_settings
+from cspr.settings import DEFAULT_SCHEMAS_DIR, Settings, get_settings
 from jsonschema import Draft202012Validator
 
 SCHEMA_DIR = DEFAULT_SCHEMAS_DIR / "bus" / "v1"
@@ -419,33 +420,53 @@ def test_valid_robot_ids(robot_id):
 def clean_env(monkeypatch):
     for name in ("CSPR_ZENOH_MODE", "CSPR_ZENOH_LISTEN", "CSPR_ZENOH_CONNECT", "CSPR_ZENOH_MULTICAST"):
         monkeypatch.delenv(name, raising=False)
-    return monkeypatch
+    get_settings.cache_clear()
+    yield monkeypatch
+    get_settings.cache_clear()
 
 
 def test_bus_config_defaults(clean_env):
-    cfg = BusConfig.from_env()
-    assert cfg == BusConfig()
+    cfg = BusConfig.from_settings()
+    assert cfg == BusConfig() == BusConfig.from_settings(Settings())
     assert (cfg.mode, cfg.listen, cfg.connect, cfg.multicast) == ("peer", ("tcp/127.0.0.1:7447",), (), False)
     assert cfg.describe() == {"mode": "peer", "listen": ["tcp/127.0.0.1:7447"], "connect": [], "multicast": False}
 
 
-def test_bus_config_env_and_argument_precedence(clean_env):
-    clean_env.setenv("CSPR_ZENOH_LISTEN", "tcp/127.0.0.1:7500, tcp/[::1]:7500")
-    clean_env.setenv("CSPR_ZENOH_CONNECT", "tcp/10.0.0.2:7447,,udp/plant-pc:7447")
-    clean_env.setenv("CSPR_ZENOH_MULTICAST", "yes")
-    cfg = BusConfig.from_env()
+def test_bus_config_settings_and_argument_precedence(clean_env):
+    s = Settings(
+        zenoh_listen="tcp/127.0.0.1:7500, tcp/[::1]:7500",
+        zenoh_connect="tcp/10.0.0.2:7447,,udp/plant-pc:7447",
+        zenoh_multicast=True,
+    )
+    cfg = BusConfig.from_settings(s)
     assert cfg.listen == ("tcp/127.0.0.1:7500", "tcp/[::1]:7500")
     assert cfg.connect == ("tcp/10.0.0.2:7447", "udp/plant-pc:7447")
     assert cfg.multicast is True
-    cfg = BusConfig.from_env(listen=["tcp/127.0.0.1:7600"], connect=[], multicast=False)
+    cfg = BusConfig.from_settings(s, listen=["tcp/127.0.0.1:7600"], connect=[], multicast=False)
     assert (cfg.listen, cfg.connect, cfg.multicast) == (("tcp/127.0.0.1:7600",), (), False)
-    clean_env.setenv("CSPR_ZENOH_LISTEN", "")
-    assert BusConfig.from_env().listen == ()  # empty: a peer that only connects
-    clean_env.delenv("CSPR_ZENOH_LISTEN")
-    clean_env.setenv("CSPR_ZENOH_MODE", "client")
-    cfg = BusConfig.from_env()
+    assert BusConfig.from_settings(Settings(zenoh_listen="")).listen == ()  # empty: a peer that only connects
+    client = Settings(zenoh_mode="client", zenoh_connect=s.zenoh_connect)
+    cfg = BusConfig.from_settings(client)
     assert (cfg.mode, cfg.listen, cfg.connect) == ("client", (), ("tcp/10.0.0.2:7447", "udp/plant-pc:7447"))
-    assert BusConfig.from_env(mode="peer").mode == "peer"
+    assert BusConfig.from_settings(client, mode="peer").mode == "peer"
+
+
+def test_bus_config_comes_from_the_environment_through_settings(clean_env):
+    clean_env.setenv("CSPR_ZENOH_LISTEN", "tcp/127.0.0.1:7500")
+    clean_env.setenv("CSPR_ZENOH_CONNECT", "tcp/127.0.0.1:7501")
+    clean_env.setenv("CSPR_ZENOH_MULTICAST", "yes")
+    cfg = BusConfig.from_settings()  # get_settings(): the one reader of the environment
+    assert (cfg.listen, cfg.connect, cfg.multicast) == (("tcp/127.0.0.1:7500",), ("tcp/127.0.0.1:7501",), True)
+    clean_env.setenv("CSPR_ZENOH_LISTEN", "")
+    assert Settings().zenoh_listen == "" and BusConfig.from_settings(Settings()).listen == ()
+    clean_env.setenv("CSPR_ZENOH_MULTICAST", "maybe")
+    with pytest.raises(ValueError, match="zenoh_multicast"):
+        Settings()
+
+
+def test_zenoh_config_reads_no_environment():
+    source = Path(zenoh_config.__file__).read_text(encoding="utf-8")
+    assert "os.environ" not in source and "getenv" not in source and "import os" not in source
 
 
 def test_bus_config_validation(clean_env):
@@ -458,7 +479,7 @@ def test_bus_config_validation(clean_env):
     assert BusConfig(listen=("tcp/127.0.0.1:0",)).listen == ("tcp/127.0.0.1:0",)
     assert check_endpoint("tcp/[fe80::1%eth0]:7447") == "tcp/[fe80::1%eth0]:7447"
     with pytest.raises(ValueError, match=r"invalid listen endpoint 'tcp/0\.0\.0\.0'"):
-        BusConfig.from_env(listen=["tcp/0.0.0.0"])
+        BusConfig.from_settings(listen=["tcp/0.0.0.0"])
     with pytest.raises(ValueError, match="invalid Zenoh mode 'router'"):
         BusConfig(mode="router")
     with pytest.raises(ValueError, match="needs a router"):
@@ -468,9 +489,8 @@ def test_bus_config_validation(clean_env):
     assert BusConfig(mode="client", connect=("tcp/r:7447",)).listen == ()
     with pytest.raises(ValueError, match="sequence of endpoints"):
         BusConfig(connect="tcp/127.0.0.1:7447")  # type: ignore[arg-type]
-    clean_env.setenv("CSPR_ZENOH_MULTICAST", "maybe")
-    with pytest.raises(ValueError, match="CSPR_ZENOH_MULTICAST"):
-        BusConfig.from_env()
+    with pytest.raises(ValueError, match="invalid Zenoh mode 'router'"):
+        BusConfig.from_settings(Settings(zenoh_mode="router"))
 
 
 def test_to_zenoh_sets_everything_explicitly():

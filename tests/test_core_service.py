@@ -2,9 +2,9 @@
 
 Each core is ``python -m cspr core --robot-id ID --listen tcp/127.0.0.1:PORT`` on a free loopback port; the test
 process connects a peer session to it (listening nowhere), waits for its liveliness token, and always stops it
-(SIGTERM, then SIGKILL) in the fixture's finaliser. One core is shared by the module where its state can be
+(SIGTERM, then SIGKILL) in the fixture's finaliser. One control service is shared by the module where its state can be
 reset (``Rig.to_idle``); tests that move the robot in ways that cannot be undone (e-stop while moving, restart)
-start their own core (about 0.5 s). Every wait is bounded; the measured figures are printed (``-s`` not needed).
+start their own (about 0.5 s). Every wait is bounded; the measured figures are printed (``-s`` not needed).
 
 The last tests are regression tests of bugs found and fixed (e-stop freezing the path, state and rejections
 reporting the loop's current mode, 64-waypoint loads, unknown verbs rejected with a reason).
@@ -23,22 +23,22 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from conftest_zenoh import (
+from cspr.bus import contract
+from cspr.core_service import VALID_COMMANDS
+from zenoh_procs import (
     HOME,
     Collector,
-    Core,
     Rig,
+    ServiceProc,
     alive_tokens,
     client,
-    core_argv,
-    core_env,
     free_port,
     get_json,
     percentiles_ms,
     seq_gaps,
+    service_argv,
+    service_env,
 )
-from cspr.bus import contract
-from cspr.core_service import VALID_COMMANDS
 
 RID = "t-core"
 M = 8  # CoGiRo's cables
@@ -167,7 +167,7 @@ def idle_rig(rig):
 
 @pytest.fixture
 def own_rig(request):
-    """A core of its own (for what cannot be undone on the shared one)."""
+    """A control service of its own (for what cannot be undone on the shared one)."""
     r = Rig.start(f"t-{request.node.name.split('[')[0].removeprefix('test_').replace('_', '-')[:40]}")
     yield r
     r.close()
@@ -180,7 +180,7 @@ def test_telemetry_rate_loss_schema_and_latency(rig, capsys):
         time.sleep(3.0)
         items = rig.tel.snapshot(i0)
     msgs = [m for _, m in items]
-    assert len(items) > 10, rig.core.log()
+    assert len(items) > 10, rig.service.log()
     span = items[-1][0] - items[0][0]
     rate = (len(items) - 1) / span
     missing, bad_order = seq_gaps(msgs)
@@ -188,7 +188,7 @@ def test_telemetry_rate_loss_schema_and_latency(rig, capsys):
     gaps = percentiles_ms(np.diff([m["wall_time"] for m in msgs]))
     report(capsys, f"telemetry: {rate:.1f} Hz over {span:.2f} s, {len(items)} messages, {missing} lost")
     report(capsys, f"telemetry latency wall_time -> receive: {fmt(latency)}")
-    report(capsys, f"telemetry publish interval (wall_time steps, the core's pump): {fmt(gaps)}")
+    report(capsys, f"telemetry publish interval (wall_time steps, the control service's pump): {fmt(gaps)}")
     assert rate >= 100.0
     assert missing == 0 and bad_order == 0, f"seq gaps: {missing} missing, {bad_order} out of order"
     assert msgs[-1]["seq"] - msgs[0]["seq"] == len(msgs) - 1
@@ -215,7 +215,7 @@ def test_state_and_command_round_trips(idle_rig, capsys):
     assert st["robot_id"] == RID and st["mode"] == "idle"
     assert set(st["valid_commands"]) == SPEC["idle"]
     assert st["robot"]["name"] == "cogiro" and st["robot"]["m"] == M
-    assert st["zenoh"]["listen"] == [rig.core.endpoint] and st["zenoh"]["multicast"] is False
+    assert st["zenoh"]["listen"] == [rig.service.endpoint] and st["zenoh"]["multicast"] is False
     assert st["uptime_s"] > 0.0
     with no_gc():
         rtt_state = []
@@ -503,39 +503,41 @@ class Liveliness:
 def test_subscriber_survives_core_restart(capsys):
     rid, port = "t-restart", free_port()
     key = contract.key_alive(rid)
-    core = Core(rid, port).start()
+    svc = ServiceProc(rid, port).start()
     session = client(port)
     subs = []
     try:
         tel, alive = Collector(), Liveliness()
         subs.append(session.declare_subscriber(contract.key_telemetry(rid), tel))
         subs.append(session.liveliness().declare_subscriber(key, alive, history=True))
-        core.wait_alive(session)
+        svc.wait_alive(session)
         assert alive.wait(zenoh.SampleKind.PUT, 0, 5.0) is not None
         assert tel.wait_count(20, 5.0)
         for how in ("SIGTERM", "SIGKILL"):
             n_alive = len(alive.items)
             t0 = time.monotonic()
             if how == "SIGTERM":
-                assert core.stop() == 0, core.log()  # a clean stop
+                assert svc.stop() == 0, svc.log()  # a clean stop
             else:
-                core.proc.kill()
-                core.proc.wait(5.0)
+                svc.proc.kill()
+                svc.proc.wait(5.0)
             gone = alive.wait(zenoh.SampleKind.DELETE, n_alive, 5.0)
             assert gone is not None, f"token still there {how}"
             time.sleep(0.3)
             silent_from = len(tel)
             time.sleep(0.3)
-            assert len(tel) == silent_from, "telemetry after the core stopped"
+            assert len(tel) == silent_from, "telemetry after the control service stopped"
             assert not alive_tokens(session, key, timeout=0.5)
             n_alive, n_tel = len(alive.items), len(tel)
-            core.close()
-            core = Core(rid, port).start()
+            svc.close()
+            svc = ServiceProc(rid, port).start()
             t1 = time.monotonic()
             back = alive.wait(zenoh.SampleKind.PUT, n_alive, 10.0)
-            assert back is not None, f"token did not reappear:\n{core.log()}"
-            resumed = tel.wait_for(lambda m: True, 10.0, n_tel)  # the old core is silent: this is the new one
-            assert resumed is not None, f"telemetry did not resume on the same subscriber:\n{core.log()}"
+            assert back is not None, f"token did not reappear:\n{svc.log()}"
+            resumed = tel.wait_for(
+                lambda m: True, 10.0, n_tel
+            )  # the old control service is silent: this is the new one
+            assert resumed is not None, f"telemetry did not resume on the same subscriber:\n{svc.log()}"
             assert resumed[1]["t"] < time.monotonic() - t1 + 0.5  # a new loop clock
             t_res = time.monotonic() - (time.time() - resumed[0])  # receive time on the monotonic clock
             report(
@@ -552,20 +554,20 @@ def test_subscriber_survives_core_restart(capsys):
         for s in subs:
             s.undeclare()
         session.close()
-        core.close()
+        svc.close()
 
 
 # --- 5. two robots --------------------------------------------------------------------------------------------------
 def test_two_robots_side_by_side(capsys):
-    left, right = Core("t-left").start(), Core("t-right").start()
+    left, right = ServiceProc("t-left").start(), ServiceProc("t-right").start()
     session = client(left.port, right.port)
     rigs: list[Rig] = []
     try:
         both = Collector()
         sub = session.declare_subscriber("cspr/*/telemetry", both)
         rigs = [Rig(left, session), Rig(right, session)]
-        for core in (left, right):
-            core.wait_alive(session)
+        for svc in (left, right):
+            svc.wait_alive(session)
         a, b = rigs
         assert a.tel.wait_count(50, 5.0) and b.tel.wait_count(50, 5.0)
         for r in rigs:
@@ -659,8 +661,8 @@ def test_malformed_requests_are_rejected_without_harm(idle_rig, capsys):
     get_json(rig.session, f"cspr/{RID}/cmd/fly", b"{}", timeout=0.5)
     elapsed = time.time() - t0
     assert not failures, "\n".join(failures)
-    assert rig.core.proc.poll() is None, rig.core.log()
-    # telemetry kept flowing, without loss, while the core digested all that
+    assert rig.service.proc.poll() is None, rig.service.log()
+    # telemetry kept flowing, without loss, while the control service digested all that
     time.sleep(0.2)
     items = rig.tel.snapshot(i0)
     missing, bad = seq_gaps([m for _, m in items])
@@ -725,27 +727,31 @@ def test_estop_latency_while_running(own_rig, capsys):
     ],
 )
 def test_cli_bad_listen_endpoint(listen, message):
-    argv = [*core_argv("t-cli", None), "--listen", listen]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=30, env=core_env(), stdin=subprocess.DEVNULL)
+    argv = [*service_argv("t-cli", None), "--listen", listen]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=30, env=service_env(), stdin=subprocess.DEVNULL)
     assert p.returncode == 1, p.stderr
     assert message in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
 
 
 def test_cli_bad_robot_id():
-    p = subprocess.run(core_argv("Not/Valid", free_port()), capture_output=True, text=True, timeout=30, env=core_env())
+    p = subprocess.run(
+        service_argv("Not/Valid", free_port()), capture_output=True, text=True, timeout=30, env=service_env()
+    )
     assert p.returncode == 1 and "invalid robot id 'Not/Valid'" in p.stderr, p.stderr
 
 
 def test_cli_port_in_use(rig):
-    """The shared core holds its port: a second core on it exits with the reason (no hang)."""
+    """The shared control service holds its port: a second one on it exits with the reason (no hang)."""
     t0 = time.monotonic()
-    p = subprocess.run(core_argv("t-other", rig.core.port), capture_output=True, text=True, timeout=30, env=core_env())
+    p = subprocess.run(
+        service_argv("t-other", rig.service.port), capture_output=True, text=True, timeout=30, env=service_env()
+    )
     assert p.returncode != 0, p.stderr
-    assert "Address already in use" in p.stderr and rig.core.endpoint in p.stderr, p.stderr
+    assert "Address already in use" in p.stderr and rig.service.endpoint in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
     assert time.monotonic() - t0 < 20.0
-    assert rig.core.proc.poll() is None  # the first one is unharmed
+    assert rig.service.proc.poll() is None  # the first one is unharmed
     assert rig.state()["robot_id"] == RID
 
 

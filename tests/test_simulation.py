@@ -16,6 +16,7 @@ import pytest
 from cspr import _core
 from cspr.robot import Robot
 from cspr.simulation import (
+    FAULT_TD_FAILED,
     TABLE1_WAYPOINTS_DEG,
     ControllerGains,
     Mismatch,
@@ -33,7 +34,6 @@ RATE_HZ = SimConfig().rate_hz
 DT = 1.0 / RATE_HZ
 PER_CABLE = {"t_cmd", "t_sim", "torque", "q_d", "q_meas"}
 PHASE_HOLD, PHASE_RUN, PHASE_RAMP_DOWN, PHASE_RAMP_UP = 0, 1, 2, 3
-FAULT_TD_FAILED = 1
 
 
 @pytest.fixture(scope="module")

@@ -14,13 +14,13 @@ import cspr
 import numpy as np
 import pytest
 import td_reference as ref
+from cspr.tension_distribution import METHODS
 from scipy.linalg import null_space
 
 T_MIN, T_MAX = 100.0, 5000.0
 SPAN = T_MAX - T_MIN  # 4900
 TOL = 1e-6 * T_MAX
 METHODS_POLY = ("centroid", "enumeration")
-METHODS = ("centroid", "enumeration", "closed_form")
 
 
 def assert_admissible(r, W, f, lo=T_MIN, hi=T_MAX, rel=1e-9) -> None:

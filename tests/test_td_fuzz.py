@@ -15,11 +15,11 @@ import cspr
 import numpy as np
 import pytest
 import td_reference as ref
+from cspr.tension_distribution import METHODS
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-METHODS = ("centroid", "enumeration", "closed_form")
 STATUS_NAMES = {s.name.lower() for s in cspr.TDStatus}
 CALL_LIMIT_S = 1.0  # a single call is microseconds; anything near a second is a hang in the making
 HANG_ABORT_S = 120.0  # faulthandler aborts the whole run (with tracebacks) if a test gets stuck

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from cspr import _core  # the bus verbs: the C core's table (cspr.bus.contract.VERBS, without importing jsonschema)
 from cspr.robot import Robot, RobotConfigError
 from cspr.settings import get_settings
 from cspr.tension_distribution import distribute
@@ -405,7 +406,7 @@ def cmd_core(args: argparse.Namespace) -> int:
 
     robot = Robot.load(args.robot)
     try:
-        bus = BusConfig.from_env(
+        bus = BusConfig.from_settings(
             listen=parse_endpoints(args.listen), connect=parse_endpoints(args.connect), mode=args.mode
         )
         opts = ServiceOptions(
@@ -429,9 +430,6 @@ def cmd_core(args: argparse.Namespace) -> int:
     return 0
 
 
-VERB_NAMES = ("load", "start", "pause", "resume", "abort", "estop", "reset", "home")
-
-
 def cmd_bus(args: argparse.Namespace) -> int:
     """Talk to control services on the bus: robots, state, cmd, watch."""
     import time
@@ -440,9 +438,11 @@ def cmd_bus(args: argparse.Namespace) -> int:
     from cspr.bus.zenoh_config import BusConfig, BusError
     from cspr.core_service import parse_endpoints
 
-    connect = parse_endpoints(args.connect) or ["tcp/127.0.0.1:7447"]
+    connect = parse_endpoints(args.connect)
+    if connect is None and not get_settings().zenoh_connect.strip():
+        connect = ["tcp/127.0.0.1:7447"]  # the default control service's endpoint
     try:
-        bus = BusConfig.from_env(listen=[], connect=connect, mode=args.mode)
+        bus = BusConfig.from_settings(listen=[], connect=connect, mode=args.mode)
         client = BusClient(bus)
     except (BusError, ValueError) as exc:
         log.error("bus: %s", exc)
@@ -675,7 +675,7 @@ def _add_simulate_parser(sub: Any) -> None:
     bus = sub.add_parser("bus", help="talk to control services: robots, state, cmd, watch")
     bus.add_argument("action", choices=["robots", "state", "cmd", "watch"])
     bus.add_argument("robot_id", nargs="?", default=None)
-    bus.add_argument("verb", nargs="?", default=None, help="for cmd: " + ", ".join(VERB_NAMES))
+    bus.add_argument("verb", nargs="?", default=None, help="for cmd: " + ", ".join(_core.names()["commands"]))
     bus.add_argument(
         "--body",
         default=None,

@@ -236,8 +236,8 @@ class ControlService:
             td_vertices=r["vertices"],  # flat [l1, l2, l1, l2, ...] [N]
             td_centroid=r["centroid"] if has_polygon else None,
             td_margin_N=r["margin_lambda"],
-            td_tp=r.get("tp"),  # absent from a core built before the TD's tp and N were in its records
-            td_nullspace=r.get("nullspace"),  # flat row-major m x 2
+            td_tp=r["tp"],  # t = tp + N lambda [N]: with N, the cables' limit lines in the lambda plane
+            td_nullspace=r["nullspace"],  # flat row-major m x 2
             position_error_mm=r["err_pos"] * 1e3,  # [m] -> [mm]
             orientation_error_deg=math.degrees(r["err_ori"]),
             faults=r["faults"],
@@ -290,7 +290,7 @@ class ControlService:
         tel = self._current()
         info = _core.svc_info(self._svc)
         mode = info["mode"]
-        last_id = int(info.get("last_motion_id", 0))  # absent from a core built before it reported them
+        last_id = info["last_motion_id"]  # 0 until a motion has finished
         return contract.make_state(
             self.robot_id,
             t=tel["t"] if tel else 0.0,
@@ -309,8 +309,8 @@ class ControlService:
             zenoh=self.bus.describe(),
             last_motion_id=last_id,
             last_motion_job_id=self._motion_jobs.get(last_id),
-            last_motion_outcome=info.get("last_motion_outcome", ""),
-            last_motion_t=info.get("last_motion_t", 0.0),
+            last_motion_outcome=info["last_motion_outcome"],
+            last_motion_t=info["last_motion_t"],
         )
 
     def _on_state(self, query: object) -> None:

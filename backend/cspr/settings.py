@@ -34,6 +34,16 @@ class Settings(BaseSettings):
     #: Level name of the ``logging`` root logger (CRITICAL, ERROR, WARNING, INFO, DEBUG), case-insensitive.
     log_level: str = "INFO"
 
+    # --- the Zenoh bus (cspr.bus.zenoh_config.BusConfig.from_settings; docs/bus.md) -------------------------------
+    #: Zenoh session mode of ``cspr core`` and ``cspr bus``: "peer" (default) or "client" (through a zenohd router).
+    zenoh_mode: str = "peer"
+    #: Endpoints to listen on, comma-separated; empty: listen nowhere; unset: ``tcp/127.0.0.1:7447`` for a peer.
+    zenoh_listen: str | None = None
+    #: Endpoints to connect to, comma-separated (other peers, or a client's router).
+    zenoh_connect: str = ""
+    #: Multicast scouting (off: every endpoint is explicit).
+    zenoh_multicast: bool = False
+
     # --- job service (``cspr api``; backend/cspr/jobs) -----------------------------------------------------------
     #: Folder of the job service's files (the default SQLite database ``cspr-jobs.sqlite``).
     data_dir: Path = DEFAULT_DATA_DIR

@@ -36,12 +36,15 @@ TABLE1_WAYPOINTS_DEG: tuple[tuple[float, ...], ...] = (
     (-0.5, -0.5, 2, 0, 0, 0),
 )
 SCENARIOS: dict[str, tuple[tuple[float, ...], ...]] = {"table1": TABLE1_WAYPOINTS_DEG}
-FAULT_TD_FAILED = 1
-FAULT_PID_DROPPED = 2
-FAULT_TD_HOLD = 4
-FAULT_TORQUE_LIMIT = 8
-FAULT_KINEMATICS = 16
-STOP_REASONS = {1: "td_failure", 2: "tracking_error", 4: "requested"}
+# The controller's fault bits and the supervisor's stop reasons: the C core's name tables (bit i is names[i]).
+_FAULT_NAMES: tuple[str, ...] = tuple(_core.names()["faults"])
+FAULT_TD_FAILED = 1 << _FAULT_NAMES.index("td_failed")
+FAULT_PID_DROPPED = 1 << _FAULT_NAMES.index("pid_dropped")
+FAULT_TD_HOLD = 1 << _FAULT_NAMES.index("td_hold")
+FAULT_TORQUE_LIMIT = 1 << _FAULT_NAMES.index("torque_limit")
+FAULT_KINEMATICS = 1 << _FAULT_NAMES.index("kinematics")
+#: Stop reason bit -> name.
+STOP_REASONS: dict[int, str] = {1 << i: name for i, name in enumerate(_core.names()["stop_reasons"])}
 
 
 class SimulationInputError(ValueError):

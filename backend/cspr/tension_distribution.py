@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
@@ -25,7 +25,10 @@ import numpy.typing as npt
 from cspr import _core
 
 Method = Literal["centroid", "enumeration", "closed_form"]
-_METHODS: dict[str, int] = {"centroid": 0, "enumeration": 1, "closed_form": 2}
+#: The methods, in the C core's enum order (cspr_td_method): method code i is ``METHODS[i]``.
+METHODS: tuple[str, ...] = tuple(_core.names()["td_methods"])
+_METHODS: dict[str, int] = {name: code for code, name in enumerate(METHODS)}
+assert set(get_args(Method)) == set(METHODS), f"Method {get_args(Method)} != the C core's methods {METHODS}"
 DOF = 6
 
 

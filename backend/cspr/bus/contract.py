@@ -88,23 +88,7 @@ SCHEMA_VERSION = 1
 
 def _core_names() -> dict[str, tuple[str, ...]]:
     """The name tables of the C core (``cspr._core.names()``): the one source of the names on the bus."""
-    names = getattr(_core, "names", None)
-    if names is None:  # a core built before names() existed: TRANSITIONAL, goes when the seams-c branch lands
-        return _names_of_an_older_core()
-    return {key: tuple(values) for key, values in names().items()}
-
-
-def _names_of_an_older_core() -> dict[str, tuple[str, ...]]:
-    svc = _core.svc_names()
-    return {
-        "modes": tuple(svc["modes"]),
-        "commands": tuple(svc["commands"]),
-        "faults": ("td_failed", "pid_dropped", "td_hold", "torque_limit", "kinematics"),
-        "stop_reasons": ("td_failure", "tracking_error", "requested"),
-        "event_kinds": ("mode", "completed", "aborted", "fault", "progress"),
-        "td_methods": ("centroid", "enumeration", "closed_form"),
-        "statuses": tuple(_core.status_name(i) for i in range(_core.STATUS_COUNT)),
-    }
+    return {key: tuple(values) for key, values in _core.names().items()}
 
 
 _NAMES = _core_names()

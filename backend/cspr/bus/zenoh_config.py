@@ -4,20 +4,22 @@ Default: a peer listening on ``tcp/127.0.0.1:7447`` only (nothing listens on oth
 no scouting (multicast and gossip off), so processes on one host find each other by explicit endpoints. Plants
 with several hosts run a ``zenohd`` router (deploy/zenohd.json5) and the services in client mode connecting to it.
 
-Precedence of the settings: arguments (the CLI's ``--mode/--listen/--connect``) > environment
-(``CSPR_ZENOH_MODE``, ``CSPR_ZENOH_LISTEN``, ``CSPR_ZENOH_CONNECT``: comma-separated endpoints, an empty value
-meaning none; ``CSPR_ZENOH_MULTICAST``: 1/true/yes) > defaults. See docs/bus.md.
+Precedence of the settings: arguments (the CLI's ``--mode/--listen/--connect``) > the Settings object
+(:class:`cspr.settings.Settings` fields ``zenoh_mode``, ``zenoh_listen``, ``zenoh_connect``: comma-separated
+endpoints, an empty value meaning none; ``zenoh_multicast``; from the variables ``CSPR_ZENOH_*``) > defaults. This
+module reads no environment itself. See docs/bus.md.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import zenoh
+
+from cspr.settings import Settings, get_settings
 
 __all__ = ["DEFAULT_LISTEN", "MODES", "BusConfig", "BusError", "check_endpoint", "open_session"]
 
@@ -29,10 +31,6 @@ DEFAULT_LISTEN: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
 RETRY_PERIOD_INIT_MS = 100
 RETRY_PERIOD_MAX_MS = 500
 
-_ENV_MODE = "CSPR_ZENOH_MODE"
-_ENV_LISTEN = "CSPR_ZENOH_LISTEN"
-_ENV_CONNECT = "CSPR_ZENOH_CONNECT"
-_ENV_MULTICAST = "CSPR_ZENOH_MULTICAST"
 _ENDPOINT = re.compile(
     r"(?P<proto>tcp|udp)/(?P<host>\[[0-9A-Fa-f:.]+(?:%[A-Za-z0-9_.-]+)?\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
     r":(?P<port>[0-9]{1,5})"
@@ -57,15 +55,6 @@ def check_endpoint(endpoint: str, role: str = "endpoint") -> str:
 
 def _split(value: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in value.split(",") if part.strip())
-
-
-def _flag(name: str, value: str) -> bool:
-    text = value.strip().lower()
-    if text in ("1", "true", "yes", "on"):
-        return True
-    if text in ("", "0", "false", "no", "off"):
-        return False
-    raise ValueError(f"{name}={value!r}: expected 1/true/yes or 0/false/no")
 
 
 @dataclass(frozen=True)
@@ -109,28 +98,31 @@ class BusConfig:
             raise ValueError(f"connect_timeout_ms: {self.connect_timeout_ms!r} must be an integer >= 0")
 
     @classmethod
-    def from_env(
+    def from_settings(
         cls,
+        settings: Settings | None = None,
+        *,
         listen: Sequence[str] | None = None,
         connect: Sequence[str] | None = None,
         mode: str | None = None,
         multicast: bool | None = None,
     ) -> BusConfig:
-        """The configuration from arguments (not None: they win, e.g. the CLI's ``--listen``), else the
-        environment (``CSPR_ZENOH_LISTEN``/``CSPR_ZENOH_CONNECT`` comma-separated, empty = none;
-        ``CSPR_ZENOH_MODE``; ``CSPR_ZENOH_MULTICAST``), else the defaults. Raises ValueError for a bad value."""
-        env = os.environ
+        """The configuration from arguments (not None: they win, e.g. the CLI's ``--listen``), else the settings
+        (default :func:`cspr.settings.get_settings`: ``zenoh_listen``/``zenoh_connect`` comma-separated, empty =
+        none, ``zenoh_listen`` unset = the default for the mode; ``zenoh_mode``; ``zenoh_multicast``), else the
+        defaults. Raises ValueError for a bad value."""
+        s = settings if settings is not None else get_settings()
         if mode is None:
-            mode = env.get(_ENV_MODE, "").strip() or "peer"
-        if listen is None and _ENV_LISTEN in env:
-            listen = _split(env[_ENV_LISTEN])
-        if connect is None and _ENV_CONNECT in env:
-            connect = _split(env[_ENV_CONNECT])
+            mode = s.zenoh_mode
+        if listen is None and s.zenoh_listen is not None:
+            listen = _split(s.zenoh_listen)
+        if connect is None:
+            connect = _split(s.zenoh_connect)
         if multicast is None:
-            multicast = _flag(_ENV_MULTICAST, env.get(_ENV_MULTICAST, ""))
+            multicast = s.zenoh_multicast
         if listen is None:
             listen = () if mode == "client" else DEFAULT_LISTEN
-        return cls(mode=mode, listen=tuple(listen), connect=tuple(connect or ()), multicast=bool(multicast))
+        return cls(mode=mode, listen=tuple(listen), connect=tuple(connect), multicast=bool(multicast))
 
     def to_zenoh(self) -> zenoh.Config:
         """The zenoh.Config: mode, scouting off (multicast only if enabled, gossip never), listen endpoints always

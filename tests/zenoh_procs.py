@@ -1,12 +1,13 @@
-"""Helpers of the bus tests and the bus benchmark: real ``cspr core`` processes and a real Zenoh client session.
+"""Helpers of the bus tests and the bus benchmark: real control service processes (``cspr core``) and a real
+Zenoh client session.
 
 Nothing here is a pytest fixture (tests/test_core_service.py declares those), so bench/bench_bus.py can use the
 same code. Everything is on loopback, every wait is bounded.
 
 - :func:`free_port` picks a free TCP port on 127.0.0.1;
-- :class:`Core` runs ``python -m cspr core --robot-id ID --listen tcp/127.0.0.1:PORT`` as a subprocess (output to a
-  log file) and stops it with SIGTERM, then SIGKILL;
-- :func:`client` opens a peer session connecting to the cores' ports (listening nowhere);
+- :class:`ServiceProc` runs ``python -m cspr core --robot-id ID --listen tcp/127.0.0.1:PORT`` as a subprocess
+  (output to a log file) and stops it with SIGTERM, then SIGKILL;
+- :func:`client` opens a peer session connecting to the control services' ports (listening nowhere);
 - :class:`Collector` is a subscriber callback that decodes each sample and records its receive time;
 - :func:`command` and :func:`get_state` are a get on ``cspr/<id>/cmd/<verb>`` / ``cspr/<id>/state`` with a timeout,
   returning the decoded reply and the round trip.
@@ -32,8 +33,8 @@ from cspr.bus import contract
 from cspr.bus.zenoh_config import BusConfig, open_session
 from net_helpers import free_port
 
-#: How long a core may take to declare its liveliness token after its process starts (imports + robot + bus).
-CORE_START_TIMEOUT_S = 20.0
+#: How long a control service may take to declare its liveliness token after its process starts (imports + robot + bus).
+SERVICE_START_TIMEOUT_S = 20.0
 #: Timeout of one command or state get.
 GET_TIMEOUT_S = 3.0
 
@@ -42,21 +43,21 @@ def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def core_argv(robot_id: str, port: int | None, *extra: str) -> list[str]:
+def service_argv(robot_id: str, port: int | None, *extra: str) -> list[str]:
     argv = [sys.executable, "-m", "cspr", "core", "--robot-id", robot_id]
     if port is not None:
         argv += ["--listen", endpoint(port)]
     return argv + list(extra)
 
 
-def core_env() -> dict[str, str]:
-    """The environment of a core subprocess: no inherited Zenoh settings (the CLI arguments say it all)."""
+def service_env() -> dict[str, str]:
+    """The environment of a control service subprocess: no inherited Zenoh settings (the CLI arguments say it all)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("CSPR_ZENOH_")}
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
 
-class Core:
+class ServiceProc:
     """One ``cspr core`` subprocess. ``start()``, ``wait_alive(session)``, ``stop()`` (idempotent)."""
 
     def __init__(self, robot_id: str, port: int | None = None, extra: Iterable[str] = ()) -> None:
@@ -64,7 +65,7 @@ class Core:
         self.port = port if port is not None else free_port()
         self.extra = tuple(extra)
         self.proc: subprocess.Popen | None = None
-        self._log = tempfile.NamedTemporaryFile(prefix=f"cspr-core-{robot_id}-", suffix=".log", delete=False)
+        self._log = tempfile.NamedTemporaryFile(prefix=f"cspr-service-{robot_id}-", suffix=".log", delete=False)
         self.log_path = Path(self._log.name)
         self.started_at = 0.0
 
@@ -72,30 +73,32 @@ class Core:
     def endpoint(self) -> str:
         return endpoint(self.port)
 
-    def start(self) -> Core:
+    def start(self) -> ServiceProc:
         assert self.proc is None or self.proc.poll() is not None, "already running"
         self.started_at = time.monotonic()
         self.proc = subprocess.Popen(
-            core_argv(self.robot_id, self.port, *self.extra),
+            service_argv(self.robot_id, self.port, *self.extra),
             stdin=subprocess.DEVNULL,
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env=core_env(),
+            env=service_env(),
         )
         return self
 
-    def wait_alive(self, session: zenoh.Session, timeout: float = CORE_START_TIMEOUT_S) -> float:
-        """Wait for the core's liveliness token; return the seconds since start(). Raises if the process died or
-        the token did not appear in time (with the core's log)."""
+    def wait_alive(self, session: zenoh.Session, timeout: float = SERVICE_START_TIMEOUT_S) -> float:
+        """Wait for the control service's liveliness token; return the seconds since start(). Raises if the process
+        died or the token did not appear in time (with the service's log)."""
         deadline = time.monotonic() + timeout
         key = contract.key_alive(self.robot_id)
         while time.monotonic() < deadline:
             if self.proc is not None and self.proc.poll() is not None:
-                raise RuntimeError(f"core {self.robot_id} exited with {self.proc.returncode}:\n{self.log()}")
+                raise RuntimeError(f"control service {self.robot_id} exited with {self.proc.returncode}:\n{self.log()}")
             if alive_tokens(session, key, timeout=0.3):
                 return time.monotonic() - self.started_at
             time.sleep(0.05)
-        raise TimeoutError(f"core {self.robot_id} not alive on {self.endpoint} within {timeout} s:\n{self.log()}")
+        raise TimeoutError(
+            f"control service {self.robot_id} not alive on {self.endpoint} within {timeout} s:\n{self.log()}"
+        )
 
     def stop(self, timeout: float = 5.0) -> int | None:
         """SIGTERM, wait up to timeout, then SIGKILL. Returns the exit code (None if never started)."""
@@ -124,7 +127,7 @@ class Core:
 
 
 def client(*ports: int) -> zenoh.Session:
-    """A client-side peer session: listens nowhere, connects to the given cores' ports."""
+    """A client-side peer session: listens nowhere, connects to the given control services' ports."""
     return open_session(BusConfig(mode="peer", listen=(), connect=tuple(endpoint(p) for p in ports)))
 
 
@@ -270,14 +273,14 @@ HOME = (0.0, 0.0, 2.0, 0.0, 0.0, 0.0)
 
 
 class Rig:
-    """A core, a client session connected to it, and collectors on its telemetry and events.
+    """A control service, a client session connected to it, and collectors on its telemetry and events.
 
     ``cmd()`` validates every reply against the contract (``reply``) before returning it."""
 
-    def __init__(self, core: Core, session: zenoh.Session | None = None, own_session: bool = True) -> None:
-        self.core = core
-        self.rid = core.robot_id
-        self.session = session if session is not None else client(core.port)
+    def __init__(self, svc: ServiceProc, session: zenoh.Session | None = None, own_session: bool = True) -> None:
+        self.service = svc
+        self.rid = svc.robot_id
+        self.session = session if session is not None else client(svc.port)
         self.own_session = own_session and session is None
         self.tel = Collector()
         self.events = Collector()
@@ -289,14 +292,14 @@ class Rig:
 
     @classmethod
     def start(cls, robot_id: str, port: int | None = None, extra: Iterable[str] = ()) -> Rig:
-        core = Core(robot_id, port, extra).start()
+        svc = ServiceProc(robot_id, port, extra).start()
         try:
-            rig = cls(core)
-            core.wait_alive(rig.session)
+            rig = cls(svc)
+            svc.wait_alive(rig.session)
             if not rig.tel.wait_count(1, 5.0):
-                raise TimeoutError(f"no telemetry from {robot_id} within 5 s:\n{core.log()}")
+                raise TimeoutError(f"no telemetry from {robot_id} within 5 s:\n{svc.log()}")
         except BaseException:
-            core.close()
+            svc.close()
             raise
         return rig
 
@@ -308,7 +311,7 @@ class Rig:
                 pass
         if self.own_session:
             self.session.close()
-        self.core.close()
+        self.service.close()
 
     # --- commands -------------------------------------------------------------------------------------------------
     def cmd(self, verb: str, body: dict | bytes | str | None = None, timeout: float = GET_TIMEOUT_S) -> dict:
@@ -362,7 +365,7 @@ class Rig:
         return [(e["kind"], e["mode"], e["detail"]) for e in self.events.messages(start)]
 
     def to_idle(self, timeout: float = 10.0) -> None:
-        """Bring the core back to idle from any mode (abort a motion, reset a fault or an e-stop)."""
+        """Bring the control service back to idle from any mode (abort a motion, reset a fault or an e-stop)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             mode = self.state()["mode"]
@@ -379,7 +382,7 @@ class Rig:
         return np.asarray(self.tel.last()["pose"]["actual"], dtype=float)
 
     def goto(self, pose: Iterable[float] = HOME, timeout: float = 15.0, **limits: float) -> None:
-        """From idle: move to pose (m, deg) and wait until the motion completed and the core is idle again."""
+        """From idle: move to pose (m, deg); wait until the motion completed and the control service is idle again."""
         target = [float(v) for v in pose]
         here = self.tel.last()["pose"]["desired"]
         if np.allclose(here[:3], target[:3], atol=1e-4) and np.allclose(np.degrees(here[3:]), target[3:], atol=1e-3):
