@@ -8,16 +8,19 @@ from __future__ import annotations
 import copy
 import json
 import math
+import shutil
 import socket
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
+from cspr import _core
 from cspr.bus import contract as bus
 from cspr.bus import zenoh_config
 from cspr.bus.zenoh_config import DEFAULT_LISTEN, BusConfig, BusError, check_endpoint, open_session
 from cspr.settings import DEFAULT_SCHEMAS_DIR, Settings, get_settings
+from cspr.tension_distribution import METHODS
 from jsonschema import Draft202012Validator
 
 SCHEMA_DIR = DEFAULT_SCHEMAS_DIR / "bus" / "v1"
@@ -28,8 +31,12 @@ M = 8
 
 # --- examples of every message kind -----------------------------------------------------------------------------
 def telemetry_example(m: int = M) -> dict:
-    return bus.make_telemetry(
-        RID,
+    return bus.make_telemetry(**telemetry_args(m))
+
+
+def telemetry_args(m: int = M) -> dict:
+    return dict(
+        robot_id=RID,
         seq=41,
         t=12.345,
         wall_time=1_760_000_000.25,
@@ -47,6 +54,9 @@ def telemetry_example(m: int = M) -> dict:
         td_vertices=[[-500.0, -300.0], [800.0, -250.0], [600.0, 700.0], [-400.0, 500.0]],
         td_centroid=[120.5, 160.25],
         td_margin_N=310.0,
+        td_tp=[950.0 + 5 * i for i in range(m)],
+        # the C core's layout: m x 2 row-major, flat
+        td_nullspace=[v for i in range(m) for v in (0.5 * (-1) ** i, 0.25 if i < m // 2 else -0.25)],
         position_error_mm=0.6,
         orientation_error_deg=0.01,
         faults=0b100,  # td_hold
@@ -65,24 +75,32 @@ def telemetry_example(m: int = M) -> dict:
 
 
 def state_example() -> dict:
-    return bus.make_state(
-        RID,
-        t=12.345,
-        wall_time=1_760_000_000.25,
-        mode="ready",
-        valid_commands=["start", "load", "home", "estop"],
-        robot_name="cogiro",
-        t_min=[100.0] * M,
-        t_max=[5000.0] * M,
-        zenoh=BusConfig().describe(),
-        uptime_s=60.0,
-        job_id=None,
-        motion_id=3,
-        progress=0.0,
-        segment=0,
-        faults=[],
-        stop_reasons=["requested"],
-    )
+    return bus.make_state(**_STATE_ARGS)
+
+
+_STATE_ARGS: dict = dict(
+    robot_id=RID,
+    t=12.345,
+    wall_time=1_760_000_000.25,
+    mode="ready",
+    valid_commands=["start", "load", "home", "estop"],
+    robot_name="cogiro",
+    t_min=[100.0] * M,
+    t_max=[5000.0] * M,
+    zenoh=BusConfig().describe(),
+    uptime_s=60.0,
+    job_id=None,
+    motion_id=3,
+    progress=0.0,
+    segment=0,
+    faults=[],
+    stop_reasons=["requested"],
+    last_motion_id=2,
+    last_motion_job_id="job-41",
+    last_motion_outcome="completed",
+    last_motion_t=10.5,
+)
+_TELEMETRY_ARGS: dict = telemetry_args()
 
 
 def event_example() -> dict:
@@ -156,6 +174,68 @@ def test_python_constants_match_the_schemas():
         assert bus.schema(kind)["properties"]["schema"]["const"] == bus.schema_name(kind) == f"cspr.{kind}/1"
 
 
+def test_names_come_from_the_c_core():
+    names = _core.names()
+    assert (bus.VERBS, bus.MODES, bus.FAULTS, bus.STOP_REASONS) == (
+        names["commands"],
+        names["modes"],
+        names["faults"],
+        names["stop_reasons"],
+    )
+    assert bus.EVENT_KINDS == (*names["event_kinds"], "command")  # "command": the control service's own kind
+    assert bus.TD_METHODS == names["td_methods"] == METHODS
+    assert bus.STATUSES == names["statuses"] and bus.STATUSES[0] == "ok"
+    # the verb codes the control service sends are the C enum's (load = 1 ... home = 8)
+    assert [bus.VERBS.index(v) + 1 for v in ("load", "estop", "home")] == [1, 6, 8]
+
+
+def test_verb_lists_for_the_job_service():
+    assert bus.ROBOT_COMMAND_VERBS == ("pause", "resume", "abort", "estop", "reset", "home")
+    assert bus.STOP_VERBS == ("pause", "abort", "estop")
+    assert set(bus.STOP_VERBS) <= set(bus.ROBOT_COMMAND_VERBS) <= set(bus.VERBS)
+
+
+def test_schemas_agree_with_the_core_and_the_constants():
+    schemas, _ = bus._load(SCHEMA_DIR)
+    assert bus.schema_mismatches(schemas) == []
+    common = schemas["common"]["$defs"]
+    assert common["robot_id"]["pattern"] == bus.ROBOT_ID_PATTERN
+    assert common["payload_kg"]["maximum"] == bus.PAYLOAD_MAX_KG == 1000.0
+    outcome = schemas["state"]["properties"]["last_motion"]["properties"]["outcome"]["enum"]
+    assert tuple(outcome) == bus.MOTION_OUTCOMES
+    bus.check_schemas()
+
+
+def test_a_verb_added_in_c_without_its_schema_is_caught():
+    schemas, _ = bus._load(SCHEMA_DIR)
+    names = {**_core.names(), "commands": (*bus.VERBS, "jog")}
+    problems = bus.schema_mismatches(schemas, names)
+    assert any("verb/enum" in p and "'jog'" in p for p in problems), problems
+    assert "no command.jog.schema.json for the C core's verb 'jog'" in problems
+    fewer = {**_core.names(), "faults": bus.FAULTS[:-1], "modes": (*bus.MODES, "homing")}
+    problems = bus.schema_mismatches(schemas, fewer)
+    assert len(problems) == 2 and "mode/enum" in problems[0] and "faults/items/enum" in problems[1], problems
+
+
+def test_schemas_missing_a_core_verb_refuse_to_load(monkeypatch, tmp_path):
+    """The schema folder of a deployment lacks a verb the C core has: the contract refuses to load (and the
+    control service to start) naming it, rather than rejecting that verb's commands as malformed."""
+    target = tmp_path / "bus" / "v1"
+    shutil.copytree(SCHEMA_DIR, target)
+    (target / "command.home.schema.json").unlink()
+    monkeypatch.setenv("CSPR_SCHEMAS_DIR", str(tmp_path))
+    get_settings.cache_clear()
+    try:
+        with pytest.raises(bus.SchemaMismatchError, match=r"no command\.home\.schema\.json"):
+            bus.check_schemas()
+        with pytest.raises(bus.SchemaMismatchError):
+            bus.validate("reply", reply_example())
+    finally:
+        monkeypatch.undo()
+        get_settings.cache_clear()
+    bus.check_schemas()
+
+
 def test_flag_names_match_the_simulation():
     sim = pytest.importorskip("cspr.simulation")
     bits = [sim.FAULT_TD_FAILED, sim.FAULT_PID_DROPPED, sim.FAULT_TD_HOLD, sim.FAULT_TORQUE_LIMIT, sim.FAULT_KINEMATICS]
@@ -189,6 +269,43 @@ def test_telemetry_any_cable_count(m):
     msg = telemetry_example(m)
     msg["td"].update(vertices=[], centroid=None)
     bus.validate("telemetry", msg)
+
+
+def test_telemetry_carries_the_td_particular_solution_and_nullspace():
+    msg = telemetry_example()
+    assert msg["td"]["tp"] == [950.0 + 5 * i for i in range(M)]
+    assert msg["td"]["nullspace"][:2] == [[0.5, 0.25], [-0.5, 0.25]] and len(msg["td"]["nullspace"]) == M
+    rows = telemetry_example()["td"]["nullspace"]
+    built = bus.make_telemetry(**{**_TELEMETRY_ARGS, "td_nullspace": rows})  # rows of 2 give the same rows
+    assert built["td"]["nullspace"] == rows
+
+
+def test_telemetry_and_state_of_older_producers_still_validate():
+    """tp, nullspace and last_motion are additive (v1): a message without them is valid, and the builders leave
+    them out when not given."""
+    old = bus.make_telemetry(**{**_TELEMETRY_ARGS, "td_tp": None, "td_nullspace": None})
+    assert "tp" not in old["td"] and "nullspace" not in old["td"]
+    bus.validate("telemetry", old)
+    st = state_example()
+    del st["last_motion"]
+    bus.validate("state", st)
+
+
+def test_state_last_motion():
+    assert state_example()["last_motion"] == {"id": 2, "job_id": "job-41", "outcome": "completed", "t": 10.5}
+    none_yet = bus.make_state(**{**_STATE_ARGS, "last_motion_id": 0, "last_motion_outcome": ""})
+    assert none_yet["last_motion"] is None
+    bus.validate("state", none_yet)
+    for outcome in bus.MOTION_OUTCOMES:
+        bus.validate("state", bus.make_state(**{**_STATE_ARGS, "last_motion_outcome": outcome}))
+
+
+def test_builders_clip_progress_and_segment():
+    msg = bus.make_telemetry(**{**_TELEMETRY_ARGS, "progress": 1.0000000002, "segment": -1})
+    assert (msg["progress"], msg["segment"]) == (1.0, 0)
+    bus.validate("telemetry", msg)
+    st = bus.make_state(**{**_STATE_ARGS, "progress": -1e-12})
+    assert st["job"]["progress"] == 0.0
 
 
 def test_telemetry_is_compact_json():
@@ -279,6 +396,12 @@ MALFORMED = [
     ("robot-id-slash", "telemetry", _set("/robot_id", "a/b"), "/robot_id", "invalid robot id"),
     ("robot-id-newline", "event", _set("/robot_id", "abc\n"), "/robot_id", "invalid robot id"),
     ("state-m", "state", _set("/robot/t_max", [1.0] * 9), "/robot/t_max", "expected m = 8"),
+    ("tp-cables", "telemetry", _set("/td/tp", [1.0] * 7), "/td/tp", "7 entries, expected 8"),
+    ("nullspace-cables", "telemetry", _set("/td/nullspace", [[0.0, 0.0]] * 9), "/td/nullspace", "9 entries"),
+    ("nullspace-row", "telemetry", _set("/td/nullspace/2", [0.0, 1.0, 2.0]), "/td/nullspace/2", "3 items"),
+    ("last-outcome", "state", _set("/last_motion/outcome", "exploded"), "/last_motion/outcome", "is not one of"),
+    ("last-id-0", "state", _set("/last_motion/id", 0), "/last_motion/id", "minimum"),
+    ("last-extra", "state", _set("/last_motion/why", "x"), "/last_motion/why", "unexpected field"),
     ("state-verb", "state", _set("/valid_commands", ["fly"]), "/valid_commands/0", "is not one of"),
     ("event-kind", "event", _set("/kind", "party"), "/kind", "is not one of"),
     ("reply-reason", "reply", _set("/reason", "because"), "/reason", "is not ''"),
