@@ -838,3 +838,113 @@ def test_motions_with_payloads_run(own_rig):
         assert hit is not None and hit[1]["kind"] == "completed", (payload, rig.event_summary(n))
         idle = rig.wait_mode("idle", 2.0)
         assert idle["payload_kg"] == payload and idle["stop_reasons"] == [], (payload, rig.last_summary())
+
+
+# --- every published message is the contract's ----------------------------------------------------------------------
+def check_td_geometry(m: dict) -> None:
+    """The telemetry's td.tp and td.nullspace are the TD's own (the paper's t = tp + N lambda): N orthonormal, the
+    commanded tensions at the centroid, every polygon vertex admissible and on (at least) two cables' limit lines."""
+    td = m["td"]
+    tp, n_basis = np.asarray(td["tp"]), np.asarray(td["nullspace"])
+    t_min, t_max = np.asarray(m["tensions"]["t_min"]), np.asarray(m["tensions"]["t_max"])
+    assert tp.shape == (M,) and n_basis.shape == (M, 2)
+    np.testing.assert_allclose(n_basis.T @ n_basis, np.eye(2), atol=1e-9)
+    tol = 1e-6 * float(t_max.max())  # [N]
+    np.testing.assert_allclose(tp + n_basis @ np.asarray(td["centroid"]), m["tensions"]["commanded"], atol=tol)
+    for v in td["vertices"]:
+        t = tp + n_basis @ np.asarray(v)
+        assert np.all(t >= t_min - tol) and np.all(t <= t_max + tol), (v, t)
+        active = np.count_nonzero(np.isclose(t, t_min, atol=tol) | np.isclose(t, t_max, atol=tol))
+        assert active >= 2, (v, t)
+
+
+def test_published_messages_validate_against_the_schemas(own_rig, capsys):
+    """A control service of its own, driven through completed, aborted, e-stopped and faulted motions, rejections,
+    malformed requests and state queries: every telemetry, event, reply and state message it published validates
+    against the JSON Schemas (the builders make them valid by construction; this is where that is checked), and
+    the state's last_motion follows each finished motion."""
+    rig = own_rig
+    states = [rig.state()]
+    assert states[0]["last_motion"] is None  # nothing finished yet
+
+    def last_motion() -> dict:
+        st = rig.state()
+        states.append(st)
+        return st["last_motion"]
+
+    # completed motions through two waypoints (progress events), each of its own job
+    for i in range(4):
+        n = len(rig.events)
+        here = rig.tel.last()["pose"]["desired"]
+        x = -0.05 if here[0] > 0.0 else 0.05
+        wps = [[x, 0.02 * i, HOME[2], 0.0, 0.0, 0.0], [x, 0.02 * i + 0.05, HOME[2], 0.0, 0.0, 2.0]]
+        rig.ok("load", {"waypoints": wps, "limits": QUICK_LIMITS, "job_id": f"job-s{i}"}, after="ready")
+        rig.ok("start", after="running")
+        done = rig.wait_event(lambda e: e["kind"] == "completed", 5.0, n)
+        rig.wait_event(lambda e: e["kind"] == "mode" and e["mode"] == "idle", 2.0, n)
+        lm = last_motion()
+        assert lm["id"] == done["motion_id"] and lm["job_id"] == f"job-s{i}" and lm["outcome"] == "completed", lm
+        assert abs(lm["t"] - done["t"]) < 0.01, (lm, done)
+    # aborted
+    n = len(rig.events)
+    rig.ok("load", {"waypoints": [away_from(rig)], "limits": SLOW_LIMITS, "job_id": "job-abort"}, after="ready")
+    rig.ok("start", after="running")
+    rig.wait_tel(lambda m: m["mode"] == "running" and m["progress"] > 0.0, 2.0)
+    rig.ok("pause", after="paused")
+    rig.ok("resume", after="running")
+    rig.ok("abort", after="stopping")
+    aborted = rig.wait_event(lambda e: e["kind"] == "aborted", 3.0, n)
+    rig.wait_event(lambda e: e["kind"] == "mode" and e["mode"] == "idle", 2.0, n)
+    lm = last_motion()
+    assert (lm["id"], lm["job_id"], lm["outcome"]) == (aborted["motion_id"], "job-abort", "aborted"), lm
+    # e-stopped while running
+    rig.ok("load", {"waypoints": [away_from(rig)], "limits": SLOW_LIMITS, "job_id": "job-estop"}, after="ready")
+    rig.ok("start", after="running")
+    moving = rig.wait_tel(lambda m: m["mode"] == "running" and m["progress"] > 0.0, 2.0)[1]
+    rig.ok("estop", after="estopped")
+    lm = last_motion()
+    assert (lm["id"], lm["job_id"], lm["outcome"]) == (moving["motion_id"], "job-estop", "estop"), lm
+    rig.ok("reset", after="idle")
+    # faulted (TD failure)
+    n = len(rig.events)
+    provoke_fault(rig)
+    fault = next(e for e in rig.events.messages(n) if e["kind"] == "fault")
+    lm = last_motion()
+    assert (lm["id"], lm["outcome"]) == (fault["motion_id"], "fault"), lm
+    rig.ok("reset", after="idle")
+    rig.goto(HOME)
+    # rejections: invalid in the mode, malformed, unknown verb
+    for i in range(40):
+        assert not rig.cmd("start", {"request_id": f"rej-{i}"})["accepted"]
+    for body in (b"{", b'{"waypoints": []}', b'{"waypoints": [[0, 0, 2, 0, 0]]}', b'{"speed": 1}', b"[1, 2]"):
+        assert not rig.cmd("load", body)["accepted"]
+    unknown, _ = get_json(rig.session, f"cspr/{rig.rid}/cmd/fly", b"{}")
+    rig.replies.append(unknown)
+    states += [rig.state() for _ in range(150)]
+    time.sleep(0.2)  # the last telemetry and events in flight
+
+    tel, events = rig.tel.messages(), rig.events.messages()
+    assert not rig.tel.errors and not rig.events.errors
+    for m in tel:
+        contract.validate("telemetry", m)
+    for e in events:
+        contract.validate("event", e)
+    for r in rig.replies:
+        contract.validate("reply", r)
+    for st in states:
+        contract.validate("state", st)
+    assert seq_gaps(tel) == (0, 0) and seq_gaps(events) == (0, 0)
+    kinds = {e["kind"] for e in events}
+    assert {"mode", "completed", "aborted", "fault", "progress"} <= kinds, kinds
+    assert {s["last_motion"]["outcome"] for s in states if s["last_motion"]} == set(contract.MOTION_OUTCOMES)
+    accepted = [r for r in rig.replies if r["accepted"]]
+    assert len(accepted) > 20 and len(rig.replies) - len(accepted) > 40
+    with_polygon = [m for m in tel if m["td"]["status"] == "ok" and m["td"]["centroid"] and not m["faults"]]
+    assert len(with_polygon) > 100
+    for m in with_polygon[:: max(1, len(with_polygon) // 200)]:
+        check_td_geometry(m)
+    report(
+        capsys,
+        f"validated {len(tel)} telemetry, {len(events)} events ({', '.join(sorted(kinds))}), {len(rig.replies)} "
+        f"replies ({len(accepted)} accepted), {len(states)} states",
+    )
