@@ -616,8 +616,10 @@ def _pairs(values: Any) -> list[list[float]]:
     if hasattr(values, "tolist"):
         values = values.tolist()
     if len(values) and not isinstance(values[0], list | tuple):
-        flat = iter(map(float, values))
-        return [[a, b] for a, b in zip(flat, flat, strict=True)]
+        if len(values) % 2:
+            raise ValueError(f"{len(values)} numbers are not rows of 2")
+        flat = list(map(float, values))
+        return [flat[i : i + 2] for i in range(0, len(flat), 2)]
     return [[float(a), float(b)] for a, b in values]
 
 
