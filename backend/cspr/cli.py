@@ -506,7 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--payload", type=float, default=0.0, help="payload mass at the platform COM [kg]")
     td.add_argument("--tmin", type=float, default=None, help="minimum tension [N] (default: the robot file's)")
     td.add_argument("--tmax", type=float, default=None, help="maximum tension [N] (default: the robot file's)")
-    td.add_argument("--method", choices=["centroid", "enumeration", "closed_form"], default="centroid")
+    td.add_argument("--method", choices=_core.names()["td_methods"], default="centroid")
     td.add_argument("--plot", type=Path, default=None, help="write the polygon plot (PNG), as the paper's Fig. 1")
     td.add_argument("--json", action="store_true", help="print the result as JSON")
     td.set_defaults(func=cmd_td)
