@@ -574,7 +574,7 @@ def test_two_robots_side_by_side(capsys):
             msgs = r.tel.messages()
             assert {m["robot_id"] for m in msgs} == {r.rid}
             assert set(r.tel.keys) == {contract.key_telemetry(r.rid)}
-        for key, (_, m) in zip(both.keys, both.snapshot(), strict=True):
+        for key, m in both.keyed():
             assert contract.parse_key(key) == (m["robot_id"], "telemetry")
         assert {m["robot_id"] for m in both.messages()} == {"t-left", "t-right"}
         tokens = alive_tokens(session, contract.KEY_ALIVE_ALL)

@@ -175,6 +175,11 @@ class Collector:
     def messages(self, start: int = 0) -> list[dict]:
         return [m for _, m in self.snapshot(start)]
 
+    def keyed(self) -> list[tuple[str, dict]]:
+        """(key expression, message) pairs, taken together under the lock (the callback keeps appending)."""
+        with self._cond:
+            return [(k, m) for k, (_, m) in zip(self.keys, self.items, strict=True)]
+
     def last(self) -> dict | None:
         with self._cond:
             return self.items[-1][1] if self.items else None
