@@ -3,6 +3,7 @@
 The numeric core is C (``cspr._core``); this package is its Pythonic layer.
 """
 
+from cspr.errors import CoreStatusError, CsprError
 from cspr.tension_distribution import (
     CoreError,
     TDBatchResult,
@@ -15,6 +16,8 @@ from cspr.tension_distribution import (
 
 __all__ = [
     "CoreError",
+    "CoreStatusError",
+    "CsprError",
     "Robot",
     "TDBatchResult",
     "TDResult",

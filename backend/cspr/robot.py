@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
+from cspr.errors import CoreStatusError, CsprError
 from cspr.settings import get_settings
 
 __all__ = [
@@ -57,7 +58,7 @@ _SYMMETRY_RTOL: float = 1e-9
 FloatArray = NDArray[np.float64]
 
 
-class RobotConfigError(ValueError):
+class RobotConfigError(CsprError, ValueError):
     """A robot model file is missing, unreadable or invalid.
 
     Attributes:
@@ -71,13 +72,17 @@ class RobotConfigError(ValueError):
         self.problems = list(problems) or [message]
 
 
-class KinematicsError(ValueError):
-    """The C core refused a kinematics call; ``status`` is its status code (3 invalid input, 8 degenerate
-    geometry), the message is the core's ``status_message(status)``."""
+class KinematicsError(CoreStatusError, ValueError):
+    """The C core refused a kinematics call: ``code`` (also ``status``) is its status code (3 invalid input,
+    8 degenerate geometry), ``name`` and ``message`` the core's; the text adds the robot and the pose."""
 
     def __init__(self, message: str, status: int) -> None:
-        super().__init__(message)
-        self.status = status
+        super().__init__(status, text=message)
+
+    @property
+    def status(self) -> int:
+        """The core's status code (the older name of ``code``)."""
+        return self.code
 
 
 # ---------------------------------------------------------------------------------------------------------

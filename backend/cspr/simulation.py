@@ -17,8 +17,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from cspr import _core
+from cspr.errors import CsprError
+from cspr.feasibility import DEFAULT_STEP_RAD, Feasibility, check_path, check_poses
 from cspr.robot import Robot
-from cspr.tension_distribution import TDStatus, distribute
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +45,16 @@ FAULT_KINEMATICS = 16
 STOP_REASONS = {1: "td_failure", 2: "tracking_error", 4: "requested"}
 
 
-class SimulationInputError(ValueError):
-    """A motion or a parameter the simulator refuses before anything moves; says which and why."""
+class SimulationInputError(CsprError, ValueError):
+    """A motion or a parameter the simulator refuses before anything moves; says which and why.
+
+    When a pose check refused the motion, ``feasibility`` is the verdict (kind, axis or cable, value, bounds, TD
+    status) and ``pose`` the pose concerned (m, rad); both are None for other refusals."""
+
+    def __init__(self, message: str, feasibility: Feasibility | None = None, pose: np.ndarray | None = None) -> None:
+        super().__init__(message)
+        self.feasibility = feasibility
+        self.pose = pose
 
 
 class _Strict(BaseModel):
@@ -199,56 +208,33 @@ def _pose_for_humans(p: np.ndarray) -> np.ndarray:
     return q
 
 
-def _check_pose(robot: Robot, p: np.ndarray, payload_kg: float, where: str) -> None:
-    try:
-        W, lengths = robot.wrench_and_lengths(p)
-    except ValueError as exc:
-        raise SimulationInputError(f"{where}: {exc}") from None
-    bad = np.flatnonzero((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max))
-    if bad.size:
-        k = int(bad[0])
-        raise SimulationInputError(
-            f"{where}: cable {k + 1} length {lengths[k]:.3f} m outside [{robot.cable_length_min:g}, "
-            f"{robot.cable_length_max:g}] m"
-        )
-    f = robot.static_wrench(p, payload_mass=payload_kg)
-    res = distribute(W, f, robot.t_min, robot.t_max)
-    if not res.ok:
-        raise SimulationInputError(
-            f"{where}: no admissible tensions with {robot.mass + payload_kg:g} kg ({TDStatus(res.status_code).label})"
-        )
-
-
 def check_motion(
     robot: Robot, waypoints: np.ndarray, payload_kg: float = 0.0, step_m: float = 0.05, from_current: bool = False
 ) -> None:
     """Reject an unreachable or statically infeasible motion before it starts, naming the waypoint (1-based) or the
-    path segment, the pose and the reason: non-finite values, pose limits, cable length limits, admissible static
-    tensions for the platform plus payload at every waypoint and every ``step_m`` along the straight segments.
-    With ``from_current`` the first row is the robot's current pose (named so), the others are numbered from 1."""
+    path segment, the pose and the reason (:func:`cspr.feasibility.check_pose`: non-finite values, pose limits,
+    cable length limits, admissible static tensions for the platform plus payload) at every waypoint, then along
+    each straight segment sampled by :func:`cspr.feasibility.sample_path` (every ``step_m`` [m] and 3 deg).
+    With ``from_current`` the first row is the robot's current pose (named so), the others are numbered from 1.
+    The error carries the verdict as data (``SimulationInputError.feasibility``)."""
 
     def name(i: int) -> str:
         return "the current pose" if from_current and i == 0 else f"waypoint {i + (0 if from_current else 1)}"
 
-    for i, p in enumerate(waypoints):
-        where = f"{name(i)} {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
-        if not np.all(np.isfinite(p)):
-            raise SimulationInputError(f"{where}: non-finite value")
-        bad = np.flatnonzero((p < robot.pose_min) | (p > robot.pose_max))
-        if bad.size:
-            k = int(bad[0])
-            raise SimulationInputError(
-                f"{where}: coordinate {k} outside the pose limits [{robot.pose_min[k]:g}, {robot.pose_max[k]:g}]"
-            )
-        _check_pose(robot, p, payload_kg, where)
-    for i in range(len(waypoints) - 1):
-        a, b = waypoints[i], waypoints[i + 1]
-        n = max(2, math.ceil(max(np.linalg.norm(b[:3] - a[:3]), np.abs(b[3:] - a[3:]).max()) / step_m) + 1)
-        for s in np.linspace(0.0, 1.0, n)[1:-1]:
-            p = a + s * (b - a)
+    def where(p: np.ndarray) -> str:
+        return f"{np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
+
+    wp = np.asarray(waypoints, dtype=float)
+    for i, v in enumerate(check_poses(robot, wp, payload_kg)):
+        if not v.ok:
+            raise SimulationInputError(f"{name(i)} {where(wp[i])}: {v.reason()}", v, wp[i].copy())
+    for i in range(len(wp) - 1):
+        path = check_path(robot, wp[i], wp[i + 1], payload_kg, step_m, DEFAULT_STEP_RAD)
+        k = path.first_failure
+        if k is not None:
             seg = f"{name(i)}->{name(i + 1)}".replace("waypoint ", "").replace("the current pose", "current pose")
-            where = f"segment {seg} at {np.array2string(_pose_for_humans(p), precision=3)} (m, deg)"
-            _check_pose(robot, p, payload_kg, where)
+            p = path.poses[k]
+            raise SimulationInputError(f"segment {seg} at {where(p)}: {path.verdicts[k].reason()}", path.verdicts[k], p)
 
 
 @dataclass

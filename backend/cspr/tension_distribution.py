@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cspr import _core
+from cspr.errors import CoreStatusError
 
 Method = Literal["centroid", "enumeration", "closed_form"]
 _METHODS: dict[str, int] = {"centroid": 0, "enumeration": 1, "closed_form": 2}
@@ -58,13 +59,17 @@ class TDStatus(enum.IntEnum):
         return self in (TDStatus.OK, TDStatus.DEGENERATE)
 
 
-class CoreError(RuntimeError):
-    """A failure reported by the C core, carrying its status code."""
+class CoreError(CoreStatusError):
+    """A failure reported by the C core's tension distribution or workspace grid (a
+    :class:`cspr.errors.CoreStatusError`): ``code``, ``name``, ``message``, and ``status`` as a :class:`TDStatus`."""
 
     def __init__(self, status: int, context: str = "") -> None:
-        self.status = TDStatus(status)
-        text = f"{self.status.label}: {self.status.message}"
-        super().__init__(f"{context}: {text}" if context else text)
+        super().__init__(int(status), context=context)
+
+    @property
+    def status(self) -> TDStatus:
+        """The status as a :class:`TDStatus`."""
+        return TDStatus(self.code)
 
 
 @dataclass(frozen=True)

@@ -22,11 +22,12 @@ import time
 
 import numpy as np
 
+from cspr import feasibility
+from cspr.feasibility import check_pose
 from cspr.jobs.schemas import Capability, JobCreate, PayloadAt
 from cspr.robot import Robot
 from cspr.settings import Settings
 from cspr.simulation import MotionLimits
-from cspr.tension_distribution import distribute
 
 log = logging.getLogger(__name__)
 
@@ -38,31 +39,15 @@ ROBOT_COMMANDS = ("pause", "resume", "abort", "estop", "reset", "home")
 
 
 def feasible(robot: Robot, pose: np.ndarray, payload_kg: float) -> bool:
-    """Cable lengths within the winch limits and admissible static tensions with the payload at pose (m, rad)."""
-    try:
-        W, lengths = robot.wrench_and_lengths(pose)
-    except ValueError:
-        return False
-    if np.any((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max)):
-        return False
-    return bool(distribute(W, robot.static_wrench(pose, payload_mass=payload_kg), robot.t_min, robot.t_max).ok)
+    """Pose limits, cable lengths within the winch limits and admissible static tensions with the payload at pose
+    (m, rad): :func:`cspr.feasibility.check_pose`."""
+    return check_pose(robot, pose, payload_kg).ok
 
 
 def payload_limit(robot: Robot, pose: np.ndarray, hi_kg: float = CONTRACT_PAYLOAD_MAX_KG, tol_kg: float = 1.0) -> float:
-    """Largest feasible payload [kg] at pose (m, rad), at most hi_kg; -1 if even the empty platform is infeasible."""
-    pose = np.asarray(pose, dtype=float)
-    if not feasible(robot, pose, 0.0):
-        return -1.0
-    if feasible(robot, pose, hi_kg):
-        return hi_kg
-    lo, hi = 0.0, hi_kg
-    while hi - lo > tol_kg:
-        mid = 0.5 * (lo + hi)
-        if feasible(robot, pose, mid):
-            lo = mid
-        else:
-            hi = mid
-    return math.floor(lo)
+    """Largest feasible payload [kg] at pose (m, rad), at most hi_kg; -1 if even the empty platform is infeasible
+    (:func:`cspr.feasibility.payload_limit`)."""
+    return feasibility.payload_limit(robot, pose, hi_kg, tol_kg)
 
 
 def operating_box(settings: Settings) -> tuple[float, float, float, float, float, float]:

@@ -10,35 +10,38 @@ one bus ``load`` + ``start`` each: leg 0 "to_pick" [A1, P] empty, leg 1 "carry" 
 leg 2 "retreat" [R] empty; the scheduler waits ``dwell_s`` between legs (grip, release). The move from wherever the
 robot is to A1 is checked by the control service when leg 0 is loaded (it knows the current pose).
 
-Every segment is sampled every ``step_m`` (and every ~3 deg) and each sample is checked with
-:func:`cspr.simulation.check_motion` (pose limits, cable lengths within the winch limits, admissible tensions with
-the C tension distribution for the platform plus the payload); a failure becomes an :class:`ErrorItem` naming the
-segment, the pose, the cable when there is one, the reason and a hint.
+Every segment is sampled by :func:`cspr.feasibility.sample_path` (every ``step_m`` and every 3 deg, ends included)
+and each sample is checked by :func:`cspr.feasibility.check_poses` (pose limits, cable lengths within the winch
+limits, admissible tensions with the C tension distribution for the platform plus the payload, one batched call
+per segment); the first failure of a segment becomes an :class:`ErrorItem` built from the verdict's fields (kind,
+axis or cable, value, limit), naming the segment, the pose, the cable or axis, the limit, the value and a hint.
+:func:`profile_job` returns the same errors with the tension margin of every sample (the console's preview and
+``POST /api/v1/jobs/validate``); :func:`plan_job` shares its code and adds the legs.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydantic import BaseModel, Field
 
+from cspr.errors import CsprError
+from cspr.feasibility import AXES, DEFAULT_STEP_RAD, Feasibility, PathCheck, check_path
 from cspr.jobs.capability import payload_limit
 from cspr.jobs.schemas import ErrorItem, ErrorReference, JobCreate, PoseDeg
 from cspr.robot import Robot
-from cspr.simulation import SimulationInputError, check_motion
 
 log = logging.getLogger(__name__)
 
-ANGLE_STEP_RAD = math.radians(3.0)
-_CABLE = re.compile(r"cable (\d+) length ([-0-9.e]+) m outside \[([-0-9.e]+), ([-0-9.e]+)\] m")
-_COORD = re.compile(r"coordinate (\d) outside the pose limits")
-_AXES = ("x", "y", "z", "rx", "ry", "rz")
+#: Angular sampling of a segment [rad] (3 deg).
+ANGLE_STEP_RAD = DEFAULT_STEP_RAD
+_AXES = AXES
 
 
-class JobRejectedError(ValueError):
+class JobRejectedError(CsprError, ValueError):
     """The job cannot run; ``errors`` say where and why."""
 
     def __init__(self, errors: list[ErrorItem]) -> None:
@@ -147,74 +150,85 @@ def _check_named_poses(robot: Robot, job: JobCreate, max_tilt_deg: float) -> lis
     return errors
 
 
-def _item_from_reason(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, reason: str) -> ErrorItem:
+def _limit_text(lo: float, hi: float, unit: str) -> str:
+    return f"[{lo:g}, {hi:g}] {unit}"
+
+
+def error_item(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, v: Feasibility) -> ErrorItem:
+    """The ErrorItem of a failed verdict at ``pose`` (m, rad), ``fraction`` along ``seg``: built from the verdict's
+    fields (kind, axis or cable, value, limit), never from a message."""
     where = f"{seg.name} segment at {fmt_pose(pose)}"
     refs: dict[str, object] = {"segment": seg.name, "pose": _deg(pose), "fraction": round(fraction, 3)}
-    m = _CABLE.search(reason)
-    if m:
-        k = int(m.group(1))
-        refs["cable"] = k
+    if v.kind == "cable_length" and v.cable is not None and v.bounds is not None and v.value is not None:
+        limit = _limit_text(*v.bounds, "m")
+        refs.update(cable=v.cable + 1, value=round(v.value, 4), limit=limit)
         return ErrorItem(
             error_type="cable_length",
-            error_description=f"{where}: cable {k} would be {float(m.group(2)):.3f} m long, outside the winch "
-            f"limits [{m.group(3)}, {m.group(4)}] m",
+            error_description=f"{where}: cable {v.cable + 1} would be {v.value:.3f} m long, outside the winch "
+            f"limits {limit}",
             error_references=_refs(**refs),
             hint="move the pose away from that cable's exit point (or lower it)",
         )
-    m = _COORD.search(reason)
-    if m:
-        k = int(m.group(1))
-        refs["axis"] = _AXES[k]
+    if v.kind == "pose_limit" and v.axis is not None and v.bounds is not None and v.value is not None:
+        k = v.axis
+        unit, scale = ("m", 1.0) if k < 3 else ("deg", 180.0 / math.pi)
+        value = v.value * scale
+        limit = _limit_text(v.bounds[0] * scale, v.bounds[1] * scale, unit)
+        refs.update(axis=_AXES[k], value=round(value, 6), limit=limit)
         return ErrorItem(
             error_type="pose_limit",
-            error_description=f"{where}: {_AXES[k]} is outside the robot's pose limits",
+            error_description=f"{where}: {_AXES[k]} = {value:g} {unit} is outside the robot's pose limits {limit}",
             error_references=_refs(**refs),
             hint="reduce the approach, lift or retreat height, or move the pose inside the workspace",
         )
-    if "no admissible tensions" in reason:
+    if v.kind == "infeasible_tensions":
         refs["payload_kg"] = seg.payload_kg
-        best = payload_limit(robot, pose)
-        if best < 0:
-            hint = "even the empty platform cannot hold this pose: move it towards the workspace centre"
-        elif seg.payload_kg > 0:
+        if v.td_status is not None:
+            refs["td_status"] = v.td_status.label
+        tmin, tmax = float(robot.t_min.min()), float(robot.t_max.max())
+        bounds = f"in [{tmin:g}, {tmax:g}] N"
+        best = payload_limit(robot, pose) if seg.payload_kg > 0 else -1.0
+        if best >= 0:
+            # the empty platform holds this pose: the payload is what makes it infeasible
+            description = (
+                f"{where}: no admissible tensions {bounds} with {seg.payload_kg:g} kg payload "
+                f"({robot.mass + seg.payload_kg:g} kg with the platform)"
+            )
             hint = f"at most about {best:g} kg is feasible at this pose; reduce the payload or move the pose"
         else:
-            hint = "move the pose towards the workspace centre"
+            carried = f"; this segment carries {seg.payload_kg:g} kg" if seg.payload_kg > 0 else ""
+            description = (
+                f"{where}: no admissible tensions {bounds} even for the empty platform ({robot.mass:g} kg){carried}"
+            )
+            hint = "even the empty platform cannot hold this pose: move it towards the workspace centre"
         return ErrorItem(
             error_type="infeasible_tensions",
-            error_description=f"{where}: no admissible tensions with {seg.payload_kg:g} kg payload "
-            f"({robot.mass + seg.payload_kg:g} kg with the platform)",
+            error_description=description,
             error_references=_refs(**refs),
             hint=hint,
         )
+    if v.core_status is not None:
+        refs["core_status"] = v.core_status
     return ErrorItem(
         error_type="kinematics",
-        error_description=f"{where}: {reason}",
+        error_description=f"{where}: {v.reason()}",
         error_references=_refs(**refs),
         hint="move the pose inside the workspace",
     )
 
 
-def check_segment(robot: Robot, seg: Segment, step_m: float) -> tuple[ErrorItem | None, int]:
-    """Check every sample of a segment (ends included); the first failure as an ErrorItem, and the sample count."""
-    a, b = seg.start, seg.end
-    dist = max(float(np.linalg.norm(b[:3] - a[:3])) / step_m, float(np.abs(b[3:] - a[3:]).max()) / ANGLE_STEP_RAD)
-    n = max(2, math.ceil(dist) + 1)
-    for i, s in enumerate(np.linspace(0.0, 1.0, n)):
-        p = a + s * (b - a)
-        try:
-            check_motion(robot, p[None, :], seg.payload_kg, step_m)
-        except SimulationInputError as exc:
-            reason = str(exc).split("(m, deg): ", 1)[-1]
-            return _item_from_reason(robot, seg, p, float(s), reason), i + 1
-    return None, n
+def check_segment(robot: Robot, seg: Segment, step_m: float) -> tuple[ErrorItem | None, PathCheck]:
+    """Check every sample of a segment (:func:`cspr.feasibility.sample_path`, ends included): the first failure as
+    an ErrorItem (None when all hold), and the verdicts of every sample."""
+    path = check_path(robot, seg.start, seg.end, seg.payload_kg, step_m, ANGLE_STEP_RAD)
+    k = path.first_failure
+    if k is None:
+        return None, path
+    return error_item(robot, seg, path.poses[k], float(path.s[k]), path.verdicts[k]), path
 
 
-def plan_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: float = 15.0) -> Plan:
-    """Plan and check a pick-and-place job; raises JobRejectedError with every problem found (one per segment)."""
-    errors = _check_named_poses(robot, job, max_tilt_deg)
-    if errors:
-        raise JobRejectedError(errors)
+def job_segments(job: JobCreate) -> list[Segment]:
+    """The five straight segments of a pick-and-place job (m, rad), with the payload each carries."""
     kg = job.payload_kg
     A1 = _rad(job.pick, job.approach_height_m)
     P = _rad(job.pick)
@@ -222,21 +236,132 @@ def plan_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: f
     A2 = _rad(job.place, job.approach_height_m)
     Q = _rad(job.place)
     R = _rad(job.place, job.retreat_height_m)
-    segments = [
+    return [
         Segment("approach", A1, P, 0.0),
         Segment("lift", P, L, kg),
         Segment("transfer", L, A2, kg),
         Segment("place", A2, Q, kg),
         Segment("retreat", Q, R, 0.0),
     ]
-    samples = 0
+
+
+@dataclass
+class _Checked:
+    segments: list[Segment]
+    paths: list[PathCheck]
+    errors: list[ErrorItem]
+
+
+def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float) -> _Checked:
+    """The checks a submission gets, in order: the named poses, then (if they pass) every segment's samples."""
+    errors = _check_named_poses(robot, job, max_tilt_deg)
+    segments = job_segments(job)
+    if errors:
+        return _Checked(segments, [], errors)
+    paths = []
     for seg in segments:
-        item, n = check_segment(robot, seg, step_m)
-        samples += n
+        item, path = check_segment(robot, seg, step_m)
+        paths.append(path)
         if item is not None:
             errors.append(item)
-    if errors:
-        raise JobRejectedError(errors)
+    return _Checked(segments, paths, errors)
+
+
+class ProfileSample(BaseModel):
+    """One sample of a segment's profile."""
+
+    s: float = Field(description="position along the segment, 0 at its start, 1 at its end")
+    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
+    kind: str = Field(description="the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions")
+    margin_N: float | None = Field(  # noqa: N815
+        description="min over cables of min(t - t_min, t_max - t) [N] of the centroid tensions; null if infeasible"
+    )
+    cable: int | None = Field(description="the weakest cable (1-based, smallest margin); null if infeasible")
+    td_status: str | None = Field(description="status of the tension distribution (null when it did not run)")
+
+
+class SegmentProfile(BaseModel):
+    """The samples of one segment (see docs/jobs.md for the sampling rule)."""
+
+    name: str
+    payload_kg: float
+    samples: list[ProfileSample]
+
+
+class WeakestPoint(BaseModel):
+    """The feasible sample of the whole path with the smallest tension margin."""
+
+    segment: str
+    s: float
+    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
+    cable: int = Field(description="1-based")
+    margin_N: float  # noqa: N815
+
+
+class JobProfile(BaseModel):
+    """What a submission of this job would get, without storing it: the verdict, the errors, the tension margin
+    along every segment and the weakest point."""
+
+    feasible: bool
+    errors: list[ErrorItem] = Field(description="the errors a submission would get (empty when feasible)")
+    segments: list[SegmentProfile] = Field(description="empty when a pick or place pose itself is refused")
+    weakest: WeakestPoint | None
+    t_min_N: float = Field(description="lowest tension bound used (the rated planning model) [N]")  # noqa: N815
+    t_max_N: float = Field(description="highest tension bound used (the rated limit) [N]")  # noqa: N815
+
+
+def _sample(s: float, pose: np.ndarray, v: Feasibility) -> ProfileSample:
+    return ProfileSample(
+        s=round(s, 6),
+        pose=_deg(pose),
+        kind=v.kind,
+        margin_N=None if v.margin_N is None else round(v.margin_N, 3),
+        cable=v.weakest_cable_1,
+        td_status=v.td_status.label if v.td_status is not None else None,
+    )
+
+
+def profile_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: float = 15.0) -> JobProfile:
+    """The job's feasibility profile: the errors a submission would get and the margin of every sample."""
+    checked = _check_job(robot, job, step_m, max_tilt_deg)
+    segments: list[SegmentProfile] = []
+    weakest: WeakestPoint | None = None
+    for seg, path in zip(checked.segments, checked.paths, strict=False):
+        samples = [_sample(float(s), p, v) for s, p, v in zip(path.s, path.poses, path.verdicts, strict=True)]
+        segments.append(SegmentProfile(name=seg.name, payload_kg=seg.payload_kg, samples=samples))
+        k = path.weakest()
+        if k is not None:
+            v = path.verdicts[k]
+            assert v.margin_N is not None and v.weakest_cable_1 is not None  # a feasible verdict has both
+            if weakest is None or v.margin_N < weakest.margin_N:
+                weakest = WeakestPoint(
+                    segment=seg.name,
+                    s=round(float(path.s[k]), 6),
+                    pose=_deg(path.poses[k]),
+                    cable=v.weakest_cable_1,
+                    margin_N=round(v.margin_N, 3),
+                )
+    return JobProfile(
+        feasible=not checked.errors,
+        errors=checked.errors,
+        segments=segments,
+        weakest=weakest,
+        t_min_N=float(robot.t_min.min()),
+        t_max_N=float(robot.t_max.max()),
+    )
+
+
+def plan_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: float = 15.0) -> Plan:
+    """Plan and check a pick-and-place job; raises JobRejectedError with every problem found (one per segment)."""
+    checked = _check_job(robot, job, step_m, max_tilt_deg)
+    if checked.errors:
+        raise JobRejectedError(checked.errors)
+    segments = checked.segments
+    samples = sum(len(path.s) for path in checked.paths)
+    A1, P = segments[0].start, segments[0].end
+    L, A2, Q = segments[1].end, segments[2].end, segments[3].end
+    R = segments[4].end
+    kg = job.payload_kg
     limits = {"v_max_lin": job.speed_m_s, "dwell_s": 0.0}
 
     def rows(*poses: np.ndarray, after: np.ndarray | None = None) -> list[list[float]]:

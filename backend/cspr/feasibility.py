@@ -1,0 +1,306 @@
+"""Static feasibility of poses and straight paths: the one check the simulator, the job service and its capability use.
+
+A pose (m, rad) with a payload (kg, at the platform's centre of mass) is feasible when, in this order:
+
+1. every coordinate is finite (``non_finite``) and within the model's pose limits ``[pose_min, pose_max]``
+   (``pose_limit``);
+2. the C core computes the wrench matrix and the cable lengths (``kinematics`` when it refuses, e.g. a cable of
+   zero length);
+3. every cable length is within the winch limits ``[cable_length_min, cable_length_max]`` (``cable_length``);
+4. the C tension distribution (centroid) finds tensions in ``[robot.t_min, robot.t_max]`` balancing the static
+   wrench of the platform plus the payload, status ok or degenerate (``infeasible_tensions`` otherwise).
+
+The first failing test gives the verdict's ``kind``; the verdict is data (:class:`Feasibility`), never text to
+parse. Which tension bounds apply is the robot's business: the job service passes the rated model
+(:meth:`cspr.robot.Robot.rated`), the simulator and the control service the controller's.
+
+**The sampler** (:func:`sample_path`), the only one: a straight segment a -> b in pose space is sampled at
+``n = ceil(max(|Δxyz| / step_m, max_k |Δangle_k| / step_rad)) + 1`` evenly spaced points ``s = 0, 1/(n-1), ..., 1``,
+both ends included, so that consecutive samples are at most ``step_m`` apart in position and ``step_rad`` in each
+angle; a segment of zero length is one sample (s = 0). :func:`check_path` checks every sample and solves the tension
+distributions of a segment in one batched, warm-started C call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from cspr.robot import KinematicsError, Robot
+from cspr.tension_distribution import TDStatus, distribute, distribute_batch
+
+__all__ = [
+    "AXES",
+    "DEFAULT_STEP_M",
+    "DEFAULT_STEP_RAD",
+    "Feasibility",
+    "Kind",
+    "PathCheck",
+    "check_path",
+    "check_pose",
+    "check_poses",
+    "payload_limit",
+    "sample_path",
+]
+
+#: Pose coordinates, in the order of a pose vector (m, m, m, rad, rad, rad).
+AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
+#: Default sampling of a path: 5 cm [m] and 3 deg [rad] between consecutive samples.
+DEFAULT_STEP_M: float = 0.05
+DEFAULT_STEP_RAD: float = math.radians(3.0)
+
+Kind = Literal["ok", "non_finite", "pose_limit", "kinematics", "cable_length", "infeasible_tensions"]
+
+
+@dataclass(frozen=True, eq=False)
+class Feasibility:
+    """The verdict on one pose. Indices are 0-based; units are the model's (m, rad, N).
+
+    ``axis``/``value``/``bounds`` describe a ``non_finite`` or ``pose_limit`` failure (value and bounds in m or
+    rad), ``cable``/``value``/``bounds`` a ``cable_length`` failure (m). ``td_status`` is set whenever the tension
+    distribution ran; ``tensions``, ``margin_N`` and ``weakest_cable`` when it found admissible tensions.
+    """
+
+    ok: bool
+    kind: Kind
+    payload_kg: float  # payload at the platform's centre of mass [kg]
+    mass_kg: float  # platform plus payload [kg]
+    axis: int | None = None  # pose coordinate 0..5 (x, y, z, rx, ry, rz) of a non_finite or pose_limit failure
+    cable: int | None = None  # cable of a cable_length failure
+    value: float | None = None  # the offending coordinate [m or rad] or cable length [m]
+    bounds: tuple[float, float] | None = None  # the limit it broke [m or rad]
+    td_status: TDStatus | None = None  # the tension distribution's status (None: it did not run)
+    tensions: np.ndarray | None = None  # (m,) admissible tensions [N] (centroid of the feasible polygon)
+    margin_N: float | None = None  # noqa: N815 min over cables of min(t - t_min, t_max - t) [N]
+    weakest_cable: int | None = None  # the cable with that smallest margin
+    core_status: int | None = None  # kinematics: the core's status code (cspr/status.h)
+    core_message: str = ""  # kinematics: the core's message
+
+    @property
+    def axis_name(self) -> str | None:
+        """``"x"`` ... ``"rz"`` for an axis failure, else None."""
+        return AXES[self.axis] if self.axis is not None else None
+
+    def reason(self) -> str:
+        """One human sentence (m, rad as in the model; angles in rad), for logs and for callers that only show text.
+        Programs read the fields instead."""
+        if self.kind == "ok":
+            return f"feasible with {self.mass_kg:g} kg (margin {self.margin_N:.1f} N, cable {self.weakest_cable_1})"
+        if self.kind == "non_finite":
+            return f"non-finite value of {self.axis_name}"
+        if self.kind == "pose_limit":
+            lo, hi = self.bounds or (math.nan, math.nan)
+            limits = f"the pose limits [{lo:g}, {hi:g}]"
+            return f"coordinate {self.axis} outside {limits} ({self.axis_name} = {self.value:g})"
+        if self.kind == "kinematics":
+            return f"{self.core_message} (status {self.core_status})"
+        if self.kind == "cable_length":
+            lo, hi = self.bounds or (math.nan, math.nan)
+            return f"cable {self.cable_1} length {self.value:.3f} m outside [{lo:g}, {hi:g}] m"
+        label = self.td_status.label if self.td_status is not None else "not solved"
+        return f"no admissible tensions with {self.mass_kg:g} kg ({label})"
+
+    @property
+    def cable_1(self) -> int | None:
+        """The failing cable, 1-based (as operators number them)."""
+        return self.cable + 1 if self.cable is not None else None
+
+    @property
+    def weakest_cable_1(self) -> int | None:
+        """The weakest cable, 1-based."""
+        return self.weakest_cable + 1 if self.weakest_cable is not None else None
+
+
+#: Gravity in the base frame [m/s^2], z up: the default of :meth:`cspr.robot.Robot.static_wrench`.
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def _static_wrenches(R: np.ndarray, com: np.ndarray, mass_kg: float) -> np.ndarray:
+    """(K, 6) wrenches [N, N m] the cables must apply at K orientations R (K, 3, 3), the payload at the platform's
+    centre of mass ``com`` (3,) [m]: :meth:`cspr.robot.Robot.static_wrench` for K poses at once (one cross product
+    instead of K; tests/test_feasibility.py checks they agree)."""
+    force = mass_kg * GRAVITY
+    moment = np.cross(R @ com, force)
+    return -np.concatenate([np.broadcast_to(force, moment.shape), moment], axis=1)
+
+
+def _pose_rows(poses: npt.ArrayLike) -> np.ndarray:
+    P = np.asarray(poses, dtype=float)
+    if P.ndim == 1:
+        P = P[None, :]
+    if P.ndim != 2 or P.shape[1] != 6:
+        raise ValueError(f"poses: expected shape (6,) or (K, 6) [m, rad], got {np.shape(poses)}")
+    return P
+
+
+def check_poses(robot: Robot, poses: npt.ArrayLike, payload_kg: float = 0.0) -> list[Feasibility]:
+    """The verdict on each of K poses (K, 6) [m, rad] with the same payload [kg], in order. The tension
+    distributions of the poses that pass the geometric tests are solved in one C call, warm-started from one pose
+    to the next (the rows of a path); the verdicts are those of independent calls.
+
+    Raises:
+        ValueError: poses of the wrong shape, or a negative or non-finite payload.
+    """
+    P = _pose_rows(poses)
+    if not math.isfinite(payload_kg) or payload_kg < 0.0:
+        raise ValueError(f"payload_kg = {payload_kg!r}: must be finite and >= 0 kg")
+    mass = robot.mass + payload_kg
+    base = {"payload_kg": float(payload_kg), "mass_kg": float(mass)}
+    m = robot.m
+    K = len(P)
+    verdicts: list[Feasibility | None] = [None] * K
+    W = np.empty((K, 6, m))
+    R = np.empty((K, 3, 3))
+    passed: list[int] = []
+    lmin, lmax = robot.cable_length_min, robot.cable_length_max
+    for i, p in enumerate(P):
+        finite = np.isfinite(p)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite)[0])
+            verdicts[i] = Feasibility(False, "non_finite", axis=k, value=float(p[k]), **base)
+            continue
+        out = np.flatnonzero((p < robot.pose_min) | (p > robot.pose_max))
+        if out.size:
+            k = int(out[0])
+            bounds = (float(robot.pose_min[k]), float(robot.pose_max[k]))
+            verdicts[i] = Feasibility(False, "pose_limit", axis=k, value=float(p[k]), bounds=bounds, **base)
+            continue
+        try:
+            Wi, lengths = robot.wrench_and_lengths(p)
+        except KinematicsError as exc:
+            verdicts[i] = Feasibility(
+                False, "kinematics", core_status=exc.code, core_message=exc.message or str(exc), **base
+            )
+            continue
+        bad = np.flatnonzero((lengths < lmin) | (lengths > lmax))
+        if bad.size:
+            k = int(bad[0])
+            verdicts[i] = Feasibility(
+                False, "cable_length", cable=k, value=float(lengths[k]), bounds=(float(lmin), float(lmax)), **base
+            )
+            continue
+        W[len(passed)] = Wi
+        R[len(passed)] = robot.rotation(p)
+        passed.append(i)
+    if passed:
+        n = len(passed)
+        F = _static_wrenches(R[:n], robot.com, mass)
+        res = distribute_batch(W[:n], F[:n], robot.t_min, robot.t_max)
+        for j, i in enumerate(passed):
+            status = TDStatus(int(res.status[j]))
+            if not status.is_success:
+                verdicts[i] = Feasibility(False, "infeasible_tensions", td_status=status, **base)
+                continue
+            t = res.tensions[j].copy()
+            margins = np.minimum(t - robot.t_min, robot.t_max - t)
+            k = int(np.argmin(margins))
+            verdicts[i] = Feasibility(
+                True, "ok", td_status=status, tensions=t, margin_N=float(margins[k]), weakest_cable=k, **base
+            )
+    return [v for v in verdicts if v is not None]
+
+
+def check_pose(robot: Robot, pose: npt.ArrayLike, payload_kg: float = 0.0) -> Feasibility:
+    """The verdict on one pose (6,) [m, rad] with a payload [kg] at the platform's centre of mass (see the module)."""
+    P = _pose_rows(pose)
+    if len(P) != 1:
+        raise ValueError(f"pose: expected shape (6,), got {np.shape(pose)}")
+    return check_poses(robot, P, payload_kg)[0]
+
+
+def sample_path(
+    a: npt.ArrayLike, b: npt.ArrayLike, step_m: float = DEFAULT_STEP_M, step_rad: float = DEFAULT_STEP_RAD
+) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the straight segment a -> b (6,) [m, rad]: ``(s, poses)``, s (n,) in [0, 1] and poses (n, 6).
+
+    ``n = ceil(max(|Δxyz| / step_m, max_k |Δangle_k| / step_rad)) + 1``, both ends included; one sample when
+    a == b. Consecutive samples are at most step_m [m] apart in position and step_rad [rad] in each angle.
+
+    Raises:
+        ValueError: ends not finite (6,) poses, or steps not finite and > 0.
+    """
+    pa, pb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if pa.shape != (6,) or pb.shape != (6,) or not (np.isfinite(pa).all() and np.isfinite(pb).all()):
+        raise ValueError(f"sample_path: the ends must be finite poses of 6 numbers, got {pa.tolist()}, {pb.tolist()}")
+    if not (math.isfinite(step_m) and step_m > 0 and math.isfinite(step_rad) and step_rad > 0):
+        raise ValueError(f"sample_path: steps must be finite and > 0, got {step_m!r} m, {step_rad!r} rad")
+    d = pb - pa
+    spans = max(float(np.linalg.norm(d[:3])) / step_m, float(np.abs(d[3:]).max()) / step_rad)
+    n = math.ceil(spans) + 1
+    s = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    return s, pa + s[:, None] * d
+
+
+@dataclass(frozen=True, eq=False)
+class PathCheck:
+    """The verdicts along one sampled segment (see :func:`sample_path`)."""
+
+    s: np.ndarray  # (n,) position along the segment, 0 at a, 1 at b
+    poses: np.ndarray  # (n, 6) the samples [m, rad]
+    verdicts: tuple[Feasibility, ...]  # one per sample
+    payload_kg: float  # [kg]
+
+    @property
+    def ok(self) -> bool:
+        """Every sample is feasible."""
+        return all(v.ok for v in self.verdicts)
+
+    @property
+    def first_failure(self) -> int | None:
+        """Index of the first infeasible sample, None when all are feasible."""
+        return next((i for i, v in enumerate(self.verdicts) if not v.ok), None)
+
+    @property
+    def margins_N(self) -> np.ndarray:
+        """(n,) tension margin of each sample [N], NaN where there are no admissible tensions."""
+        return np.array([v.margin_N if v.margin_N is not None else math.nan for v in self.verdicts])
+
+    def weakest(self) -> int | None:
+        """Index of the feasible sample with the smallest tension margin, None when none is feasible."""
+        margins = self.margins_N
+        if np.isnan(margins).all():
+            return None
+        return int(np.nanargmin(margins))
+
+
+def check_path(
+    robot: Robot,
+    a: npt.ArrayLike,
+    b: npt.ArrayLike,
+    payload_kg: float = 0.0,
+    step_m: float = DEFAULT_STEP_M,
+    step_rad: float = DEFAULT_STEP_RAD,
+) -> PathCheck:
+    """Check every sample of the straight segment a -> b (m, rad) with a payload [kg]; one batched TD call."""
+    s, poses = sample_path(a, b, step_m, step_rad)
+    return PathCheck(s=s, poses=poses, verdicts=tuple(check_poses(robot, poses, payload_kg)), payload_kg=payload_kg)
+
+
+def payload_limit(robot: Robot, pose: npt.ArrayLike, hi_kg: float, tol_kg: float = 1.0) -> float:
+    """Largest payload [kg] (at the platform's centre of mass, rounded down to whole kg) with which ``pose`` (m, rad)
+    is feasible, at most ``hi_kg``; -1 when even the empty platform is not. Bisection to within ``tol_kg`` [kg] on
+    the tension distribution alone: the geometric tests do not depend on the payload."""
+    p = np.asarray(pose, dtype=float)
+    empty = check_pose(robot, p, 0.0)
+    if not empty.ok:
+        return -1.0
+    W = robot.wrench_matrix(p)
+    R = robot.rotation(p)[None]
+
+    def holds(kg: float) -> bool:
+        return distribute(W, _static_wrenches(R, robot.com, robot.mass + kg)[0], robot.t_min, robot.t_max).ok
+
+    if holds(hi_kg):
+        return float(hi_kg)
+    lo, hi = 0.0, float(hi_kg)
+    while hi - lo > tol_kg:
+        mid = 0.5 * (lo + hi)
+        if holds(mid):
+            lo = mid
+        else:
+            hi = mid
+    return float(math.floor(lo))
