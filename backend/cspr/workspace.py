@@ -4,7 +4,7 @@ At each grid point (x, y), with the platform at height z and orientation rpy, th
 centroid tension distribution of the static wrench (platform plus payload, the payload at the platform's centre
 of mass) finds tensions in ``[robot.t_min, robot.t_max]`` (status ok or degenerate). The colour of a feasible point
 is its tension margin ``min_k min(t_k - t_min_k, t_max_k - t_k)`` [N] at the centroid tensions. Cable length limits
-are not part of the test (wrench feasibility only); :func:`cspr.jobs.capability.feasible` adds them.
+are not part of the test (wrench feasibility only); :func:`cspr.feasibility.check_pose` adds them.
 
 Units: m and RADIANS here (the robot model's convention); the CLI (``cspr workspace``) and the job service
 (``GET /api/v1/robots/{robot_id}/workspace``) take the orientation in degrees.

@@ -1,0 +1,266 @@
+"""The one feasibility check (cspr.feasibility) against the independent numpy/scipy twin (tests/td_reference.py),
+its sampler's rule, the exception family, and the static rules: jobs/ imports no core, no regex parses core text.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import td_reference as ref
+from cspr import _core
+from cspr.errors import CoreStatusError, CsprError
+from cspr.feasibility import (
+    _static_wrenches,
+    check_path,
+    check_pose,
+    check_poses,
+    payload_limit,
+    sample_path,
+)
+from cspr.jobs.capability import planning_robot
+from cspr.jobs.planning import JobRejectedError
+from cspr.robot import KinematicsError, Robot, RobotConfigError
+from cspr.simulation import SimulationInputError
+from cspr.tension_distribution import CoreError, TDStatus
+
+BACKEND = Path(__file__).resolve().parents[1] / "backend" / "cspr"
+SEED = 20261217
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot.load("cogiro")
+
+
+@pytest.fixture(scope="module")
+def rated() -> Robot:
+    return planning_robot("cogiro")
+
+
+def reference_verdict(robot: Robot, pose: np.ndarray, payload_kg: float) -> tuple[str, ref.RefResult | None]:
+    """The verdict computed without cspr's kinematics or TD: the twin's wrench matrix, lengths and static wrench,
+    and its LP + qhull centroid."""
+    if not np.all(np.isfinite(pose)):
+        return "non_finite", None
+    if np.any((pose < robot.pose_min) | (pose > robot.pose_max)):
+        return "pose_limit", None
+    R = ref.rotation_xyz(*pose[3:])
+    lengths = np.linalg.norm(robot.frame_points - (pose[:3] + robot.platform_points @ R.T), axis=1)
+    if np.any((lengths < robot.cable_length_min) | (lengths > robot.cable_length_max)):
+        return "cable_length", None
+    W = ref.wrench_matrix(robot.frame_points, robot.platform_points, pose)
+    f = ref.static_wrench(robot.mass + payload_kg, robot.com, pose)
+    res = ref.reference_centroid(W, f, robot.t_min, robot.t_max)
+    return ("ok" if res.feasible else "infeasible_tensions"), res
+
+
+def test_verdicts_agree_with_the_independent_reference(rated: Robot) -> None:
+    rng = np.random.default_rng(SEED)
+    n = 400
+    poses = ref.random_poses(n, rng)
+    poses[:40, 0] = rng.uniform(7.01, 8.0, 40)  # a tenth out of the pose limits (x > 7 m)
+    payloads = rng.uniform(0.0, 800.0, n)
+    kinds: dict[str, int] = {}
+    for pose, kg in zip(poses, payloads, strict=True):
+        v = check_pose(rated, pose, float(kg))
+        expected, res = reference_verdict(rated, pose, float(kg))
+        if expected in ("ok", "infeasible_tensions") and res is not None and abs(res.chebyshev_radius) < 1e-3:
+            continue  # on the polygon's boundary to 1 mN: either verdict is right
+        assert v.kind == expected, (pose, kg)
+        assert v.ok == (expected == "ok")
+        kinds[v.kind] = kinds.get(v.kind, 0) + 1
+        if v.ok:
+            assert res is not None and res.tensions is not None
+            np.testing.assert_allclose(v.tensions, res.tensions, atol=1e-6 * float(rated.t_max.max()))
+            margins = np.minimum(v.tensions - rated.t_min, rated.t_max - v.tensions)
+            assert v.margin_N == pytest.approx(res.margin, abs=1e-5)
+            assert v.weakest_cable == int(np.argmin(margins)) and v.margin_N == margins.min() >= 0.0
+            assert v.td_status in (TDStatus.OK, TDStatus.DEGENERATE)
+        elif v.kind == "infeasible_tensions":
+            assert v.td_status == TDStatus.INFEASIBLE and v.tensions is None and v.margin_N is None
+    print(f"\nverdicts on {n} seeded poses: {kinds}")
+    assert kinds.get("ok", 0) > 50 and kinds.get("infeasible_tensions", 0) > 50 and kinds.get("pose_limit", 0) >= 30
+
+
+def test_batched_static_wrenches_are_the_robots(robot: Robot) -> None:
+    rng = np.random.default_rng(SEED)
+    poses = ref.random_poses(50, rng)
+    R = np.stack([robot.rotation(p) for p in poses])
+    batch = _static_wrenches(R, robot.com, robot.mass + 42.0)
+    for p, f in zip(poses, batch, strict=True):
+        np.testing.assert_allclose(f, robot.static_wrench(p, payload_mass=42.0), rtol=0, atol=1e-9)
+
+
+def test_the_failing_test_is_named_with_its_value_and_limit(robot: Robot) -> None:
+    v = check_pose(robot, [0, 0, 2, 0, 3.5, 0])  # ry = 3.5 rad, beyond pi
+    assert (v.ok, v.kind, v.axis, v.axis_name) == (False, "pose_limit", 4, "ry")
+    assert v.value == 3.5 and v.bounds == (float(robot.pose_min[4]), float(robot.pose_max[4]))
+    assert v.td_status is None
+    v = check_pose(robot, [0, math.nan, 2, 0, 0, 0])
+    assert (v.kind, v.axis) == ("non_finite", 1)
+    short = dataclasses.replace(robot, cable_length_max=12.0)
+    pose = np.array([-3.0, -3.0, 0.5, 0, 0, 0])
+    v = check_pose(short, pose)
+    lengths = robot.cable_lengths(pose)
+    k = int(np.flatnonzero(lengths > 12.0)[0])
+    assert (v.kind, v.cable, v.cable_1) == ("cable_length", k, k + 1)
+    assert v.value == pytest.approx(lengths[k]) and v.bounds == (0.5, 12.0)
+    v = check_pose(robot, [0, 0, 2, 0, 0, 0], payload_kg=5000.0)
+    assert v.kind == "infeasible_tensions" and v.td_status == TDStatus.INFEASIBLE
+    assert v.mass_kg == pytest.approx(robot.mass + 5000.0)
+    assert "no admissible tensions with 5091.06 kg (infeasible)" == v.reason()
+
+
+def test_kinematics_failure_carries_the_core_status(robot: Robot) -> None:
+    # the platform's attachment point on an exit point: a cable of zero length, which the core refuses
+    wide = dataclasses.replace(
+        robot, pose_min=np.full(6, -20.0), pose_max=np.full(6, 20.0), cable_length_min=0.0, cable_length_max=50.0
+    )
+    pose = np.array([*(robot.frame_points[0] - robot.platform_points[0]), 0, 0, 0])
+    with pytest.raises(KinematicsError) as err:
+        robot.wrench_and_lengths(pose)
+    v = check_pose(wide, pose)
+    assert (v.ok, v.kind, v.core_status) == (False, "kinematics", err.value.code)
+    assert v.core_message == _core.status_message(err.value.code)
+
+
+def test_sampler_rule() -> None:
+    a = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    b = np.array([0.3, 0.4, 1.0, 0.0, 0.0, math.radians(10.0)])  # 0.5 m and 10 deg
+    s, poses = sample_path(a, b, step_m=0.05, step_rad=math.radians(3.0))
+    assert len(s) == 11  # 0.5 m / 5 cm = 10 spans (10 deg / 3 deg = 3.3 spans only)
+    assert s[0] == 0.0 and s[-1] == 1.0 and np.all(np.diff(s) > 0)
+    np.testing.assert_array_equal(poses[0], a)
+    np.testing.assert_allclose(poses[-1], b, atol=1e-15)
+    s, poses = sample_path(a, b, step_m=1.0, step_rad=math.radians(3.0))  # the angle decides: ceil(3.33) = 4
+    assert len(s) == 5
+    steps = np.diff(poses, axis=0)
+    assert np.abs(steps[:, 3:]).max() <= math.radians(3.0) + 1e-12
+    # minimal: one sample fewer would break a step
+    assert np.abs(b[5] - a[5]) / (len(s) - 2) > math.radians(3.0)
+    s, poses = sample_path(a, a)
+    assert s.tolist() == [0.0] and poses.shape == (1, 6)
+    with pytest.raises(ValueError, match="finite"):
+        sample_path(a, np.full(6, math.nan))
+
+
+def test_check_path_is_the_verdict_of_each_sample(rated: Robot) -> None:
+    # y = 4 m between x = -4.5 and 4.5 m at z = 2, empty: feasible ends, an infeasible middle (too light to keep
+    # every cable above t_min; 100 kg more would hold it)
+    a = np.array([-4.5, 4.0, 2.0, 0, 0, 0])
+    b = np.array([4.5, 4.0, 2.0, 0, 0, 0.2])
+    path = check_path(rated, a, b, 0.0, step_m=0.1)
+    assert len(path.s) == 91
+    one_by_one = [check_pose(rated, p, 0.0) for p in path.poses]  # each a cold start
+    assert [v.kind for v in path.verdicts] == [v.kind for v in one_by_one]
+    for v, w in zip(path.verdicts, one_by_one, strict=True):
+        if v.ok:
+            np.testing.assert_allclose(v.tensions, w.tensions, atol=1e-6)
+    k = path.first_failure
+    assert k is not None and not path.ok and all(v.ok for v in path.verdicts[:k])
+    w = path.weakest()
+    assert w is not None and path.margins_N[w] == np.nanmin(path.margins_N)
+    print(f"\nfirst failure at s = {path.s[k]:.3f}, weakest margin {np.nanmin(path.margins_N):.1f} N")
+
+
+def test_payload_limit_agrees_with_an_independent_lp(rated: Robot) -> None:
+    for pose in ([0, 0, 2.0, 0, 0, 0], [3, -2, 1.0, 0, 0, 0.5]):
+        p = np.array(pose, dtype=float)
+        kg = payload_limit(rated, p, 1000.0, tol_kg=0.5)
+        W = ref.wrench_matrix(rated.frame_points, rated.platform_points, p)
+        lp = [
+            ref.lp_min_1norm(W, ref.static_wrench(rated.mass + m, rated.com, p), rated.t_min, rated.t_max)
+            for m in (kg, kg + 2.0)
+        ]
+        assert 0 < kg < 1000 and lp[0].ok and not lp[1].ok
+    assert payload_limit(rated, np.array([0, 0, 2.0, 0, 3.5, 0]), 1000.0) == -1.0  # outside the pose limits
+
+
+def test_poses_refuse_a_bad_shape_or_payload(robot: Robot) -> None:
+    with pytest.raises(ValueError, match="shape"):
+        check_poses(robot, np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="payload"):
+        check_pose(robot, [0, 0, 2, 0, 0, 0], payload_kg=-1.0)
+
+
+# --- one exception family --------------------------------------------------------------------------------------
+def test_one_exception_family_carries_code_name_and_message(robot: Robot) -> None:
+    for cls in (CoreStatusError, CoreError, KinematicsError, RobotConfigError, SimulationInputError, JobRejectedError):
+        assert issubclass(cls, CsprError)
+    assert issubclass(KinematicsError, ValueError) and issubclass(CoreError, RuntimeError)
+    err = CoreError(2, "tension distribution")
+    assert (err.code, err.name, err.message, err.status) == (2, "infeasible", _core.status_message(2), TDStatus(2))
+    assert str(err) == f"tension distribution: infeasible: {_core.status_message(2)}"
+    with pytest.raises(CoreStatusError) as caught:
+        cspr_td_infeasible(robot)
+    assert caught.value.code == TDStatus.INFEASIBLE
+
+    class FakeCoreError(Exception):  # the binding's exception carries code, name and message as attributes
+        code, name, message = 8, "degenerate_geometry", "the geometry is degenerate"
+
+    mapped = CoreStatusError.from_core(FakeCoreError("ignored text"), "kinematics")
+    assert (mapped.code, mapped.name, mapped.message) == (8, "degenerate_geometry", "the geometry is degenerate")
+
+
+def cspr_td_infeasible(robot: Robot) -> None:
+    from cspr.tension_distribution import distribute
+
+    p = np.array([0, 0, 2.0, 0, 0, 0])
+    distribute(robot.wrench_matrix(p), robot.static_wrench(p, 5000.0), robot.t_min, robot.t_max).raise_for_status()
+
+
+# --- static rules ----------------------------------------------------------------------------------------------
+def _imports(path: Path) -> set[str]:
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    return names
+
+
+def test_jobs_import_no_core_and_no_control_service() -> None:
+    files = sorted((BACKEND / "jobs").rglob("*.py"))
+    assert len(files) > 5
+    for path in files:
+        bad = {n for n in _imports(path) if n in ("cspr._core", "cspr.core_service") or n.startswith("cspr.bus.server")}
+        assert not bad, f"{path.relative_to(BACKEND)} imports {sorted(bad)}"
+
+
+#: Words of the core's and the checks' messages: a pattern that contains one is reading error text.
+_ERROR_WORDS = ("cable", "length", "outside", "coordinate", "tension", "admissible", "status", "infeasible", "limit")
+
+
+def _regex_patterns(path: Path) -> list[str]:
+    """The literal patterns given to re.compile/search/match/fullmatch/findall/finditer/sub/split in a module."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and isinstance(node.func.value, ast.Name)
+            and node.func.value.id == "re"
+            and node.args
+        ):
+            arg = node.args[0]
+            out.append(arg.value if isinstance(arg, ast.Constant) and isinstance(arg.value, str) else "<non-literal>")
+    return out
+
+
+def test_no_regex_parses_core_error_text() -> None:
+    seen = 0
+    for path in sorted(BACKEND.rglob("*.py")):
+        for pattern in _regex_patterns(path):
+            seen += 1
+            where = path.relative_to(BACKEND)
+            assert pattern != "<non-literal>", f"{where}: a regular expression built at run time"
+            assert not any(w in pattern.lower() for w in _ERROR_WORDS), f"{where}: {pattern!r} reads error text"
+    assert seen >= 1  # the scan sees the patterns that exist (robot ids, endpoints, token redaction)
+    assert "import re" not in (BACKEND / "jobs" / "planning.py").read_text()
