@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 
 import numpy as np
 import pytest
+from cspr.feasibility import check_pose
 from cspr.jobs.capability import CONTRACT_PAYLOAD_MAX_KG, compute_capability, payload_limit, planning_robot
-from cspr.jobs.planning import JobRejectedError, plan_job
+from cspr.jobs.planning import JobRejectedError, Segment, error_item, plan_job, profile_job
 from cspr.jobs.schemas import JobCreate
 from cspr.robot import Robot
 from cspr.settings import Settings
@@ -182,3 +185,82 @@ def test_capability_finds_the_published_payloads(robot):
     assert lp_feasible(robot, weakest.pose, weakest.payload_max_kg)
     assert not lp_feasible(robot, weakest.pose, weakest.payload_max_kg + 5.0)
     print(f"capability: centre {cap.payload_max_centre_kg} kg, operating box {cap.payload_max_workspace_kg} kg")
+
+
+def test_sampled_pose_limit_names_the_axis_the_limit_and_the_value(robot):
+    # a model whose z limit is 2 m: the lift from z = 1.9 m leaves it on a sampled pose, not a named one
+    low = dataclasses.replace(robot, pose_max=np.array([7.0, 5.0, 2.0, np.pi, np.pi, np.pi]))
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(low, job(pick={"x": 0.5, "y": 0.2, "z": 1.9}, place={"x": 0, "y": 0, "z": 1.0}, lift_height_m=0.3))
+    item = next(e for e in err.value.errors if refs(e)["segment"] == "lift")
+    r = refs(item)
+    assert item.error_type == "pose_limit"
+    assert r["axis"] == "z" and r["limit"] == "[0, 2] m"
+    assert 2.0 < float(r["value"]) <= 2.05 + 1e-9
+    assert f"z = {float(r['value']):g} m is outside the robot's pose limits [0, 2] m" in item.error_description
+
+
+def test_empty_platform_infeasible_is_worded_as_such_on_a_loaded_segment(robot):
+    # x = y = 0, z = 4.6 m: above what even the empty platform holds (4.4 m), here on a segment carrying 10 kg
+    pose = np.array([0, 0, 4.6, 0, 0, 0.0])
+    seg = Segment("lift", np.array([0, 0, 4.4, 0, 0, 0.0]), pose, 10.0)
+    item = error_item(robot, seg, pose, 1.0, check_pose(robot, pose, 10.0))
+    assert item.error_type == "infeasible_tensions"
+    assert "even the empty platform" in item.hint
+    assert "even for the empty platform (91.058 kg); this segment carries 10 kg" in item.error_description
+    assert "with 10 kg payload" not in item.error_description
+    assert refs(item)["td_status"] == "infeasible" and refs(item)["payload_kg"] == "10.0"
+    assert not lp_feasible(robot, pose, 0.0)  # the empty platform indeed fails there (independent LP)
+    # where the empty platform holds, the payload is named and the hint gives the payload limit
+    pose = np.array([0, 0, 4.45, 0, 0, 0.0])
+    item = error_item(robot, Segment("lift", seg.start, pose, 10.0), pose, 1.0, check_pose(robot, pose, 10.0))
+    assert "with 10 kg payload (101.058 kg with the platform)" in item.error_description
+    assert item.hint.startswith("at most about ") and lp_feasible(robot, pose, 0.0)
+
+
+def _deg_to_rad(text: str) -> np.ndarray:
+    vals = np.array(json.loads(text), dtype=float)
+    vals[3:] = np.radians(vals[3:])
+    return vals
+
+
+def test_profile_of_a_feasible_job_matches_its_plan(robot):
+    body = job()
+    prof = profile_job(robot, body)
+    plan = plan_job(robot, body)
+    assert prof.feasible and prof.errors == []
+    assert [s.name for s in prof.segments] == [s.name for s in plan.segments]
+    assert [s.payload_kg for s in prof.segments] == [0, 50, 50, 50, 0]
+    assert sum(len(s.samples) for s in prof.segments) == plan.samples
+    assert (prof.t_min_N, prof.t_max_N) == (100.0, 2500.0)
+    for seg in prof.segments:
+        assert seg.samples[0].s == 0.0 and seg.samples[-1].s == 1.0
+        assert all(p.kind == "ok" and p.td_status == "ok" and 0 < p.margin_N and 1 <= p.cable <= 8 for p in seg.samples)
+    lift = prof.segments[1].samples
+    assert lift[0].pose == [0.5, 0.2, 1.5, 0, 0, 0] and lift[-1].pose == pytest.approx([0.5, 0.2, 1.8, 0, 0, 0])
+    # the weakest point is the smallest margin of all, and its margin is that of an independent check there
+    w = prof.weakest
+    assert w is not None
+    assert w.margin_N == min(p.margin_N for s in prof.segments for p in s.samples)
+    v = check_pose(
+        robot, _deg_to_rad(json.dumps(w.pose)), next(s.payload_kg for s in prof.segments if s.name == w.segment)
+    )
+    assert v.ok and v.margin_N == pytest.approx(w.margin_N, abs=1e-3) and v.weakest_cable + 1 == w.cable
+    # the place pose is rotated by rz = 10 deg
+    assert prof.segments[3].samples[-1].pose[5] == pytest.approx(10.0)
+
+
+def test_profile_of_an_infeasible_job_gives_the_submission_errors_and_the_margins(robot):
+    body = job(pick={"x": 3.5, "y": 2.5, "z": 3.5}, payload_kg=700)
+    prof = profile_job(robot, body)
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, body)
+    assert not prof.feasible
+    assert [e.model_dump() for e in prof.errors] == [e.model_dump() for e in err.value.errors]
+    lift = prof.segments[1]
+    assert lift.samples[0].kind == "infeasible_tensions" and lift.samples[0].margin_N is None
+    assert lift.samples[0].td_status == "infeasible" and lift.samples[0].cable is None
+    assert prof.weakest is not None and prof.weakest.segment in ("approach", "retreat")  # the empty legs hold
+    named = profile_job(robot, job(place={"x": 9.0, "y": 0, "z": 1.0}))
+    assert not named.feasible and named.segments == [] and named.weakest is None
+    assert named.errors[0].error_type == "pose_limit"

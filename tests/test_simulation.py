@@ -393,6 +393,31 @@ def test_refused_heavy_payload(robot: Robot) -> None:
         Simulator(robot, np.array([HOME]), payload_kg=5000.0)
 
 
+def test_refusal_carries_the_verdict_as_data(robot: Robot) -> None:
+    # the error is data first: kind, axis or cable, value, limit and the pose, read without parsing the message
+    with pytest.raises(SimulationInputError) as err:
+        Simulator(robot, np.array([HOME, (0, 0, 2, 0, 3.5, 0)]))
+    v = err.value.feasibility
+    assert v is not None and (v.kind, v.axis, v.value) == ("pose_limit", 4, 3.5)
+    assert v.bounds == (float(robot.pose_min[4]), float(robot.pose_max[4]))
+    np.testing.assert_array_equal(err.value.pose, [0, 0, 2, 0, 3.5, 0])
+    # on a segment: the first infeasible sample, whose pose lies strictly between the (feasible) waypoints
+    a, b = np.array([-4.5, 4.0, 2.0, 0, 0, 0]), np.array([4.5, 4.0, 2.0, 0, 0, 0])
+    with pytest.raises(SimulationInputError, match="segment 2->3") as err:
+        Simulator(robot, np.array([HOME, a, b]))
+    v, p = err.value.feasibility, err.value.pose
+    assert v is not None and v.kind == "infeasible_tensions" and v.td_status is not None and not v.td_status.is_success
+    assert -4.5 < p[0] < 4.5 and p[1] == 4.0
+    assert not distribute(robot.wrench_matrix(p), robot.static_wrench(p), robot.t_min, robot.t_max).ok
+    before = p.copy()
+    before[0] -= 0.05  # one sampling step (5 cm) back along x: still feasible
+    assert distribute(robot.wrench_matrix(before), robot.static_wrench(before), robot.t_min, robot.t_max).ok
+    # no verdict on refusals that are not about a pose
+    with pytest.raises(SimulationInputError) as err:
+        Simulator(robot, np.array([HOME]), payload_kg=-1.0)
+    assert err.value.feasibility is None and err.value.pose is None
+
+
 @pytest.mark.parametrize(
     ("field", "value", "expected"),
     [
