@@ -201,7 +201,9 @@ def check_poses(robot: Robot, poses: npt.ArrayLike, payload_kg: float = 0.0) -> 
             verdicts[i] = Feasibility(
                 True, "ok", td_status=status, tensions=t, margin_N=float(margins[k]), weakest_cable=k, **base
             )
-    return [v for v in verdicts if v is not None]
+    done = [v for v in verdicts if v is not None]
+    assert len(done) == K  # every pose got exactly one verdict above
+    return done
 
 
 def check_pose(robot: Robot, pose: npt.ArrayLike, payload_kg: float = 0.0) -> Feasibility:
