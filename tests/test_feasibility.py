@@ -239,9 +239,21 @@ _ERROR_WORDS = ("cable", "length", "outside", "coordinate", "tension", "admissib
 
 
 def _regex_patterns(path: Path) -> list[str]:
-    """The literal patterns given to re.compile/search/match/fullmatch/findall/finditer/sub/split in a module."""
+    """The patterns given to re.compile/search/match/... in a module: the text of every string literal and of every
+    module-level string constant named in the pattern argument (e.g. ``re.compile(PATTERN.removeprefix("^"))``),
+    joined; "<non-literal>" when the argument holds neither (a pattern built from run-time text)."""
+    tree = ast.parse(path.read_text())
+    constants = {
+        t.id: node.value.value
+        for node in tree.body
+        if isinstance(node, (ast.Assign, ast.AnnAssign))
+        and isinstance(node.value, ast.Constant)
+        and isinstance(node.value.value, str)
+        for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+        if isinstance(t, ast.Name)
+    }
     out = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(tree):
         if (
             isinstance(node, ast.Call)
             and isinstance(node.func, ast.Attribute)
@@ -249,8 +261,13 @@ def _regex_patterns(path: Path) -> list[str]:
             and node.func.value.id == "re"
             and node.args
         ):
-            arg = node.args[0]
-            out.append(arg.value if isinstance(arg, ast.Constant) and isinstance(arg.value, str) else "<non-literal>")
+            parts = []
+            for sub in ast.walk(node.args[0]):
+                if isinstance(sub, ast.Constant) and isinstance(sub.value, str):
+                    parts.append(sub.value)
+                elif isinstance(sub, ast.Name) and sub.id in constants:
+                    parts.append(constants[sub.id])
+            out.append(" ".join(parts) if parts else "<non-literal>")
     return out
 
 

@@ -39,6 +39,7 @@ EXPECTED: dict[tuple[str, str], set[int]] = {
     ("get", "/api/v1/whoami"): {401},
     ("get", "/api/v1/session"): {401},
     ("post", JOBS): {400, 401, 403, 404, 409, 413, 422, 429},
+    ("post", f"{JOBS}/validate"): {400, 401, 403, 404, 413, 422, 429},  # a dry run: no 409, nothing is stored
     ("get", JOBS): {401, 422},
     ("get", f"{JOBS}/export.csv"): {401, 422},
     ("get", JOB): {401, 404, 422},
@@ -118,7 +119,12 @@ def req(ctx, method: str, path: str, role: str | None = "operator", base: str = 
 
 NOT_UTF8 = {"content": b'{"priority": "\xff"}', "headers": {"Content-Type": "application/json"}}
 TOO_BIG = {"content": b"{" + b" " * (LIMIT + 10) + b"}", "headers": {"Content-Type": "application/json"}}
-BODY = {("post", JOBS): job("resp-x"), ("patch", JOB): {"priority": 1}, ("patch", QUEUE): {"paused": False}}
+BODY = {
+    ("post", JOBS): job("resp-x"),
+    ("post", f"{JOBS}/validate"): job("resp-v"),
+    ("patch", JOB): {"priority": 1},
+    ("patch", QUEUE): {"paused": False},
+}
 Trigger = Callable[[dict], httpx.Response]
 
 
@@ -159,6 +165,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
     **{(m, p, 413): (lambda c, m=m, p=p: req(c, m, fill(p), **TOO_BIG)) for (m, p) in BODY},
     # 404: a well-formed id of no job or robot
     ("post", JOBS, 404): lambda c: req(c, "post", JOBS, json=job("resp-404", robot_id="nobot")),
+    ("post", f"{JOBS}/validate", 404): lambda c: req(c, "post", f"{JOBS}/validate", json=job("v", robot_id="nobot")),
     **{
         (m, p, 404): as_role(m, p, "operator") for (m, p), codes in EXPECTED.items() if 404 in codes and "{job_id}" in p
     },
@@ -179,6 +186,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
     ("post", f"{QUEUE}/advance", 409): as_role("post", f"{QUEUE}/advance", "operator"),  # auto-advance is on
     # 422: a path, query or body that does not validate
     ("post", JOBS, 422): lambda c: req(c, "post", JOBS, json=job("resp-422", payload_kg=-1)),
+    ("post", f"{JOBS}/validate", 422): lambda c: req(c, "post", f"{JOBS}/validate", json=job("v", payload_kg=-1)),
     ("get", JOBS, 422): lambda c: req(c, "get", JOBS, params={"limit": 0}),
     ("get", f"{JOBS}/export.csv", 422): lambda c: req(c, "get", f"{JOBS}/export.csv", params={"state": "lost"}),
     **{

@@ -12,7 +12,7 @@ from cspr.feasibility import check_pose
 from cspr.jobs.app import create_app
 from cspr.jobs.capability import planning_robot
 from cspr.jobs.db import Database
-from cspr.jobs.planning import JobProfile
+from cspr.jobs.schemas import JobProfile
 from cspr.jobs.security import create_token
 from cspr.settings import Settings
 from fake_bus import FakeBus
@@ -46,7 +46,7 @@ def body(ref: str, **kw) -> dict:
     return b
 
 
-def validate(server, b: dict, role: str = "viewer") -> httpx.Response:
+def validate(server, b: dict, role: str = "integrator") -> httpx.Response:
     return httpx.post(f"{server['url']}/api/v1/jobs/validate", json=b, headers=auth(server, role))
 
 
@@ -102,6 +102,8 @@ def test_schema_invalid_body_is_422_and_unknown_robot_404(server):
     r = validate(server, body("v-robot", robot_id="nope"))
     assert r.status_code == 404 and r.json()["errors"][0]["error_type"] == "unknown_robot"
     assert httpx.post(f"{server['url']}/api/v1/jobs/validate", json=body("v-anon")).status_code == 401
+    r = validate(server, body("v-viewer"), role="viewer")  # who may not submit may not validate either
+    assert r.status_code == 403 and r.json()["errors"][0]["error_type"] == "forbidden"
 
 
 def test_openapi_documents_the_route(server):
@@ -109,4 +111,4 @@ def test_openapi_documents_the_route(server):
     op = spec["paths"]["/api/v1/jobs/validate"]["post"]
     assert op["requestBody"]["content"]["application/json"]["schema"]["$ref"].endswith("/JobCreate")
     assert op["responses"]["200"]["content"]["application/json"]["schema"]["$ref"].endswith("/JobProfile")
-    assert {"401", "404", "422"} <= set(op["responses"])
+    assert {"401", "403", "404", "422", "429"} <= set(op["responses"]) and "409" not in op["responses"]

@@ -26,12 +26,20 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, Field
 
 from cspr.errors import CsprError
 from cspr.feasibility import AXES, DEFAULT_STEP_RAD, Feasibility, PathCheck, check_path
 from cspr.jobs.capability import payload_limit
-from cspr.jobs.schemas import ErrorItem, ErrorReference, JobCreate, PoseDeg
+from cspr.jobs.schemas import (
+    ErrorItem,
+    ErrorReference,
+    JobCreate,
+    JobProfile,
+    PoseDeg,
+    ProfileSample,
+    SegmentProfile,
+    WeakestPoint,
+)
 from cspr.robot import Robot
 
 log = logging.getLogger(__name__)
@@ -265,49 +273,6 @@ def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float)
         if item is not None:
             errors.append(item)
     return _Checked(segments, paths, errors)
-
-
-class ProfileSample(BaseModel):
-    """One sample of a segment's profile."""
-
-    s: float = Field(description="position along the segment, 0 at its start, 1 at its end")
-    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
-    kind: str = Field(description="the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions")
-    margin_N: float | None = Field(  # noqa: N815
-        description="min over cables of min(t - t_min, t_max - t) [N] of the centroid tensions; null if infeasible"
-    )
-    cable: int | None = Field(description="the weakest cable (1-based, smallest margin); null if infeasible")
-    td_status: str | None = Field(description="status of the tension distribution (null when it did not run)")
-
-
-class SegmentProfile(BaseModel):
-    """The samples of one segment (see docs/jobs.md for the sampling rule)."""
-
-    name: str
-    payload_kg: float
-    samples: list[ProfileSample]
-
-
-class WeakestPoint(BaseModel):
-    """The feasible sample of the whole path with the smallest tension margin."""
-
-    segment: str
-    s: float
-    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
-    cable: int = Field(description="1-based")
-    margin_N: float  # noqa: N815
-
-
-class JobProfile(BaseModel):
-    """What a submission of this job would get, without storing it: the verdict, the errors, the tension margin
-    along every segment and the weakest point."""
-
-    feasible: bool
-    errors: list[ErrorItem] = Field(description="the errors a submission would get (empty when feasible)")
-    segments: list[SegmentProfile] = Field(description="empty when a pick or place pose itself is refused")
-    weakest: WeakestPoint | None
-    t_min_N: float = Field(description="lowest tension bound used (the rated planning model) [N]")  # noqa: N815
-    t_max_N: float = Field(description="highest tension bound used (the rated limit) [N]")  # noqa: N815
 
 
 def _sample(s: float, pose: np.ndarray, v: Feasibility) -> ProfileSample:

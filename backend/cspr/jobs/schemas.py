@@ -166,6 +166,49 @@ class QueueUpdate(_In):
     auto_advance: bool | None = None
 
 
+class ProfileSample(BaseModel):
+    """One sample of a segment's profile."""
+
+    s: float = Field(description="position along the segment, 0 at its start, 1 at its end")
+    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
+    kind: str = Field(description="the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions")
+    margin_N: float | None = Field(  # noqa: N815
+        description="min over cables of min(t - t_min, t_max - t) [N] of the centroid tensions; null if infeasible"
+    )
+    cable: int | None = Field(description="the weakest cable (1-based, smallest margin); null if infeasible")
+    td_status: str | None = Field(description="status of the tension distribution (null when it did not run)")
+
+
+class SegmentProfile(BaseModel):
+    """The samples of one segment (see docs/jobs.md for the sampling rule)."""
+
+    name: str
+    payload_kg: float
+    samples: list[ProfileSample]
+
+
+class WeakestPoint(BaseModel):
+    """The feasible sample of the whole path with the smallest tension margin."""
+
+    segment: str
+    s: float
+    pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
+    cable: int = Field(description="1-based")
+    margin_N: float  # noqa: N815
+
+
+class JobProfile(BaseModel):
+    """What a submission of this job would get, without storing it: the verdict, the errors, the tension margin
+    along every segment and the weakest point."""
+
+    feasible: bool
+    errors: list[ErrorItem] = Field(description="the errors a submission would get (empty when feasible)")
+    segments: list[SegmentProfile] = Field(description="empty when a pick or place pose itself is refused")
+    weakest: WeakestPoint | None
+    t_min_N: float = Field(description="lowest tension bound used (the rated planning model) [N]")  # noqa: N815
+    t_max_N: float = Field(description="highest tension bound used (the rated limit) [N]")  # noqa: N815
+
+
 class PayloadAt(BaseModel):
     """The largest feasible payload at a pose (bisection on the tension distribution)."""
 

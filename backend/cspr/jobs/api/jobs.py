@@ -20,8 +20,8 @@ from cspr.jobs.api.deps import (
     known_robot,
 )
 from cspr.jobs.api.errors import ApiError, err, responses
-from cspr.jobs.planning import JobProfile, JobRejectedError, plan_job, profile_job
-from cspr.jobs.schemas import JobCreate, JobPublic, JobsPage, JobState
+from cspr.jobs.planning import JobRejectedError, plan_job, profile_job
+from cspr.jobs.schemas import JobCreate, JobProfile, JobPublic, JobsPage, JobState
 from cspr.jobs.security import roles_doc
 from cspr.jobs.store import IdempotencyConflictError
 
@@ -77,13 +77,14 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
 @router.post(
     "/validate",
     summary="Dry run: check a job as a submission would, store nothing; the tension margin along its path",
-    responses=responses("read", body=True, codes=(404,)),
+    responses=responses("jobs", body=True, codes=(404,)),
     description="The same body and the same checks as `POST /api/v1/jobs`, nothing stored or queued. Answers "
     "200 with the verdict (`feasible`), the errors a submission would get (422 there), and the tension margin "
     "of every sample of every segment (`segments`) and the weakest point (`weakest`), for the console's preview. "
-    "422 only for a body that is not a valid JobCreate. " + roles_doc("read"),
+    "422 only for a body that is not a valid JobCreate. Who may submit may validate (and at the same write "
+    "rate: the check costs what a submission's does). " + roles_doc("jobs"),
 )
-def validate_job(body: JobCreate, _p: Reader, svc: Svc) -> JobProfile:
+def validate_job(body: JobCreate, _p: JobWriter, svc: Svc) -> JobProfile:
     known_robot(svc, body.robot_id or svc.robot_ids[0])
     t0 = time.perf_counter()
     profile = profile_job(svc.robot, body, svc.settings.api_path_step_m, svc.settings.api_max_tilt_deg)
