@@ -16,6 +16,7 @@ import contextlib
 import gc
 import json
 import math
+import shutil
 import subprocess
 import threading
 import time
@@ -25,6 +26,7 @@ import pytest
 import zenoh
 from cspr.bus import contract
 from cspr.core_service import VALID_COMMANDS
+from cspr.settings import DEFAULT_SCHEMAS_DIR
 from zenoh_procs import (
     HOME,
     Collector,
@@ -739,6 +741,19 @@ def test_cli_bad_robot_id():
         service_argv("Not/Valid", free_port()), capture_output=True, text=True, timeout=30, env=service_env()
     )
     assert p.returncode == 1 and "invalid robot id 'Not/Valid'" in p.stderr, p.stderr
+
+
+def test_cli_refuses_schemas_that_lack_a_core_verb(tmp_path):
+    """A deployment whose schema folder lacks a verb the C core has: the control service does not start (rather
+    than rejecting that verb's commands as malformed later), and says which file is missing."""
+    target = tmp_path / "bus" / "v1"
+    shutil.copytree(DEFAULT_SCHEMAS_DIR / "bus" / "v1", target)
+    (target / "command.reset.schema.json").unlink()
+    env = {**service_env(), "CSPR_SCHEMAS_DIR": str(tmp_path)}
+    p = subprocess.run(service_argv("t-schemas", free_port()), capture_output=True, text=True, timeout=30, env=env)
+    assert p.returncode == 1, p.stderr
+    assert "no command.reset.schema.json for the C core's verb 'reset'" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr  # a reasoned refusal, not a crash
 
 
 def test_cli_port_in_use(rig):

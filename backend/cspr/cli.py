@@ -400,6 +400,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_core(args: argparse.Namespace) -> int:
     """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
+    from cspr.bus.contract import SchemaMismatchError
     from cspr.bus.zenoh_config import BusConfig, BusError
     from cspr.core_service import ControlService, ServiceOptions, parse_endpoints
     from cspr.simulation import Mismatch, SimulationInputError
@@ -419,7 +420,7 @@ def cmd_core(args: argparse.Namespace) -> int:
             mismatch=Mismatch.parse(args.mismatch),
         )
         service = ControlService(robot, bus, opts)
-    except (SimulationInputError, ValueError) as exc:
+    except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
         log.error("%s", exc)
         return 1
     try:
