@@ -6,6 +6,7 @@
 
 #include "cspr/dynamics.h"
 #include "cspr/kinematics.h"
+#include "cspr/transmission.h"
 #include "linalg_qr.h"
 #include "minmax.h"
 #include "monotonic_clock.h"
@@ -107,9 +108,9 @@ cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const doub
         const double us = dot3(u, sd);
         const double Ld = -us;
         const double Ldd = (dot3(sd, sd) - us * us) / L - dot3(u, sdd);
-        q[i] = (md->l0[i] - L) / md->r[i];
-        qd[i] = -Ld / md->r[i];
-        qdd[i] = -Ldd / md->r[i];
+        q[i] = cspr_tx_angle(md, i, L);
+        qd[i] = cspr_tx_angle_rate(md, i, Ld);
+        qdd[i] = cspr_tx_angle_rate(md, i, Ldd);
         if (W) {
             double mo[3];
             cross3(rb, u, mo);
@@ -128,7 +129,7 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
     const cspr_robot_model *md = &c->model;
     int clamped = 0;
     for (int i = 0; i < md->m; ++i) {
-        double g = md->r[i] * t[i];
+        double g = cspr_tx_torque(md, i, t[i]);
         if (c->cfg.inertia_ff) g += md->motor_inertia[i] * o->qdd_d[i];
         if (c->cfg.viscous_ff) g += md->viscous[i] * o->qd_d[i];
         if (c->cfg.dry_friction_ff)
@@ -218,9 +219,9 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         const double a_s = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
         for (int i = 0; i < m; ++i) {
             c->t_stretch[i] += a_s * (c->t_ff[i] - c->t_stretch[i]);
-            const double L = md->l0[i] - md->r[i] * out->q_d[i];
+            const double L = cspr_tx_length(md, i, out->q_d[i]);
             const double lu = md->cable_EA * L / (md->cable_EA + c->t_stretch[i]);
-            out->q_d[i] = (md->l0[i] - lu) / md->r[i];
+            out->q_d[i] = cspr_tx_angle(md, i, lu);
         }
     }
 
@@ -228,7 +229,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     double y[CSPR_MAX_CABLES];
     for (int i = 0; i < m; ++i) {
         out->dq[i] = out->q_d[i] - in->q_meas[i];
-        y[i] = md->r[i] * out->dq[i];
+        y[i] = -cspr_tx_length_rate(md, i, out->dq[i]); /* the cable length error l_meas - l_d = r dq [m] */
     }
     cspr_qr_wt_lstsq(&qr, y, out->dx);
 

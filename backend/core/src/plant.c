@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "cspr/kinematics.h"
+#include "cspr/transmission.h"
 #include "minmax.h"
 #include "rotation.h"
 #include "vec3.h"
@@ -33,7 +34,7 @@ cspr_status cspr_plant_init(cspr_plant *p, const cspr_robot_model *model, const 
         if (!isfinite(t0[i]) || t0[i] < 0.0) return CSPR_INVALID_INPUT;
         /* t0 = EA (L - l_u) / l_u  =>  l_u = EA L / (EA + t0): the unstretched length that holds t0 */
         const double lu = model->cable_EA * L[i] / (model->cable_EA + t0[i]);
-        p->q[i] = (model->l0[i] - lu) / model->r[i];
+        p->q[i] = cspr_tx_angle(model, i, lu);
         p->tension[i] = t0[i];
         p->length[i] = L[i];
     }
@@ -67,8 +68,8 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         const double L = norm3(d);
         const double u[3] = {d[0] / L, d[1] / L, d[2] / L};
         const double Ldot = -dot3(u, vs);
-        const double lu = md->l0[i] - md->r[i] * p->q[i]; /* unstretched length [m] */
-        const double lud = -md->r[i] * p->qd[i];
+        const double lu = cspr_tx_length(md, i, p->q[i]); /* unstretched length [m] (16) */
+        const double lud = cspr_tx_length_rate(md, i, p->qd[i]);
         double t = 0.0;
         if (lu > 0.0 && L > lu) {
             const double k = md->cable_EA / lu;                                 /* [N/m] */
@@ -108,7 +109,7 @@ static void substep(cspr_plant *p, const double *torque, double dt)
     }
     for (int i = 0; i < m; ++i) {
         const double I = md->motor_inertia[i];
-        const double net = torque[i] - md->r[i] * p->tension[i];
+        const double net = torque[i] - cspr_tx_torque(md, i, p->tension[i]);
         const double den = I + dt * md->viscous[i];
         const double v_free = (I * p->qd[i] + dt * net) / den;
         const double fr = dt * md->dry[i] / den;
