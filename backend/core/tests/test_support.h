@@ -5,6 +5,10 @@
 
 #include <stdint.h>
 #include <stdio.h>
+#include <string.h>
+
+#include "cspr/kinematics.h"
+#include "cspr/robot_model.h"
 
 static int g_failures = 0, g_checks = 0;
 
@@ -51,5 +55,36 @@ static const double COGIRO_B[8][3] = {{0.5032, -0.4928, 0.0},    {-0.5097, 0.350
                                       {0.5021, 0.275, -0.0007},  {-0.5045, -0.3463, 0.9976}};
 static const double COGIRO_MASS = 91.058;                       /* [kg] */
 static const double COGIRO_COM[3] = {-0.034, -0.013, 0.264};    /* [m], platform frame */
+
+/* A CoGiRo model for the loop tests: the geometry above, winches homed at the pose (0, 0, 2) m (l0 = the cable
+ * lengths there), t in [100, 5000] N, the simulator's winch and cable parameters. */
+static inline void test_cogiro_model(cspr_robot_model *md)
+{
+    memset(md, 0, sizeof *md);
+    md->m = 8;
+    memcpy(md->a, COGIRO_A, sizeof COGIRO_A);
+    memcpy(md->b, COGIRO_B, sizeof COGIRO_B);
+    md->mass = COGIRO_MASS;
+    const double I[9] = {36.598, -0.453, 3.012, -0.453, 35.982, -1.539, 3.012, -1.539, 25.439};
+    memcpy(md->com, COGIRO_COM, sizeof COGIRO_COM);
+    memcpy(md->inertia_com, I, sizeof I);
+    md->gravity[2] = -9.81;
+    const double home[6] = {0, 0, 2, 0, 0, 0};
+    double L[8];
+    cspr_cable_lengths(&md->a[0][0], &md->b[0][0], 8, home, L);
+    for (int i = 0; i < 8; ++i) {
+        md->t_min[i] = 100.0;
+        md->t_max[i] = 5000.0;
+        md->r[i] = 0.022508;
+        md->l0[i] = L[i];
+        md->motor_inertia[i] = 0.03;
+        md->viscous[i] = 0.05;
+        md->dry[i] = 1.5;
+        md->torque_max[i] = 120.0;
+    }
+    md->cable_EA = 8.2051e5;
+    md->cable_damping_ratio = 0.05;
+    md->encoder_counts_per_rev = 1048576;
+}
 
 #endif
