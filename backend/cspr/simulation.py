@@ -41,7 +41,7 @@ FAULT_PID_DROPPED = 2
 FAULT_TD_HOLD = 4
 FAULT_TORQUE_LIMIT = 8
 FAULT_KINEMATICS = 16
-STOP_REASONS = {1: "td_failure", 2: "tracking_error", 4: "requested"}
+STOP_REASONS = {1: "td_failure", 2: "tracking_error", 4: "requested", 8: "drive_fault"}
 
 
 class SimulationInputError(ValueError):

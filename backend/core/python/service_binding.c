@@ -191,7 +191,7 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "Oi", &cap, &max_n)) return NULL;
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
-    const int m = svc->sim.plant.model.m;
+    const int m = svc->sim.ctrl.model.m;
     PyObject *list = PyList_New(0);
     cspr_telemetry t;
     for (int k = 0; k < max_n && cspr_service_poll_telemetry(svc, &t); ++k) {
@@ -232,7 +232,7 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
                          (unsigned long long)atomic_load(&svc->tel_ring.dropped), "events_dropped",
                          (unsigned long long)atomic_load(&svc->event_ring.dropped), "replies_dropped",
                          (unsigned long long)atomic_load(&svc->reply_ring.dropped), "commands_dropped",
-                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.plant.model.m,
+                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.ctrl.model.m,
                          "last_motion_id", (long long)last_id, "last_motion_outcome", cspr_outcome_name(last_outcome),
                          "last_motion_t", last_t);
 }

@@ -262,10 +262,12 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
     (void)self;
     cspr_sim *s = sim_of(arg);
     if (!s) return NULL;
+    cspr_drive_report rep;
+    s->io.report(s->io.ctx, &rep);
     return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L}", "t", s->t, "sigma", s->sigma, "phase", s->phase,
-                         "stop_reasons", s->stop_reasons, "td_failures", (long long)s->td_failures,
-                         "torque_limit_ticks", (long long)s->torque_limit_ticks, "slack_events",
-                         s->plant.slack_events, "finished", cspr_sim_finished(s), "duration",
+                         "stop_reasons", s->sup.stop_reasons, "td_failures", (long long)s->sup.td_failures,
+                         "torque_limit_ticks", (long long)s->sup.torque_limit_ticks, "slack_events",
+                         (int)rep.slack_events, "finished", cspr_sim_finished(s), "duration",
                          cspr_trajectory_duration(&s->traj), "tick", (long long)s->tick);
 }
 

@@ -11,6 +11,7 @@
 #include <time.h>
 
 #include "cspr/kinematics.h"
+#include "cspr/transmission.h"
 #include "monotonic_clock.h"
 
 static const char *const MODE_NAMES[CSPR_MODE_COUNT] = {"idle",    "ready",   "running", "paused",
@@ -218,11 +219,11 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
 static void supervise(cspr_robot_service *svc)
 {
     cspr_sim *s = &svc->sim;
-    const int faults = s->stop_reasons & (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR);
+    const int faults = cspr_supervisor_faults(&s->sup);
     if ((svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED) && faults) {
         svc->stopping_to_fault = 1;
         set_mode(svc, CSPR_MODE_STOPPING);
-        emit(svc, CSPR_EVENT_FAULT, s->stop_reasons);
+        emit(svc, CSPR_EVENT_FAULT, s->sup.stop_reasons);
     }
     if (svc->mode == CSPR_MODE_RUNNING) {
         const int seg = cspr_trajectory_segment(&s->traj, s->sigma);
@@ -268,7 +269,7 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
     if (tick % svc->telemetry_every == 0) {
         cspr_telemetry tl;
         const cspr_sim *s = &svc->sim;
-        const int m = s->plant.model.m;
+        const int m = s->ctrl.model.m;
         memset(&tl, 0, sizeof tl);
         tl.t = s->t;
         tl.tick = tick;
@@ -283,7 +284,7 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         memcpy(tl.x, smp.x, sizeof tl.x);
         memcpy(tl.xd, smp.xd, sizeof tl.xd);
         for (int i = 0; i < m; ++i) {
-            tl.lengths[i] = s->plant.length[i];
+            tl.lengths[i] = s->meas.length_valid ? s->meas.length[i] : cspr_tx_length(&s->ctrl.model, i, s->meas.q[i]);
             tl.t_cmd[i] = smp.t_cmd[i];
             tl.t_sim[i] = smp.t_sim[i];
             tl.t_min[i] = s->ctrl.model.t_min[i];
@@ -291,7 +292,7 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         }
         tl.td_status = (int)smp.td_status;
         tl.faults = (int)smp.faults;
-        tl.stop_reasons = s->stop_reasons;
+        tl.stop_reasons = s->sup.stop_reasons;
         tl.n_vertices = (int)smp.n_vertices;
         memcpy(tl.vertices, smp.vertices, sizeof tl.vertices);
         tl.centroid[0] = smp.centroid[0];

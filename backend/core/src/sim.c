@@ -1,4 +1,5 @@
-/* Simulation tick: path-time scaled trajectory, controller, plant, supervisor. See cspr/sim.h. */
+/* The control step: drives (read) -> path-time scaled trajectory -> controller -> supervisor -> drives (write).
+ * See cspr/sim.h. */
 #include "cspr/sim.h"
 
 #include <math.h>
@@ -6,8 +7,7 @@
 #include <string.h>
 
 #include "cspr/kinematics.h"
-#include "monotonic_clock.h"
-#include "vec3.h"
+#include "minmax.h"
 
 #define PI 3.14159265358979323846
 
@@ -25,10 +25,6 @@ static const field_t FIELDS[] = {
     FIELD(margin_tension, 1), FIELD(n_vertices, 1), FIELD(vertices, 2 * CSPR_MAX_VERTICES), FIELD(centroid, 2),
     FIELD(err_pos, 1), FIELD(err_ori, 1), FIELD(ctrl_ns, 1), FIELD(slack_mask, 1),
 };
-
-static const char *const STOP_NAMES[CSPR_STOP_COUNT] = {"td_failure", "tracking_error", "requested"};
-
-const char *cspr_stop_reason_name(int k) { return (k >= 0 && k < CSPR_STOP_COUNT) ? STOP_NAMES[k] : "unknown"; }
 
 int cspr_sim_sample_field(int index, const char **name, int *offset, int *length)
 {
@@ -81,13 +77,23 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
     if (st != CSPR_OK) return st;
     st = static_tensions(ctrl_model, x0, t_model);
     if (st != CSPR_OK) return st;
-    st = cspr_plant_init(&s->plant, plant_model, x0, t_true, cfg->n_substeps);
+    st = cspr_drive_io_sim_init(&s->sim_drive, plant_model, x0, t_true, cfg->n_substeps, cfg->dt);
+    if (st != CSPR_OK) return st;
+    s->io = cspr_drive_io_sim_io(&s->sim_drive);
+    const cspr_supervisor_config sup = {cfg->max_position_error_m};
+    st = cspr_supervisor_init(&s->sup, &sup);
     if (st != CSPR_OK) return st;
     cspr_controller_reset(&s->ctrl, t_model);
     s->phase = CSPR_MOTION_HOLD;
-    s->mass_target[0] = ctrl_model->mass;
-    s->mass_target[1] = plant_model->mass;
+    s->ctrl_mass_target = ctrl_model->mass;
+    s->io.read(s->io.ctx, &s->meas);
     return CSPR_OK;
+}
+
+void cspr_sim_attach_drives(cspr_sim *s, const cspr_drive_io *io)
+{
+    s->io = *io;
+    memset(&s->meas, 0, sizeof s->meas);
 }
 
 static void ramp(cspr_sim *s, double to, int phase)
@@ -113,7 +119,7 @@ void cspr_sim_pause(cspr_sim *s)
 
 void cspr_sim_resume(cspr_sim *s)
 {
-    if (s->stop_reasons & (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR)) return; /* faults need a reset */
+    if (cspr_supervisor_faults(&s->sup)) return; /* faults need a reset */
     if (s->phase == CSPR_MOTION_HOLD || s->phase == CSPR_MOTION_RAMP_DOWN) ramp(s, 1.0, CSPR_MOTION_RAMP_UP);
 }
 
@@ -191,22 +197,20 @@ cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass
 {
     if (!(ctrl_mass > 0.0) || !(plant_mass > 0.0) || !isfinite(ctrl_mass) || !isfinite(plant_mass))
         return CSPR_INVALID_INPUT;
-    s->mass_target[0] = ctrl_mass;
-    s->mass_target[1] = plant_mass;
-    s->mass_rate[0] = fabs(ctrl_mass - s->ctrl.model.mass) / CSPR_SIM_MASS_RAMP_S;
-    s->mass_rate[1] = fabs(plant_mass - s->plant.model.mass) / CSPR_SIM_MASS_RAMP_S;
-    return CSPR_OK;
+    s->ctrl_mass_target = ctrl_mass;
+    s->ctrl_mass_rate = fabs(ctrl_mass - s->ctrl.model.mass) / CSPR_SIM_MASS_RAMP_S;
+    return cspr_drive_io_sim_set_mass(&s->sim_drive, plant_mass, CSPR_SIM_MASS_RAMP_S);
 }
 
 void cspr_sim_clear_faults(cspr_sim *s)
 {
-    s->stop_reasons = 0;
+    cspr_supervisor_clear(&s->sup);
     cspr_controller_reset(&s->ctrl, s->ctrl.t_last);
 }
 
 void cspr_sim_brake(cspr_sim *s, int on)
 {
-    s->plant.brake = on ? 1 : 0;
+    s->brake = on ? 1 : 0; /* commanded to the drives at the next write */
     if (on) {
         /* the path stops where the brakes caught the platform: a later reset holds that pose, not one the path
          * would have reached meanwhile */
@@ -220,31 +224,15 @@ int cspr_sim_finished(const cspr_sim *s)
     return s->phase == CSPR_MOTION_HOLD && s->sigma >= cspr_trajectory_duration(&s->traj);
 }
 
-static double rotation_angle_between(const double a[3], const double b[3])
-{
-    double Ra[9], Rb[9];
-    cspr_rotation_xyz(a[0], a[1], a[2], Ra);
-    cspr_rotation_xyz(b[0], b[1], b[2], Rb);
-    double tr = 0.0; /* trace(Ra^T Rb) */
-    for (int i = 0; i < 9; ++i) tr += Ra[i] * Rb[i];
-    double c = 0.5 * (tr - 1.0);
-    c = c > 1.0 ? 1.0 : (c < -1.0 ? -1.0 : c);
-    return acos(c);
-}
-
-/* Move a mass towards its target at its ramp rate. */
-static double ramp_mass(double current, double target, double rate, double dt)
-{
-    const double step = rate * dt;
-    if (fabs(target - current) <= step) return target;
-    return current + (target > current ? step : -step);
-}
-
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
 {
     advance_path(s);
-    s->ctrl.model.mass = ramp_mass(s->ctrl.model.mass, s->mass_target[0], s->mass_rate[0], s->cfg.dt);
-    s->plant.model.mass = ramp_mass(s->plant.model.mass, s->mass_target[1], s->mass_rate[1], s->cfg.dt);
+    s->ctrl.model.mass = cspr_ramp_toward(s->ctrl.model.mass, s->ctrl_mass_target, s->ctrl_mass_rate * s->cfg.dt);
+    /* 1. read the drives; without a trustworthy measurement the loop cannot be closed: brakes */
+    cspr_drive_measurement meas;
+    const cspr_status rst = s->io.read(s->io.ctx, &meas);
+    if (cspr_supervisor_check_drives(&s->sup, rst, &meas)) cspr_sim_brake(s, 1);
+    /* 2. the desired state at the present path time */
     cspr_controller_input in;
     double x[6], v[6], a[6];
     cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);
@@ -253,44 +241,39 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         in.xd_d[j] = v[j] * s->sigma_dot;
         in.xdd_d[j] = a[j] * s->sigma_dot * s->sigma_dot + v[j] * s->sigma_ddot;
     }
-    cspr_plant_encoders(&s->plant, in.q_meas);
+    const int m = s->ctrl.model.m;
+    memcpy(in.q_meas, meas.q, sizeof(double) * (size_t)m);
     in.integrate = 1;
+    /* 3. the controller */
     cspr_controller_output out;
     cspr_status st = CSPR_OK;
-    if (s->plant.brake) {
+    if (s->brake) {
         /* brakes on: the controller is not run; report the held tensions, no torque */
         memset(&out, 0, sizeof out);
         for (int j = 0; j < 6; ++j) out.x_eval[j] = in.x_d[j];
-        for (int i = 0; i < s->plant.model.m; ++i) out.tensions[i] = s->ctrl.t_last[i];
+        for (int i = 0; i < m; ++i) out.tensions[i] = s->ctrl.t_last[i];
     } else {
         st = cspr_controller_step(&s->ctrl, &in, &out);
     }
-    /* supervisor: a TD failure or a large tracking error stops the motion smoothly on the path */
-    if (out.faults & CSPR_CTRL_FAULT_TD_FAILED) {
-        ++s->td_failures;
-        if (!(s->stop_reasons & CSPR_STOP_TD_FAILURE)) {
-            s->stop_reasons |= CSPR_STOP_TD_FAILURE;
-            cspr_sim_pause(s);
-        }
-    }
-    if (out.faults & CSPR_CTRL_FAULT_TORQUE_LIMIT) ++s->torque_limit_ticks;
-    const cspr_status pst = cspr_plant_step(&s->plant, out.torque, s->cfg.dt);
+    /* 4. the supervisor: a TD failure stops the motion smoothly on the path */
+    if (cspr_supervisor_check_controller(&s->sup, out.faults)) cspr_sim_pause(s);
+    /* 5. write the drives (the simulated plant advances by dt) */
+    cspr_drive_command cmd;
+    cmd.m = m;
+    memcpy(cmd.torque, out.torque, sizeof(double) * (size_t)m);
+    cmd.brake = s->brake;
+    cmd.tick = s->tick;
+    const cspr_status pst = s->io.write(s->io.ctx, &cmd);
     s->t += s->cfg.dt;
     ++s->tick;
-    double xa[6], va[6];
-    cspr_plant_pose(&s->plant, xa, va);
-    const double ep[3] = {in.x_d[0] - xa[0], in.x_d[1] - xa[1], in.x_d[2] - xa[2]};
-    const double err_pos = norm3(ep);
+    /* 6. the state that command produced: a large tracking error stops the motion smoothly on the path */
+    s->io.read(s->io.ctx, &s->meas);
+    if (cspr_supervisor_check_motion(&s->sup, in.x_d, &s->meas)) cspr_sim_pause(s);
     s->last_ctrl_ns = out.compute_ns;
     memcpy(s->last_tp, out.tp, sizeof s->last_tp);
     memcpy(s->last_nullspace, out.nullspace, sizeof s->last_nullspace);
-    s->last_err_pos = err_pos;
-    if (err_pos > s->cfg.max_position_error_m && !(s->stop_reasons & CSPR_STOP_TRACKING_ERROR)) {
-        s->stop_reasons |= CSPR_STOP_TRACKING_ERROR;
-        cspr_sim_pause(s);
-    }
     if (sample) {
-        const int m = s->plant.model.m;
+        const cspr_drive_measurement *ms = &s->meas;
         memset(sample, 0, sizeof *sample);
         sample->t = s->t;
         sample->sigma = s->sigma;
@@ -298,8 +281,8 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         for (int j = 0; j < 6; ++j) {
             sample->x_d[j] = in.x_d[j];
             sample->xd_d[j] = in.xd_d[j];
-            sample->x[j] = xa[j];
-            sample->xd[j] = va[j];
+            sample->x[j] = ms->pose[j];
+            sample->xd[j] = ms->pose_rate[j];
             sample->x_eval[j] = out.x_eval[j];
             sample->f[j] = out.f[j];
             sample->f_ff[j] = out.f_ff[j];
@@ -307,7 +290,7 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         }
         for (int i = 0; i < m; ++i) {
             sample->t_cmd[i] = out.tensions[i];
-            sample->t_sim[i] = s->plant.tension[i];
+            sample->t_sim[i] = ms->tension_valid ? ms->tension[i] : 0.0;
             sample->torque[i] = out.torque[i];
             sample->q_d[i] = out.q_d[i];
             sample->q_meas[i] = in.q_meas[i];
@@ -320,10 +303,10 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         memcpy(sample->vertices, out.vertices, sizeof(double) * 2 * (size_t)out.n_vertices);
         sample->centroid[0] = out.centroid[0];
         sample->centroid[1] = out.centroid[1];
-        sample->err_pos = err_pos;
-        sample->err_ori = rotation_angle_between(in.x_d + 3, xa + 3);
+        sample->err_pos = s->sup.last_err_pos;
+        sample->err_ori = ms->pose_valid ? cspr_orientation_error(in.x_d + 3, ms->pose + 3) : 0.0;
         sample->ctrl_ns = (double)out.compute_ns;
-        sample->slack_mask = s->plant.slack_mask;
+        sample->slack_mask = ms->slack_mask;
     }
     if (pst != CSPR_OK) return pst;
     return st;

@@ -172,11 +172,11 @@ static cspr_robot_service *in_mode(int mode)
         break;
     case CSPR_MODE_FAULTED:
         /* a fault: the supervisor's tracking-error threshold made tiny */
-        svc->sim.cfg.max_position_error_m = 1e-9;
+        svc->sim.sup.cfg.max_position_error_m = 1e-9;
         command(svc, CSPR_CMD_LOAD, 0.5);
         command(svc, CSPR_CMD_START, 0);
         ticks(svc, 4000);
-        svc->sim.cfg.max_position_error_m = 0.05;
+        svc->sim.sup.cfg.max_position_error_m = 0.05;
         break;
     case CSPR_MODE_ESTOPPED: command(svc, CSPR_CMD_ESTOP, 0); break;
     default: break;
@@ -265,20 +265,20 @@ static void test_lifecycle(void)
     CHECK(!r.accepted && strstr(r.reason, "held pose"), "load from elsewhere: '%s'", r.reason);
     /* e-stop: brakes on, motors held, the platform stays (cables hold it) */
     r = command(svc, CSPR_CMD_ESTOP, 0);
-    CHECK(r.accepted && svc->sim.plant.brake, "estop engages the brakes");
+    CHECK(r.accepted && svc->sim.sim_drive.plant.brake, "estop engages the brakes");
     cspr_service_last_motion(svc, &last_id, &outcome, &t_end);
     CHECK(outcome == CSPR_OUTCOME_COMPLETED, "an e-stop at rest ends no motion (%s)", cspr_outcome_name(outcome));
     double q0[8];
-    memcpy(q0, svc->sim.plant.q, sizeof q0);
+    memcpy(q0, svc->sim.sim_drive.plant.q, sizeof q0);
     ticks(svc, 2000);
     double dq = 0.0;
-    for (int i = 0; i < 8; ++i) dq = fmax(dq, fabs(svc->sim.plant.q[i] - q0[i]));
+    for (int i = 0; i < 8; ++i) dq = fmax(dq, fabs(svc->sim.sim_drive.plant.q[i] - q0[i]));
     double xa[6], va[6];
-    cspr_plant_pose(&svc->sim.plant, xa, va);
+    cspr_plant_pose(&svc->sim.sim_drive.plant, xa, va);
     CHECK(dq == 0.0, "winches held under the brakes (moved %g rad)", dq);
     CHECK(fabs(xa[0] - 0.5) < 2e-3 && fabs(xa[2] - 2.0) < 2e-3, "platform held (%g, %g)", xa[0], xa[2]);
     r = command(svc, CSPR_CMD_RESET, 0);
-    CHECK(r.accepted && !svc->sim.plant.brake && svc->mode == CSPR_MODE_IDLE, "reset releases");
+    CHECK(r.accepted && !svc->sim.sim_drive.plant.brake && svc->mode == CSPR_MODE_IDLE, "reset releases");
     /* unknown verb */
     cspr_command c;
     memset(&c, 0, sizeof c);

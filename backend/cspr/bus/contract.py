@@ -80,7 +80,7 @@ MODES = ("idle", "ready", "running", "paused", "stopping", "faulted", "estopped"
 #: Fault flag names, in bit order (bit i of the C core's fault mask is ``FAULTS[i]``; cspr.simulation.FAULT_*).
 FAULTS = ("td_failed", "pid_dropped", "td_hold", "torque_limit", "kinematics")
 #: Stop reason names, in bit order (cspr.simulation.STOP_REASONS).
-STOP_REASONS = ("td_failure", "tracking_error", "requested")
+STOP_REASONS = ("td_failure", "tracking_error", "requested", "drive_fault")
 #: Values of an event's ``kind``.
 EVENT_KINDS = ("mode", "completed", "aborted", "fault", "progress", "command")
 #: Message kinds accepted by :func:`validate` and :func:`schema`.

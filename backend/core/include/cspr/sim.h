@@ -1,13 +1,17 @@
-/* One robot's control tick in simulation: trajectory (with path-time scaling for smooth stops) -> controller ->
- * simulated plant, and the safety supervisor's reaction to faults. The real-time loop (cspr/rt_loop.h) and the
- * offline runner both call cspr_sim_step; neither allocates after cspr_sim_init. */
+/* One robot's control step: read the drives -> trajectory (with path-time scaling for smooth stops) -> controller
+ * -> supervisor -> write the drives, through the drive I/O interface (cspr/drive_io.h) only. By default the drives
+ * are the simulated plant (cspr/drive_io_sim.h, built by cspr_sim_init); cspr_sim_attach_drives puts external ones
+ * (cspr/drive_io_ring.h) in its place. The real-time loop (cspr/rt_loop.h), the robot service and the offline runner
+ * all call cspr_sim_step; none allocates after cspr_sim_init. */
 #ifndef CSPR_SIM_H
 #define CSPR_SIM_H
 
 #include <stdint.h>
 
 #include "cspr/controller.h"
-#include "cspr/plant.h"
+#include "cspr/drive_io.h"
+#include "cspr/drive_io_sim.h"
+#include "cspr/supervisor.h"
 #include "cspr/trajectory.h"
 
 typedef enum {
@@ -16,15 +20,6 @@ typedef enum {
     CSPR_MOTION_RAMP_DOWN = 2,/* slowing down along the path to a stop (pause, abort, fault) */
     CSPR_MOTION_RAMP_UP = 3   /* resuming along the path */
 } cspr_motion_phase;
-
-/* Why the supervisor stopped the motion (0: it did not). */
-#define CSPR_STOP_TD_FAILURE 1
-#define CSPR_STOP_TRACKING_ERROR 2
-#define CSPR_STOP_REQUESTED 4
-#define CSPR_STOP_COUNT 3
-
-/* Name of stop reason bit index k (bit 1 << k): "td_failure", "tracking_error", "requested"; "unknown" past it. */
-const char *cspr_stop_reason_name(int k);
 
 typedef struct {
     double dt;                    /* control period [s] */
@@ -35,7 +30,11 @@ typedef struct {
 
 typedef struct {
     cspr_controller ctrl;
-    cspr_plant plant;
+    cspr_supervisor sup;          /* stop reasons (latched) and fault counters */
+    cspr_drive_io_sim sim_drive;  /* the simulated plant: the default drives */
+    cspr_drive_io io;             /* the drives the step talks to (sim_drive's interface, or attached ones) */
+    cspr_drive_measurement meas;  /* the measurement after the last write (the state the command produced) */
+    int brake;                    /* 1: winch brakes commanded (e-stop or drive fault) */
     cspr_trajectory traj;
     cspr_sim_config cfg;
     double t;                     /* simulated time [s] */
@@ -43,14 +42,10 @@ typedef struct {
     double sigma, sigma_dot, sigma_ddot; /* path time [s], its rate [-] and rate of change [1/s] */
     int phase;                    /* cspr_motion_phase */
     double ramp_elapsed, ramp_from, ramp_to;
-    int stop_reasons;             /* CSPR_STOP_* bits, latched */
-    int64_t td_failures;          /* ticks whose first TD call failed */
-    int64_t torque_limit_ticks;
     int64_t finished_ticks;       /* consecutive ticks at rest after the end of the motion (for cspr_sim_run) */
     int64_t last_ctrl_ns;         /* controller compute time of the last tick [ns] */
-    double last_err_pos;          /* position tracking error after the last tick [m] */
-    double mass_target[2];        /* controller and plant masses being ramped to [kg] */
-    double mass_rate[2];          /* their ramp rates [kg/s] */
+    double ctrl_mass_target;      /* the controller model's mass being ramped to [kg] */
+    double ctrl_mass_rate;        /* its ramp rate [kg/s] */
     double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
     double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
 } cspr_sim;
@@ -81,13 +76,19 @@ void cspr_sim_default_config(cspr_sim_config *cfg);
 cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const cspr_controller_config *ctrl_cfg,
                           const cspr_robot_model *plant_model, const cspr_sim_config *cfg, const cspr_trajectory *traj);
 
+/* Talk to other drives than the simulated plant from now on (e.g. cspr_drive_io_ring_io); io's context must
+ * outlive the sim. The controller keeps its state; call before the motion starts. */
+void cspr_sim_attach_drives(cspr_sim *s, const cspr_drive_io *io);
+
 /* Start (or restart from its current path time) the trajectory at nominal speed. */
 void cspr_sim_start(cspr_sim *s);
 /* Smooth stop on the path over cfg.stop_time_s (pause); resume ramps back up. */
 void cspr_sim_pause(cspr_sim *s);
 void cspr_sim_resume(cspr_sim *s);
 
-/* One control tick: desired state, controller, plant (dt), supervisor. Fills *sample if not NULL. */
+/* One control tick: read the drives, desired state, controller, supervisor, write the drives (the simulated plant
+ * advances by dt), then read the state the command produced for the tracking check. Fills *sample if not NULL.
+ * Returns the write's status if it failed, else the controller's. */
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample);
 
 /* The pose the controller is holding or following now (the trajectory at the current path time) [m, rad]. */
@@ -100,12 +101,14 @@ cspr_status cspr_sim_load(cspr_sim *s, const cspr_trajectory *traj);
 /* Forget the motion and hold the current desired pose. */
 void cspr_sim_hold_here(cspr_sim *s);
 
-/* Masses of the controller's model and of the plant [kg] (payload picked or placed), reached by a linear ramp
- * over CSPR_SIM_MASS_RAMP_S (a gripper takes or releases a load progressively; a step would jolt the loop). */
+/* Masses of the controller's model and of the simulated plant [kg] (payload picked or placed), reached by a linear
+ * ramp over CSPR_SIM_MASS_RAMP_S (a gripper takes or releases a load progressively; a step would jolt the loop).
+ * The plant's is the simulated world's (cspr_drive_io_sim_set_mass); it does nothing to attached drives. */
 #define CSPR_SIM_MASS_RAMP_S 0.5
 cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass);
 
-/* Clear latched stop reasons and the controller's integrator/filters (after a fault or an e-stop). */
+/* Clear the supervisor's latched stop reasons and the controller's integrator/filters (after a fault or an
+ * e-stop). */
 void cspr_sim_clear_faults(cspr_sim *s);
 
 /* Engage (1) or release (0) the winch brakes; while engaged the controller is not run and the path is frozen. */

@@ -1,0 +1,138 @@
+/* The safety supervisor: each stop reason, latched once, and what the control step does about it. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cspr/controller.h"
+#include "cspr/drive_io_ring.h"
+#include "cspr/sim.h"
+#include "cspr/supervisor.h"
+#include "test_support.h"
+
+static void test_each_stop_reason(void)
+{
+    cspr_supervisor sv;
+    const cspr_supervisor_config bad = {0.0};
+    CHECK(cspr_supervisor_init(&sv, &bad) == CSPR_INVALID_INPUT, "threshold 0 refused");
+    const cspr_supervisor_config cfg = {0.05};
+    CHECK(cspr_supervisor_init(&sv, &cfg) == CSPR_OK, "init");
+    /* TD failure: raised once, counted every tick */
+    CHECK(cspr_supervisor_check_controller(&sv, CSPR_CTRL_FAULT_TORQUE_LIMIT) == 0 && sv.torque_limit_ticks == 1,
+          "torque limit: counted, no stop");
+    CHECK(cspr_supervisor_check_controller(&sv, CSPR_CTRL_FAULT_TD_FAILED | CSPR_CTRL_FAULT_PID_DROPPED) ==
+              CSPR_STOP_TD_FAILURE,
+          "TD failure stops");
+    CHECK(cspr_supervisor_check_controller(&sv, CSPR_CTRL_FAULT_TD_FAILED) == 0 && sv.td_failures == 2,
+          "latched: raised once, %lld ticks counted", (long long)sv.td_failures);
+    /* tracking error: on the measured pose, skipped without one */
+    cspr_drive_measurement m;
+    memset(&m, 0, sizeof m);
+    const double x_d[6] = {1.0, 2.0, 3.0, 0.0, 0.0, 0.0};
+    m.pose[0] = 1.0;
+    m.pose[1] = 2.0;
+    m.pose[2] = 3.0 - 0.06;
+    CHECK(cspr_supervisor_check_motion(&sv, x_d, &m) == 0 && sv.last_err_pos == 0.0, "no pose measured: no check");
+    m.pose_valid = 1;
+    m.pose[2] = 3.0 - 0.049;
+    CHECK(cspr_supervisor_check_motion(&sv, x_d, &m) == 0 && fabs(sv.last_err_pos - 0.049) < 1e-12, "49 mm: fine");
+    m.pose[2] = 3.0 - 0.051;
+    CHECK(cspr_supervisor_check_motion(&sv, x_d, &m) == CSPR_STOP_TRACKING_ERROR, "51 mm: stop");
+    CHECK(cspr_supervisor_check_motion(&sv, x_d, &m) == 0, "latched");
+    /* drives: a failed read or fault bits */
+    memset(&m, 0, sizeof m);
+    CHECK(cspr_supervisor_check_drives(&sv, CSPR_OK, &m) == 0 && sv.drive_fault_ticks == 0, "healthy drives");
+    m.faults = CSPR_DRIVE_FAULT_STALE;
+    CHECK(cspr_supervisor_check_drives(&sv, CSPR_OK, &m) == CSPR_STOP_DRIVE_FAULT && sv.drive_faults == 1,
+          "stale samples stop");
+    m.faults = 0;
+    CHECK(cspr_supervisor_check_drives(&sv, CSPR_INVALID_INPUT, &m) == 0 && sv.drive_fault_ticks == 2,
+          "a failed read: counted, latched already");
+    /* requested: a stop but not a fault */
+    CHECK(cspr_supervisor_request_stop(&sv) == CSPR_STOP_REQUESTED, "requested");
+    CHECK(sv.stop_reasons == (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR | CSPR_STOP_DRIVE_FAULT | CSPR_STOP_REQUESTED),
+          "all four latched: %d", sv.stop_reasons);
+    CHECK(cspr_supervisor_faults(&sv) == CSPR_STOP_FAULTS && !(CSPR_STOP_FAULTS & CSPR_STOP_REQUESTED),
+          "the faults are the three that need a reset");
+    cspr_supervisor_clear(&sv);
+    CHECK(sv.stop_reasons == 0 && sv.td_failures == 2, "clear forgets the reasons, keeps the counters");
+    CHECK(cspr_supervisor_request_stop(&sv) == CSPR_STOP_REQUESTED && cspr_supervisor_faults(&sv) == 0,
+          "a requested stop alone is no fault");
+    const char *names[] = {"td_failure", "tracking_error", "requested", "drive_fault"};
+    for (int k = 0; k < CSPR_STOP_COUNT; ++k) CHECK(strcmp(cspr_stop_reason_name(k), names[k]) == 0, "name %d", k);
+    CHECK(strcmp(cspr_stop_reason_name(CSPR_STOP_COUNT), "unknown") == 0, "past the end");
+    CHECK(fabs(cspr_orientation_error((const double[]){0.1, 0, 0}, (const double[]){0.1, 0, 0.02}) - 0.02) < 1e-9,
+          "orientation error of a 20 mrad yaw");
+}
+
+static cspr_sim *hold_sim(double x)
+{
+    cspr_robot_model md;
+    test_cogiro_model(&md);
+    cspr_controller_config cc;
+    cspr_controller_default_config(&cc);
+    cspr_sim_config sc;
+    cspr_sim_default_config(&sc);
+    const double wp[2][6] = {{0, 0, 2, 0, 0, 0}, {x, 0, 2, 0, 0, 0}};
+    const cspr_traj_limits lim = {0.5, 0.5, 0.3, 0.3, 0.0};
+    cspr_trajectory tr;
+    cspr_trajectory_plan(&tr, wp, 2, &lim);
+    cspr_sim *s = malloc(sizeof *s);
+    CHECK(cspr_sim_init(s, &md, &cc, &md, &sc, &tr) == CSPR_OK, "sim init");
+    return s;
+}
+
+/* In the control step: a tracking error stops on the path (ramp down), a drive fault engages the brakes. */
+static void test_step_reactions(void)
+{
+    cspr_sim *s = hold_sim(0.5);
+    s->sup.cfg.max_position_error_m = 1e-4; /* 0.1 mm: the motion's own lag trips it */
+    cspr_sim_start(s);
+    int k = 0;
+    for (; k < 4000 && !s->sup.stop_reasons; ++k) cspr_sim_step(s, NULL);
+    CHECK(s->sup.stop_reasons == CSPR_STOP_TRACKING_ERROR && s->phase == CSPR_MOTION_RAMP_DOWN && !s->brake,
+          "tracking error after %d ticks: controlled stop (phase %d)", k, s->phase);
+    cspr_sim_resume(s);
+    CHECK(s->phase == CSPR_MOTION_RAMP_DOWN, "no resume before a reset");
+    for (k = 0; k < 2000 && s->phase != CSPR_MOTION_HOLD; ++k) cspr_sim_step(s, NULL);
+    CHECK(s->phase == CSPR_MOTION_HOLD && s->sigma_dot == 0.0, "stopped on the path after %d ticks", k);
+    free(s);
+
+    /* external drives that never answer: the first step raises the drive fault and brakes */
+    s = hold_sim(0.5);
+    cspr_drive_io_ring *ring = malloc(sizeof *ring);
+    cspr_drive_io_ring_init(ring, 8, 2);
+    const cspr_drive_io io = cspr_drive_io_ring_io(ring);
+    cspr_sim_attach_drives(s, &io);
+    cspr_sim_start(s);
+    cspr_sim_sample smp;
+    cspr_sim_step(s, &smp);
+    CHECK((s->sup.stop_reasons & CSPR_STOP_DRIVE_FAULT) && s->brake && s->phase == CSPR_MOTION_HOLD,
+          "no drive sample: drive fault, brakes (reasons %d)", s->sup.stop_reasons);
+    cspr_drive_command cmd;
+    CHECK(cspr_drive_ring_pop_command(ring, &cmd) && cmd.brake == 1, "the brake command reached the ring");
+    CHECK(smp.err_pos == 0.0 && smp.t_sim[0] == 0.0, "no pose, no tensions measured: none logged");
+    /* samples arrive (the drives hold the start pose): after a reset the loop runs on them */
+    cspr_drive_sample ds;
+    memset(&ds, 0, sizeof ds);
+    ds.seq = 1;
+    for (int i = 0; i < 8; ++i) ds.q[i] = 0.0; /* homed at the start pose: l0 = L there, q = 0 (no stretch) */
+    cspr_drive_ring_push_measurement(ring, &ds);
+    cspr_sim_brake(s, 0);
+    cspr_sim_clear_faults(s);
+    cspr_sim_step(s, &smp);
+    CHECK(s->sup.stop_reasons == 0 && !s->brake, "fresh sample, reset: running (reasons %d)", s->sup.stop_reasons);
+    CHECK(cspr_drive_ring_pop_command(ring, &cmd) && cmd.brake == 0 && cmd.torque[0] > 0.0 && isfinite(cmd.torque[0]),
+          "a torque command went out (%g N m)", cmd.torque[0]);
+    /* and with no further sample the ring goes stale (more than 2 stale ticks) -> drive fault again */
+    for (k = 0; k < 10 && !(s->sup.stop_reasons & CSPR_STOP_DRIVE_FAULT); ++k) cspr_sim_step(s, NULL);
+    CHECK((s->sup.stop_reasons & CSPR_STOP_DRIVE_FAULT) && s->brake, "stale drives stop the loop after %d ticks", k);
+    free(ring);
+    free(s);
+}
+
+int main(void)
+{
+    test_each_stop_reason();
+    test_step_reactions();
+    return test_summary();
+}
