@@ -80,9 +80,9 @@ PyObject *cspr_py_svc_start(PyObject *self, PyObject *cap)
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
     cspr_status st = cspr_service_start(svc);
-    return Py_BuildValue("{s:i,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "fifo", svc->report.fifo_message, "mlock",
-                         svc->report.mlock_message, "affinity", svc->report.affinity_message, "fifo_ok",
-                         svc->report.fifo_ok, "mlock_ok", svc->report.mlock_ok, "affinity_ok", svc->report.affinity_ok);
+    return Py_BuildValue("{s:i,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "fifo", svc->loop.report.fifo_message, "mlock",
+                         svc->loop.report.mlock_message, "affinity", svc->loop.report.affinity_message, "fifo_ok",
+                         svc->loop.report.fifo_ok, "mlock_ok", svc->loop.report.mlock_ok, "affinity_ok", svc->loop.report.affinity_ok);
 }
 
 PyObject *cspr_py_svc_stop(PyObject *self, PyObject *cap)
@@ -228,7 +228,7 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
     cspr_service_last_motion(svc, &last_id, &last_outcome, &last_t);
     return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i,s:L,s:s,s:d}", "mode",
                          cspr_mode_name(atomic_load(&svc->shared_mode)), "ticks", (long long)atomic_load(&svc->ticks),
-                         "overruns", (long long)atomic_load(&svc->overruns), "telemetry_dropped",
+                         "overruns", (long long)atomic_load(&svc->loop.overruns), "telemetry_dropped",
                          (unsigned long long)atomic_load(&svc->tel_ring.dropped), "events_dropped",
                          (unsigned long long)atomic_load(&svc->event_ring.dropped), "replies_dropped",
                          (unsigned long long)atomic_load(&svc->reply_ring.dropped), "commands_dropped",

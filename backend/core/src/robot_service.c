@@ -1,18 +1,12 @@
 /* The robot control service loop: mode state machine, commands, telemetry, events. See cspr/robot_service.h. */
-#define _GNU_SOURCE
 #include "cspr/robot_service.h"
 
-#include <errno.h>
 #include <math.h>
-#include <sched.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/mman.h>
-#include <time.h>
 
 #include "cspr/kinematics.h"
 #include "cspr/transmission.h"
-#include "monotonic_clock.h"
 
 static const char *const MODE_NAMES[CSPR_MODE_COUNT] = {"idle",    "ready",   "running", "paused",
                                                         "stopping", "faulted", "estopped"};
@@ -304,93 +298,25 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         tl.err_ori = smp.err_ori;
         tl.tick_us_max = svc->tick_us_window;
         tl.jitter_us_max = svc->jitter_us_window;
-        tl.overruns = atomic_load(&svc->overruns);
+        tl.overruns = atomic_load_explicit(&svc->loop.overruns, memory_order_relaxed);
         cspr_spsc_push(&svc->tel_ring, &tl);
         svc->tick_us_window = svc->jitter_us_window = 0.0;
     }
 }
 
-static void *service_main(void *p)
+static int service_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
 {
-    cspr_robot_service *svc = p;
-    const int64_t period = (int64_t)(1e9 / svc->rt.rate_hz + 0.5);
-    struct timespec next;
-    clock_gettime(CLOCK_MONOTONIC, &next);
-    int64_t prev_start = 0, last_compute = 0;
-    while (!atomic_load_explicit(&svc->stop_flag, memory_order_acquire)) {
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
-        const int64_t start = cspr_monotonic_ns();
-        cspr_service_tick(svc, last_compute, prev_start ? start - prev_start : 0);
-        prev_start = start;
-        const int64_t done = cspr_monotonic_ns();
-        last_compute = done - start;
-        next.tv_nsec += period;
-        while (next.tv_nsec >= 1000000000L) {
-            next.tv_nsec -= 1000000000L;
-            ++next.tv_sec;
-        }
-        if (done > (int64_t)next.tv_sec * 1000000000LL + next.tv_nsec) atomic_fetch_add(&svc->overruns, 1);
-    }
-    return NULL;
+    (void)k;
+    cspr_service_tick(ctx, prev_compute_ns, period_ns);
+    return 0; /* runs until cspr_service_stop */
 }
 
 cspr_status cspr_service_start(cspr_robot_service *svc)
 {
-    if (atomic_load(&svc->running)) return CSPR_INVALID_INPUT;
-    cspr_rt_report *rep = &svc->report;
-    memset(rep, 0, sizeof *rep);
-    if (svc->rt.lock_memory) {
-        rep->mlock_ok = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-        snprintf(rep->mlock_message, sizeof rep->mlock_message, rep->mlock_ok ? "mlockall: locked" : "mlockall refused: %s",
-                 strerror(errno));
-    } else {
-        snprintf(rep->mlock_message, sizeof rep->mlock_message, "mlockall: not requested");
-    }
-    pthread_attr_t attr;
-    pthread_attr_init(&attr);
-    if (svc->rt.fifo_priority > 0) {
-        struct sched_param sp = {.sched_priority = svc->rt.fifo_priority};
-        pthread_attr_setinheritsched(&attr, PTHREAD_EXPLICIT_SCHED);
-        pthread_attr_setschedpolicy(&attr, SCHED_FIFO);
-        pthread_attr_setschedparam(&attr, &sp);
-    }
-    if (svc->rt.cpu >= 0) {
-        cpu_set_t set;
-        CPU_ZERO(&set);
-        CPU_SET(svc->rt.cpu, &set);
-        rep->affinity_ok = pthread_attr_setaffinity_np(&attr, sizeof set, &set) == 0;
-        snprintf(rep->affinity_message, sizeof rep->affinity_message,
-                 rep->affinity_ok ? "pinned to CPU %d" : "affinity refused (CPU %d)", svc->rt.cpu);
-    } else {
-        snprintf(rep->affinity_message, sizeof rep->affinity_message, "affinity: not requested");
-    }
-    atomic_store(&svc->stop_flag, 0);
-    int e = pthread_create(&svc->thread, &attr, service_main, svc);
-    if (e != 0 && svc->rt.fifo_priority > 0) {
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO %d refused (%s): normal scheduling",
-                 svc->rt.fifo_priority, strerror(e));
-        pthread_attr_setinheritsched(&attr, PTHREAD_INHERIT_SCHED);
-        e = pthread_create(&svc->thread, &attr, service_main, svc);
-    } else if (svc->rt.fifo_priority > 0) {
-        rep->fifo_ok = 1;
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO priority %d", svc->rt.fifo_priority);
-    } else {
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "normal scheduling (SCHED_FIFO not requested)");
-    }
-    pthread_attr_destroy(&attr);
-    if (e != 0) return CSPR_INVALID_INPUT;
-    atomic_store(&svc->running, 1);
-    return CSPR_OK;
+    return cspr_rt_loop_start(&svc->loop, &svc->rt, service_tick, svc);
 }
 
-void cspr_service_stop(cspr_robot_service *svc)
-{
-    if (!atomic_load(&svc->running)) return;
-    atomic_store_explicit(&svc->stop_flag, 1, memory_order_release);
-    pthread_join(svc->thread, NULL);
-    atomic_store(&svc->running, 0);
-    if (svc->report.mlock_ok) munlockall();
-}
+void cspr_service_stop(cspr_robot_service *svc) { cspr_rt_loop_stop(&svc->loop); }
 
 void cspr_service_held_pose(cspr_robot_service *svc, double x[6])
 {

@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "test_support.h"
 #include "cspr/kinematics.h"
@@ -17,6 +18,13 @@ typedef struct {
     cspr_spsc_ring *r;
     int n;
 } stress_args;
+
+static int64_t cspr_rt_test_now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
 
 static void *producer(void *p)
 {
@@ -334,8 +342,61 @@ static void test_last_motion(void)
     free(svc);
 }
 
+typedef struct {
+    int64_t n, seen;
+    int64_t first_ns, last_ns;
+    int order_ok;
+} count_ctx;
+
+static int count_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
+{
+    count_ctx *c = ctx;
+    c->order_ok &= (k == c->seen) && (k == 0 ? period_ns == 0 && prev_compute_ns == 0 : period_ns > 0);
+    const int64_t now = cspr_rt_test_now_ns();
+    if (k == 0) c->first_ns = now;
+    c->last_ns = now;
+    ++c->seen;
+    return c->seen >= c->n;
+}
+
+/* The one real-time loop: absolute deadlines at the asked rate, the tick function ends it, SCHED_FIFO refused
+ * (tests run unprivileged) falls back with a message; the service thread runs on it. */
+static void test_rt_loop(void)
+{
+    cspr_rt_loop loop;
+    memset(&loop, 0, sizeof loop);
+    count_ctx c = {200, 0, 0, 0, 1};
+    const cspr_rt_config bad = {0.0, 0, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &bad, count_tick, &c) == CSPR_INVALID_INPUT, "rate 0 refused");
+    const cspr_rt_config cfg = {1000.0, 10, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &cfg, count_tick, &c) == CSPR_OK, "start");
+    CHECK(cspr_rt_loop_start(&loop, &cfg, count_tick, &c) == CSPR_INVALID_INPUT, "already running");
+    cspr_rt_loop_join(&loop);
+    const double span_ms = (double)(c.last_ns - c.first_ns) / 1e6;
+    CHECK(c.seen == 200 && loop.report.ticks == 200 && c.order_ok, "200 ticks in order (%lld)", (long long)c.seen);
+    /* 199 periods of 1 ms on absolute deadlines: never shorter; late ticks are caught up, not accumulated */
+    CHECK(span_ms > 198.0 && span_ms < 400.0, "199 periods took %.1f ms", span_ms);
+    CHECK(loop.report.fifo_message[0] != '\0' && loop.report.mlock_message[0] != '\0', "report: %s; %s",
+          loop.report.fifo_message, loop.report.mlock_message);
+    printf("rt loop: 199 periods of 1 ms in %.1f ms, %lld overruns; %s\n", span_ms, (long long)loop.report.overruns,
+           loop.report.fifo_message);
+    /* the service on the same loop: start, tick, stop */
+    cspr_robot_service *svc = make_service();
+    CHECK(cspr_service_start(svc) == CSPR_OK, "service start");
+    const int64_t t0 = cspr_rt_test_now_ns();
+    while (atomic_load(&svc->ticks) < 100 && cspr_rt_test_now_ns() - t0 < 5000000000LL) {
+        struct timespec ts = {0, 1000000};
+        nanosleep(&ts, NULL);
+    }
+    cspr_service_stop(svc);
+    CHECK(atomic_load(&svc->ticks) >= 100 && !atomic_load(&svc->loop.running), "service ticked %lld times, stopped",
+          (long long)atomic_load(&svc->ticks));
+    free(svc);
+}
+
 int main(void)
 {
+    test_rt_loop();
     test_last_motion();
     test_names();
     test_ring();

@@ -148,13 +148,11 @@ typedef struct {
     cspr_reply reply_slots[CSPR_SVC_REPLY_CAP];
     cspr_event event_slots[CSPR_SVC_EVENT_CAP];
     cspr_telemetry tel_slots[CSPR_SVC_TELEMETRY_CAP];
-    /* thread */
-    pthread_t thread;
-    _Atomic int stop_flag, running;
-    _Atomic int64_t ticks, overruns;
+    /* the real-time loop thread (cspr/rt_loop.h) */
+    cspr_rt_loop loop;
+    _Atomic int64_t ticks;
     _Atomic int shared_mode;      /* mirror of mode for the non-RT side */
     _Atomic double held_pose[6];  /* the pose being held or followed, updated every tick, for the non-RT side */
-    cspr_rt_report report;
     /* the last finished motion, for the non-RT side (seqlock: odd while the loop writes it) */
     _Atomic uint64_t last_seq;
     _Atomic int64_t last_motion_id;
@@ -169,7 +167,7 @@ cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *c
                               const cspr_sim_config *sim_cfg, const double x0[6], const double home[6],
                               const cspr_rt_config *rt, int telemetry_every);
 
-/* Start / stop the loop thread (stop joins it). */
+/* Start / stop the loop thread: cspr_rt_loop_start with svc->rt, the report in svc->loop.report (stop joins it). */
 cspr_status cspr_service_start(cspr_robot_service *svc);
 void cspr_service_stop(cspr_robot_service *svc);
 

@@ -1,15 +1,23 @@
-/* Real-time loop: a thread that ticks at a fixed rate on absolute deadlines (clock_nanosleep, CLOCK_MONOTONIC):
- * read -> step -> write -> sleep, nothing else (no allocation, no I/O inside the loop). Optional SCHED_FIFO,
- * mlockall and CPU affinity where the system permits; the report says what was granted and why not. */
+/* The real-time loop, the one used by `cspr simulate --realtime` (cspr_rt_run_sim) and by the control service
+ * thread (cspr/robot_service.h): a thread that calls a tick function at a fixed rate on absolute deadlines
+ * (clock_nanosleep TIMER_ABSTIME on CLOCK_MONOTONIC, so a late tick does not shift the ones after it):
+ * read -> step -> write inside the tick function, nothing else in the loop (no allocation, no I/O).
+ *
+ * Start-up, before the first tick and never inside the loop: mlockall(MCL_CURRENT | MCL_FUTURE) if asked, CPU
+ * affinity if asked, SCHED_FIFO at the asked priority; where the system refuses (no CAP_SYS_NICE / rtprio limit, a
+ * CPU that does not exist, RLIMIT_MEMLOCK), the loop still runs with what was granted and the report says what and
+ * why ("SCHED_FIFO 80 refused (Operation not permitted): normal scheduling"). */
 #ifndef CSPR_RT_LOOP_H
 #define CSPR_RT_LOOP_H
 
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdint.h>
 
 #include "cspr/sim.h"
 
 typedef struct {
-    double rate_hz;      /* loop rate [Hz] (2000 default) */
+    double rate_hz;      /* loop rate [Hz] (2000 default), in (0, 100000] */
     int fifo_priority;   /* SCHED_FIFO priority 1..99; 0 = normal scheduling */
     int cpu;             /* pin to this CPU; -1 = no affinity */
     int lock_memory;     /* 1: mlockall(MCL_CURRENT | MCL_FUTURE) */
@@ -18,12 +26,39 @@ typedef struct {
 typedef struct {
     int64_t ticks;       /* ticks run */
     int64_t overruns;    /* ticks that finished after the next deadline */
-    int64_t logged;      /* samples written */
+    int64_t logged;      /* samples written (cspr_rt_run_sim) */
     int fifo_ok, mlock_ok, affinity_ok;
     char fifo_message[96], mlock_message[96], affinity_message[96];
 } cspr_rt_report;
 
-/* Run the simulation for n ticks in a real-time thread (blocking until done). period_ns[k]: time between the
+/* One tick: k counts from 0; period_ns is the time between the starts of ticks k-1 and k [ns] (0 for k = 0);
+ * prev_compute_ns the time tick k-1 took [ns] (0 for k = 0). Return 0 to go on, non-zero to end the loop after it.
+ * Runs in the real-time thread: no allocation, no locks, no I/O. */
+typedef int (*cspr_rt_tick_fn)(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns);
+
+typedef struct {
+    cspr_rt_config cfg;
+    cspr_rt_tick_fn fn;
+    void *ctx;
+    pthread_t thread;
+    _Atomic int stop_flag;        /* set by cspr_rt_loop_stop */
+    _Atomic int running;          /* 1 between a successful start and stop / join */
+    _Atomic int64_t ticks, overruns;
+    _Atomic int64_t last_compute_ns; /* duration of the last tick [ns] */
+    cspr_rt_report report;        /* written by start (messages) and at the end (ticks, overruns) */
+} cspr_rt_loop;
+
+/* Check cfg, lock memory / set affinity and priority as asked (with fallback), start the thread.
+ * CSPR_INVALID_INPUT for a bad config, a NULL fn, a loop already running, or a thread that cannot be created. */
+cspr_status cspr_rt_loop_start(cspr_rt_loop *loop, const cspr_rt_config *cfg, cspr_rt_tick_fn fn, void *ctx);
+
+/* Ask the loop to end after the current tick and join it (no-op if not running). */
+void cspr_rt_loop_stop(cspr_rt_loop *loop);
+
+/* Wait for the tick function to end the loop, and join it (no-op if not running). */
+void cspr_rt_loop_join(cspr_rt_loop *loop);
+
+/* Run the simulation for n ticks in the real-time loop (blocking until done). period_ns[k]: time between the
  * starts of ticks k-1 and k [ns] (0 for k = 0); compute_ns[k]: time spent in tick k [ns]. Samples every
  * log_every ticks into log (log_capacity rows). */
 cspr_status cspr_rt_run_sim(cspr_sim *sim, const cspr_rt_config *cfg, int64_t n, int log_every, double *log,
