@@ -54,7 +54,6 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
   }, [api]);
   const robot = useRobot(api, session.token, robotId);
   const [tab, setTab] = useState<Tab>("Robot");
-  const [note, setNote] = useState<string | null>(null);
   const log = (detail: string) => robot.log({ kind: "console", mode: modeOf(robot) ?? "", detail, job_id: null });
 
   const mode = modeOf(robot);
@@ -88,13 +87,12 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
           </button>
         ))}
       </nav>
-      {note && <p className="ok-note" role="status">{note}</p>}
       <main>
         {tab === "Robot" && (
           <RobotPanel robot={robot} controls={<Commands api={api} robot={robot} robotId={robotId} session={session} online={online} log={log} />} />
         )}
         {tab === "New job" && (
-          <JobForm api={api} token={session.token} robotId={robotId} grants={session.grants} onSubmitted={(m) => { setNote(m); log(m); }} />
+          <JobForm api={api} token={session.token} robotId={robotId} grants={session.grants} onSubmitted={log} />
         )}
         {tab === "Queue" && <Queue api={api} robotId={robotId} grants={session.grants} refreshKey={robot.eventCount} log={log} />}
         {tab === "History" && <History api={api} token={session.token} robotId={robotId} grants={session.grants} refreshKey={robot.eventCount} log={log} />}

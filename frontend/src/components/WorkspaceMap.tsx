@@ -23,7 +23,7 @@ export function WorkspaceMap(props: { ws: Workspace | null; pick: PoseForm; plac
       const x = xs[i]!, y = ys[j]!;
       cells.push(
         <rect key={`${i}-${j}`} x={s.x(x - dx / 2)} y={s.y(y + dy / 2)} width={s.x(x + dx / 2) - s.x(x - dx / 2)}
-          height={s.y(y - dy / 2) - s.y(y + dy / 2)} className="ws-cell" />,
+          height={s.y(y - dy / 2) - s.y(y + dy / 2)} className="ws-cell" shapeRendering="crispEdges" />,
       );
     }
   });
@@ -33,11 +33,11 @@ export function WorkspaceMap(props: { ws: Workspace | null; pick: PoseForm; plac
     const x = s.invX(px), y = s.invY(py);
     if (x >= box.x0 && x <= box.x1 && y >= box.y0 && y <= box.y1) props.onClick(x, y);
   };
-  const pt = (p: PoseForm, label: string, cls: string) =>
+  const pt = (p: PoseForm, label: string, cls: string, dy: number) =>
     Number.isFinite(p.x) && Number.isFinite(p.y) ? (
       <g className={cls}>
         <circle cx={s.x(p.x)} cy={s.y(p.y)} r={6} />
-        <text x={s.x(p.x) + 8} y={s.y(p.y) - 8}>{label}</text>
+        <text x={s.x(p.x) + 8} y={s.y(p.y) + dy}>{label}</text>
       </g>
     ) : null;
   return (
@@ -52,8 +52,8 @@ export function WorkspaceMap(props: { ws: Workspace | null; pick: PoseForm; plac
         {niceTicks(box.y0, box.y1, 4).map((y) => (
           <text key={`y${y}`} x={4} y={s.y(y) + 3} className="tick">{y}</text>
         ))}
-        {pt(pick, "pick", "pt-pick")}
-        {pt(place, "place", "pt-place")}
+        {pt(pick, "pick", "pt-pick", -8)}
+        {pt(place, "place", "pt-place", 16)}
       </svg>
       <figcaption>
         Shaded: statically feasible at z = {ws.z_m} m with {ws.payload_kg} kg ({Math.round(ws.feasible_fraction * 100)} % of the

@@ -86,5 +86,7 @@ export function Confirm(props: { title: string; children: ReactNode; confirmLabe
 }
 
 export function fmt(v: number | null | undefined, digits = 1): string {
-  return v === null || v === undefined || !Number.isFinite(v) ? "—" : v.toFixed(digits);
+  if (v === null || v === undefined || !Number.isFinite(v)) return "—";
+  const s = v.toFixed(digits);
+  return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s; // no "-0.000" for a value that rounds to zero
 }

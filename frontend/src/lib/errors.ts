@@ -29,7 +29,9 @@ export function ref(e: ErrorLike, key: string): string | undefined {
 
 /** The text an operator reads: the description, then the hint if any. */
 export function errorText(e: ErrorLike): string {
-  return e.hint ? `${e.error_description}. ${e.hint}` : e.error_description;
+  if (!e.hint) return e.error_description;
+  const hint = e.hint.charAt(0).toUpperCase() + e.hint.slice(1);
+  return `${e.error_description.replace(/\.$/, "")}. ${hint}`;
 }
 
 /** pydantic's location may start with "body" (and says nothing about a field then): drop that prefix. */

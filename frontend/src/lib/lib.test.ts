@@ -20,11 +20,11 @@ describe("errors go to their field or segment", () => {
     ]);
     expect(p.fields["payload_kg"]).toEqual(["Input should be less than or equal to 1000"]);
     expect(p.fields["pick.z"]).toEqual(["missing"]);
-    expect(p.segments["lift"]?.[0]).toContain("at most about 185 kg");
+    expect(p.segments["lift"]?.[0]).toContain("At most about 185 kg");
     expect(p.general).toEqual(["too many writes"]);
   });
   it("joins description and hint", () => {
-    expect(errorText({ error_type: "x", error_description: "a", hint: "b" })).toBe("a. b");
+    expect(errorText({ error_type: "x", error_description: "a", hint: "b" })).toBe("a. B");
   });
 });
 
