@@ -12,7 +12,7 @@ CORE_HDR := $(wildcard $(CORE)/include/cspr/*.h $(CORE)/src/*.h)
 CFLAGS_COMMON := -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -I$(CORE)/include -I$(CORE)/src
 BUILD := build/c
 
-.PHONY: all venv build run test test-c test-c-asan test-py system-deps bench lint clean
+.PHONY: all venv build run test test-c test-c-asan test-py test-console console chromium system-deps bench lint clean
 
 all: build
 
@@ -64,10 +64,38 @@ system-deps:
 	         DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends postgresql; }; \
 	fi
 
-test-py: build system-deps
+# --- the operator console (frontend/, TypeScript + React + Vite) --------------------------------------------------
+# npm ci when the lock changes, a build when a source changes (stamp files); offline afterwards. The job service
+# serves frontend/dist at `/`.
+CONSOLE := frontend
+CONSOLE_SRC := $(shell find $(CONSOLE)/src -type f 2>/dev/null) $(CONSOLE)/index.html $(CONSOLE)/vite.config.ts \
+    $(CONSOLE)/tsconfig.json
+$(CONSOLE)/node_modules/.stamp: $(CONSOLE)/package.json $(CONSOLE)/package-lock.json
+	@command -v npm >/dev/null || { echo "error: npm not found (the console needs Node.js 20 and npm)"; exit 1; }
+	cd $(CONSOLE) && npm ci --no-audit --no-fund
+	@touch $@
+$(CONSOLE)/dist/.stamp: $(CONSOLE)/node_modules/.stamp $(CONSOLE_SRC)
+	cd $(CONSOLE) && npm run --silent build
+	@touch $@
+console: $(CONSOLE)/dist/.stamp
+
+# the console's unit tests (vitest)
+test-console: $(CONSOLE)/node_modules/.stamp
+	cd $(CONSOLE) && npx vitest run
+
+# Debian's Chromium for the browser tests (tests/browser, Playwright drives it; never `playwright install`)
+chromium:
+	@if ! command -v chromium >/dev/null; then \
+	    echo "installing Debian's chromium (the console's browser tests drive it)"; \
+	    DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends chromium \
+	    || { DEBIAN_FRONTEND=noninteractive $(APT_GET) update && \
+	         DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends chromium; }; \
+	fi
+
+test-py: build system-deps console chromium
 	$(PY) -m pytest -q
 
-test: test-c test-c-asan test-py
+test: test-c test-c-asan test-console test-py
 
 lint: build
 	$(VENV)/bin/ruff check backend tests bench
@@ -78,12 +106,14 @@ bench: build system-deps
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
+	$(MAKE) console chromium
+	$(PY) bench/bench_console.py
 
 # `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
 # control service on the Zenoh bus and the job service (REST API) on 127.0.0.1 until Ctrl-C.
 CSPR_PORT ?= 7447
 CSPR_API_PORT ?= 8000
-run: build
+run: build console
 	$(VENV)/bin/cspr td --robot cogiro --pose 1 3 2.5 15 35 25 --deg --mass 40.9 --tmin 10 --tmax 1000 \
 	    --plot out/fig1_polygon.png
 	$(VENV)/bin/cspr simulate --scenario table1 --out out/table1
@@ -93,6 +123,7 @@ run: build
 	@echo "Results:        out/fig1_polygon.png, out/table1/{summary.json,log.csv,tensions.png,tracking_error.png,td_margin.png}"
 	@echo "Control service: robot 'cogiro-1' on the Zenoh bus at tcp/127.0.0.1:$(CSPR_PORT) (peer, loopback only)"
 	@echo "                 cspr/cogiro-1/{telemetry,state,events,cmd/<verb>}; try: .venv/bin/cspr bus state cogiro-1 --connect tcp/127.0.0.1:$(CSPR_PORT)"
+	@echo "Console:         http://127.0.0.1:$(CSPR_API_PORT)/ (sign in with the token in var/operator.token)"
 	@echo "Job service:     http://127.0.0.1:$(CSPR_API_PORT)/docs (OpenAPI), http://127.0.0.1:$(CSPR_API_PORT)/api/v1/robots"
 	@echo "                 operator token in var/operator.token (send as 'Authorization: Bearer <token>')"
 	@echo "Ctrl-C stops both."
