@@ -198,7 +198,10 @@ def test_estop_same_place_on_every_screen_and_keyboard_reachable(stack: ConsoleS
     page.get_by_role("button", name="Sign out").focus()
     for _ in range(40):
         page.keyboard.press("Tab")
-        if page.evaluate("document.activeElement && document.activeElement.getAttribute('aria-label')") == "Emergency stop":
+        if (
+            page.evaluate("document.activeElement && document.activeElement.getAttribute('aria-label')")
+            == "Emergency stop"
+        ):
             break
     else:
         pytest.fail("Tab never reached the Emergency stop button")

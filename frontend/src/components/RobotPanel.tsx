@@ -20,7 +20,8 @@ export function RobotPanel({ robot, controls }: { robot: RobotView; controls: Re
   const stops = t?.stop_reasons ?? (robot.state?.stop_reasons as string[] | undefined) ?? [];
   const seg = t?.segment;
   return (
-    <section className="robot-grid" aria-label="Robot">
+    // data-seq / data-wall-time: the telemetry message on screen (bench/bench_console.py measures bus -> page lag)
+    <section className="robot-grid" aria-label="Robot" data-seq={t?.seq} data-wall-time={t?.wall_time as number | undefined}>
       <div className="panel">
         <h2>Robot state</h2>
         <div className="kv">
