@@ -147,7 +147,8 @@ def main() -> int:
     b = res["bundle"]
     print(f"machine: {res['machine']['before']}")
     print(
-        f"bundle: {b['files']} files, {b['raw_kB']:.1f} kB raw, {b['gzip_kB']:.1f} kB gzip (JS {b['js_gzip_kB']:.1f} kB)"
+        f"bundle: {b['files']} files, {b['raw_kB']:.1f} kB raw, {b['gzip_kB']:.1f} kB gzip "
+        f"(JS {b['js_gzip_kB']:.1f} kB)"
     )
     for key, what in (
         ("load_signin_ms", "load to sign-in form interactive"),
