@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -128,6 +129,58 @@ def test_preview_plots_margins(stack: ConsoleStack, new_page) -> None:
     for seg in ("approach", "lift", "transfer", "place", "retreat"):
         expect(page.get_by_test_id(f"margin-{seg}")).to_have_count(1)
     shot(page, "preview", doc=True)
+
+
+def test_queue_operations(stack: ConsoleStack, new_page) -> None:
+    ensure_idle(stack)
+    page, _ = new_page()
+    sign_in(page, stack)
+    tab(page, "Queue")
+    page.get_by_role("button", name="Pause dispatching").click()
+    expect(page.get_by_text("Dispatching PAUSED")).to_be_visible()
+    q = f"{stack.url}/api/v1/robots/{ROBOT}/queue"
+    assert httpx.get(q, headers=stack.h()).json()["paused"] is True
+    ids = []
+    for k in range(3):
+        body = {
+            "client_ref": f"queue-op-{k}-{time.time_ns()}",
+            "pick": {"x": 0.1, "y": 0.0, "z": 1.9},
+            "place": {"x": -0.1, "y": 0.0, "z": 1.9},
+            "payload_kg": 10,
+        }
+        r = httpx.post(f"{stack.url}/api/v1/jobs", json=body, headers=stack.h(), timeout=10)
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+    table = page.get_by_test_id("queue-table")
+    for i in ids:
+        expect(table).to_contain_text(i)
+    shot(page, "queue", doc=True)
+    row = table.locator("tr", has_text=ids[2])
+    row.get_by_role("button", name="Move to front").click()
+    expect(table.locator("tbody tr").first).to_contain_text(ids[2])
+    assert httpx.get(q, headers=stack.h()).json()["queued"][0] == ids[2]
+    row = table.locator("tr", has_text=ids[1])
+    row.get_by_role("spinbutton").fill("7")
+    row.get_by_role("button", name="Set").click()
+    expect(page.get_by_role("spinbutton", name=f"priority of {ids[1]}")).to_have_value("7")
+    assert httpx.get(f"{stack.url}/api/v1/jobs/{ids[1]}", headers=stack.h()).json()["priority"] == 7
+    table.locator("tr", has_text=ids[0]).get_by_role("button", name="Remove").click()
+    table.locator("tr", has_text=ids[1]).get_by_role("button", name="Cancel").click()
+    table.locator("tr", has_text=ids[2]).get_by_role("button", name="Cancel").click()
+    expect(table.locator("tbody tr")).to_have_count(0)
+    states = {httpx.get(f"{stack.url}/api/v1/jobs/{i}", headers=stack.h()).json()["state"] for i in ids}
+    assert states == {"cancelled"}
+    page.get_by_role("button", name="Resume dispatching").click()
+    expect(page.get_by_role("button", name="Pause dispatching")).to_be_visible()
+    assert httpx.get(q, headers=stack.h()).json()["paused"] is False
+    tab(page, "History")
+    page.get_by_label("State").select_option("cancelled")
+    expect(page.get_by_test_id("history-table")).to_contain_text(ids[0])
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="Export CSV").click()
+    csv = Path(dl.value.path()).read_text()
+    assert csv.splitlines()[0].startswith("job_id,client_ref,robot_id")
+    assert ids[0] in csv
 
 
 def test_estop_then_reset(stack: ConsoleStack, new_page) -> None:
