@@ -1,7 +1,6 @@
-// Sign-in: the token is checked with GET /api/v1/session (role and permissions) or, on a service without it,
-// GET /api/v1/whoami (role only; the permissions then come from the console's copy of the table). The token is
-// kept in sessionStorage: it survives a reload of this tab, not the closing of the browser.
-import { rawJson } from "./api/client";
+// Sign-in: the token is checked with GET /api/v1/session, which gives the role and, per permission, whether the
+// role has it. The token is kept in sessionStorage: it survives a reload of this tab, not the closing of the tab.
+import { makeApi } from "./api/client";
 import { grantsForRole, type Grants } from "./lib/permissions";
 
 const KEY = "cspr.console.token";
@@ -29,33 +28,17 @@ export function forgetToken(): void {
 }
 
 export async function signIn(token: string): Promise<Session> {
-  const s = await rawJson(token, "GET", "/api/v1/session");
-  let role: string;
-  let name = "";
-  let permissions: string[] | undefined;
-  if (s.status === 200) {
-    const b = s.json as { role: string; name?: string; permissions?: unknown };
-    role = b.role;
-    name = b.name ?? "";
-    if (Array.isArray(b.permissions)) {
-      // either ["read", ...] or [{name: "read", ...}, ...]
-      permissions = b.permissions.map((p) => (typeof p === "string" ? p : String((p as { name?: string }).name)));
-    }
-  } else if (s.status === 404) {
-    const w = await rawJson(token, "GET", "/api/v1/whoami");
-    if (w.status !== 200) throw new Error(w.status === 401 ? "The token is not valid (unknown or revoked)" : `Sign-in failed (HTTP ${w.status})`);
-    const b = w.json as { role: string; name: string };
-    role = b.role;
-    name = b.name;
-  } else if (s.status === 401) {
-    throw new Error("The token is not valid (unknown or revoked)");
-  } else {
-    throw new Error(`Sign-in failed (HTTP ${s.status})`);
+  const r = await makeApi(token).GET("/api/v1/session");
+  if (!r.data) {
+    throw new Error(
+      r.response.status === 401 ? "The token is not valid (unknown or revoked)" : `Sign-in failed (HTTP ${r.response.status})`,
+    );
   }
+  const allowed = r.data.permissions.filter((p) => p.allowed).map((p) => p.permission);
   try {
     sessionStorage.setItem(KEY, token);
   } catch {
     /* not kept */
   }
-  return { token, name, grants: grantsForRole(role, permissions) };
+  return { token, name: r.data.name, grants: grantsForRole(r.data.role, allowed) };
 }

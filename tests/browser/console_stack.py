@@ -1,5 +1,6 @@
-"""A real ``cspr core`` and a real job service serving the built console, on free loopback ports, with tokens of
-each role: what the browser tests and bench/bench_console.py run against."""
+"""A real ``cspr core`` and a real job service (``cspr api``, which serves the built console ``frontend/dist`` at
+``/``), on free loopback ports, with a temporary SQLite database and a token of each role: what the browser tests
+and bench/bench_console.py run against."""
 
 from __future__ import annotations
 
@@ -27,8 +28,9 @@ class ConsoleStack:
         self.url = f"http://127.0.0.1:{self.hport}"
         self.core = self._core()
         self.api = Proc(
-            [sys.executable, str(HERE / "serve_console.py"), str(self.hport)],
+            [sys.executable, "-m", "cspr.jobs", "api", "--port", str(self.hport)],
             env(
+                CSPR_API_CONSOLE_DIR=str(DIST),
                 CSPR_DATA_DIR=str(self.tmp),
                 CSPR_API_ZENOH_CONNECT=f"tcp/127.0.0.1:{self.zport}",
                 CSPR_API_ROBOTS=ROBOT,

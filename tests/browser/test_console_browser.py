@@ -67,6 +67,8 @@ def test_sign_in_shows_role_and_live_robot(stack: ConsoleStack, new_page) -> Non
     assert all(100 <= v <= 5000 for v in values), values
     expect(page.get_by_test_id("polygon")).to_be_visible()
     expect(page.get_by_test_id("centroid")).to_be_visible()
+    # telemetry carries td.tp and td.nullspace: the cables' t_min / t_max lines of the paper's Fig. 1 are drawn
+    assert page.locator("[data-testid=polygon] line.bound").count() >= 4
     assert float(page.get_by_test_id("td-margin").inner_text()) > 0
     shot(page, "robot", doc=True)
     page.get_by_role("button", name="Sign out").click()

@@ -41,6 +41,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/session": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * The caller's role and, for every permission, whether it has it and, if not, the role needed
+         * @description The operator console reads it to disable what the role may not do and say why. `robot_commands` maps each robot command verb to the permission it needs. **Roles:** viewer, integrator, operator (read jobs, queues, robots, capability and workspace, and open the live stream).
+         */
+        get: operations["session_api_v1_session_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/jobs": {
         parameters: {
             query?: never;
@@ -608,6 +628,37 @@ export interface components {
             payload_max_kg: number;
         };
         /**
+         * PermissionPublic
+         * @description One permission of :data:`cspr.jobs.security.PERMISSIONS` as it applies to the caller.
+         */
+        PermissionPublic: {
+            /**
+             * Permission
+             * @description its key: read, jobs, queue, requeue, robot_stop, robot_restart
+             */
+            permission: string;
+            /**
+             * Covers
+             * @description what it allows
+             */
+            covers: string;
+            /**
+             * Roles
+             * @description the roles that have it, lowest first
+             */
+            roles: ("viewer" | "integrator" | "operator")[];
+            /**
+             * Allowed
+             * @description whether the caller's role has it
+             */
+            allowed: boolean;
+            /**
+             * Reason
+             * @description empty if allowed, else the role needed, in an operator's words
+             */
+            reason: string;
+        };
+        /**
          * PlannedSegment
          * @description One segment of the planned path (poses in m and deg).
          */
@@ -726,6 +777,28 @@ export interface components {
             state: {
                 [key: string]: unknown;
             } | null;
+        };
+        /**
+         * SessionPublic
+         * @description The caller's role and what it may do: a console disables what the role may not do, with the reason.
+         */
+        SessionPublic: {
+            /**
+             * Name
+             * @description the token's name (anonymous without a token)
+             */
+            name: string;
+            /** Role */
+            role: ("viewer" | "integrator" | "operator") | "anonymous";
+            /** Permissions */
+            permissions: components["schemas"]["PermissionPublic"][];
+            /**
+             * Robot Commands
+             * @description robot command verb -> the permission it needs
+             */
+            robot_commands: {
+                [key: string]: string;
+            };
         };
         /**
          * TokenInfo
@@ -897,6 +970,35 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["TokenInfo"];
+                };
+            };
+            /** @description Missing, malformed, unknown or revoked token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+        };
+    };
+    session_api_v1_session_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
                 };
             };
             /** @description Missing, malformed, unknown or revoked token */
@@ -2034,7 +2136,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes (resume, reset and home only): retry after the Retry-After header's seconds */
+            /** @description Too many writes (resume, reset, home only): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;

@@ -1,7 +1,7 @@
-// What a role may do, as the job service's PERMISSIONS table (backend/cspr/jobs/security.py) says. The console
-// disables what the signed-in role may not do and says which role it needs, before any click. When the service
-// answers GET /api/v1/session with the permissions, those are used; this table is the fallback for a service
-// that only has /whoami.
+// What a role may do. The console disables what the signed-in role may not do and says which role it needs, before
+// any click. Whether the role has a permission comes from GET /api/v1/session (the service's PERMISSIONS table,
+// backend/cspr/jobs/security.py); this copy of the table gives the lowest role needed for the reason's words and
+// the grants when no list is given (unit tests).
 
 export type Role = "viewer" | "integrator" | "operator";
 export type Permission = "read" | "jobs" | "queue" | "requeue" | "robot_stop" | "robot_restart";
