@@ -130,6 +130,7 @@ def test_preview_plots_margins(stack: ConsoleStack, new_page) -> None:
     expect(page.get_by_test_id("preview-verdict")).to_contain_text(re.compile(r"Weakest point: \w+ at \d+ %"))
     for seg in ("approach", "lift", "transfer", "place", "retreat"):
         expect(page.get_by_test_id(f"margin-{seg}")).to_have_count(1)
+    page.get_by_test_id("preview-plot").scroll_into_view_if_needed()
     shot(page, "preview", doc=True)
 
 

@@ -27,6 +27,7 @@ export function Preview({ p }: { p: PreviewResult }) {
             <text x={2} y={s.y(y) + 3} className="tick">{y}</text>
           </g>
         ))}
+        <text x={PAD} y={12} className="tick">margin [N]</text>
         {p.segments.map((seg, k) => (
           <g key={seg.name}>
             <line x1={s.x(k)} x2={s.x(k)} y1={PAD / 2} y2={H - PAD} className="grid" />
