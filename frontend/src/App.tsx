@@ -96,7 +96,7 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
         )}
         {tab === "Queue" && <Queue api={api} robotId={robotId} grants={session.grants} refreshKey={robot.eventCount} log={log} />}
         {tab === "History" && <History api={api} token={session.token} robotId={robotId} grants={session.grants} refreshKey={robot.eventCount} log={log} />}
-        {tab === "Events" && <Events events={robot.events} />}
+        {tab === "Events" && <Events api={api} robotId={robotId} events={robot.events} />}
       </main>
     </div>
   );

@@ -80,7 +80,17 @@ def test_valid_job_reaches_succeeded(stack: ConsoleStack, new_page) -> None:
     page, _ = new_page()
     sign_in(page, stack)
     tab(page, "New job")
-    expect(page.get_by_test_id("workspace-map")).to_be_visible()
+    # a click on the top view sets the pick pose's x, y (the map spans x [-7, 7] m, y [-5, 5] m; its centre is 0, 0)
+    ws = page.get_by_test_id("workspace-map")
+    expect(ws).to_be_visible()
+    box = ws.bounding_box()
+    assert box is not None
+    ws.click(position={"x": box["width"] / 2, "y": box["height"] / 2})
+    assert abs(float(page.get_by_label("Pick x [m]", exact=True).input_value())) < 0.3
+    assert abs(float(page.get_by_label("Pick y [m]", exact=True).input_value())) < 0.3
+    page.get_by_role("radio", name="place").check()
+    ws.click(position={"x": box["width"] * 0.75, "y": box["height"] / 2})
+    assert float(page.get_by_label("Place x [m]", exact=True).input_value()) > 2
     small_job(page)
     ref = page.get_by_label("Client reference").input_value()
     page.get_by_role("button", name="Submit job").click()
@@ -93,7 +103,10 @@ def test_valid_job_reaches_succeeded(stack: ConsoleStack, new_page) -> None:
     assert any(j["client_ref"] == ref and j["state"] == "succeeded" for j in job)
     shot(page, "history", doc=True)
     tab(page, "Events")
-    expect(page.get_by_test_id("events-table")).to_contain_text("completed")
+    log = page.get_by_test_id("events-table")
+    expect(log).to_contain_text("completed")  # the robot's event
+    expect(log).to_contain_text(re.compile(r"Succeeded.*completed \(3 motions\)"))  # the job's transition
+    shot(page, "events", doc=False)
 
 
 def test_infeasible_job_shows_reason_at_field_and_segment(stack: ConsoleStack, new_page) -> None:
