@@ -106,7 +106,7 @@ def test_valid_job_reaches_succeeded(stack: ConsoleStack, new_page) -> None:
     log = page.get_by_test_id("events-table")
     expect(log).to_contain_text("completed")  # the robot's event
     expect(log).to_contain_text(re.compile(r"Succeeded.*completed \(3 motions\)"))  # the job's transition
-    shot(page, "events", doc=False)
+    shot(page, "events", doc=True)
 
 
 def test_infeasible_job_shows_reason_at_field_and_segment(stack: ConsoleStack, new_page) -> None:
