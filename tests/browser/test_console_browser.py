@@ -258,6 +258,7 @@ def test_estop_same_place_on_every_screen_and_keyboard_reachable(stack: ConsoleS
         b = page.get_by_role("button", name="Emergency stop").bounding_box()
         assert b is not None
         boxes.append((round(b["x"]), round(b["y"]), round(b["width"]), round(b["height"])))
+        shot(page, f"{size[0]}x{size[1]}-{name.replace(' ', '-').lower()}")
         # nothing wider than the window (usable at this width without horizontal scrolling)
         assert page.evaluate("document.documentElement.scrollWidth") <= size[0] + 1, name
     assert len(set(boxes)) == 1, boxes
