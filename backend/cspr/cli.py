@@ -486,6 +486,27 @@ def cmd_bus(args: argparse.Namespace) -> int:
     return 1
 
 
+def cmd_viz(args: argparse.Namespace) -> int:
+    """The live 3D view (viser) of the robots on the bus (runs until SIGINT / SIGTERM)."""
+    from cspr.bus.zenoh_config import BusError
+    from cspr.viz import run
+
+    try:
+        return run(
+            get_settings(),
+            host=args.host,
+            port=args.port,
+            connect=args.connect,
+            robot_ids=args.robot_id,
+            robot_model=args.robot,
+            mode=args.mode,
+            on_ready=lambda line: print(line, flush=True),
+        )
+    except BusError as exc:
+        log.error("bus: %s", exc)
+        return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cspr`` command."""
     p = argparse.ArgumentParser(prog="cspr", description="cspr: control software for cable-suspended parallel robots")
@@ -692,6 +713,41 @@ def _add_simulate_parser(sub: Any) -> None:
     bus.add_argument("--mode", choices=["peer", "client"], default=None)
     bus.add_argument("--seconds", type=float, default=10.0, help="for watch: how long")
     bus.set_defaults(func=cmd_bus)
+    _add_viz_parser(sub)
+
+
+def _add_viz_parser(sub: Any) -> None:
+    viz = sub.add_parser(
+        "viz",
+        help="the live 3D view of the robots on the bus (viser web page: cables by tension, feasible polygon, e-stop)",
+        description="A viser web page fed by the Zenoh telemetry: the frame, the platform at its live pose and its "
+        "desired pose, the cables coloured by tension, the feasible polygon of the tension distribution, the mode "
+        "and faults, and an Emergency stop button that goes straight to the robot's cmd/estop. Needs the bus only. "
+        "Settings CSPR_VIZ_* (docs/viewer.md); the arguments override them.",
+    )
+    viz.add_argument("--host", default=None, help="address to serve on (default CSPR_VIZ_HOST or 127.0.0.1)")
+    viz.add_argument("--port", type=int, default=None, help="port of the page and its websocket (default 8080)")
+    viz.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of a core or router (repeatable; default CSPR_VIZ_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
+    )
+    viz.add_argument(
+        "--robot-id",
+        action="append",
+        default=None,
+        metavar="ID",
+        help="robot to show (repeatable); default: every robot whose liveliness token appears",
+    )
+    viz.add_argument(
+        "--robot",
+        default=None,
+        help="robot model for the geometry (shared/robots name or .toml); default: the name the robot's state gives",
+    )
+    viz.add_argument("--mode", choices=["peer", "client"], default=None, help="Zenoh mode (env CSPR_ZENOH_MODE)")
+    viz.set_defaults(func=cmd_viz)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -71,6 +71,25 @@ class Settings(BaseSettings):
     #: instance's robots wait before another instance takes them over (it renews every second).
     api_dispatch_lease_s: float = Field(default=10.0, ge=2.0, le=600.0)
 
+    # --- live 3D view (``cspr viz``; backend/cspr/viz) -------------------------------------------------------------
+    #: Address and port of the viewer's page and websocket (one port; loopback by default). A busy port makes
+    #: viser take the next free one: ``cspr viz`` prints the URL it really serves.
+    viz_host: str = "127.0.0.1"
+    viz_port: int = Field(default=8080, ge=0, le=65535)
+    #: Zenoh endpoints the viewer connects to (comma-separated; the control services' listen endpoints).
+    viz_zenoh_connect: str = "tcp/127.0.0.1:7447"
+    #: Robot ids to show (comma-separated); empty: every robot whose liveliness token appears on the bus.
+    viz_robot_ids: str = ""
+    #: Robot model (shared/robots name or .toml path) for the geometry; empty: the name in the robot's state reply.
+    viz_robot_model: str = ""
+    #: Scene redraw rate [Hz] (viser coalesces faster updates itself) and polygon panel rate [Hz].
+    viz_fps: float = Field(default=30.0, gt=0.0, le=120.0)
+    viz_polygon_hz: float = Field(default=20.0, gt=0.0, le=60.0)
+    #: Points kept in the travelled trace (one every 2 mm of motion).
+    viz_trace_points: int = Field(default=2000, ge=2, le=100_000)
+    #: The console the viewer links to; empty: http://<api_host>:<api_port>/ (the job service serves it at /).
+    viz_console_url: str = ""
+
     @field_validator("log_level")
     @classmethod
     def _check_log_level(cls, value: str) -> str:
