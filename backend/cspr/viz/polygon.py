@@ -140,9 +140,28 @@ def _fmt(v: float) -> str:
     return f"{v:.1f}"
 
 
-def polygon_svg(data: PolygonData, width: int = 300, height: int = 260, title: str = "") -> str:
+def _feet(data: PolygonData, centre: np.ndarray) -> list[np.ndarray]:
+    """The point of each bound line nearest to centre (so a view that holds them all shows every line)."""
+    feet = []
+    if data.tp is None or data.N is None:
+        return feet
+    for i in range(len(data.tp)):
+        n = data.N[i]
+        nn = float(n @ n)
+        if nn < 1e-18:
+            continue
+        for bound in (data.t_min[i], data.t_max[i]):
+            feet.append(centre + (float(bound - data.tp[i]) - float(n @ centre)) / nn * n)
+    return feet
+
+
+def polygon_svg(data: PolygonData, width: int = 300, height: int = 260, title: str = "", view: str = "lines") -> str:
     """Inline SVG of the λ plane: the 2m bound lines (solid t_max, dashed t_min, one colour per cable), the
-    polygon, its vertices, the centroid and the margin circle, with the status and margin as text."""
+    polygon, its vertices, the centroid and the margin circle, with the status and margin as text.
+
+    view: ``"lines"`` frames every bound line and the polygon (as Fig. 1: how far each bound is), ``"polygon"``
+    zooms on the polygon (lines that miss the view are not drawn).
+    """
     has_poly = len(data.vertices) > 0
     if has_poly:
         centre = data.vertices.mean(axis=0)
@@ -150,6 +169,12 @@ def polygon_svg(data: PolygonData, width: int = 300, height: int = 260, title: s
     else:
         centre = data.centroid if data.centroid is not None else np.zeros(2)
         span = float(np.max(data.t_max - data.t_min)) if len(data.t_max) else 1000.0
+    if view == "lines":
+        pts = np.array([*_feet(data, centre), *data.vertices]).reshape(-1, 2)
+        if len(pts):
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            centre = (lo + hi) / 2.0
+            span = max(span, float((hi - lo).max()) / 2.0 * 1.1)
     aspect = width / height
     half_x, half_y = span * max(aspect, 1.0), span * max(1.0 / aspect, 1.0)
     box = (centre[0] - half_x, centre[0] + half_x, centre[1] - half_y, centre[1] + half_y)

@@ -90,7 +90,12 @@ class RobotScene:
         ring = np.stack([A[order], A[np.roll(order, -1)]], axis=1)
         self.nodes["frame/top"] = sc.add_line_segments("/robot/frame/top", ring, FRAME_RGB, thickness=0.03)
         self.nodes["frame/exit_points"] = sc.add_point_cloud(
-            "/robot/frame/exit_points", A.astype(np.float32), (20, 20, 20), point_size=0.12, point_shape="circle"
+            "/robot/frame/exit_points",
+            A.astype(np.float32),
+            (20, 20, 20),
+            point_size=0.12,
+            point_shape="circle",
+            precision="float32",
         )
         span = float(np.ptp(A[:, :2], axis=0).max()) + 2.0
         self.nodes["frame/ground"] = sc.add_grid("/robot/frame/ground", width=span, height=span, cell_size=1.0)

@@ -46,6 +46,7 @@ MODE_COLOURS = {
     "faulted": "#dc3545",
     "estopped": "#dc3545",
 }
+POLYGON_VIEWS = {"all bound lines": "lines", "zoom on the polygon": "polygon"}
 TENSION_SOURCES = {"measured (plant)": "simulated", "commanded": "commanded"}
 
 
@@ -82,6 +83,7 @@ class VizServer:
         self.last_msg: dict | None = None
         self.last_polygon: poly.PolygonData | None = None
         self.last_polygon_msg: dict | None = None  # the telemetry the panel was drawn from
+        self.table_msg: dict | None = None  # the telemetry of the tension table
         #: frames drawn, and the Python cost of the last frames and polygon updates [s] (bench_viz reads them)
         self.frames = 0
         self.frame_cost_s: deque = deque(maxlen=2000)
@@ -136,6 +138,9 @@ class VizServer:
             self.gui_labels.on_update(lambda _e: self._set_labels(self.gui_labels.value))
             self.gui_tensions = gui.add_html("")
         with gui.add_folder("Feasible polygon"):
+            self.gui_polygon_view = gui.add_dropdown(
+                "View", list(POLYGON_VIEWS), initial_value="all bound lines", hint="frame every t_min/t_max line"
+            )
             self.gui_polygon = gui.add_html("<div>no telemetry yet</div>")
         with gui.add_folder("Events", expand_by_default=False):
             self.gui_events = gui.add_html("")
@@ -211,11 +216,12 @@ class VizServer:
                     link = self.feed.link(self.robot_id) if self.robot_id else None
                     if link is not None:
                         self._draw(link, draw_polygon=t0 >= next_poly)
+                    if t0 >= next_status:
+                        next_status = t0 + STATUS_PERIOD_S
+                        self._draw_status(link)
                 if t0 >= next_poly:
-                    next_poly = t0 + poly_period
-                if t0 >= next_status:
-                    next_status = t0 + STATUS_PERIOD_S
-                    self._draw_status(link)
+                    # on a fixed schedule (not "period after the last"), so the 30 Hz frames give 20 Hz
+                    next_poly = max(next_poly + poly_period, t0 - poly_period)
             except Exception:  # the view must outlive a bad message
                 log.exception("viewer render error")
             self._stop.wait(max(0.0, frame_period - (time.monotonic() - t0)))
@@ -251,7 +257,8 @@ class VizServer:
         if draw_polygon and received != self._drawn_poly:
             t1 = time.perf_counter()
             data = poly.polygon_data(msg, self.scene.robot)
-            self.gui_polygon.content = poly.polygon_svg(data, title=link.robot_id)
+            view = POLYGON_VIEWS[self.gui_polygon_view.value]
+            self.gui_polygon.content = poly.polygon_svg(data, title=link.robot_id, view=view)
             self.polygon_cost_s.append(time.perf_counter() - t1)
             self.last_polygon, self.last_polygon_msg = data, msg
             self._drawn_poly = received
@@ -261,6 +268,7 @@ class VizServer:
         self.gui_status.content = self._status_html(link, msg)
         if msg is not None:
             self.gui_tensions.content = _tension_table(msg, TENSION_SOURCES[self.gui_source.value])
+            self.table_msg = msg
         if link is not None:
             rows = [
                 f"<li>t={e.get('t', 0):.2f} s {html.escape(e.get('kind', ''))} → {html.escape(e.get('mode', ''))}"
