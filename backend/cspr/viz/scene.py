@@ -39,6 +39,7 @@ PAYLOAD_RGB = (200, 140, 40)
 FRAME_RGB = (110, 110, 110)
 TRACE_RGB = (30, 30, 30)
 PLANNED_RGB = (40, 170, 90)
+#: Line widths are in screen pixels, so cables stay visible from across the 15 m frame.
 #: Trace sampling: a new point when the platform has moved this far [m].
 TRACE_STEP_M = 0.002
 
@@ -84,11 +85,13 @@ class RobotScene:
         ground = A.copy()
         ground[:, 2] = 0.0
         self.nodes["frame/posts"] = sc.add_line_segments(
-            "/robot/frame/posts", np.stack([ground, A], axis=1), FRAME_RGB, thickness=0.04
+            "/robot/frame/posts", np.stack([ground, A], axis=1), FRAME_RGB, thickness=2.0, thickness_units="screen"
         )
         order = np.argsort(np.arctan2(A[:, 1], A[:, 0]))  # around the frame, so the ring does not cross itself
         ring = np.stack([A[order], A[np.roll(order, -1)]], axis=1)
-        self.nodes["frame/top"] = sc.add_line_segments("/robot/frame/top", ring, FRAME_RGB, thickness=0.03)
+        self.nodes["frame/top"] = sc.add_line_segments(
+            "/robot/frame/top", ring, FRAME_RGB, thickness=1.5, thickness_units="screen"
+        )
         self.nodes["frame/exit_points"] = sc.add_point_cloud(
             "/robot/frame/exit_points",
             A.astype(np.float32),
@@ -101,8 +104,13 @@ class RobotScene:
         self.nodes["frame/ground"] = sc.add_grid("/robot/frame/ground", width=span, height=span, cell_size=1.0)
         # the platform at its live pose, and the payload at its centre of mass when one is carried
         self.platform = sc.add_frame("/robot/platform", show_axes=True, axes_length=0.4, axes_radius=0.015)
+        # see-through, so the payload inside (at the COM) shows
         self.body = sc.add_box(
-            "/robot/platform/body", PLATFORM_RGB, tuple(self.platform_size), position=tuple(self.platform_centre)
+            "/robot/platform/body",
+            PLATFORM_RGB,
+            tuple(self.platform_size),
+            position=tuple(self.platform_centre),
+            opacity=0.55,
         )
         self.payload = sc.add_box(
             "/robot/platform/payload", PAYLOAD_RGB, (0.3, 0.3, 0.3), position=tuple(robot.com), visible=False
@@ -119,13 +127,27 @@ class RobotScene:
         )
         # the cables: one handle, m segments A_i -> B_i(pose), a colour per end point
         self.cables = sc.add_line_segments(
-            "/robot/cables", np.zeros((self.m, 2, 3), np.float32), np.zeros((self.m, 2, 3), np.uint8), thickness=0.03
+            "/robot/cables",
+            np.zeros((self.m, 2, 3), np.float32),
+            np.zeros((self.m, 2, 3), np.uint8),
+            thickness=4.0,
+            thickness_units="screen",
         )
         self.planned = sc.add_line_segments(
-            "/robot/path/planned", np.zeros((1, 2, 3), np.float32), PLANNED_RGB, thickness=0.015, visible=False
+            "/robot/path/planned",
+            np.zeros((1, 2, 3), np.float32),
+            PLANNED_RGB,
+            thickness=2.0,
+            thickness_units="screen",
+            visible=False,
         )
         self.trace = sc.add_line_segments(
-            "/robot/path/trace", np.zeros((1, 2, 3), np.float32), TRACE_RGB, thickness=0.012, visible=False
+            "/robot/path/trace",
+            np.zeros((1, 2, 3), np.float32),
+            TRACE_RGB,
+            thickness=2.0,
+            thickness_units="screen",
+            visible=False,
         )
         self.labels = [
             sc.add_label(f"/robot/labels/cable_{i + 1}", f"c{i + 1}", visible=False, font_screen_scale=0.8)

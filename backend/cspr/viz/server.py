@@ -101,7 +101,7 @@ class VizServer:
         self.server = s = viser.ViserServer(host=self.opt.host, port=self.opt.port, label="cspr viewer", verbose=False)
         s.gui.configure_theme(show_share_button=False, control_width="medium", brand_color=(27, 79, 138))
         s.scene.set_up_direction("+z")
-        s.initial_camera.position = (14.0, -16.0, 11.0)
+        s.initial_camera.position = (10.0, -12.0, 8.0)  # [m], the frame's corner, above
         s.initial_camera.look_at = (0.0, 0.0, 2.0)
         self._build_gui()
         self._thread = threading.Thread(target=self._render_loop, name="cspr-viz-render", daemon=True)
