@@ -78,11 +78,13 @@ bench: build system-deps
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
+	$(PY) bench/bench_viz.py
 
 # `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
-# control service on the Zenoh bus and the job service (REST API) on 127.0.0.1 until Ctrl-C.
+# control service on the Zenoh bus, the job service (REST API) and the live 3D view on 127.0.0.1 until Ctrl-C.
 CSPR_PORT ?= 7447
 CSPR_API_PORT ?= 8000
+CSPR_VIZ_PORT ?= 8080
 run: build
 	$(VENV)/bin/cspr td --robot cogiro --pose 1 3 2.5 15 35 25 --deg --mass 40.9 --tmin 10 --tmax 1000 \
 	    --plot out/fig1_polygon.png
@@ -95,11 +97,13 @@ run: build
 	@echo "                 cspr/cogiro-1/{telemetry,state,events,cmd/<verb>}; try: .venv/bin/cspr bus state cogiro-1 --connect tcp/127.0.0.1:$(CSPR_PORT)"
 	@echo "Job service:     http://127.0.0.1:$(CSPR_API_PORT)/docs (OpenAPI), http://127.0.0.1:$(CSPR_API_PORT)/api/v1/robots"
 	@echo "                 operator token in var/operator.token (send as 'Authorization: Bearer <token>')"
-	@echo "Ctrl-C stops both."
+	@echo "3D view:         http://127.0.0.1:$(CSPR_VIZ_PORT)/ (viser; if the port is busy it takes the next one: see its 'cspr viewer:' line)"
+	@echo "Ctrl-C stops all three."
 	@$(VENV)/bin/cspr core --robot cogiro --robot-id cogiro-1 --listen tcp/127.0.0.1:$(CSPR_PORT) & C=$$!; \
 	  CSPR_API_ZENOH_CONNECT=tcp/127.0.0.1:$(CSPR_PORT) $(VENV)/bin/cspr api --port $(CSPR_API_PORT) & A=$$!; \
-	  trap '' INT; trap 'kill -TERM $$C $$A 2>/dev/null' TERM; \
-	  wait $$C; wait $$A; true
+	  CSPR_API_PORT=$(CSPR_API_PORT) $(VENV)/bin/cspr viz --port $(CSPR_VIZ_PORT) --connect tcp/127.0.0.1:$(CSPR_PORT) & V=$$!; \
+	  trap '' INT; trap 'kill -TERM $$C $$A $$V 2>/dev/null' TERM; \
+	  wait $$C; wait $$A; wait $$V; true
 
 clean:
 	rm -rf build $(VENV) backend/*.egg-info backend/cspr/*.so

@@ -261,7 +261,7 @@ def test_offline_and_recovery():
     try:
         core.wait_alive(session)
         wait_until(lambda: viewer.scene is not None and viewer._online, 15.0, "viewer online")
-        assert 'data-online="1"' in viewer.gui_status.content
+        wait_until(lambda: 'data-online="1"' in viewer.gui_status.content, 2.0, "status online")
         core.stop()
         wait_until(lambda: 'data-online="0"' in viewer.gui_status.content, 5.0, "OFFLINE shown")
         assert "OFFLINE" in viewer.gui_status.content

@@ -15,7 +15,6 @@ about to be) is magenta, one as close to t_max is red, so both stand out from th
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -65,6 +64,43 @@ def rgb_hex(rgb: Sequence[int]) -> str:
 
 def _wxyz(pose: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(Robot.rotation(pose)).wxyz
+
+
+class _Polyline:
+    """The last n points of a path, kept in a numpy ring (no per-frame list building); a point is added only
+    when it is TRACE_STEP_M away from the previous one."""
+
+    def __init__(self, n: int) -> None:
+        self.buf = np.zeros((max(2, n), 3), np.float32)
+        self.count = 0  # points ever added
+
+    def __len__(self) -> int:
+        return min(self.count, len(self.buf))
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def add(self, p: np.ndarray) -> bool:
+        n = len(self.buf)
+        if self.count and np.linalg.norm(self.buf[(self.count - 1) % n] - p) <= TRACE_STEP_M:
+            return False
+        self.buf[self.count % n] = p
+        self.count += 1
+        return True
+
+    def points(self) -> np.ndarray:
+        n = len(self.buf)
+        if self.count <= n:
+            return self.buf[: self.count]
+        k = self.count % n
+        return np.concatenate([self.buf[k:], self.buf[:k]])
+
+    def segments(self) -> np.ndarray:
+        """(k-1, 2, 3) consecutive pairs (one degenerate segment while there is a single point)."""
+        pts = self.points()
+        if len(pts) < 2:
+            pts = np.repeat(pts[:1], 2, axis=0)
+        return np.stack([pts[:-1], pts[1:]], axis=1)
 
 
 class RobotScene:
@@ -156,8 +192,8 @@ class RobotScene:
         self.offline_label = sc.add_label(
             "/robot/offline", "OFFLINE", position=(0.0, 0.0, float(A[:, 2].max()) + 0.5), visible=False
         )
-        self._trace: deque = deque(maxlen=max(2, trace_points))
-        self._planned: list[np.ndarray] = []
+        self._trace = _Polyline(trace_points)
+        self._planned = _Polyline(trace_points)
         self._motion_id: int | None = None
         self.labels_on = False
         self.last_rgb = np.zeros((self.m, 3), np.uint8)
@@ -200,21 +236,18 @@ class RobotScene:
 
     def _paths(self, msg: dict, x: np.ndarray, x_d: np.ndarray) -> None:
         motion = int(msg.get("motion_id") or 0)
-        if motion != self._motion_id:
-            self._motion_id = motion
-            self._planned = []
         moving = msg.get("mode") in ("running", "paused", "stopping")
+        if motion != self._motion_id and moving:
+            self._motion_id = motion
+            self._planned.clear()
         # the planned path of the current motion: the desired positions the trajectory has visited (the bus
         # contract does not carry the loaded waypoints yet)
-        if moving and (not self._planned or np.linalg.norm(self._planned[-1] - x_d[:3]) > TRACE_STEP_M):
-            self._planned.append(x_d[:3].copy())
-        if not self._trace or np.linalg.norm(self._trace[-1] - x[:3]) > TRACE_STEP_M:
-            self._trace.append(x[:3].copy())
-        for handle, pts in ((self.planned, self._planned), (self.trace, list(self._trace))):
-            if len(pts) >= 2:
-                arr = np.asarray(pts, dtype=np.float32)
-                handle.points = np.stack([arr[:-1], arr[1:]], axis=1)
-                handle.visible = True
+        if moving and self._planned.add(x_d[:3]):
+            self.planned.points = self._planned.segments()
+            self.planned.visible = True
+        if self._trace.add(x[:3]):
+            self.trace.points = self._trace.segments()
+            self.trace.visible = len(self._trace) >= 2
 
     def set_labels(self, on: bool) -> None:
         self.labels_on = on

@@ -84,7 +84,8 @@ class VizServer:
         self.last_polygon: poly.PolygonData | None = None
         self.last_polygon_msg: dict | None = None  # the telemetry the panel was drawn from
         self.table_msg: dict | None = None  # the telemetry of the tension table
-        #: frames drawn, and the Python cost of the last frames and polygon updates [s] (bench_viz reads them)
+        #: frames drawn, and the CPU time of the render thread per frame and per polygon update [s] (thread time:
+        #: what the viewer spends, not the waits for the GIL or a loaded machine; bench_viz reads them)
         self.frames = 0
         self.frame_cost_s: deque = deque(maxlen=2000)
         self.polygon_cost_s: deque = deque(maxlen=2000)
@@ -248,18 +249,18 @@ class VizServer:
                 return
             self.scene = RobotScene(self.server, robot, self.opt.trace_points)
             self.scene.set_labels(self.gui_labels.value)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         with self.server.atomic():
             self.scene.update(msg, TENSION_SOURCES[self.gui_source.value], online)
-        self.frame_cost_s.append(time.perf_counter() - t0)
+        self.frame_cost_s.append(time.thread_time() - t0)
         self.frames += 1
         self._drawn, self._online, self.last_msg = received, online, msg
         if draw_polygon and received != self._drawn_poly:
-            t1 = time.perf_counter()
+            t1 = time.thread_time()
             data = poly.polygon_data(msg, self.scene.robot)
             view = POLYGON_VIEWS[self.gui_polygon_view.value]
             self.gui_polygon.content = poly.polygon_svg(data, title=link.robot_id, view=view)
-            self.polygon_cost_s.append(time.perf_counter() - t1)
+            self.polygon_cost_s.append(time.thread_time() - t1)
             self.last_polygon, self.last_polygon_msg = data, msg
             self._drawn_poly = received
 
