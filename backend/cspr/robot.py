@@ -281,6 +281,8 @@ class _RobotFile(_Table):
     winch: WinchParams
     cable: CableParams
     workspace: _WorkspaceTable
+    #: CAN drives; validated by cspr.drives.config.load_drives_config when the drives are used.
+    drives: dict[str, Any] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Self:
