@@ -297,7 +297,7 @@ def check_bus_load(config: DrivesConfig) -> list[BusLoad]:
 def _winch_defaults(raw: dict[str, Any]) -> dict[str, Any]:
     winch = raw.get("winch", {})
     defaults: dict[str, Any] = {}
-    if "encoder_counts_per_rev" in winch and winch["encoder_counts_per_rev"]:
+    if winch.get("encoder_counts_per_rev"):
         defaults["counts_per_rev"] = int(winch["encoder_counts_per_rev"])
     if "gear_ratio" in winch:
         defaults["gear_ratio"] = winch["gear_ratio"]

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from canopen import objectdictionary as odm
-from canopen.objectdictionary import ODArray, ODRecord, ODVariable, ObjectDictionary
+from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
 __all__ = [
     "DEFAULT_EDS",
