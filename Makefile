@@ -78,6 +78,7 @@ bench: build system-deps
 	$(PY) bench/bench_control.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
+	$(PY) bench/bench_drives.py
 
 # `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
 # control service on the Zenoh bus and the job service (REST API) on 127.0.0.1 until Ctrl-C.

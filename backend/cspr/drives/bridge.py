@@ -41,7 +41,7 @@ import canopen
 
 from cspr.drives import cia402
 from cspr.drives.cia402 import Mode, State
-from cspr.drives.config import BusLoad, DrivesConfig, check_bus_load
+from cspr.drives.config import BusLoad, DrivesConfig, bus_loads, check_bus_load
 from cspr.drives.pdo import SYNC_COB_ID, PdoLayout, rpdo_cob_id, tpdo_cob_id
 
 __all__ = [
@@ -171,8 +171,12 @@ class DriveBridge:
         *,
         on_measurement: Callable[[Measurement], None] | None = None,
         on_fault: Callable[[DriveFault], None] | None = None,
+        enforce_bus_load: bool = True,
     ) -> None:
         self.config = config
+        #: False only for software buses that have no bit rate (bench/bench_drives.py at 1 kHz): the check is
+        #: still computed (``bus_loads``), not enforced.
+        self.enforce_bus_load = enforce_bus_load
         self.on_measurement = on_measurement
         self.on_fault = on_fault
         self.lifecycle = Lifecycle.UNCONFIGURED
@@ -207,7 +211,7 @@ class DriveBridge:
             BusLoadError: the buses cannot carry the configuration (nothing is opened).
             DrivesStartError: a drive did not boot, refused its configuration, or sends no TPDOs.
         """
-        self.bus_loads = check_bus_load(self.config)
+        self.bus_loads = check_bus_load(self.config) if self.enforce_bus_load else bus_loads(self.config)
         try:
             for k in range(len(self.config.bus)):
                 self._buses.append(self._open_bus(k))
