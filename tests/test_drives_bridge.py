@@ -92,7 +92,7 @@ def test_boot_configures_pdo_mapping_read_back_by_sdo(rig: Rig) -> None:
         assert node.sdo[0x1400][1].raw == 0x200 + bus.node_ids[2] and node.sdo[0x1800][2].raw == 1
         assert node.sdo[0x1402][1].raw & 0x80000000  # unused channels disabled
         assert node.sdo[0x6091][1].raw == 3 and node.sdo[0x608F][1].raw == 1 << 20
-        assert node.sdo[0x6041].raw & 0x4F == 0x40 # switch on disabled: configured is read only
+        assert node.sdo[0x6041].raw & 0x4F == 0x40  # switch on disabled: configured is read only
     finally:
         net.disconnect()
     assert all(d.node.nmt.state == "OPERATIONAL" for d in rig.sim.drives)
