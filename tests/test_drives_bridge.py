@@ -128,7 +128,7 @@ def test_drive_fault_stops_with_emcy_and_statusword_then_reset_recovers(rig: Rig
     assert rig.bridge.lifecycle is Lifecycle.ERROR
     first = rig.faults[0]
     assert first.cable == 2 and first.node_id == 3 and first.bus == "can0"
-    assert "0x7300" in str(next(f for f in rig.faults if f.reason is FaultReason.EMCY))
+    assert "EMCY 0x7300 (sensor (encoder))" in str(next(f for f in rig.faults if f.reason is FaultReason.EMCY))
     # controlled stop: the healthy drives were quick-stopped and end with the power stage off, torque zero
     assert _wait(lambda: all(d.state.value == "switch on disabled" for d in rig.sim.drives if d.cable != 2))
     assert rig.sim.drive(2).state.value == "fault"
@@ -214,3 +214,29 @@ def test_garbage_frames_counted_and_change_nothing(rig: Rig) -> None:
     assert m is not None and m.torque_Nm == pytest.approx(torques, abs=0.015)
     for k in range(8):
         assert m.angle_rad[k] == pytest.approx(rig.shafts.angle[k], abs=abs(rig.shafts.velocity[k]) * 0.05 + 1e-5)
+
+
+def test_csp_alternative_follows_positions() -> None:
+    """Cyclic synchronous position: the drive closes the loop, the bridge sends motor angles."""
+    r = Rig()
+    cfg = DrivesConfig.model_validate(
+        {**r.config.model_dump(), "mode": "csp", "pdo": {"rpdo": [["controlword", "target_position"]]}}
+    )
+    r.config = cfg
+    r.sim = SimulatedDrives(cfg, r.shafts)
+    r.bridge = DriveBridge(cfg, on_fault=r.faults.append)
+    r.sim.start()
+    try:
+        r.bridge.start()
+        assert all(d.mode == 8 for d in r.sim.drives)
+        r.bridge.set_positions([0.0] * 8)
+        r.bridge.enable()
+        targets = [0.1 * (k + 1) * (-1) ** k for k in range(8)]  # [rad]
+        r.bridge.set_positions(targets)
+        assert _wait(lambda: all(abs(a - t) < 1e-3 for a, t in zip(r.shafts.angle, targets, strict=True)))
+        m = r.bridge.latest()
+        assert m is not None and m.angle_rad == pytest.approx(targets, abs=2e-3)
+        assert not r.faults
+    finally:
+        r.bridge.stop()
+        r.sim.stop()

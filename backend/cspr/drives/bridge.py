@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -120,6 +121,20 @@ class BusCounters:
     overruns: int = 0  # cycles started later than one period after their deadline
 
 
+#: EMCY error codes (CiA 301 / CiA 402) named in an operator's words; others get canopen's generic description.
+EMCY_CODES: dict[int, str] = {
+    0x2310: "over-current",
+    0x3210: "DC link over-voltage",
+    0x3220: "DC link under-voltage",
+    0x4310: "drive over-temperature",
+    0x5441: "safe torque off",
+    0x7121: "motor blocked",
+    0x7300: "sensor (encoder)",
+    0x8130: "heartbeat or life guard error",
+    0x8611: "following error",
+}
+
+
 class DrivesStartError(RuntimeError):
     """The drives could not be brought to CONFIGURED (no boot-up, an SDO refused, a mapping read back wrong)."""
 
@@ -172,11 +187,15 @@ class DriveBridge:
         on_measurement: Callable[[Measurement], None] | None = None,
         on_fault: Callable[[DriveFault], None] | None = None,
         enforce_bus_load: bool = True,
+        rt_priority: int | None = None,
     ) -> None:
         self.config = config
         #: False only for software buses that have no bit rate (bench/bench_drives.py at 1 kHz): the check is
         #: still computed (``bus_loads``), not enforced.
         self.enforce_bus_load = enforce_bus_load
+        #: SCHED_FIFO priority (1-99) of the cyclic and receiver threads; None: normal scheduling.
+        self.rt_priority = rt_priority
+        self.rt_granted: bool | None = None  # whether the kernel granted it (None: not asked)
         self.on_measurement = on_measurement
         self.on_fault = on_fault
         self.lifecycle = Lifecycle.UNCONFIGURED
@@ -477,7 +496,20 @@ class DriveBridge:
     def _frame(cob: int, data: bytes) -> can.Message:
         return can.Message(arbitration_id=cob, data=data, is_extended_id=False)
 
+    def _realtime(self) -> None:
+        """Ask for SCHED_FIFO for the calling thread (Linux: pid 0 is the calling thread)."""
+        if self.rt_priority is None:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            self.rt_granted = True if self.rt_granted is None else self.rt_granted
+        except (PermissionError, OSError, AttributeError) as exc:
+            if self.rt_granted is not False:
+                logger.warning("drives: SCHED_FIFO %d refused (%s); normal scheduling", self.rt_priority, exc)
+            self.rt_granted = False
+
     def _receive(self, bus: _Bus) -> None:
+        self._realtime()
         raw = bus.raw
         assert raw is not None
         c = bus.counters
@@ -533,6 +565,7 @@ class DriveBridge:
         period = self.config.period_s
         window = self.config.tpdo_window * period
         sync = self._frame(SYNC_COB_ID, b"")
+        self._realtime()
         t_next = time.perf_counter()
         while self._running:
             now = time.perf_counter()
@@ -675,12 +708,9 @@ class DriveBridge:
     def _on_emcy(self, bus: _Bus, d: _Drive, entry: canopen.emcy.EmcyError) -> None:
         if entry.code == 0:
             return  # "error reset / no error": the drive clearing its fault
-        self._fault(
-            bus,
-            d,
-            FaultReason.EMCY,
-            f"EMCY 0x{entry.code:04X} ({entry.get_desc()}), error register 0x{entry.register:02X}",
-        )
+        what = EMCY_CODES.get(entry.code) or entry.get_desc() or "no description"
+        detail = f"EMCY 0x{entry.code:04X} ({what}), error register 0x{entry.register:02X}"
+        self._fault(bus, d, FaultReason.EMCY, detail)
 
     def _fault(self, bus: _Bus, d: _Drive | None, reason: FaultReason, detail: str) -> None:
         fault = DriveFault(bus.name, d.node_id if d else 0, d.cable if d else -1, reason, detail, time.monotonic())

@@ -130,6 +130,11 @@ class SimulatedDrive:
         self._rpdo: dict[int, PdoLayout] = {}  # COB-ID -> layout
         self._tpdo: list[tuple[int, PdoLayout]] = []
         self._lock = threading.Lock()
+        # CSP gains, critically damped for the assumed shaft inertia and stable at one evaluation per cycle
+        # (kd T / J = 0.5): kd [N m s/rad], kp [N m/rad].
+        inertia = getattr(shafts, "inertia", 0.03)
+        self._kd = 0.5 * inertia / config.period_s
+        self._kp = self._kd**2 / (4.0 * inertia)
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
 
@@ -271,9 +276,9 @@ class SimulatedDrive:
             if self.state is State.OPERATION_ENABLED:
                 if self.mode == Mode.CYCLIC_SYNC_TORQUE:
                     units = self._target_torque
-                else:  # CSP: the drive's own stiff PD position loop [N m/rad, N m s/rad]
+                else:  # CSP: the drive's own PD position loop, evaluated once per SYNC here
                     err = self._target_position * sc.rad_per_count - self._position
-                    units = round((400.0 * err - 20.0 * self._velocity) / sc.nm_per_unit)
+                    units = round((self._kp * err - self._kd * self._velocity) / sc.nm_per_unit)
                 limit = round(sc.max_torque_Nm / sc.nm_per_unit)
                 units = max(-limit, min(limit, units))
             self._torque_units = max(-32768, min(32767, units))
