@@ -8,7 +8,10 @@ GIL), and the worst SYNC -> RPDO time. Layout ``--layout cogiro``: the robot fil
 8 drives on one bus. A virtual bus has no bit rate: the bus-load check is computed and printed but not enforced
 (a real 1 Mbit/s bus refuses 1 kHz with this PDO layout, see docs/drives.md).
 
-Usage: python bench/bench_drives.py [--seconds S] [--rates 250,500,1000] [--layout cogiro|one]
+Then, at 500 Hz, the time from each injected fault (EMCY, muted TPDOs, stopped heartbeat) to the bridge's fault,
+and the duration of the fault reset that follows.
+
+Usage: python bench/bench_drives.py [--seconds S] [--rates 250,500,1000] [--layout cogiro|one] [--fifo PRIO]
        [--out out/bench_drives.json]
 """
 
@@ -32,12 +35,12 @@ from cspr.robot import Robot
 logger = logging.getLogger("bench_drives")
 
 
-def run(base: DrivesConfig, rate: float, seconds: float) -> dict:
+def run(base: DrivesConfig, rate: float, seconds: float, rt_priority: int | None) -> dict:
     cfg = DrivesConfig.model_validate({**base.model_dump(), "cycle_hz": rate, "missing_tpdo_limit": 10**6})
     cfg = cfg.simulated(f"bench{uuid.uuid4().hex[:6]}")
     sim = SimulatedDrives(cfg, IntegratorShafts(cfg.m))
     sim.start()
-    bridge = DriveBridge(cfg, enforce_bus_load=False)
+    bridge = DriveBridge(cfg, enforce_bus_load=False, rt_priority=rt_priority)
     try:
         bridge.start()
         bridge.enable([0.1] * cfg.m)
@@ -64,10 +67,54 @@ def run(base: DrivesConfig, rate: float, seconds: float) -> dict:
             "sync_to_rpdo_max_ms": round(1e3 * bridge.cycle_wall_max_s, 2),
             "bus_load_pct_if_real": [round(100 * ld.load, 1) for ld in bridge.bus_loads],
             "lifecycle_end": bridge.lifecycle.value,
+            "sched_fifo": bridge.rt_granted,
         }
     finally:
         bridge.stop()
         sim.stop()
+
+
+def _time_to_fault(bridge: DriveBridge, n_before: int, t0: float, timeout_s: float = 3.0) -> float:
+    while len(bridge.faults) <= n_before and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.0005)
+    return bridge.faults[n_before].time_s - t0 if len(bridge.faults) > n_before else float("nan")
+
+
+def supervision(base: DrivesConfig, rate: float, rt_priority: int | None) -> dict:
+    """Detection times of each fault, and the fault reset's duration (canopen's reset_from_fault waits 0.4 s)."""
+    # 10 missing cycles in a row (20 ms): on the loaded CI machine 3 trips on scheduling stalls alone.
+    cfg = DrivesConfig.model_validate({**base.model_dump(), "cycle_hz": rate, "missing_tpdo_limit": 10})
+    cfg = cfg.simulated(f"sup{uuid.uuid4().hex[:6]}")
+    sim = SimulatedDrives(cfg, IntegratorShafts(cfg.m))
+    sim.start()
+    bridge = DriveBridge(cfg, enforce_bus_load=False, rt_priority=rt_priority)
+    out: dict[str, float] = {}
+    try:
+        bridge.start()
+
+        def trial(name: str, inject, undo) -> None:
+            bridge.enable([0.1] * cfg.m)
+            n = len(bridge.faults)
+            t0 = time.monotonic()
+            inject()
+            out[f"{name}_detect_ms"] = round(1e3 * _time_to_fault(bridge, n, t0), 1)
+            undo()
+            t0 = time.perf_counter()
+            bridge.reset_fault()
+            out[f"{name}_reset_ms"] = round(1e3 * (time.perf_counter() - t0), 1)
+
+        d = sim.drive(3)
+        trial("emcy", lambda: d.inject_fault(0x2310), lambda: None)
+        trial("missing_tpdo", lambda: setattr(d, "mute_tpdo", True), lambda: setattr(d, "mute_tpdo", False))
+        trial(
+            "heartbeat",
+            d.stop_heartbeat,
+            lambda: d.node.nmt.start_heartbeat(cfg.heartbeat_producer_ms),
+        )
+    finally:
+        bridge.stop()
+        sim.stop()
+    return out
 
 
 def main() -> int:
@@ -76,6 +123,7 @@ def main() -> int:
     ap.add_argument("--rates", default="250,500,1000", help="cycle rates [Hz], comma-separated")
     ap.add_argument("--layout", choices=("cogiro", "one"), default="cogiro")
     ap.add_argument("--out", type=Path, default=Path("out/bench_drives.json"))
+    ap.add_argument("--fifo", type=int, default=None, metavar="PRIO", help="SCHED_FIFO priority of the bridge threads")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     base = load_drives_config(Robot.load("cogiro").source_path)
@@ -83,16 +131,23 @@ def main() -> int:
         one = [{"name": "can0", "channel": "can0", "node_ids": list(range(1, 9)), "cables": list(range(8))}]
         base = DrivesConfig.model_validate({**base.model_dump(), "bus": one})
     info = machine()
-    rows = [run(base, float(r), args.seconds) for r in args.rates.split(",")]
+    rows = [run(base, float(r), args.seconds, args.fifo) for r in args.rates.split(",")]
+    sup = supervision(base, 500.0, args.fifo)
     print(f"CAN drive bridge, 8 simulated drives, layout {args.layout}, {args.seconds:g} s per rate")
     print(machine_line())
     cols = list(rows[0])
     print(" | ".join(cols))
     for row in rows:
         print(" | ".join(str(row[c]) for c in cols))
+    print(
+        f"supervision at 500 Hz (heartbeat {base.heartbeat_producer_ms} ms, timeout {base.heartbeat_timeout_ms} ms, "
+        "10 missing cycles): " + ", ".join(f"{k} {v}" for k, v in sup.items())
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     info["loadavg_after"] = [round(x, 2) for x in __import__("os").getloadavg()]
-    args.out.write_text(json.dumps({"machine": info, "layout": args.layout, "rows": rows}, indent=2))
+    args.out.write_text(
+        json.dumps({"machine": info, "layout": args.layout, "rows": rows, "supervision": sup}, indent=2)
+    )
     return 0
 
 

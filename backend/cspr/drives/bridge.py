@@ -209,8 +209,9 @@ class DriveBridge:
         self._drives: list[_Drive] = []  # in cable order
         self._wanted = State.SWITCH_ON_DISABLED
         self._torque_units = [0] * config.m
-        self._fault_reset_pulse = False  # reset_fault() asked for a bit-7 pulse
-        self._fault_reset_pulse_sent = False  # this cycle's RPDOs carry it
+        #: reset_fault() is running: drives in FAULT get controlword bit 7 on odd cycles and 0 on even ones, a
+        #: rising edge every 2 cycles until they leave FAULT (a drive still in its fault reaction gets the next).
+        self._resetting = False
         self._latest: Measurement | None = None
         self._running = False
         self._threads: list[threading.Thread] = []
@@ -289,13 +290,18 @@ class DriveBridge:
             self._set(torques_Nm)
         self._wanted = State.OPERATION_ENABLED
         timeout = self.config.enable_timeout_s if timeout_s is None else timeout_s
-        if not self._wait(self._all_in(State.OPERATION_ENABLED), timeout):
-            self._wanted = State.SWITCH_ON_DISABLED
-            states = {d.node_id: d.state.value for d in self._drives}
-            raise RuntimeError(f"drives not enabled within {timeout} s: {states}")
+        enabled = self._all_in(State.OPERATION_ENABLED)
+        ok = self._wait(lambda: enabled() or self.lifecycle is Lifecycle.ERROR, timeout)
         with self._lock:
-            if self.lifecycle is Lifecycle.CONFIGURED:
+            if ok and self.lifecycle is Lifecycle.CONFIGURED:
                 self.lifecycle = Lifecycle.ACTIVE
+                return
+            self._wanted = State.SWITCH_ON_DISABLED
+            faults = "; ".join(map(str, self.faults))
+        if faults:
+            raise RuntimeError(f"drives not enabled: {faults}")
+        states = {d.cable: d.state.value for d in self._drives}
+        raise RuntimeError(f"drives not enabled within {timeout} s (state per cable): {states}")
 
     def disable(self, timeout_s: float | None = None) -> None:
         """ACTIVE -> CONFIGURED: disable voltage on every drive (brakes applied)."""
@@ -336,20 +342,21 @@ class DriveBridge:
             self._torque_units = [0] * self.config.m
             for d in self._drives:
                 d.missing_in_row = 0
-            self._fault_reset_pulse = True
+            self._resetting = True
         timeout = self.config.enable_timeout_s if timeout_s is None else timeout_s
 
         def healthy() -> bool:
             now = time.time()
             return (
-                not self._fault_reset_pulse
-                and self._all_in(State.SWITCH_ON_DISABLED)()
+                self._all_in(State.SWITCH_ON_DISABLED)()
                 and all(self._heartbeat_ok(d, now) for d in self._drives)
                 and self._latest is not None
                 and self._latest.complete
             )
 
-        if not self._wait(healthy, timeout):
+        ok = self._wait(healthy, timeout)
+        self._resetting = False
+        if not ok:
             states = {d.cable: d.state.value for d in self._drives}
             raise RuntimeError(f"fault reset did not recover the drives within {timeout} s: {states}")
         with self._lock:
@@ -617,7 +624,6 @@ class DriveBridge:
         limit = self.config.missing_tpdo_limit
         now = time.time()
         with self._lock:
-            self._fault_reset_pulse_sent = self._fault_reset_pulse
             supervise = self.lifecycle in (Lifecycle.CONFIGURED, Lifecycle.ACTIVE, Lifecycle.ERROR)
             complete = True
             for b in self._buses:
@@ -686,16 +692,14 @@ class DriveBridge:
     def _rpdo_payloads(self, bus: _Bus, slot: int) -> list[tuple[int, bytes]]:
         d = bus.drives[slot]
         with self._lock:
-            if self._fault_reset_pulse_sent:
-                cw = cia402.CONTROLWORD[cia402.Command.FAULT_RESET] if d.state is State.FAULT else 0
+            if self._resetting and d.state is State.FAULT:
+                cw = cia402.CONTROLWORD[cia402.Command.FAULT_RESET] if self.cycle % 2 else 0
             elif self.lifecycle is Lifecycle.ERROR:
                 wanted = State.QUICK_STOP_ACTIVE if d.state is State.OPERATION_ENABLED else State.SWITCH_ON_DISABLED
                 cw = cia402.controlword_toward(wanted, d.state)
             else:
                 cw = cia402.controlword_toward(self._wanted, d.state)
             target = 0 if self.lifecycle is Lifecycle.ERROR else self._torque_units[d.cable]
-        if self._fault_reset_pulse_sent:
-            self._fault_reset_pulse = False  # one cycle of bit 7 high: the drive sees the rising edge
         values = {"controlword": cw, self._target: target}
         return [(cob, layout.codec.pack(*(values.get(n, 0) for n in layout.names))) for cob, layout in bus.rpdo[slot]]
 
