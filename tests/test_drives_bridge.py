@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator
 import can
 import canopen
 import pytest
-from cspr.drives.bridge import DriveBridge, DriveFault, FaultReason, Lifecycle
+from cspr.drives.bridge import DriveBridge, DriveFault, FaultReason, Lifecycle, Measurement
 from cspr.drives.config import DrivesConfig, load_drives_config
 from cspr.drives.simdrive import IntegratorShafts, SimulatedDrives
 from cspr.robot import Robot
@@ -71,6 +71,17 @@ def rig() -> Iterator[Rig]:
         r.sim.stop()
 
 
+def _angles_match(rig: Rig, m: Measurement) -> None:
+    """The measured angles are the shafts' at the measurement's SYNC: since then each shaft moved at most
+    |w| x (time since the SYNC) (|w| grows from rest under a constant torque), plus 2 counts of rounding."""
+    assert _wait(lambda: (rig.bridge.latest() or m).complete, 2.0)  # a missing TPDO holds an older value
+    m = rig.bridge.latest() or m
+    elapsed = time.monotonic() - m.time_s
+    for k in range(8):
+        bound = abs(rig.shafts.velocity[k]) * elapsed + 2 * rig.config.scaling.rad_per_count
+        assert abs(m.angle_rad[k] - rig.shafts.angle[k]) <= bound, (k, m.angle_rad[k], rig.shafts.angle[k], elapsed)
+
+
 def _all_states(rig: Rig, state: str) -> bool:
     return all(d.state.value == state for d in rig.sim.drives)
 
@@ -114,9 +125,8 @@ def test_state_walk_and_torque_moves_the_shafts(rig: Rig) -> None:
     assert ref > 0.3 * (1.0 / VISCOUS) * 0.5  # moved: w(0.5 s) = 20 (1 - e^-0.83) = 11 rad/s per N m
     for w, tau in zip(m.velocity_rad_s, torques, strict=True):
         assert w / tau == pytest.approx(ref, rel=0.1)
-    # the bridge reads what the shafts do (2^20 counts/rev: 6e-6 rad), one cycle behind at most
-    for k in range(8):
-        assert m.angle_rad[k] == pytest.approx(rig.shafts.angle[k], abs=abs(rig.shafts.velocity[k]) * 0.05 + 1e-5)
+    # the bridge reads what the shafts do (2^20 counts/rev: 6e-6 rad)
+    _angles_match(rig, m)
     rig.bridge.disable()
     assert rig.bridge.lifecycle is Lifecycle.CONFIGURED and _all_states(rig, "switch on disabled")
 
@@ -212,8 +222,7 @@ def test_garbage_frames_counted_and_change_nothing(rig: Rig) -> None:
     assert _all_states(rig, "operation enabled")
     m = rig.bridge.latest()
     assert m is not None and m.torque_Nm == pytest.approx(torques, abs=0.015)
-    for k in range(8):
-        assert m.angle_rad[k] == pytest.approx(rig.shafts.angle[k], abs=abs(rig.shafts.velocity[k]) * 0.05 + 1e-5)
+    _angles_match(rig, m)
 
 
 def test_csp_alternative_follows_positions() -> None:
