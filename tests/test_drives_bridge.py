@@ -13,8 +13,8 @@ from collections.abc import Callable, Iterator
 import can
 import canopen
 import pytest
-from cspr.drives.bridge import DriveBridge, DriveFault, FaultReason, Lifecycle, Measurement
-from cspr.drives.config import DrivesConfig, load_drives_config
+from cspr.drives.bridge import DriveBridge, DriveFault, DrivesStartError, FaultReason, Lifecycle, Measurement
+from cspr.drives.config import BusLoadError, DrivesConfig, load_drives_config
 from cspr.drives.simdrive import IntegratorShafts, SimulatedDrives
 from cspr.robot import Robot
 
@@ -249,3 +249,37 @@ def test_csp_alternative_follows_positions() -> None:
     finally:
         r.bridge.stop()
         r.sim.stop()
+
+
+def test_start_refuses_an_overloaded_configuration_before_opening_a_bus() -> None:
+    r = Rig()
+    one_bus = [{"name": "can0", "channel": "unused", "node_ids": list(range(1, 9)), "cables": list(range(8))}]
+    cfg = DrivesConfig.model_validate({**r.config.model_dump(), "cycle_hz": 1000.0, "bus": one_bus})
+    bridge = DriveBridge(cfg)
+    with pytest.raises(BusLoadError, match=r"265\.5 %"):
+        bridge.start()
+    assert bridge.lifecycle is Lifecycle.UNCONFIGURED and bridge.counters() == {}
+
+
+def test_a_drive_that_does_not_boot_fails_the_start() -> None:
+    r = Rig()
+    r.sim.start()
+    buses = r.config.model_dump()["bus"]
+    buses[1]["node_ids"] = [1, 2, 3, 9]  # node 9 is not on can1
+    cfg = DrivesConfig.model_validate({**r.config.model_dump(), "bus": buses, "boot_timeout_s": 1.0})
+    bridge = DriveBridge(cfg)
+    try:
+        with pytest.raises(DrivesStartError, match=r"bus can1: no boot-up from node\(s\) \[9\]"):
+            bridge.start()
+    finally:
+        bridge.stop()
+        r.sim.stop()
+
+
+def test_figures_for_a_summary(rig: Rig) -> None:
+    rig.bridge.enable([0.0] * 8)
+    time.sleep(0.3)
+    fig = rig.bridge.figures()
+    assert fig["cycle_hz"] == 250.0 and fig["cycles"] > 20
+    assert fig["bus_load_pct"] == {"can0": 33.9, "can1": 33.9}  # 1355 bit x 250 Hz on 1 Mbit/s
+    assert 0.0 < fig["complete_cycles_pct"] <= 100.0 and fig["faults"] == []

@@ -394,6 +394,27 @@ class DriveBridge:
         """Per bus: the :class:`BusCounters` as a dict."""
         return {b.name: dataclasses.asdict(b.counters) for b in self._buses}
 
+    def figures(self) -> dict[str, object]:
+        """The CAN figures of a run (for a summary): cycle rate, cycles, complete cycles, missing / late TPDOs,
+        malformed / unexpected frames, bus errors, worst-case bus load per bus [%], CPU per cycle [us]."""
+        per_bus = self.counters()
+        total = {k: sum(c[k] for c in per_bus.values()) for k in dataclasses.asdict(BusCounters())}
+        cycles = max(1, self.cycle)
+        return {
+            "cycle_hz": self.config.cycle_hz,
+            "cycles": self.cycle,
+            "complete_cycles_pct": round(100.0 * total["complete_cycles"] / max(1, total["cycles"]), 3),
+            "missing_tpdos": total["missing_tpdos"],
+            "late_tpdos": total["late_tpdos"],
+            "malformed_frames": total["malformed_frames"],
+            "unexpected_frames": total["unexpected_frames"],
+            "bus_errors": total["error_frames"] + total["send_errors"],
+            "overruns": max((c["overruns"] for c in per_bus.values()), default=0),
+            "bus_load_pct": {ld.bus: round(100.0 * ld.load, 1) for ld in self.bus_loads},
+            "cycle_thread_cpu_us": round(1e6 * self.cycle_cpu_s / cycles, 1),
+            "faults": [str(f) for f in self.faults],
+        }
+
     def drive_states(self) -> list[str]:
         """CiA 402 state of each drive, cable order."""
         return [d.state.value for d in self._drives]
