@@ -109,6 +109,7 @@ bench: build system-deps
 	$(MAKE) console chromium
 	$(PY) bench/bench_console.py
 	$(PY) bench/bench_viz.py
+	$(PY) bench/bench_drives.py
 
 # `make run`: build, reproduce the paper's Fig. 1 and Table I (plots in out/), then run the simulated CoGiRo's
 # control service on the Zenoh bus, the job service (REST API) and the live 3D view on 127.0.0.1 until Ctrl-C.
