@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
+import numpy as np
+import pytest
+
 from cspr import _core
 from cspr.bus import contract
 
@@ -17,3 +23,89 @@ def test_names_come_from_the_c_tables_and_match_the_bus_contract() -> None:
     assert names["td_methods"] == ("centroid", "enumeration", "closed_form")
     assert names["statuses"] == tuple(_core.status_name(i) for i in range(_core.STATUS_COUNT))
     assert all(isinstance(v, tuple) for v in names.values())
+
+
+def test_core_statuses_raise_one_exception_type_that_old_except_clauses_still_catch() -> None:
+    with pytest.raises(_core.CoreError) as info:
+        _core.check_status(2, "td")
+    err = info.value
+    assert isinstance(err, ValueError)  # today's callers catch ValueError
+    assert (err.code, err.name) == (2, "infeasible")
+    assert err.message == _core.status_message(2)
+    assert str(err) == f"td: {_core.status_message(2)}"
+    assert _core.check_status(0) is None and _core.check_status(1) is None  # ok, degenerate: success
+
+
+def test_motion_planning_failure_is_a_core_error() -> None:
+    svc = _service()
+    bad_limits = {"v_max_lin": -1.0, "a_max_lin": 1.0, "v_max_ang": 1.0, "a_max_ang": 1.0, "dwell_s": 0.0}
+    with pytest.raises(_core.CoreError) as info:
+        _core.svc_send(svc, 1, 1, [list(HOME), [0.1, 0.0, 2.0, 0.0, 0.0, 0.0]], bad_limits, 0.0)
+    assert info.value.name == "invalid_input" and str(info.value).startswith("motion planning: ")
+
+
+HOME = (0.0, 0.0, 2.0, 0.0, 0.0, 0.0)
+
+
+def _service():
+    """A control service loop (not started) on the simulated CoGiRo, as `cspr core` builds it."""
+    from cspr.bus import BusConfig
+    from cspr.core_service import ControlService
+    from cspr.robot import Robot
+
+    return ControlService(Robot.load("cogiro"), BusConfig())._svc
+
+
+def _wait(pred, timeout_s: float = 5.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def test_external_drives_through_the_ring_fault_without_samples_and_run_on_them() -> None:
+    """The loop on ring drives: no sample -> drive fault, brakes commanded; samples from a bridge thread -> after a
+    reset the loop holds the pose and commands finite torques (about r * t_static per motor)."""
+    svc = _service()
+    m = _core.svc_info(svc)["m"]
+    ring = _core.drive_ring_new(m, 20)
+    _core.svc_attach_drives(svc, ring)
+    with pytest.raises(_core.CoreError):
+        _core.svc_attach_drives(svc, ring)  # once only
+    assert _core.svc_start(svc)["status"] == 0
+    try:
+        torque = np.zeros(m)
+        assert _wait(lambda: _core.svc_info(svc)["mode"] == "faulted"), _core.svc_info(svc)
+        assert _wait(lambda: _core.drive_ring_pop(ring, torque) == 1), "a brake command reaches the bridge"
+        tel = _core.svc_poll_telemetry(svc, 256)
+        assert "drive_fault" in contract.names_from_bits(tel[-1]["stop_reasons"], contract.STOP_REASONS)
+        # a bridge: the drives hold the motors where the homing put them (q = 0 at home, no stretch)
+        stop = threading.Event()
+        zeros = np.zeros(m)
+
+        def bridge() -> None:
+            seq = 0
+            while not stop.is_set():
+                seq += 1
+                _core.drive_ring_push(ring, seq, time.monotonic_ns(), zeros, zeros, None, 0)
+                time.sleep(0.0005)
+
+        th = threading.Thread(target=bridge, daemon=True)
+        th.start()
+        try:
+            time.sleep(0.05)
+            _core.svc_send(svc, 99, 7, None, None, 0.0)  # reset
+            assert _wait(lambda: _core.svc_info(svc)["mode"] == "idle")
+            got = []
+            assert _wait(lambda: _core.drive_ring_pop(ring, torque) == 0 and got.append(torque.copy()) is None)
+            # holding ~91 kg on 8 cables: every motor pulls (t >= t_min > 0), finite, within the torque limit
+            assert np.all(np.isfinite(got[-1])) and np.all(got[-1] > 0.0), got[-1]
+        finally:
+            stop.set()
+            th.join()
+        info = _core.drive_ring_info(ring)
+        assert info["m"] == m and info["stale_ticks"] > 0  # the first ticks ran without samples
+    finally:
+        _core.svc_stop(svc)

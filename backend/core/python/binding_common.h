@@ -13,4 +13,9 @@ int cspr_py_parse_waypoints(PyObject *owp, double wp[][6]);
 int cspr_py_parse_limits(PyObject *olim, cspr_traj_limits *lim);
 int cspr_py_parse_sim_config(PyObject *osc, cspr_sim_config *sc);
 
+/* cspr._core.CoreError (a ValueError): the one exception type for a core status; set in the module's exec. */
+extern PyObject *cspr_py_CoreError;
+/* Raise CoreError for status st ("<context>: <message>") with .code, .name, .message; returns NULL. */
+PyObject *cspr_py_raise_status(int st, const char *context);
+
 #endif

@@ -289,6 +289,39 @@ fail:
     return NULL;
 }
 
+PyObject *cspr_py_CoreError = NULL;
+
+PyObject *cspr_py_raise_status(int st, const char *context)
+{
+    PyObject *text = (context && context[0]) ? PyUnicode_FromFormat("%s: %s", context, cspr_status_message(st))
+                                             : PyUnicode_FromString(cspr_status_message(st));
+    if (!text) return NULL;
+    PyObject *exc = PyObject_CallOneArg(cspr_py_CoreError, text);
+    Py_DECREF(text);
+    if (!exc) return NULL;
+    PyObject *code = PyLong_FromLong(st), *name = PyUnicode_FromString(cspr_status_name(st)),
+             *msg = PyUnicode_FromString(cspr_status_message(st));
+    if (code && name && msg && PyObject_SetAttrString(exc, "code", code) == 0 &&
+        PyObject_SetAttrString(exc, "name", name) == 0 && PyObject_SetAttrString(exc, "message", msg) == 0)
+        PyErr_SetObject(cspr_py_CoreError, exc);
+    Py_XDECREF(code);
+    Py_XDECREF(name);
+    Py_XDECREF(msg);
+    Py_DECREF(exc);
+    return NULL;
+}
+
+/* check_status(code, context="") -> None; raises CoreError unless the status is a success (ok, degenerate) */
+static PyObject *py_check_status(PyObject *self, PyObject *args)
+{
+    (void)self;
+    int code;
+    const char *context = "";
+    if (!PyArg_ParseTuple(args, "i|s", &code, &context)) return NULL;
+    if (cspr_status_is_success(code)) Py_RETURN_NONE;
+    return cspr_py_raise_status(code, context);
+}
+
 static PyObject *py_status_name(PyObject *self, PyObject *arg)
 {
     (void)self;
@@ -324,6 +357,12 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap);
 PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs);
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap);
 PyObject *cspr_py_names(PyObject *self, PyObject *noargs);
+PyObject *cspr_py_svc_attach_drives(PyObject *self, PyObject *args);
+/* drive binding (drive_binding.c) */
+PyObject *cspr_py_drive_ring_new(PyObject *self, PyObject *args);
+PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args);
+PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args);
+PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap);
 /* workspace binding (workspace_binding.c) */
 PyObject *cspr_py_workspace_grid(PyObject *self, PyObject *args);
 
@@ -354,6 +393,15 @@ static PyMethodDef methods[] = {
     {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
     {"names", cspr_py_names, METH_NOARGS,
      "names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses}: tuples of the C tables"},
+    {"svc_attach_drives", cspr_py_svc_attach_drives, METH_VARARGS,
+     "svc_attach_drives(svc, ring): external drives instead of the simulated plant (before svc_start)"},
+    {"drive_ring_new", cspr_py_drive_ring_new, METH_VARARGS, "drive_ring_new(m, max_stale_ticks) -> ring"},
+    {"drive_ring_push", cspr_py_drive_ring_push, METH_VARARGS,
+     "drive_ring_push(ring, seq, stamp_ns, q, qd, tension|None, faults) -> bool; GIL released"},
+    {"drive_ring_pop", cspr_py_drive_ring_pop, METH_VARARGS,
+     "drive_ring_pop(ring, torque_out) -> -1 none, 0 torques, 1 brake; GIL released"},
+    {"drive_ring_info", cspr_py_drive_ring_info, METH_O, "drive_ring_info(ring) -> dict"},
+    {"check_status", py_check_status, METH_VARARGS, "check_status(code, context='') -> None; raises CoreError"},
     {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
     {"status_message", py_status_message, METH_O, "status_message(code) -> str"},
     {NULL, NULL, 0, NULL},
@@ -361,6 +409,15 @@ static PyMethodDef methods[] = {
 
 static int exec_module(PyObject *mod)
 {
+    if (!cspr_py_CoreError) {
+        cspr_py_CoreError = PyErr_NewExceptionWithDoc(
+            "cspr._core.CoreError",
+            "A status of the C core that is not a success. A ValueError (the inputs did not allow a result), with "
+            ".code (int), .name ('infeasible', ...) and .message (the status table's sentence).",
+            PyExc_ValueError, NULL);
+        if (!cspr_py_CoreError) return -1;
+    }
+    if (PyModule_AddObjectRef(mod, "CoreError", cspr_py_CoreError) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "MAX_CABLES", CSPR_MAX_CABLES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "MAX_VERTICES", CSPR_MAX_VERTICES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "WARM_START_SIZE", (long)sizeof(cspr_td_warm_start)) < 0) return -1;

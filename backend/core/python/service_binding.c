@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "binding_common.h"
+#include "cspr/drive_io_ring.h"
 #include "cspr/robot_service.h"
 
 #define SVC_CAPSULE "cspr._core.service"
@@ -15,6 +16,32 @@ static void svc_free(PyObject *cap)
     if (!svc) return;
     cspr_service_stop(svc);
     free(svc);
+    Py_XDECREF((PyObject *)PyCapsule_GetContext(cap)); /* the attached drive ring, kept alive until now */
+}
+
+cspr_drive_io_ring *cspr_py_ring_of(PyObject *cap);
+
+/* svc_attach_drives(svc, ring) -> None: the loop talks to external drives through ring instead of the simulated
+ * plant. Before svc_start only (CoreError invalid_input otherwise); the service keeps the ring alive. */
+PyObject *cspr_py_svc_attach_drives(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *cap, *oring;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &oring)) return NULL;
+    cspr_robot_service *svc = PyCapsule_GetPointer(cap, SVC_CAPSULE);
+    if (!svc) return NULL;
+    cspr_drive_io_ring *ring = cspr_py_ring_of(oring);
+    if (!ring) return NULL;
+    if (atomic_load(&svc->loop.running) || PyCapsule_GetContext(cap) || ring->m != svc->sim.ctrl.model.m)
+        return cspr_py_raise_status(CSPR_INVALID_INPUT, "svc_attach_drives: once, before svc_start, same m");
+    const cspr_drive_io io = cspr_drive_io_ring_io(ring);
+    cspr_sim_attach_drives(&svc->sim, &io);
+    Py_INCREF(oring);
+    if (PyCapsule_SetContext(cap, oring) < 0) {
+        Py_DECREF(oring);
+        return NULL;
+    }
+    Py_RETURN_NONE;
 }
 
 static cspr_robot_service *svc_of(PyObject *cap) { return PyCapsule_GetPointer(cap, SVC_CAPSULE); }
@@ -123,8 +150,7 @@ PyObject *cspr_py_svc_send(PyObject *self, PyObject *args)
         cspr_status st = cspr_trajectory_plan(&c->traj, (const double(*)[6])wp, n, &lim);
         if (st != CSPR_OK) {
             free(c);
-            PyErr_Format(PyExc_ValueError, "motion planning: %s", cspr_status_message(st));
-            return NULL;
+            return cspr_py_raise_status(st, "motion planning");
         }
     }
     int ok = cspr_service_send(svc, c);

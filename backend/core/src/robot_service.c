@@ -214,7 +214,12 @@ static void supervise(cspr_robot_service *svc)
 {
     cspr_sim *s = &svc->sim;
     const int faults = cspr_supervisor_faults(&s->sup);
-    if ((svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED) && faults) {
+    const int moving = svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED;
+    /* a drive fault brakes the winches in any mode (cspr_sim_step): the service must say faulted, also at rest */
+    const int drive = (faults & CSPR_STOP_DRIVE_FAULT) &&
+                      (svc->mode == CSPR_MODE_IDLE || svc->mode == CSPR_MODE_READY ||
+                       (svc->mode == CSPR_MODE_STOPPING && !svc->stopping_to_fault));
+    if ((moving && faults) || drive) {
         svc->stopping_to_fault = 1;
         set_mode(svc, CSPR_MODE_STOPPING);
         emit(svc, CSPR_EVENT_FAULT, s->sup.stop_reasons);
