@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import pytest
-
 from cspr import _core
 from cspr.bus import contract
 
