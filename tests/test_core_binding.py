@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ast
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,3 +110,16 @@ def test_external_drives_through_the_ring_fault_without_samples_and_run_on_them(
         assert info["m"] == m and info["stale_ticks"] > 0  # the first ticks ran without samples
     finally:
         _core.svc_stop(svc)
+
+
+def test_the_stub_lists_every_function_of_the_module() -> None:
+    """backend/cspr/_core.pyi is the typed surface of the binding: nothing missing, nothing stale."""
+    stub = ast.parse((Path(__file__).parents[1] / "backend" / "cspr" / "_core.pyi").read_text())
+    in_stub = {n.name for n in stub.body if isinstance(n, ast.FunctionDef)}
+    in_module = {n for n in dir(_core) if not n.startswith("_") and callable(getattr(_core, n))}
+    in_module -= {n for n in in_module if isinstance(getattr(_core, n), type)}  # CoreError is a class
+    assert in_stub == in_module
+    constants = {n.target.id for n in stub.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    assert constants == {n for n in dir(_core) if n.isupper()}
+    assert {"drive_faults", "outcomes"} <= set(_core.names())
+    assert _core.names()["outcomes"] == ("", "completed", "aborted", "fault", "estop")

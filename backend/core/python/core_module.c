@@ -392,7 +392,8 @@ static PyMethodDef methods[] = {
     {"svc_held_pose", cspr_py_svc_held_pose, METH_O, "svc_held_pose(svc) -> [6] the pose held now [m, rad]"},
     {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
     {"names", cspr_py_names, METH_NOARGS,
-     "names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses}: tuples of the C tables"},
+     "names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses, drive_faults, outcomes}: "
+     "tuples of the C tables"},
     {"svc_attach_drives", cspr_py_svc_attach_drives, METH_VARARGS,
      "svc_attach_drives(svc, ring): external drives instead of the simulated plant (before svc_start)"},
     {"drive_ring_new", cspr_py_drive_ring_new, METH_VARARGS, "drive_ring_new(m, max_stale_ticks) -> ring"},

@@ -316,11 +316,13 @@ PyObject *cspr_py_names(PyObject *self, PyObject *noargs)
 {
     (void)self;
     (void)noargs;
-    return Py_BuildValue("{s:N,s:N,s:N,s:N,s:N,s:N,s:N}", "modes", name_tuple(cspr_mode_name, 0, CSPR_MODE_COUNT),
+    return Py_BuildValue("{s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N}", "modes", name_tuple(cspr_mode_name, 0, CSPR_MODE_COUNT),
                          "commands", name_tuple(cspr_command_name, 1, CSPR_CMD_COUNT), "faults",
                          name_tuple(cspr_ctrl_fault_name, 0, CSPR_CTRL_FAULT_COUNT), "stop_reasons",
                          name_tuple(cspr_stop_reason_name, 0, CSPR_STOP_COUNT), "event_kinds",
                          name_tuple(cspr_event_name, 1, CSPR_EVENT_COUNT), "td_methods",
                          name_tuple(cspr_td_method_name, 0, CSPR_TD_METHOD_COUNT), "statuses",
-                         name_tuple(cspr_status_name, 0, CSPR_STATUS_COUNT));
+                         name_tuple(cspr_status_name, 0, CSPR_STATUS_COUNT), "drive_faults",
+                         name_tuple(cspr_drive_fault_name, 0, CSPR_DRIVE_FAULT_COUNT), "outcomes",
+                         name_tuple(cspr_outcome_name, 0, CSPR_OUTCOME_COUNT));
 }
