@@ -46,7 +46,6 @@ log = logging.getLogger(__name__)
 
 #: Angular sampling of a segment [rad] (3 deg).
 ANGLE_STEP_RAD = DEFAULT_STEP_RAD
-_AXES = AXES
 
 
 class JobRejectedError(CsprError, ValueError):
@@ -132,7 +131,7 @@ def _check_named_poses(robot: Robot, job: JobCreate, max_tilt_deg: float) -> lis
     for name in ("pick", "place"):
         pose: PoseDeg = getattr(job, name)
         vals = pose.as_list()
-        for k, axis in enumerate(_AXES):
+        for k, axis in enumerate(AXES):
             if not lo[k] <= vals[k] <= hi[k]:
                 unit = "m" if k < 3 else "deg"
                 errors.append(
@@ -182,10 +181,10 @@ def error_item(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, v:
         unit, scale = ("m", 1.0) if k < 3 else ("deg", 180.0 / math.pi)
         value = v.value * scale
         limit = _limit_text(v.bounds[0] * scale, v.bounds[1] * scale, unit)
-        refs.update(axis=_AXES[k], value=round(value, 6), limit=limit)
+        refs.update(axis=AXES[k], value=round(value, 6), limit=limit)
         return ErrorItem(
             error_type="pose_limit",
-            error_description=f"{where}: {_AXES[k]} = {value:g} {unit} is outside the robot's pose limits {limit}",
+            error_description=f"{where}: {AXES[k]} = {value:g} {unit} is outside the robot's pose limits {limit}",
             error_references=_refs(**refs),
             hint="reduce the approach, lift or retreat height, or move the pose inside the workspace",
         )
