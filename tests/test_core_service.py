@@ -948,12 +948,16 @@ def test_published_messages_validate_against_the_schemas(own_rig, capsys):
         contract.validate("reply", r)
     for st in states:
         contract.validate("state", st)
-    assert seq_gaps(tel) == (0, 0) and seq_gaps(events) == (0, 0)
+    assert seq_gaps(tel) == (0, 0) and seq_gaps(events) == (0, 0), rig.service.errors() or "no error logged"
     kinds = {e["kind"] for e in events}
     assert {"mode", "completed", "aborted", "fault", "progress"} <= kinds, kinds
     assert {s["last_motion"]["outcome"] for s in states if s["last_motion"]} == set(contract.MOTION_OUTCOMES)
     accepted = [r for r in rig.replies if r["accepted"]]
     assert len(accepted) > 20 and len(rig.replies) - len(accepted) > 40
+    no_basis = [m for m in tel if "tp" not in m["td"]]
+    # left out only where there is nothing to draw: no polygon either (held tensions, brakes)
+    assert all(not m["td"]["vertices"] and m["td"]["centroid"] is None for m in no_basis), no_basis[:1]
+    assert len(no_basis) < len(tel) // 2
     with_polygon = [m for m in tel if m["td"]["status"] == "ok" and m["td"]["centroid"] and not m["faults"]]
     assert len(with_polygon) > 100
     for m in with_polygon[:: max(1, len(with_polygon) // 200)]:

@@ -120,6 +120,16 @@ class ServiceProc:
         except OSError:
             return ""
 
+    def errors(self, limit: int = 40) -> str:
+        """The log's lines from ERROR on (with their tracebacks), whatever their place in the log."""
+        self._log.flush()
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        first = next((i for i, line in enumerate(lines) if "ERROR" in line or "Traceback" in line), len(lines))
+        return "\n".join(lines[first : first + limit])
+
     def close(self) -> None:
         self.stop()
         self._log.close()

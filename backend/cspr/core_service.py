@@ -213,6 +213,9 @@ class ControlService:
     def _telemetry_message(self, r: dict, info: dict) -> dict:
         """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
         has_polygon = bool(r["vertices"])
+        # the C core zeroes tp and N on a tick without a TD solution (tensions held, or e-stopped on the brakes):
+        # nothing to draw, left out
+        has_basis = any(r["nullspace"])
         return contract.make_telemetry(
             self.robot_id,
             seq=self._seq_tel,
@@ -236,8 +239,8 @@ class ControlService:
             td_vertices=r["vertices"],  # flat [l1, l2, l1, l2, ...] [N]
             td_centroid=r["centroid"] if has_polygon else None,
             td_margin_N=r["margin_lambda"],
-            td_tp=r["tp"],  # t = tp + N lambda [N]: with N, the cables' limit lines in the lambda plane
-            td_nullspace=r["nullspace"],  # flat row-major m x 2
+            td_tp=r["tp"] if has_basis else None,  # t = tp + N lambda [N]: with N, the limit lines in the lambda plane
+            td_nullspace=r["nullspace"] if has_basis else None,  # flat row-major m x 2
             position_error_mm=r["err_pos"] * 1e3,  # [m] -> [mm]
             orientation_error_deg=math.degrees(r["err_ori"]),
             faults=r["faults"],
