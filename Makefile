@@ -76,6 +76,7 @@ lint: build
 bench: build system-deps
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
+	$(PY) bench/bench_messages.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
 
