@@ -688,7 +688,7 @@ def _add_simulate_parser(sub: Any) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="endpoint of a core or router (default tcp/127.0.0.1:7447)",
+        help="endpoint of a control service or router (repeatable; env CSPR_ZENOH_CONNECT; default tcp/127.0.0.1:7447)",
     )
     bus.add_argument("--mode", choices=["peer", "client"], default=None)
     bus.add_argument("--seconds", type=float, default=10.0, help="for watch: how long")
