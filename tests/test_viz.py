@@ -15,13 +15,13 @@ import urllib.request
 import numpy as np
 import pytest
 import zenoh
-from conftest_zenoh import Core, Rig, alive_tokens, client, core_env
 from cspr.bus import contract
 from cspr.robot import Robot
 from cspr.viz import polygon as poly
 from cspr.viz.scene import AT_MAX_RGB, OFFLINE_RGB, SLACK_RGB, tension_rgb
 from net_helpers import free_port
 from viz_procs import start_viewer, stop_viewer, svg_points, wait_until
+from zenoh_procs import Rig, ServiceProc, alive_tokens, client, service_env
 
 ROBOT = Robot.load("cogiro")
 
@@ -37,7 +37,7 @@ def rig():
 
 @pytest.fixture(scope="module")
 def viewer(rig):
-    v = start_viewer(rig.core.endpoint)
+    v = start_viewer(rig.service.endpoint)
     try:
         wait_until(lambda: v.scene is not None and v.last_polygon is not None, 15.0, "viewer drawing the robot")
         yield v
@@ -255,7 +255,7 @@ def test_estop_from_the_view_reaches_the_robot(rig, viewer):
 
 
 def test_offline_and_recovery():
-    core = Core("viz-offline").start()
+    core = ServiceProc("viz-offline").start()
     session: zenoh.Session = client(core.port)
     viewer = start_viewer(core.endpoint)
     try:
@@ -286,7 +286,7 @@ def test_offline_and_recovery():
 
 
 def test_only_the_requested_robot(rig):
-    v = start_viewer(rig.core.endpoint, robot_ids=("other-robot",))
+    v = start_viewer(rig.service.endpoint, robot_ids=("other-robot",))
     try:
         time.sleep(1.0)
         assert v.feed.robot_ids() == ["other-robot"]
@@ -300,10 +300,10 @@ def test_only_the_requested_robot(rig):
 # --- the command line ------------------------------------------------------------------------------------------
 def test_cli_serves_the_page_and_prints_its_url(rig):
     port = free_port()
-    env = core_env()
+    env = service_env()
     env["CSPR_VIZ_PORT"] = str(port)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cspr", "viz", "--connect", rig.core.endpoint, "--robot-id", "viz-test"],
+        [sys.executable, "-m", "cspr", "viz", "--connect", rig.service.endpoint, "--robot-id", "viz-test"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

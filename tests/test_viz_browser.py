@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest_zenoh import Rig
 from viz_procs import CHROMIUM, CHROMIUM_ARGS, start_viewer, stop_viewer, svg_points, wait_until
+from zenoh_procs import Rig
 
 playwright_sync = pytest.importorskip("playwright.sync_api")
 Image = pytest.importorskip("PIL.Image")
@@ -42,7 +42,7 @@ def rig():
 
 @pytest.fixture(scope="module")
 def viewer(rig):
-    v = start_viewer(rig.core.endpoint)
+    v = start_viewer(rig.service.endpoint)
     try:
         wait_until(lambda: v.scene is not None and v.last_polygon is not None, 15.0, "viewer drawing the robot")
         yield v
