@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 RobotId = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id on the bus")]
 ClientRef = Annotated[
@@ -27,7 +27,11 @@ Role = Literal["viewer", "integrator", "operator"]  # in the order of their righ
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    """A request body: closed (an unknown field is a 422) and strict: a number must be a JSON number (not a bool,
+    not a string such as ``"3"`` or ``" 7e1 "``; an integer is a number where a float is expected), an integer a
+    JSON integer, a bool a JSON ``true``/``false`` (not ``"on"``, ``1`` or ``0``)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class PoseDeg(_In):
@@ -162,8 +166,18 @@ class QueueStatePublic(BaseModel):
 class QueueUpdate(_In):
     """Change a queue's switches (fields left out are unchanged)."""
 
-    paused: bool | None = None
-    auto_advance: bool | None = None
+    paused: bool | None = Field(default=None, description="true: dispatch nothing new; false: dispatch again")
+    auto_advance: bool | None = Field(
+        default=None, description="false: dispatch each next job only on POST .../queue/advance"
+    )
+
+    @field_validator("paused", "auto_advance", mode="before")
+    @classmethod
+    def _given_means_a_bool(cls, value: object) -> object:
+        # leaving a switch out keeps it; an explicit null is a client bug (what did it mean?), not "unchanged"
+        if value is None:
+            raise ValueError("must be true or false (leave the field out to keep the switch as it is)")
+        return value
 
 
 class PayloadAt(BaseModel):

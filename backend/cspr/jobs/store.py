@@ -52,9 +52,12 @@ class JobNotFoundError(KeyError):
     """No such job."""
 
 
-def request_hash(job: JobCreate) -> str:
-    """Hash of a request without its priority (resubmitting with another priority is still the same job)."""
+def request_hash(job: JobCreate, robot_id: str) -> str:
+    """Hash of a request without its priority (resubmitting with another priority is still the same job), with
+    the robot it runs on in place of its ``robot_id`` (left out: the default robot; naming that robot is the same
+    request)."""
     body = job.model_dump(mode="json", exclude={"priority"})
+    body["robot_id"] = robot_id
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
@@ -111,7 +114,7 @@ class JobStore:
     def submit(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> tuple[JobPublic, bool]:
         """Store a validated job (state queued); (job, True) if created, (existing, False) for a resubmission of
         the same client_ref with the same request; IdempotencyConflictError if the request differs."""
-        digest = request_hash(job)
+        digest = request_hash(job, robot_id)
         existing = self._by_ref(job.client_ref, digest)
         if existing is not None:
             return existing, False
