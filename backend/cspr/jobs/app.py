@@ -112,15 +112,24 @@ class _TooLargeError(Exception):
 
 
 class _RedactTokens(logging.Filter):
-    """Hide bearer tokens that travel in a URL (the stream's ?token=) from uvicorn's log lines."""
+    """Hide bearer tokens that travel in a URL (``?token=``, the stream's and any a client adds to a REST URL)
+    from uvicorn's log lines.
+
+    The record keeps its shape: uvicorn's access formatter reads its five arguments (client, method, path, HTTP
+    version, status), so the token is replaced in each string argument and in the message, never by flattening
+    the record into one string (which broke every access line carrying a token)."""
 
     _pattern = re.compile(r"(token=)[^&\s\"']+")
 
+    def _redact(self, value: object) -> object:
+        return self._pattern.sub(r"\1<redacted>", value) if isinstance(value, str) and "token=" in value else value
+
     def filter(self, record: logging.LogRecord) -> bool:
-        msg = record.getMessage()
-        if "token=" in msg:
-            record.msg = self._pattern.sub(r"\1<redacted>", msg)
-            record.args = ()
+        record.msg = self._redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(self._redact(a) for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: self._redact(v) for k, v in record.args.items()}
         return True
 
 
