@@ -16,6 +16,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from cspr.jobs.api import console, health, jobs, queue, robots, stream
+from cspr.jobs.api.conformance import AllowedMethods, publish_limits
 from cspr.jobs.api.errors import err, install_error_handlers
 from cspr.jobs.schemas import ErrorResponse
 from cspr.jobs.security import parse_origins, roles_table
@@ -178,6 +179,7 @@ def create_app(
         "read permission, and refuses a handshake whose `Origin` header is not one of the origins CORS allows.",
         lifespan=lifespan,
     )
+    app.add_middleware(AllowedMethods, fastapi_app=app)  # inside CORS: a preflight is CORS's to answer
     app.add_middleware(
         CORSMiddleware,
         allow_origins=origins,
@@ -187,6 +189,7 @@ def create_app(
     app.add_middleware(BodyLimit, max_bytes=settings.api_max_body_bytes)
 
     install_error_handlers(app)
+    publish_limits(app, settings)
     # the console's catch-all route comes last: every API route matches first
     for module in (health, jobs, queue, robots, stream, console):
         app.include_router(module.router)
