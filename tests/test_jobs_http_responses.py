@@ -51,6 +51,7 @@ EXPECTED: dict[tuple[str, str], set[int]] = {
     ("patch", QUEUE): {400, 401, 403, 404, 413, 422, 429},
     # 409: an advance with auto-advance on, refused by JobStore.update_queue (a rule of the store, not of the API)
     ("post", f"{QUEUE}/advance"): {401, 403, 404, 409, 422, 429},
+    ("post", f"{QUEUE}/acknowledge"): {401, 403, 404, 409, 422, 429},
     ("get", "/api/v1/robots"): {401},
     ("get", ROBOT_P): {401, 404, 422},
     ("get", f"{ROBOT_P}/capability"): {401, 404, 422},
@@ -177,6 +178,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
     },
     ("post", CMD, 409): as_role("post", CMD, "operator", verb="pause"),
     ("post", f"{QUEUE}/advance", 409): as_role("post", f"{QUEUE}/advance", "operator"),  # auto-advance is on
+    ("post", f"{QUEUE}/acknowledge", 409): as_role("post", f"{QUEUE}/acknowledge", "operator"),  # not held
     # 422: a path, query or body that does not validate
     ("post", JOBS, 422): lambda c: req(c, "post", JOBS, json=job("resp-422", payload_kg=-1)),
     ("get", JOBS, 422): lambda c: req(c, "get", JOBS, params={"limit": 0}),
@@ -190,6 +192,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
     ("get", QUEUE, 422): as_role("get", QUEUE, "operator", robot_id="_bad"),
     ("patch", QUEUE, 422): lambda c: req(c, "patch", fill(QUEUE), json={"paused": False, "speed": 2}),
     ("post", f"{QUEUE}/advance", 422): as_role("post", f"{QUEUE}/advance", "operator", robot_id="_bad"),
+    ("post", f"{QUEUE}/acknowledge", 422): as_role("post", f"{QUEUE}/acknowledge", "operator", robot_id="_bad"),
     ("get", ROBOT_P, 422): as_role("get", ROBOT_P, "operator", robot_id="_bad"),
     ("get", f"{ROBOT_P}/capability", 422): as_role("get", f"{ROBOT_P}/capability", "operator", robot_id="_bad"),
     ("get", f"{ROBOT_P}/workspace", 422): lambda c: req(c, "get", fill(f"{ROBOT_P}/workspace")),  # z is required

@@ -144,7 +144,7 @@ def test_roles_written_in_the_openapi_descriptions(server):
         roles = op["description"].split("**Roles:**")[1].split("(")[0].strip()
         if method == "get":
             assert roles == "viewer, integrator, operator", (method, path)
-        elif path.endswith("/requeue"):  # an operator's decision after checking the robot
+        elif path.endswith(("/requeue", "/acknowledge")):  # an operator's decision after checking the robot
             assert roles == "operator", (method, path)
         else:
             assert roles == "integrator, operator", (method, path)

@@ -117,3 +117,8 @@ class QueueState(Base):
     # The dispatch lease: the instance (job service process) that dispatches this robot's jobs, until when (UTC).
     leader: Mapped[str | None] = mapped_column(String(64), nullable=True)
     lease_until: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The hold: a job of this robot ended failed or interrupted (the payload may hang half-gripped, the robot may
+    # be anywhere): nothing is dispatched until an operator acknowledges (or requeues that job).
+    held_by: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    held_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    held_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

@@ -307,7 +307,7 @@ class Scheduler:
             track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
             log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
         else:
-            transition(
+            self._finish(
                 s,
                 job,
                 "interrupted",
@@ -349,6 +349,9 @@ class Scheduler:
 
     def _finish(self, s: object, job: Job, state: str, reason: str) -> None:
         transition(s, job, state, reason)  # type: ignore[arg-type]
+        if state in ("failed", "interrupted"):
+            # the robot stopped mid-job or never answered: the payload may hang half-gripped; an operator looks
+            self.store.hold(s, job, reason)  # type: ignore[arg-type]
         track = self.robots.get(job.robot_id)
         if track:
             track.next_leg_at = None
@@ -387,7 +390,7 @@ class Scheduler:
 
     def _maybe_dispatch(self, track: RobotTrack, s: object) -> None:
         qs = self.store.queue_row(s, track.robot_id)  # type: ignore[arg-type]
-        if qs.paused or not (qs.auto_advance or qs.advance_credits > 0):
+        if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
             return
         order = self.store.queue_order(s, track.robot_id)  # type: ignore[arg-type]
         if not order:
@@ -397,7 +400,7 @@ class Scheduler:
         # Take the job's row lock and read it (and the switches) afresh, so that a cancel, a removal or a pause
         # committed since the queue was read wins over the dispatch.
         qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
-        if qs.paused or not (qs.auto_advance or qs.advance_credits > 0):
+        if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
             return
         job = s.get(Job, order[0].id, with_for_update=True, populate_existing=True)  # type: ignore[attr-defined]
         if job is None or job.state != "queued":

@@ -161,6 +161,13 @@ class QueueStatePublic(BaseModel):
     dispatching_here: bool | None = Field(
         default=None, description="whether the instance that answered dispatches this robot's jobs"
     )
+    held_by: str | None = Field(
+        default=None,
+        description="the failed or interrupted job that holds the queue: nothing is dispatched until an operator "
+        "acknowledges (POST .../queue/acknowledge) or requeues that job",
+    )
+    held_reason: str | None = Field(default=None, description="why the job ended (its last transition's reason)")
+    held_since: dt.datetime | None = Field(default=None, description="when the hold began (UTC)")
 
 
 class QueueUpdate(_In):

@@ -11,7 +11,8 @@ into the OpenAPI descriptions. Each role may do all that the roles before it in 
 - ``integrator`` (a plant system driving the robot through the REST API): read, every job and queue operation, and
   the robot stop commands pause, abort and estop;
 - ``operator`` (a human at the console): all of that, the commands that restart motion after a stop (resume,
-  reset, home), and requeueing a failed or interrupted job. Restarting a machine after a stop is a deliberate
+  reset, home), requeueing a failed or interrupted job and acknowledging the hold such a job puts on its
+  robot's queue. Restarting a machine after a stop is a deliberate
   human action at the machine, as industrial robot safety practice requires, so a plant system may stop the
   robot but not restart it.
 
@@ -69,7 +70,8 @@ PERMISSIONS: dict[str, Permission] = {
     ),
     "requeue": Permission(
         ("operator",),
-        "requeue a failed or interrupted job, to run again from its first motion, after checking the robot",
+        "requeue a failed or interrupted job, to run again from its first motion, and acknowledge the hold it put "
+        "on its robot's queue, after checking the robot",
         rate_limited=True,
     ),
     "robot_stop": Permission(

@@ -315,7 +315,33 @@ class JobStore:
                 queued=[j.id for j in self.queue_order(s, robot_id)],
                 active=active,
                 dispatcher=qs.leader if qs and until and until > utcnow() else None,
+                held_by=qs.held_by if qs else None,
+                held_reason=qs.held_reason if qs else None,
+                held_since=as_utc(qs.held_at) if qs else None,
             )
+
+    def hold(self, s: Session, job: Job, reason: str) -> None:
+        """Hold the job's robot's queue (in the caller's transaction): the job ended failed or interrupted. An
+        earlier hold stays (the first incident is the one to look at)."""
+        qs = self.queue_row(s, job.robot_id, lock=True)
+        if qs.held_by is None:
+            qs.held_by, qs.held_reason, qs.held_at = job.id, reason, utcnow()
+            log.warning("queue of %s held by job %s (%s): waiting for an operator", job.robot_id, job.id, reason)
+
+    def acknowledge(self, robot_id: str, by: str, job_id: str | None = None) -> QueueStatePublic:
+        """Release the robot's held queue (an operator has checked the robot and the part). InvalidTransitionError
+        if it is not held, or held by another job than ``job_id`` (when given)."""
+        with self.db.session() as s:
+            qs = self.queue_row(s, robot_id, lock=True)
+            if qs.held_by is None:
+                raise InvalidTransitionError(f"queue of {robot_id} is not held: nothing to acknowledge")
+            if job_id is not None and job_id != qs.held_by:
+                raise InvalidTransitionError(f"queue of {robot_id} is held by job {qs.held_by}, not {job_id}")
+            log.info("queue of %s: hold by job %s acknowledged by %s", robot_id, qs.held_by, by)
+            qs.held_by = qs.held_reason = qs.held_at = None
+            qs.updated_at = utcnow()
+            s.commit()
+        return self.queue_state(robot_id)
 
     def update_queue(
         self, robot_id: str, paused: bool | None = None, auto_advance: bool | None = None, advance: bool = False
@@ -354,6 +380,10 @@ class JobStore:
                     f"job {job_id} is {row.state}: only a failed or interrupted job can be requeued"
                 )
             transition(s, row, "queued", reason)
+            qs = self.queue_row(s, row.robot_id, lock=True)
+            if qs.held_by == row.id:  # requeueing is the operator's decision after checking: it acknowledges
+                log.info("queue of %s: hold by job %s released by its requeue (%s)", row.robot_id, row.id, reason)
+                qs.held_by = qs.held_reason = qs.held_at = None
             row.leg = 0
             row.cancel_requested = False
             row.started_at = None

@@ -3,10 +3,22 @@ queued job (``/api/v1/jobs/{job_id}``: remove, reprioritise, move to the front).
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 
 from cspr.jobs.api import API
-from cspr.jobs.api.deps import JobIdPath, JobWriter, QueueWriter, Reader, RobotIdPath, Svc, job_or_404, known_robot
+from cspr.jobs.api.deps import (
+    JobIdPath,
+    JobWriter,
+    QueueWriter,
+    Reader,
+    Requeuer,
+    RobotIdPath,
+    Svc,
+    job_or_404,
+    known_robot,
+)
 from cspr.jobs.api.errors import ApiError, err, responses
 from cspr.jobs.schemas import JobPublic, PriorityUpdate, QueueStatePublic, QueueUpdate
 from cspr.jobs.security import roles_doc
@@ -83,6 +95,35 @@ def advance_queue(robot_id: RobotIdPath, _p: QueueWriter, svc: Svc) -> QueueStat
     rid = known_robot(svc, robot_id)
     try:
         out = svc.store.update_queue(rid, advance=True)
+    except InvalidTransitionError as exc:
+        raise ApiError(409, str(exc), [err("invalid_transition", str(exc), robot_id=rid)]) from None
+    svc.wake()
+    return out
+
+
+@router.post(
+    "/robots/{robot_id}/queue/acknowledge",
+    responses=responses(
+        "requeue",
+        codes=(404, 409, 422),
+        text={409: "The queue is not held, or held by another job than the job_id given"},
+    ),
+    summary="Release a queue held by a failed or interrupted job, after checking the robot and the part",
+    description="A job that ends failed or interrupted (a fault, an e-stop, an abort by the robot, a lost "
+    "outcome, a restart that could not follow it) holds its robot's queue: the payload may hang half-gripped and "
+    "the robot may be anywhere, so nothing more is dispatched until an operator has looked (`held_by`, "
+    "`held_reason` in the queue's state). Requeueing the holding job also releases the hold. `job_id` (optional): "
+    "the job the operator checked; 409 if another job holds the queue. " + roles_doc("requeue"),
+)
+def acknowledge_queue(
+    robot_id: RobotIdPath,
+    p: Requeuer,
+    svc: Svc,
+    job_id: Annotated[str | None, Query(min_length=1, max_length=32, pattern=r"^[a-z0-9]+$")] = None,
+) -> QueueStatePublic:
+    rid = known_robot(svc, robot_id)
+    try:
+        out = svc.store.acknowledge(rid, p.name, job_id)
     except InvalidTransitionError as exc:
         raise ApiError(409, str(exc), [err("invalid_transition", str(exc), robot_id=rid)]) from None
     svc.wake()
