@@ -54,8 +54,9 @@ def stack() -> Iterator[ConsoleStack]:
 
 class PageProblems:
     """Console errors and uncaught exceptions of a page. Chromium also logs every HTTP error answer as a console
-    error ("Failed to load resource: ... 422"); those are expected answers of the API (a refused job, a route the
-    service does not have yet), not faults of the page, and are kept apart."""
+    error ("Failed to load resource: ... 422"), and a refused connection while the service is down as "WebSocket
+    connection to ... failed"; those are expected answers of the API (a refused job) or of the network, not faults
+    of the page, and are kept apart."""
 
     def __init__(self, page: object) -> None:
         self.errors: list[str] = []
@@ -67,7 +68,10 @@ class PageProblems:
         if msg.type != "error":  # type: ignore[attr-defined]
             return
         text = msg.text  # type: ignore[attr-defined]
-        (self.http if text.startswith("Failed to load resource") else self.errors).append(text)
+        network = text.startswith("Failed to load resource") or (
+            text.startswith("WebSocket connection to") and "failed" in text
+        )
+        (self.http if network else self.errors).append(text)
 
 
 @pytest.fixture

@@ -295,3 +295,20 @@ def test_offline_state_and_recovery(stack: ConsoleStack, new_page) -> None:
     expect(banner).to_have_count(0, timeout=30_000)
     expect(page.get_by_test_id("robot-mode")).to_contain_text("Idle")
     expect(page.get_by_test_id("tension-1")).to_have_text(re.compile(r"^\d+ N"))
+
+
+def test_job_service_restart_reconnects_without_reload(stack: ConsoleStack, new_page) -> None:
+    page, probs = new_page()
+    sign_in(page, stack)
+    expect(page.get_by_test_id("robot-mode")).to_contain_text("Idle")
+    page.evaluate("window.__sameDocument = true")  # gone if the page reloads
+    stack.api.stop()
+    expect(page.get_by_test_id("offline-banner")).to_contain_text("reconnecting", timeout=10_000)
+    stack.api.start()
+    stack.api.wait_healthy(stack.url, timeout=60)
+    expect(page.get_by_test_id("offline-banner")).to_have_count(0, timeout=30_000)
+    expect(page.get_by_test_id("tension-1")).to_have_text(re.compile(r"^\d+ N"))
+    seq0 = int(page.locator("[data-seq]").get_attribute("data-seq") or -1)
+    page.wait_for_function(f"Number(document.querySelector('[data-seq]').getAttribute('data-seq')) > {seq0}")
+    assert page.evaluate("window.__sameDocument") is True
+    assert probs.http, "the outage was not seen by the page (no refused request)"
