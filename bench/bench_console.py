@@ -14,7 +14,8 @@ Measures:
   (``performance.timeOrigin + performance.now()``, the same machine's clock as the core's ``wall_time``) after React
   has committed it to the DOM. Lag = page time - the core's ``wall_time`` of that message: it includes the core's
   publication, Zenoh, the job service's coalescing to ``CSPR_API_STREAM_HZ`` (each socket is sent the newest
-  message once per 1/hz: up to 50 ms of the lag at 20 Hz is that wait), the WebSocket and one animation frame.
+  message once per 1/hz; at 200 Hz on the bus that message is at most 5 ms old), the WebSocket and one animation
+  frame.
 
 The machine (CPU, cores, load) is printed with the table; figures go to ``out/bench_console.json``.
 
