@@ -131,9 +131,6 @@ def test_infeasible_job_shows_reason_at_field_and_segment(stack: ConsoleStack, n
 
 
 def test_preview_plots_margins(stack: ConsoleStack, new_page) -> None:
-    probe = httpx.post(f"{stack.url}/api/v1/jobs/validate", json={}, headers=stack.h(), timeout=10)
-    if probe.status_code in (404, 405):
-        pytest.skip("this job service has no POST /api/v1/jobs/validate yet (issue #10, the dry run)")
     page, _ = new_page()
     sign_in(page, stack)
     tab(page, "New job")

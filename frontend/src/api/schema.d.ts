@@ -85,6 +85,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/jobs/validate": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Dry run: check a job as a submission would, store nothing; the tension margin along its path
+         * @description The same body and the same checks as `POST /api/v1/jobs`, nothing stored or queued. Answers 200 with the verdict (`feasible`), the errors a submission would get (422 there), and the tension margin of every sample of every segment (`segments`) and the weakest point (`weakest`), for the console's preview. 422 only for a body that is not a valid JobCreate. Who may submit may validate (and at the same write rate: the check costs what a submission's does). **Roles:** integrator, operator (submit, cancel, remove, reprioritise and move jobs to the front).
+         */
+        post: operations["validate_job_api_v1_jobs_validate_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/jobs/export.csv": {
         parameters: {
             query?: never;
@@ -547,6 +567,36 @@ export interface components {
             priority: number;
         };
         /**
+         * JobProfile
+         * @description What a submission of this job would get, without storing it: the verdict, the errors, the tension margin
+         *     along every segment and the weakest point.
+         */
+        JobProfile: {
+            /** Feasible */
+            feasible: boolean;
+            /**
+             * Errors
+             * @description the errors a submission would get (empty when feasible)
+             */
+            errors: components["schemas"]["ErrorItem"][];
+            /**
+             * Segments
+             * @description empty when a pick or place pose itself is refused
+             */
+            segments: components["schemas"]["SegmentProfile"][];
+            weakest: components["schemas"]["WeakestPoint"] | null;
+            /**
+             * T Min N
+             * @description lowest tension bound used (the rated planning model) [N]
+             */
+            t_min_N: number;
+            /**
+             * T Max N
+             * @description highest tension bound used (the rated limit) [N]
+             */
+            t_max_N: number;
+        };
+        /**
          * JobPublic
          * @description A job as the API shows it.
          */
@@ -720,6 +770,42 @@ export interface components {
             priority: number;
         };
         /**
+         * ProfileSample
+         * @description One sample of a segment's profile.
+         */
+        ProfileSample: {
+            /**
+             * S
+             * @description position along the segment, 0 at its start, 1 at its end
+             */
+            s: number;
+            /**
+             * Pose
+             * @description x, y, z [m], rx, ry, rz [deg]
+             */
+            pose: number[];
+            /**
+             * Kind
+             * @description the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions
+             */
+            kind: string;
+            /**
+             * Margin N
+             * @description min over cables of min(t - t_min, t_max - t) [N] of the centroid tensions; null if infeasible
+             */
+            margin_N: number | null;
+            /**
+             * Cable
+             * @description the weakest cable (1-based, smallest margin); null if infeasible
+             */
+            cable: number | null;
+            /**
+             * Td Status
+             * @description status of the tension distribution (null when it did not run)
+             */
+            td_status: string | null;
+        };
+        /**
          * QueueStatePublic
          * @description A robot's queue switches and its queued jobs in dispatch order.
          */
@@ -779,6 +865,18 @@ export interface components {
             } | null;
         };
         /**
+         * SegmentProfile
+         * @description The samples of one segment (see docs/jobs.md for the sampling rule).
+         */
+        SegmentProfile: {
+            /** Name */
+            name: string;
+            /** Payload Kg */
+            payload_kg: number;
+            /** Samples */
+            samples: components["schemas"]["ProfileSample"][];
+        };
+        /**
          * SessionPublic
          * @description The caller's role and what it may do: a console disables what the role may not do, with the reason.
          */
@@ -829,6 +927,28 @@ export interface components {
             at: string;
             /** Reason */
             reason: string;
+        };
+        /**
+         * WeakestPoint
+         * @description The feasible sample of the whole path with the smallest tension margin.
+         */
+        WeakestPoint: {
+            /** Segment */
+            segment: string;
+            /** S */
+            s: number;
+            /**
+             * Pose
+             * @description x, y, z [m], rx, ry, rz [deg]
+             */
+            pose: number[];
+            /**
+             * Cable
+             * @description 1-based
+             */
+            cable: number;
+            /** Margin N */
+            margin_N: number;
         };
         /**
          * WorkspacePublic
@@ -1124,6 +1244,93 @@ export interface operations {
             };
             /** @description Conflict: the job's state does not allow it, or the client_ref was used for another request */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Request body too large (with a Content-Length or chunked) */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Invalid request: the field, path segment, pose and reason in `errors` */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many writes: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+        };
+    };
+    validate_job_api_v1_jobs_validate_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["JobCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["JobProfile"];
+                };
+            };
+            /** @description Malformed request: the body could not be read (e.g. not UTF-8) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Missing, malformed, unknown or revoked token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description The token's role may not do this: it needs integrator or operator */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description No such job or robot */
+            404: {
                 headers: {
                     [name: string]: unknown;
                 };

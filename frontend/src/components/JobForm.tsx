@@ -1,21 +1,15 @@
 import { useEffect, useMemo, useState, type FormEvent } from "react";
-import { errorsOf, rawJson, type Api, type ErrorItem, type Workspace } from "../api/client";
+import { errorsOf, rawJson, type Api, type Schemas, type Workspace } from "../api/client";
 import { placeErrors, type PlacedErrors } from "../lib/errors";
-import { defaultJob, newClientRef, toBody, type JobForm as Form, type PoseForm, type PreviewSegment, type Weakest } from "../lib/job";
+import { defaultJob, newClientRef, toBody, type JobForm as Form, type PoseForm } from "../lib/job";
 import { denial, type Grants } from "../lib/permissions";
 import { SEGMENTS, SEGMENT_WORDS } from "../lib/words";
 import { ActionButton, FieldErrors } from "./common";
 import { Preview } from "./Preview";
 import { WorkspaceMap } from "./WorkspaceMap";
 
-export interface PreviewResult {
-  feasible: boolean;
-  errors: ErrorItem[];
-  segments: PreviewSegment[];
-  weakest: Weakest | null;
-  t_min_N?: number;
-  t_max_N?: number;
-}
+/** The dry run's answer (POST /api/v1/jobs/validate). */
+export type PreviewResult = Schemas["JobProfile"];
 
 const POSE_AXES: { k: keyof PoseForm; label: string }[] = [
   { k: "x", label: "x [m]" },
@@ -104,7 +98,7 @@ export function JobForm(props: { api: Api; token: string; robotId: string; grant
         setPreviewNote(null);
       } else if (r.status === 404 || r.status === 405) {
         setPreview(null);
-        setPreviewNote("This job service has no preview yet (POST /api/v1/jobs/validate).");
+        setPreviewNote("This job service has no preview (POST /api/v1/jobs/validate).");
       } else {
         setPreview(null);
         setErrs(placeErrors(errorsOf(r.status, r.json)));

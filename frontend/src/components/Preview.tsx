@@ -46,7 +46,7 @@ export function Preview({ p }: { p: PreviewResult }) {
       </svg>
       <figcaption>
         Margin = smallest distance of a cable tension to its limits [N]
-        {p.t_min_N !== undefined && p.t_max_N !== undefined ? ` (${p.t_min_N}–${p.t_max_N} N)` : ""}, along each segment (0 to 100 %).
+{` (limits ${p.t_min_N}–${p.t_max_N} N, the rated planning model)`}, along each segment (0 to 100 %).
       </figcaption>
     </figure>
   );

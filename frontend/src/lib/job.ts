@@ -72,7 +72,7 @@ export interface PreviewSample {
   pose: number[];
   margin_N: number | null;
   cable: number | null;
-  td_status: string;
+  td_status: string | null;
 }
 
 export interface PreviewSegment {
