@@ -29,8 +29,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from bench_machine import machine
-from conftest_zenoh import Core, client, command, get_state
 from viz_procs import start_viewer, stop_viewer, wait_until
+from zenoh_procs import ServiceProc, client, command, get_state
 
 #: The two poses the robot shuttles between (m, deg) and the speed [m/s].
 SHUTTLE = ([0.8, 0.5, 2.3, 0, 0, 8], [-0.8, -0.5, 1.8, 0, 0, -8])
@@ -138,7 +138,7 @@ def main() -> int:
         clients_main(args.clients_only, args.n, args.seconds)
         return 0
 
-    core = Core("bench-viz").start()
+    core = ServiceProc("bench-viz").start()
     session = client(core.port)
     viewer = start_viewer(core.endpoint)
     stop = threading.Event()

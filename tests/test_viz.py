@@ -15,13 +15,13 @@ import urllib.request
 import numpy as np
 import pytest
 import zenoh
-from conftest_zenoh import Core, Rig, alive_tokens, client, core_env
 from cspr.bus import contract
 from cspr.robot import Robot
 from cspr.viz import polygon as poly
 from cspr.viz.scene import AT_MAX_RGB, OFFLINE_RGB, SLACK_RGB, tension_rgb
 from net_helpers import free_port
 from viz_procs import start_viewer, stop_viewer, svg_points, wait_until
+from zenoh_procs import Rig, ServiceProc, alive_tokens, client, service_env
 
 ROBOT = Robot.load("cogiro")
 
@@ -37,7 +37,7 @@ def rig():
 
 @pytest.fixture(scope="module")
 def viewer(rig):
-    v = start_viewer(rig.core.endpoint)
+    v = start_viewer(rig.service.endpoint)
     try:
         wait_until(lambda: v.scene is not None and v.last_polygon is not None, 15.0, "viewer drawing the robot")
         yield v
@@ -190,6 +190,19 @@ def test_polygon_panel_shows_the_ticks_polygon(viewer):
     np.testing.assert_allclose(data.tp + data.N @ np.asarray(td["centroid"]), msg["tensions"]["commanded"], atol=1e-6)
 
 
+def test_polygon_lines_rebuilt_from_the_model_match_the_telemetrys(viewer):
+    """For telemetry without td.tp/td.nullspace (an older control service), the lines rebuilt from the robot model
+    are the controller's own: the same N (W at the desired pose, the same factorisation) and the same tp."""
+    msg = viewer.last_polygon_msg
+    if "tp" not in msg["td"]:
+        pytest.skip("this control service does not send td.tp / td.nullspace")
+    old = {**msg, "td": {k: v for k, v in msg["td"].items() if k not in ("tp", "nullspace")}}
+    data = poly.polygon_data(old, ROBOT)
+    assert data.lines_source == "model"
+    np.testing.assert_allclose(data.N, msg["td"]["nullspace"], atol=1e-9)
+    np.testing.assert_allclose(data.tp, msg["td"]["tp"], atol=1e-6)
+
+
 def test_polygon_panel_rate_at_least_20_hz(viewer):
     n0, t0 = len(viewer.polygon_cost_s), time.monotonic()
     time.sleep(2.0)
@@ -255,7 +268,7 @@ def test_estop_from_the_view_reaches_the_robot(rig, viewer):
 
 
 def test_offline_and_recovery():
-    core = Core("viz-offline").start()
+    core = ServiceProc("viz-offline").start()
     session: zenoh.Session = client(core.port)
     viewer = start_viewer(core.endpoint)
     try:
@@ -286,7 +299,7 @@ def test_offline_and_recovery():
 
 
 def test_only_the_requested_robot(rig):
-    v = start_viewer(rig.core.endpoint, robot_ids=("other-robot",))
+    v = start_viewer(rig.service.endpoint, robot_ids=("other-robot",))
     try:
         time.sleep(1.0)
         assert v.feed.robot_ids() == ["other-robot"]
@@ -300,10 +313,10 @@ def test_only_the_requested_robot(rig):
 # --- the command line ------------------------------------------------------------------------------------------
 def test_cli_serves_the_page_and_prints_its_url(rig):
     port = free_port()
-    env = core_env()
+    env = service_env()
     env["CSPR_VIZ_PORT"] = str(port)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cspr", "viz", "--connect", rig.core.endpoint, "--robot-id", "viz-test"],
+        [sys.executable, "-m", "cspr", "viz", "--connect", rig.service.endpoint, "--robot-id", "viz-test"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

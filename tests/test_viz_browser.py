@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest_zenoh import Rig
 from viz_procs import CHROMIUM, CHROMIUM_ARGS, start_viewer, stop_viewer, svg_points, wait_until
+from zenoh_procs import Rig
 
 playwright_sync = pytest.importorskip("playwright.sync_api")
 Image = pytest.importorskip("PIL.Image")
@@ -42,7 +42,7 @@ def rig():
 
 @pytest.fixture(scope="module")
 def viewer(rig):
-    v = start_viewer(rig.core.endpoint)
+    v = start_viewer(rig.service.endpoint)
     try:
         wait_until(lambda: v.scene is not None and v.last_polygon is not None, 15.0, "viewer drawing the robot")
         yield v
@@ -81,7 +81,8 @@ def test_page_loads_without_console_errors_and_the_scene_renders(page, rig, view
     time.sleep(2.0)  # a few software-rendered frames
     assert page.problems == [], page.problems
     assert page.get_by_role("button", name="Emergency stop").count() == 1
-    assert page.locator("#cspr-console-link").get_attribute("href") == viewer.opt.console_url
+    links = page.evaluate("() => [...document.querySelectorAll('a')].map(a => [a.textContent, a.getAttribute('href')])")
+    assert any(text.startswith("Job console") and href == viewer.opt.console_url for text, href in links), links
     # the canvas is not blank: a real drawing has many colours and contrast, a blank canvas one colour
     png = page.locator("canvas").first.screenshot()
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)

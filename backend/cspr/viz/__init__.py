@@ -54,7 +54,7 @@ def run(
     from cspr.viz.server import VizOptions, VizServer
 
     endpoints = split_list(connect) or split_list(settings.viz_zenoh_connect)
-    bus = BusConfig.from_env(listen=[], connect=endpoints, mode=mode)
+    bus = BusConfig.from_settings(settings, listen=[], connect=endpoints, mode=mode)
     ids = split_list(robot_ids) or split_list(settings.viz_robot_ids)
     feed = BusFeed(bus, ids).start()
     opts = VizOptions(
