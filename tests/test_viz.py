@@ -190,6 +190,19 @@ def test_polygon_panel_shows_the_ticks_polygon(viewer):
     np.testing.assert_allclose(data.tp + data.N @ np.asarray(td["centroid"]), msg["tensions"]["commanded"], atol=1e-6)
 
 
+def test_polygon_lines_rebuilt_from_the_model_match_the_telemetrys(viewer):
+    """For telemetry without td.tp/td.nullspace (an older control service), the lines rebuilt from the robot model
+    are the controller's own: the same N (W at the desired pose, the same factorisation) and the same tp."""
+    msg = viewer.last_polygon_msg
+    if "tp" not in msg["td"]:
+        pytest.skip("this control service does not send td.tp / td.nullspace")
+    old = {**msg, "td": {k: v for k, v in msg["td"].items() if k not in ("tp", "nullspace")}}
+    data = poly.polygon_data(old, ROBOT)
+    assert data.lines_source == "model"
+    np.testing.assert_allclose(data.N, msg["td"]["nullspace"], atol=1e-9)
+    np.testing.assert_allclose(data.tp, msg["td"]["tp"], atol=1e-6)
+
+
 def test_polygon_panel_rate_at_least_20_hz(viewer):
     n0, t0 = len(viewer.polygon_cost_s), time.monotonic()
     time.sleep(2.0)

@@ -81,7 +81,8 @@ def test_page_loads_without_console_errors_and_the_scene_renders(page, rig, view
     time.sleep(2.0)  # a few software-rendered frames
     assert page.problems == [], page.problems
     assert page.get_by_role("button", name="Emergency stop").count() == 1
-    assert page.locator("#cspr-console-link").get_attribute("href") == viewer.opt.console_url
+    links = page.evaluate("() => [...document.querySelectorAll('a')].map(a => [a.textContent, a.getAttribute('href')])")
+    assert any(text.startswith("Job console") and href == viewer.opt.console_url for text, href in links), links
     # the canvas is not blank: a real drawing has many colours and contrast, a blank canvas one colour
     png = page.locator("canvas").first.screenshot()
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
