@@ -139,6 +139,15 @@ class DrivesStartError(RuntimeError):
     """The drives could not be brought to CONFIGURED (no boot-up, an SDO refused, a mapping read back wrong)."""
 
 
+#: python-can filters of the CANopen services canopen handles for the bridge (11-bit ids).
+_SERVICE_FILTERS: list[dict[str, int | bool]] = [
+    {"can_id": 0x000, "can_mask": 0x7FF, "extended": False},  # NMT
+    {"can_id": 0x080, "can_mask": 0x780, "extended": False},  # SYNC, EMCY 0x081-0x0FF
+    {"can_id": 0x580, "can_mask": 0x780, "extended": False},  # SDO server -> client
+    {"can_id": 0x700, "can_mask": 0x780, "extended": False},  # heartbeat / boot-up
+]
+
+
 # CANopen service ids canopen handles on its own bus instance: the raw receiver ignores them without counting.
 def _is_service(can_id: int) -> bool:
     return can_id == 0 or 0x080 <= can_id <= 0x0FF or 0x580 <= can_id <= 0x67F or 0x700 <= can_id <= 0x77F
@@ -175,6 +184,11 @@ class _Bus:
         self.n_tpdo = len(config.pdo.tpdo)
         self.missing_frames = 0
         self.done = threading.Event()
+        # The window of a cycle opens when the receiver sees the bridge's own SYNC in the bus's frame order (the
+        # raw bus receives its own frames): a TPDO queued before it belongs to the previous cycle (late), never to
+        # this one, however the threads are scheduled.
+        self.expect_cycle = 0  # the cycle whose SYNC was sent
+        self.window_cycle = 0  # the cycle whose SYNC the receiver has seen (its window is open until closed)
 
 
 class DriveBridge:
@@ -424,8 +438,12 @@ class DriveBridge:
     def _open_bus(self, k: int) -> _Bus:
         bus = _Bus(k, self.config)
         cfg = bus.cfg
-        bus.network.connect(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate)
-        bus.raw = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate)
+        # canopen's bus takes only the services it handles (NMT, SYNC/EMCY, SDO answers, heartbeats): on SocketCAN
+        # the kernel filters, so the PDO flood never wakes canopen's notifier thread.
+        bus.network.connect(
+            interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, can_filters=_SERVICE_FILTERS
+        )
+        bus.raw = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, receive_own_messages=True)
         for slot, (nid, cable) in enumerate(zip(cfg.node_ids, cfg.cables, strict=True)):
             remote = canopen.RemoteNode(nid, str(self.config.eds))
             remote.sdo.RESPONSE_TIMEOUT = self.config.boot_timeout_s
@@ -556,6 +574,13 @@ class DriveBridge:
                 self._fault(bus, None, FaultReason.BUS_ERROR, f"error frame (id 0x{msg.arbitration_id:X})")
                 continue
             cob = msg.arbitration_id
+            if not msg.is_rx:  # our own frame: a SYNC opens its cycle's window; our RPDOs are ignored
+                if cob == SYNC_COB_ID:
+                    with self._lock:
+                        if bus.window_cycle < bus.expect_cycle:
+                            bus.window_cycle = bus.expect_cycle
+                            bus.seen = [[False] * bus.n_tpdo for _ in bus.drives]
+                continue
             if msg.is_extended_id or msg.is_remote_frame or getattr(msg, "is_fd", False):
                 c.unexpected_frames += 1
                 continue
@@ -611,8 +636,7 @@ class DriveBridge:
                 for b in self._buses:
                     b.done.clear()
                     b.missing_frames = len(b.drives) * b.n_tpdo
-                    for seen in b.seen:
-                        seen[:] = [False] * b.n_tpdo
+                    b.expect_cycle = self.cycle
             for b in self._buses:
                 self._send(b, sync)
             deadline = t_sync + window
@@ -651,8 +675,10 @@ class DriveBridge:
                 c = b.counters
                 c.cycles += 1
                 bus_complete = True
+                opened = b.window_cycle == self.cycle  # else the SYNC echo was not even received in time
+                b.window_cycle = self.cycle  # closed: a SYNC echo arriving now opens nothing
                 for d, seen in zip(b.drives, b.seen, strict=True):
-                    missing = seen.count(False)
+                    missing = seen.count(False) if opened else b.n_tpdo
                     if missing:
                         bus_complete = False
                         c.missing_tpdos += missing
