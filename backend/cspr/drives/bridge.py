@@ -222,7 +222,7 @@ class DriveBridge:
         self._buses: list[_Bus] = []
         self._drives: list[_Drive] = []  # in cable order
         self._wanted = State.SWITCH_ON_DISABLED
-        self._torque_units = [0] * config.m
+        self._targets = [0] * config.m  # RPDO target per cable: torque [per mille] (CST) or position [counts] (CSP)
         #: reset_fault() is running: drives in FAULT get controlword bit 7 on odd cycles and 0 on even ones, a
         #: rising edge every 2 cycles until they leave FAULT (a drive still in its fault reaction gets the next).
         self._resetting = False
@@ -323,7 +323,7 @@ class DriveBridge:
             if self.lifecycle is Lifecycle.ACTIVE:
                 self.lifecycle = Lifecycle.CONFIGURED
             self._wanted = State.SWITCH_ON_DISABLED
-            self._torque_units = [0] * self.config.m
+            self._targets = [0] * self.config.m
         self._wait(
             self._all_in(State.SWITCH_ON_DISABLED), self.config.enable_timeout_s if timeout_s is None else timeout_s
         )
@@ -337,7 +337,7 @@ class DriveBridge:
     def set_positions(self, angles_rad: Sequence[float]) -> None:
         """Motor angle per cable [rad] for the next RPDOs (CSP, the documented alternative)."""
         if self.lifecycle in (Lifecycle.CONFIGURED, Lifecycle.ACTIVE):
-            self._torque_units = [round(a / self._rad_per_count) for a in angles_rad]
+            self._targets = [round(a / self._rad_per_count) for a in angles_rad]
 
     def latest(self) -> Measurement | None:
         """The last cycle's measurement (None before the first)."""
@@ -353,7 +353,7 @@ class DriveBridge:
             bus.network.nmt.send_command(0x01)
         with self._lock:
             self._wanted = State.SWITCH_ON_DISABLED
-            self._torque_units = [0] * self.config.m
+            self._targets = [0] * self.config.m
             for d in self._drives:
                 d.missing_in_row = 0
             self._resetting = True
@@ -746,7 +746,7 @@ class DriveBridge:
                 cw = cia402.controlword_toward(wanted, d.state)
             else:
                 cw = cia402.controlword_toward(self._wanted, d.state)
-            target = 0 if self.lifecycle is Lifecycle.ERROR else self._torque_units[d.cable]
+            target = 0 if self.lifecycle is Lifecycle.ERROR else self._targets[d.cable]
         values = {"controlword": cw, self._target: target}
         return [(cob, layout.codec.pack(*(values.get(n, 0) for n in layout.names))) for cob, layout in bus.rpdo[slot]]
 
@@ -784,7 +784,7 @@ class DriveBridge:
         if len(torques_Nm) != self.config.m:
             raise ValueError(f"{len(torques_Nm)} torques for {self.config.m} drives")
         lim, npu = self._max_units, self._nm_per_unit
-        self._torque_units = [max(-lim, min(lim, round(t / npu))) for t in torques_Nm]
+        self._targets = [max(-lim, min(lim, round(t / npu))) for t in torques_Nm]
 
     def _all_in(self, state: State) -> Callable[[], bool]:
         return lambda: bool(self._drives) and all(d.state is state for d in self._drives)

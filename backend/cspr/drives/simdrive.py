@@ -20,7 +20,7 @@ import math
 import struct
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import canopen
@@ -333,7 +333,7 @@ class SimulatedDrives:
             d.boot()
 
     @staticmethod
-    def _sync_handler(drives: list[SimulatedDrive]):
+    def _sync_handler(drives: list[SimulatedDrive]) -> Callable[[int, bytearray, float], None]:
         def on_sync(can_id: int, data: bytearray, timestamp: float) -> None:
             if len(data) > 1:
                 return  # a SYNC carries no data (or a 1-byte counter); anything else is not a SYNC
