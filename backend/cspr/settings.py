@@ -18,6 +18,8 @@ DEFAULT_ROBOTS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "rob
 DEFAULT_SCHEMAS_DIR: Path = Path(__file__).resolve().parents[2] / "shared" / "schemas"
 #: Where the job service keeps its SQLite database by default: <repo>/var.
 DEFAULT_DATA_DIR: Path = Path(__file__).resolve().parents[2] / "var"
+#: Where the built operator console is by default: <repo>/frontend/dist (``npm run build`` in frontend/).
+DEFAULT_CONSOLE_DIR: Path = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
 _LOG_LEVELS: tuple[str, ...] = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG", "NOTSET")
 
@@ -34,6 +36,16 @@ class Settings(BaseSettings):
     #: Level name of the ``logging`` root logger (CRITICAL, ERROR, WARNING, INFO, DEBUG), case-insensitive.
     log_level: str = "INFO"
 
+    # --- the Zenoh bus (cspr.bus.zenoh_config.BusConfig.from_settings; docs/bus.md) -------------------------------
+    #: Zenoh session mode of ``cspr core`` and ``cspr bus``: "peer" (default) or "client" (through a zenohd router).
+    zenoh_mode: str = "peer"
+    #: Endpoints to listen on, comma-separated; empty: listen nowhere; unset: ``tcp/127.0.0.1:7447`` for a peer.
+    zenoh_listen: str | None = None
+    #: Endpoints to connect to, comma-separated (other peers, or a client's router).
+    zenoh_connect: str = ""
+    #: Multicast scouting (off: every endpoint is explicit).
+    zenoh_multicast: bool = False
+
     # --- job service (``cspr api``; backend/cspr/jobs) -----------------------------------------------------------
     #: Folder of the job service's files (the default SQLite database ``cspr-jobs.sqlite``).
     data_dir: Path = DEFAULT_DATA_DIR
@@ -44,6 +56,9 @@ class Settings(BaseSettings):
     api_port: int = Field(default=8000, ge=0, le=65535)
     #: The operator console's origin, the only one CORS allows (comma-separated for several).
     api_console_origin: str = "http://127.0.0.1:5173"
+    #: Folder of the built operator console the job service serves at ``/`` (its index.html and assets/); when
+    #: it holds no index.html, ``/`` answers a page saying how to build it.
+    api_console_dir: Path = DEFAULT_CONSOLE_DIR
     #: Largest request body accepted [bytes] (413 above).
     api_max_body_bytes: int = Field(default=65536, ge=1024)
     #: Write rate limit per token (token bucket): sustained writes per second and burst.
@@ -70,6 +85,25 @@ class Settings(BaseSettings):
     #: Dispatch lease [s] of an instance over its robots when several share the database: how long a dead
     #: instance's robots wait before another instance takes them over (it renews every second).
     api_dispatch_lease_s: float = Field(default=10.0, ge=2.0, le=600.0)
+
+    # --- live 3D view (``cspr viz``; backend/cspr/viz) -------------------------------------------------------------
+    #: Address and port of the viewer's page and websocket (one port; loopback by default). A busy port makes
+    #: viser take the next free one: ``cspr viz`` prints the URL it really serves.
+    viz_host: str = "127.0.0.1"
+    viz_port: int = Field(default=8080, ge=0, le=65535)
+    #: Zenoh endpoints the viewer connects to (comma-separated; the control services' listen endpoints).
+    viz_zenoh_connect: str = "tcp/127.0.0.1:7447"
+    #: Robot ids to show (comma-separated); empty: every robot whose liveliness token appears on the bus.
+    viz_robot_ids: str = ""
+    #: Robot model (shared/robots name or .toml path) for the geometry; empty: the name in the robot's state reply.
+    viz_robot_model: str = ""
+    #: Scene redraw rate [Hz] (viser coalesces faster updates itself) and polygon panel rate [Hz].
+    viz_fps: float = Field(default=30.0, gt=0.0, le=120.0)
+    viz_polygon_hz: float = Field(default=20.0, gt=0.0, le=60.0)
+    #: Points kept in the travelled trace (one every 2 mm of motion).
+    viz_trace_points: int = Field(default=2000, ge=2, le=100_000)
+    #: The console the viewer links to; empty: http://<api_host>:<api_port>/ (the job service serves it at /).
+    viz_console_url: str = ""
 
     @field_validator("log_level")
     @classmethod
