@@ -139,6 +139,15 @@ class DrivesStartError(RuntimeError):
     """The drives could not be brought to CONFIGURED (no boot-up, an SDO refused, a mapping read back wrong)."""
 
 
+#: python-can filters of the CANopen services canopen handles for the bridge (11-bit ids).
+_SERVICE_FILTERS: list[dict[str, int | bool]] = [
+    {"can_id": 0x000, "can_mask": 0x7FF, "extended": False},  # NMT
+    {"can_id": 0x080, "can_mask": 0x780, "extended": False},  # SYNC, EMCY 0x081-0x0FF
+    {"can_id": 0x580, "can_mask": 0x780, "extended": False},  # SDO server -> client
+    {"can_id": 0x700, "can_mask": 0x780, "extended": False},  # heartbeat / boot-up
+]
+
+
 # CANopen service ids canopen handles on its own bus instance: the raw receiver ignores them without counting.
 def _is_service(can_id: int) -> bool:
     return can_id == 0 or 0x080 <= can_id <= 0x0FF or 0x580 <= can_id <= 0x67F or 0x700 <= can_id <= 0x77F
@@ -175,6 +184,11 @@ class _Bus:
         self.n_tpdo = len(config.pdo.tpdo)
         self.missing_frames = 0
         self.done = threading.Event()
+        # The window of a cycle opens when the receiver sees the bridge's own SYNC in the bus's frame order (the
+        # raw bus receives its own frames): a TPDO queued before it belongs to the previous cycle (late), never to
+        # this one, however the threads are scheduled.
+        self.expect_cycle = 0  # the cycle whose SYNC was sent
+        self.window_cycle = 0  # the cycle whose SYNC the receiver has seen (its window is open until closed)
 
 
 class DriveBridge:
@@ -208,7 +222,7 @@ class DriveBridge:
         self._buses: list[_Bus] = []
         self._drives: list[_Drive] = []  # in cable order
         self._wanted = State.SWITCH_ON_DISABLED
-        self._torque_units = [0] * config.m
+        self._targets = [0] * config.m  # RPDO target per cable: torque [per mille] (CST) or position [counts] (CSP)
         #: reset_fault() is running: drives in FAULT get controlword bit 7 on odd cycles and 0 on even ones, a
         #: rising edge every 2 cycles until they leave FAULT (a drive still in its fault reaction gets the next).
         self._resetting = False
@@ -309,7 +323,7 @@ class DriveBridge:
             if self.lifecycle is Lifecycle.ACTIVE:
                 self.lifecycle = Lifecycle.CONFIGURED
             self._wanted = State.SWITCH_ON_DISABLED
-            self._torque_units = [0] * self.config.m
+            self._targets = [0] * self.config.m
         self._wait(
             self._all_in(State.SWITCH_ON_DISABLED), self.config.enable_timeout_s if timeout_s is None else timeout_s
         )
@@ -323,7 +337,7 @@ class DriveBridge:
     def set_positions(self, angles_rad: Sequence[float]) -> None:
         """Motor angle per cable [rad] for the next RPDOs (CSP, the documented alternative)."""
         if self.lifecycle in (Lifecycle.CONFIGURED, Lifecycle.ACTIVE):
-            self._torque_units = [round(a / self._rad_per_count) for a in angles_rad]
+            self._targets = [round(a / self._rad_per_count) for a in angles_rad]
 
     def latest(self) -> Measurement | None:
         """The last cycle's measurement (None before the first)."""
@@ -339,7 +353,7 @@ class DriveBridge:
             bus.network.nmt.send_command(0x01)
         with self._lock:
             self._wanted = State.SWITCH_ON_DISABLED
-            self._torque_units = [0] * self.config.m
+            self._targets = [0] * self.config.m
             for d in self._drives:
                 d.missing_in_row = 0
             self._resetting = True
@@ -424,8 +438,12 @@ class DriveBridge:
     def _open_bus(self, k: int) -> _Bus:
         bus = _Bus(k, self.config)
         cfg = bus.cfg
-        bus.network.connect(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate)
-        bus.raw = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate)
+        # canopen's bus takes only the services it handles (NMT, SYNC/EMCY, SDO answers, heartbeats): on SocketCAN
+        # the kernel filters, so the PDO flood never wakes canopen's notifier thread.
+        bus.network.connect(
+            interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, can_filters=_SERVICE_FILTERS
+        )
+        bus.raw = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, receive_own_messages=True)
         for slot, (nid, cable) in enumerate(zip(cfg.node_ids, cfg.cables, strict=True)):
             remote = canopen.RemoteNode(nid, str(self.config.eds))
             remote.sdo.RESPONSE_TIMEOUT = self.config.boot_timeout_s
@@ -556,6 +574,13 @@ class DriveBridge:
                 self._fault(bus, None, FaultReason.BUS_ERROR, f"error frame (id 0x{msg.arbitration_id:X})")
                 continue
             cob = msg.arbitration_id
+            if not msg.is_rx:  # our own frame: a SYNC opens its cycle's window; our RPDOs are ignored
+                if cob == SYNC_COB_ID:
+                    with self._lock:
+                        if bus.window_cycle < bus.expect_cycle:
+                            bus.window_cycle = bus.expect_cycle
+                            bus.seen = [[False] * bus.n_tpdo for _ in bus.drives]
+                continue
             if msg.is_extended_id or msg.is_remote_frame or getattr(msg, "is_fd", False):
                 c.unexpected_frames += 1
                 continue
@@ -611,8 +636,7 @@ class DriveBridge:
                 for b in self._buses:
                     b.done.clear()
                     b.missing_frames = len(b.drives) * b.n_tpdo
-                    for seen in b.seen:
-                        seen[:] = [False] * b.n_tpdo
+                    b.expect_cycle = self.cycle
             for b in self._buses:
                 self._send(b, sync)
             deadline = t_sync + window
@@ -651,8 +675,10 @@ class DriveBridge:
                 c = b.counters
                 c.cycles += 1
                 bus_complete = True
+                opened = b.window_cycle == self.cycle  # else the SYNC echo was not even received in time
+                b.window_cycle = self.cycle  # closed: a SYNC echo arriving now opens nothing
                 for d, seen in zip(b.drives, b.seen, strict=True):
-                    missing = seen.count(False)
+                    missing = seen.count(False) if opened else b.n_tpdo
                     if missing:
                         bus_complete = False
                         c.missing_tpdos += missing
@@ -720,7 +746,7 @@ class DriveBridge:
                 cw = cia402.controlword_toward(wanted, d.state)
             else:
                 cw = cia402.controlword_toward(self._wanted, d.state)
-            target = 0 if self.lifecycle is Lifecycle.ERROR else self._torque_units[d.cable]
+            target = 0 if self.lifecycle is Lifecycle.ERROR else self._targets[d.cable]
         values = {"controlword": cw, self._target: target}
         return [(cob, layout.codec.pack(*(values.get(n, 0) for n in layout.names))) for cob, layout in bus.rpdo[slot]]
 
@@ -758,7 +784,7 @@ class DriveBridge:
         if len(torques_Nm) != self.config.m:
             raise ValueError(f"{len(torques_Nm)} torques for {self.config.m} drives")
         lim, npu = self._max_units, self._nm_per_unit
-        self._torque_units = [max(-lim, min(lim, round(t / npu))) for t in torques_Nm]
+        self._targets = [max(-lim, min(lim, round(t / npu))) for t in torques_Nm]
 
     def _all_in(self, state: State) -> Callable[[], bool]:
         return lambda: bool(self._drives) and all(d.state is state for d in self._drives)
