@@ -8,7 +8,10 @@
 
 static const char *const DRIVE_FAULT_NAMES[CSPR_DRIVE_FAULT_COUNT] = {"stale", "drive", "comm"};
 
-const char *cspr_drive_fault_name(int k) { return (k >= 0 && k < CSPR_DRIVE_FAULT_COUNT) ? DRIVE_FAULT_NAMES[k] : "unknown"; }
+const char *cspr_drive_fault_name(int k)
+{
+    return (k >= 0 && k < CSPR_DRIVE_FAULT_COUNT) ? DRIVE_FAULT_NAMES[k] : "unknown";
+}
 
 cspr_status cspr_drive_io_sim_init(cspr_drive_io_sim *d, const cspr_robot_model *plant_model, const double x0[6],
                                    const double t0[], int n_substeps, double dt)

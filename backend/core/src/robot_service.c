@@ -283,7 +283,9 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         memcpy(tl.x, smp.x, sizeof tl.x);
         memcpy(tl.xd, smp.xd, sizeof tl.xd);
         for (int i = 0; i < m; ++i) {
-            tl.lengths[i] = s->meas.length_valid ? s->meas.length[i] : cspr_tx_length(&s->ctrl.model, i, s->meas.q[i]);
+            /* geometric lengths where known (simulation), else the transmission's (16) from the motor angle */
+            tl.lengths[i] = s->meas.length_valid ? s->meas.length[i]
+                                                 : cspr_tx_length(&s->ctrl.model, i, s->meas.q[i]);
             tl.t_cmd[i] = smp.t_cmd[i];
             tl.t_sim[i] = smp.t_sim[i];
             tl.t_min[i] = s->ctrl.model.t_min[i];

@@ -1,6 +1,7 @@
-/* One robot's control service loop: the real-time thread that owns the controller and the (simulated) plant,
- * runs the robot mode state machine, and talks to the non-real-time side only through lock-free SPSC rings:
- * commands in, replies, telemetry and events out. Nothing in the loop allocates, locks or does I/O.
+/* One robot's control service loop: the real-time thread (cspr/rt_loop.h) that runs the control step (cspr/sim.h:
+ * drives -> trajectory -> controller -> supervisor -> drives; the drives are the simulated plant unless external
+ * ones are attached), runs the robot mode state machine, and talks to the non-real-time side only through lock-free
+ * SPSC rings: commands in, replies, telemetry and events out. Nothing in the loop allocates, locks or does I/O.
  *
  * Modes and the commands valid in each (anything else is rejected with the current mode in the reason):
  *   idle      holding a pose, no motion loaded      load, home, estop
