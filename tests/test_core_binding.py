@@ -123,3 +123,31 @@ def test_the_stub_lists_every_function_of_the_module() -> None:
     assert constants == {n for n in dir(_core) if n.isupper()}
     assert {"drive_faults", "outcomes"} <= set(_core.names())
     assert _core.names()["outcomes"] == ("", "completed", "aborted", "fault", "estop")
+
+
+def test_the_service_remembers_how_the_last_motion_ended_in_svc_info_and_the_state() -> None:
+    from cspr.bus import BusConfig
+    from cspr.core_service import ControlService
+    from cspr.robot import Robot
+
+    cs = ControlService(Robot.load("cogiro"), BusConfig())
+    state = cs.state_message()
+    contract.validate("state", state)
+    assert state["last_motion"] == {"motion_id": 0, "job_id": None, "outcome": "", "t": 0.0}
+    svc = cs._svc
+    assert _core.svc_start(svc)["status"] == 0
+    try:
+        quick = {"v_max_lin": 1.0, "a_max_lin": 2.0, "v_max_ang": 0.3, "a_max_ang": 0.3, "dwell_s": 0.0}
+        here = _core.svc_held_pose(svc)
+        there = [here[0] + 0.05, *here[1:]]
+        home = _core.names()["commands"].index("home") + 1
+        assert _core.svc_send(svc, 41, home, [here, there], quick, 0.0)
+        assert _wait(lambda: _core.svc_info(svc)["last_motion_outcome"] == "completed", 10.0), _core.svc_info(svc)
+        info = _core.svc_info(svc)
+        assert info["last_motion_id"] == 41 and info["mode"] == "idle"
+        assert 0.3 < info["last_motion_t"] < 10.0  # a 5 cm move: well under a second of loop time, plus start-up
+        state = cs.state_message()
+        contract.validate("state", state)
+        assert state["last_motion"]["motion_id"] == 41 and state["last_motion"]["outcome"] == "completed"
+    finally:
+        _core.svc_stop(svc)

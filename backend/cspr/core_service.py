@@ -282,7 +282,9 @@ class ControlService:
     def state_message(self) -> dict:
         """The reply of the state queryable."""
         tel = self._current()
-        mode = self._mode()
+        info = _core.svc_info(self._svc)
+        mode = info["mode"]
+        last_id = info["last_motion_id"]
         return {
             "schema": f"cspr.state/{contract.SCHEMA_VERSION}",
             "robot_id": self.robot_id,
@@ -306,6 +308,12 @@ class ControlService:
                 "t_max": self.robot.t_max.tolist(),
             },
             "zenoh": self.bus.describe(),
+            "last_motion": {
+                "motion_id": last_id,
+                "job_id": self._motion_jobs.get(last_id) if last_id else None,
+                "outcome": info["last_motion_outcome"],
+                "t": info["last_motion_t"],
+            },
         }
 
     def _on_state(self, query: object) -> None:

@@ -641,9 +641,12 @@ def make_state(
     faults: int | Sequence[str] = 0,
     stop_reasons: int | Sequence[str] = 0,
     wall_time: float | None = None,
+    last_motion: Mapping[str, Any] | None = None,
 ) -> dict:
-    """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min)."""
-    return {
+    """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min).
+
+    last_motion (optional): ``{"motion_id", "job_id", "outcome", "t"}`` of the last finished motion."""
+    msg = {
         "schema": schema_name("state"),
         "robot_id": robot_id,
         "t": float(t),
@@ -657,3 +660,6 @@ def make_state(
         "robot": {"name": robot_name, "m": len(t_min), "t_min": _floats(t_min), "t_max": _floats(t_max)},
         "zenoh": dict(zenoh),
     }
+    if last_motion is not None:
+        msg["last_motion"] = dict(last_motion)
+    return msg
