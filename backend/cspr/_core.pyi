@@ -297,6 +297,7 @@ def svc_attach_drives(svc: ServiceHandle, ring: DriveRing, /) -> None:
     """External drives instead of the simulated plant; once, before svc_start (CoreError otherwise)."""
 
 # --- external drives (the bridge side of the rings) ----------------------------------------------------------
+# Single producer / single consumer: push and pop from one bridge thread only (the loop is the other side).
 def drive_ring_new(m: int, max_stale_ticks: int, /) -> DriveRing: ...
 def drive_ring_push(
     ring: DriveRing,

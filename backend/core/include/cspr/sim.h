@@ -25,7 +25,8 @@ typedef struct {
     double dt;                    /* control period [s] */
     int n_substeps;               /* plant integration steps per tick */
     double stop_time_s;           /* duration of a controlled stop / resume ramp [s] */
-    double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] */
+    double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] (copied into
+                                   * s->sup.cfg at init; the supervisor's copy is the one in use) */
 } cspr_sim_config;
 
 typedef struct {
