@@ -25,6 +25,8 @@ def _escapes(relpath: Path, line: str) -> bool:
 
 
 THIS = Path(__file__).resolve()
+# The run-time guard itself names the folder it watches (and never reads it).
+GUARDS = {REPO / "tests" / "conftest.py"}
 
 
 def _tracked_files() -> list[Path]:
@@ -35,7 +37,7 @@ def _tracked_files() -> list[Path]:
 def test_no_file_reads_beside_the_checkout():
     offenders = []
     for path in _tracked_files():
-        if path.resolve() == THIS or not path.is_file() or path.suffix in {".png", ".jpg", ".ico", ".woff2"}:
+        if path.resolve() == THIS or path in GUARDS or not path.is_file() or path.suffix in {".png", ".jpg", ".ico", ".woff2"}:
             continue
         try:
             text = path.read_text(encoding="utf-8")
