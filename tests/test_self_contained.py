@@ -37,7 +37,12 @@ def _tracked_files() -> list[Path]:
 def test_no_file_reads_beside_the_checkout():
     offenders = []
     for path in _tracked_files():
-        if path.resolve() == THIS or path in GUARDS or not path.is_file() or path.suffix in {".png", ".jpg", ".ico", ".woff2"}:
+        if (
+            path.resolve() == THIS
+            or path in GUARDS
+            or not path.is_file()
+            or path.suffix in {".png", ".jpg", ".ico", ".woff2"}
+        ):
             continue
         try:
             text = path.read_text(encoding="utf-8")
