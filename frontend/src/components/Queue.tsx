@@ -17,11 +17,15 @@ export function Queue(props: { api: Api; robotId: string; grants: Grants; refres
   useEffect(() => {
     let cancelled = false;
     const load = async () => {
+      // the queue's order, the queued jobs (one page of 500, the API's largest) and the active job by its id
       const r = await api.GET("/api/v1/robots/{robot_id}/queue", { params: { path: { robot_id: robotId } } });
-      const l = await api.GET("/api/v1/jobs", { params: { query: { robot_id: robotId, limit: 200 } } });
+      const l = await api.GET("/api/v1/jobs", { params: { query: { robot_id: robotId, state: "queued", limit: 500 } } });
+      const activeId = r.data?.active;
+      const a = activeId ? await api.GET("/api/v1/jobs/{job_id}", { params: { path: { job_id: activeId } } }) : null;
       if (cancelled) return;
       if (r.data) setQ(r.data);
-      if (l.data) setJobs(Object.fromEntries(l.data.items.map((j) => [j.id, j])));
+      const items = [...(l.data?.items ?? []), ...(a?.data ? [a.data] : [])];
+      setJobs(Object.fromEntries(items.map((j) => [j.id, j])));
     };
     void load().catch(() => undefined);
     const id = setInterval(() => void load().catch(() => undefined), 1000);
