@@ -40,6 +40,10 @@ export function SignIn({ onSession }: { onSession: (s: Session) => void }) {
         <button type="submit" className="btn btn-primary" disabled={busy || token.trim() === ""}>
           Sign in
         </button>
+        <p className="muted">
+          The console's E-STOP needs a signed-in integrator or operator token. Before signing in, use the cell's
+          hardwired emergency stop.
+        </p>
       </form>
     </main>
   );
