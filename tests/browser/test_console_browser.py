@@ -217,8 +217,16 @@ def test_estop_then_reset(stack: ConsoleStack, new_page) -> None:
     dialog.get_by_role("button", name="Cancel").click()
     time.sleep(0.5)
     assert stack.robot()["state"]["mode"] == "estopped", "cancelled reset must not be sent"
+    # by keyboard: the dialog takes focus on Cancel, Escape closes it, Tab then Enter confirms
     page.locator("#cmd-reset").click()
-    page.get_by_role("dialog").get_by_role("button", name="Confirm reset").click()
+    expect(page.get_by_role("dialog").get_by_role("button", name="Cancel")).to_be_focused()
+    page.keyboard.press("Escape")
+    expect(page.get_by_role("dialog")).to_have_count(0)
+    page.locator("#cmd-reset").click()
+    time.sleep(0.5)  # several telemetry frames re-render the page meanwhile: the focus must stay
+    page.keyboard.press("Tab")
+    expect(page.get_by_role("dialog").get_by_role("button", name="Confirm reset")).to_be_focused()
+    page.keyboard.press("Enter")
     expect(page.get_by_test_id("robot-mode")).to_contain_text("Idle")
     expect(page.get_by_test_id("estop-banner")).to_have_count(0)
     assert stack.robot()["state"]["mode"] == "idle"

@@ -59,14 +59,17 @@ export function FieldErrors({ msgs, id }: { msgs: string[] | undefined; id: stri
 /** A modal confirmation (reset asks before it is sent). Focus goes to Cancel; Escape cancels. */
 export function Confirm(props: { title: string; children: ReactNode; confirmLabel: string; onConfirm: () => void; onCancel: () => void }) {
   const cancelRef = useRef<HTMLButtonElement>(null);
+  const onCancel = useRef(props.onCancel);
+  onCancel.current = props.onCancel;
+  // once, when it opens: the parent re-renders with every telemetry frame, and focus must stay where the user put it
   useEffect(() => {
     cancelRef.current?.focus();
     const onKey = (e: KeyboardEvent) => {
-      if (e.key === "Escape") props.onCancel();
+      if (e.key === "Escape") onCancel.current();
     };
     window.addEventListener("keydown", onKey);
     return () => window.removeEventListener("keydown", onKey);
-  }, [props]);
+  }, []);
   return (
     <div className="modal-backdrop">
       <div className="modal" role="dialog" aria-modal="true" aria-labelledby="confirm-title">
