@@ -55,7 +55,7 @@ export function RobotPanel({ robot, controls }: { robot: RobotView; controls: Re
           <span>Tension distribution</span>
           <span data-testid="td-status">
             <StateBadge text={t?.td?.status ?? "—"} severity={tdSeverity(t?.td?.status)} /> margin{" "}
-            <b data-testid="td-margin">{fmt(t?.td?.margin_N, 0)}</b> N
+            <b data-testid="td-margin">{(t?.td?.vertices ?? []).length > 0 ? fmt(t?.td?.margin_N, 0) : "—"}</b> N
           </span>
         </div>
       </div>
@@ -158,9 +158,16 @@ function Polygon({ t }: { t: Telemetry | null }) {
   const c = t?.td?.centroid ?? null;
   const W = 320, H = 260, PAD = 30;
   if (verts.length === 0) {
+    // status ok without vertices: the loop did not distribute tensions this tick (stopped, brakes on); calm.
+    // Any other status is the abnormal case: no admissible tensions.
+    const ok = t?.td?.status === "ok";
     return (
-      <p data-testid="polygon-empty" className={t ? "sev-alarm-text" : undefined}>
-        {t ? `No polygon this tick (TD status ${t.td?.status ?? "unknown"})` : "No telemetry"}
+      <p data-testid="polygon-empty" className={t && !ok ? "sev-alarm-text" : undefined}>
+        {!t
+          ? "No telemetry"
+          : ok
+            ? `No polygon this tick: the tension distribution is not running (mode ${t.mode ?? "unknown"})`
+            : `▲ No polygon this tick (TD status ${t.td?.status ?? "unknown"})`}
       </p>
     );
   }
