@@ -58,6 +58,21 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
 
   const mode = modeOf(robot);
   const online = robot.alive === true && robot.stream.live;
+  // a failed or interrupted job holds the queue until an operator acknowledges: shown on every screen
+  const [held, setHeld] = useState<{ job: string; reason: string } | null>(null);
+  useEffect(() => {
+    let cancelled = false;
+    const poll = async () => {
+      const r = await api.GET("/api/v1/robots/{robot_id}/queue", { params: { path: { robot_id: robotId } } });
+      if (!cancelled && r.data) setHeld(r.data.held_by ? { job: r.data.held_by, reason: r.data.held_reason ?? "" } : null);
+    };
+    void poll().catch(() => undefined);
+    const id = setInterval(() => void poll().catch(() => undefined), 2000);
+    return () => {
+      cancelled = true;
+      clearInterval(id);
+    };
+  }, [api, robotId, robot.eventCount]);
 
   return (
     <div className="app">
@@ -80,6 +95,12 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
       </header>
       <EStop api={api} robot={robot} robotId={robotId} why={denial(session.grants, "robot_stop")} log={log} />
       <Banners robot={robot} mode={mode} online={online} />
+      {held && (
+        <div className="banner sev-attention-banner" role="status" data-testid="held-banner">
+          ◆ QUEUE HELD by job {held.job}
+          {held.reason ? ` (${held.reason})` : ""}: nothing is dispatched until an operator acknowledges it (Queue screen).
+        </div>
+      )}
       <nav className="tabs" role="tablist" aria-label="Screens">
         {TABS.map((t) => (
           <button key={t} type="button" role="tab" aria-selected={tab === t} className={`tab${tab === t ? " active" : ""}`} onClick={() => setTab(t)}>

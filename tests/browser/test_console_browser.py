@@ -232,6 +232,37 @@ def test_estop_then_reset(stack: ConsoleStack, new_page) -> None:
     assert stack.robot()["state"]["mode"] == "idle"
 
 
+def test_estop_mid_job_fails_it_and_holds_the_queue_until_acknowledged(stack: ConsoleStack, new_page) -> None:
+    ensure_idle(stack)
+    page, _ = new_page()
+    sign_in(page, stack)
+    body = {
+        "client_ref": f"held-{time.time_ns()}",
+        "pick": {"x": 1.0, "y": 0.0, "z": 1.5},
+        "place": {"x": -1.0, "y": 0.0, "z": 1.5},
+        "payload_kg": 20,
+        "speed_m_s": 0.2,
+        "dwell_s": 0.1,
+    }
+    r = httpx.post(f"{stack.url}/api/v1/jobs", json=body, headers=stack.h(), timeout=10)
+    assert r.status_code == 201, r.text
+    job = r.json()["id"]
+    expect(page.get_by_test_id("current-job")).to_contain_text(job, timeout=30_000)
+    page.get_by_role("button", name="Emergency stop").click()
+    expect(page.get_by_test_id("held-banner")).to_contain_text(job, timeout=20_000)
+    assert httpx.get(f"{stack.url}/api/v1/jobs/{job}", headers=stack.h()).json()["state"] == "failed"
+    tab(page, "Queue")
+    expect(page.get_by_test_id("queue-held")).to_contain_text(job)
+    shot(page, "queue-held", doc=True)
+    page.get_by_role("button", name="Acknowledge and release the queue").click()
+    page.get_by_role("dialog").get_by_role("button", name="Confirm: release").click()
+    expect(page.get_by_test_id("queue-held")).to_have_count(0)
+    expect(page.get_by_test_id("held-banner")).to_have_count(0, timeout=10_000)
+    q = httpx.get(f"{stack.url}/api/v1/robots/{ROBOT}/queue", headers=stack.h()).json()
+    assert q["held_by"] is None
+    ensure_idle(stack)
+
+
 def test_viewer_sees_disabled_controls_with_the_role_needed(stack: ConsoleStack, new_page) -> None:
     page, _ = new_page()
     sign_in(page, stack, "viewer")

@@ -184,7 +184,7 @@ export interface paths {
         put?: never;
         /**
          * Put a failed or interrupted job back in the queue (runs again from its first motion)
-         * @description Never automatic: what happened to an interrupted job while nobody followed it is unknown, so an operator decides after checking the robot and the part. The job keeps its id, client_ref, priority and history; it is queued behind the jobs of its priority. **Roles:** operator (requeue a failed or interrupted job, to run again from its first motion, after checking the robot).
+         * @description Never automatic: what happened to an interrupted job while nobody followed it is unknown, so an operator decides after checking the robot and the part. The job keeps its id, client_ref, priority and history; it is queued behind the jobs of its priority. **Roles:** operator (requeue a failed or interrupted job, to run again from its first motion, and acknowledge the hold it put on its robot's queue, after checking the robot).
          */
         post: operations["requeue_job_api_v1_jobs__job_id__requeue_post"];
         delete?: never;
@@ -251,6 +251,26 @@ export interface paths {
          * @description **Roles:** integrator, operator (pause or resume dispatching, switch auto-advance and advance a queue).
          */
         post: operations["advance_queue_api_v1_robots__robot_id__queue_advance_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/robots/{robot_id}/queue/acknowledge": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Release a queue held by a failed or interrupted job, after checking the robot and the part
+         * @description A job that ends failed or interrupted (a fault, an e-stop, an abort by the robot, a lost outcome, a restart that could not follow it) holds its robot's queue: the payload may hang half-gripped and the robot may be anywhere, so nothing more is dispatched until an operator has looked (`held_by`, `held_reason` in the queue's state). Requeueing the holding job also releases the hold. `job_id` (optional): the job the operator checked; 409 if another job holds the queue. **Roles:** operator (requeue a failed or interrupted job, to run again from its first motion, and acknowledge the hold it put on its robot's queue, after checking the robot).
+         */
+        post: operations["acknowledge_queue_api_v1_robots__robot_id__queue_acknowledge_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -836,15 +856,36 @@ export interface components {
              * @description whether the instance that answered dispatches this robot's jobs
              */
             dispatching_here?: boolean | null;
+            /**
+             * Held By
+             * @description the failed or interrupted job that holds the queue: nothing is dispatched until an operator acknowledges (POST .../queue/acknowledge) or requeues that job
+             */
+            held_by?: string | null;
+            /**
+             * Held Reason
+             * @description why the job ended (its last transition's reason)
+             */
+            held_reason?: string | null;
+            /**
+             * Held Since
+             * @description when the hold began (UTC)
+             */
+            held_since?: string | null;
         };
         /**
          * QueueUpdate
          * @description Change a queue's switches (fields left out are unchanged).
          */
         QueueUpdate: {
-            /** Paused */
+            /**
+             * Paused
+             * @description true: dispatch nothing new; false: dispatch again
+             */
             paused?: boolean | null;
-            /** Auto Advance */
+            /**
+             * Auto Advance
+             * @description false: dispatch each next job only on POST .../queue/advance
+             */
             auto_advance?: boolean | null;
         };
         /**
@@ -2054,6 +2095,85 @@ export interface operations {
                 };
             };
             /** @description The queue's auto-advance is on: there is nothing to advance */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Invalid request: the field, path segment, pose and reason in `errors` */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many writes: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+        };
+    };
+    acknowledge_queue_api_v1_robots__robot_id__queue_acknowledge_post: {
+        parameters: {
+            query?: {
+                job_id?: string | null;
+            };
+            header?: never;
+            path: {
+                /** @description robot id */
+                robot_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["QueueStatePublic"];
+                };
+            };
+            /** @description Missing, malformed, unknown or revoked token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description The token's role may not do this: it needs operator */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description No such job or robot */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description The queue is not held, or held by another job than the job_id given */
             409: {
                 headers: {
                     [name: string]: unknown;

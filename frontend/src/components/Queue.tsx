@@ -2,7 +2,7 @@ import { useEffect, useState } from "react";
 import { errorsOf, type Api, type JobPublic, type QueueState } from "../api/client";
 import { denial, type Grants } from "../lib/permissions";
 import { JOB_STATE_WORDS, jobStateSeverity } from "../lib/words";
-import { ActionButton, StateBadge } from "./common";
+import { ActionButton, Confirm, StateBadge } from "./common";
 
 /** The robot's queue: its switches, the active job and the queued ones in dispatch order, with their actions. */
 export function Queue(props: { api: Api; robotId: string; grants: Grants; refreshKey: number; log: (m: string) => void }) {
@@ -13,6 +13,8 @@ export function Queue(props: { api: Api; robotId: string; grants: Grants; refres
   const [tick, setTick] = useState(0);
   const noJobs = denial(grants, "jobs");
   const noQueue = denial(grants, "queue");
+  const noAck = denial(grants, "requeue");
+  const [confirmAck, setConfirmAck] = useState(false);
 
   useEffect(() => {
     let cancelled = false;
@@ -57,7 +59,10 @@ export function Queue(props: { api: Api; robotId: string; grants: Grants; refres
       <h2>Queue of {robotId}</h2>
       {q && (
         <div className="queue-switches">
-          <StateBadge text={q.paused ? "Dispatching PAUSED" : "Dispatching"} severity={q.paused ? "attention" : "normal"} />
+          <StateBadge
+            text={q.paused ? "Dispatching PAUSED" : q.held_by ? "Dispatching HELD" : "Dispatching"}
+            severity={q.paused || q.held_by ? "attention" : "normal"}
+          />
           <ActionButton id="q-pause" label={q.paused ? "Resume dispatching" : "Pause dispatching"} why={noQueue}
             onClick={() => void setSwitch({ paused: !q.paused }, q.paused ? "queue resumed" : "queue paused")} />
           <label className="switch">
@@ -68,6 +73,36 @@ export function Queue(props: { api: Api; robotId: string; grants: Grants; refres
           <ActionButton id="q-advance" label="Advance one job" why={noQueue ?? (q.auto_advance ? "auto-advance is on" : null)}
             onClick={() => void act("queue advanced", () => api.POST("/api/v1/robots/{robot_id}/queue/advance", { params: { path: { robot_id: robotId } } }))} />
         </div>
+      )}
+      {q?.held_by && (
+        <div className="held sev-attention-box" role="alert" data-testid="queue-held">
+          <b>◆ Queue HELD by job {q.held_by}</b>
+          {q.held_reason ? `: ${q.held_reason}` : ""}
+          {q.held_since ? ` (since ${new Date(q.held_since).toLocaleTimeString()})` : ""}. Nothing more is dispatched
+          until an operator has checked the robot and the part, then acknowledges (or requeues the job, History).
+          <div>
+            <ActionButton id="q-ack" label="Acknowledge and release the queue" why={noAck} onClick={() => setConfirmAck(true)} />
+          </div>
+        </div>
+      )}
+      {confirmAck && q?.held_by && (
+        <Confirm
+          title="Release the queue?"
+          confirmLabel="Confirm: release"
+          onCancel={() => setConfirmAck(false)}
+          onConfirm={() => {
+            const held = q.held_by!;
+            setConfirmAck(false);
+            void act(`acknowledged ${held}, queue released`, () =>
+              api.POST("/api/v1/robots/{robot_id}/queue/acknowledge", {
+                params: { path: { robot_id: robotId }, query: { job_id: held } },
+              }),
+            );
+          }}
+        >
+          Job {q.held_by} ended {q.held_reason ? `(${q.held_reason})` : ""}. Check that the robot and the payload are safe
+          before the next job is dispatched.
+        </Confirm>
       )}
       {err && <p className="field-error" role="alert">{err}</p>}
       <h3>Active</h3>
