@@ -97,9 +97,10 @@ class Settings(BaseSettings):
     viz_robot_ids: str = ""
     #: Robot model (shared/robots name or .toml path) for the geometry; empty: the name in the robot's state reply.
     viz_robot_model: str = ""
-    #: Scene redraw rate [Hz] (viser coalesces faster updates itself) and polygon panel rate [Hz].
+    #: Scene redraw rate [Hz] (viser coalesces faster updates itself) and polygon panel rate [Hz] (25: 20 Hz or more
+    #: is the aim, with room for a loaded machine).
     viz_fps: float = Field(default=30.0, gt=0.0, le=120.0)
-    viz_polygon_hz: float = Field(default=20.0, gt=0.0, le=60.0)
+    viz_polygon_hz: float = Field(default=25.0, gt=0.0, le=60.0)
     #: Points kept in the travelled trace (one every 2 mm of motion).
     viz_trace_points: int = Field(default=2000, ge=2, le=100_000)
     #: The console the viewer links to; empty: http://<api_host>:<api_port>/ (the job service serves it at /).

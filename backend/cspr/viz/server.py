@@ -2,7 +2,7 @@
 
 One ``ViserServer`` serves the page and its websocket on one port (viser is not ASGI: it runs beside the job
 service, not inside it). A render thread draws the shown robot's newest telemetry at ``viz_fps`` (30 Hz by
-default; viser coalesces anything faster) and the polygon panel at ``viz_polygon_hz`` (20 Hz): the feed keeps only
+default; viser coalesces anything faster) and the polygon panel at ``viz_polygon_hz`` (25 Hz): the feed keeps only
 the newest sample, so no lag builds up whatever the telemetry rate.
 
 Panel, top to bottom: the link to the console, the robot (a dropdown when several are on the bus), its mode, faults
@@ -59,7 +59,7 @@ class VizOptions:
     robot_model: str = ""  # empty: the name in the robot's state reply
     robots_dir: Path | None = None
     fps: float = 30.0  # scene redraws per second [Hz]
-    polygon_hz: float = 20.0  # polygon panel updates per second [Hz]
+    polygon_hz: float = 25.0  # polygon panel updates per second [Hz]
     trace_points: int = 2000
     console_url: str = ""
 
@@ -76,7 +76,7 @@ class VizServer:
         self._models: dict[str, Robot] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._lock = threading.Lock()  # the render thread and the GUI callbacks (robot choice, labels)
+        self._lock = threading.RLock()  # the render thread and the GUI callbacks (robot choice, labels)
         self._drawn = -1  # telemetry count of the last drawn message
         self._drawn_poly = -1
         self._online: bool | None = None
@@ -154,6 +154,8 @@ class VizServer:
                 return
             self.robot_id = robot_id
             self._reset_scene()
+        if self.gui_robot.value != robot_id:  # chosen from Python (or the first robot found): show it in the panel
+            self.gui_robot.value = robot_id
 
     def _set_labels(self, on: bool) -> None:
         with self._lock:
@@ -208,24 +210,30 @@ class VizServer:
     def _render_loop(self) -> None:
         frame_period = 1.0 / self.opt.fps
         poly_period = 1.0 / self.opt.polygon_hz
-        next_poly = next_status = 0.0
+        next_frame = next_poly = next_status = time.monotonic()
         while not self._stop.is_set():
             t0 = time.monotonic()
+            # a panel due within half a frame is drawn with this frame rather than one frame late
+            poly_due = t0 >= next_poly - 0.5 * frame_period
             try:
                 self._refresh_robots()
+                drew_poly = False
                 with self._lock:
                     link = self.feed.link(self.robot_id) if self.robot_id else None
                     if link is not None:
-                        self._draw(link, draw_polygon=t0 >= next_poly)
+                        drew_poly = self._draw(link, draw_polygon=poly_due)
                     if t0 >= next_status:
                         next_status = t0 + STATUS_PERIOD_S
                         self._draw_status(link)
-                if t0 >= next_poly:
-                    # on a fixed schedule (not "period after the last"), so the 30 Hz frames give 20 Hz
-                    next_poly = max(next_poly + poly_period, t0 - poly_period)
             except Exception:  # the view must outlive a bad message
                 log.exception("viewer render error")
-            self._stop.wait(max(0.0, frame_period - (time.monotonic() - t0)))
+                drew_poly = poly_due
+            # absolute deadlines (not "a period after the last"): a late wake-up is caught up at the next frame, so
+            # the 30 Hz frames give the 25 Hz panel; after a long stall the schedule restarts instead of bursting
+            if drew_poly:  # not drawn (no new telemetry yet): still due at the next frame
+                next_poly = max(next_poly + poly_period, t0 - poly_period)
+            next_frame = max(next_frame + frame_period, t0 - frame_period)
+            self._stop.wait(max(0.0, next_frame - time.monotonic()))
 
     def _refresh_robots(self) -> None:
         ids = self.feed.robot_ids()
@@ -236,17 +244,18 @@ class VizServer:
         if self.robot_id is None and ids:
             self._select(ids[0])
 
-    def _draw(self, link: RobotLink, draw_polygon: bool) -> None:
+    def _draw(self, link: RobotLink, draw_polygon: bool) -> bool:
+        """Draw the newest telemetry if it is new (or the online state changed); True if the polygon was drawn."""
         online = link.alive and link.received > 0 and time.monotonic() - link.received_at < STALE_AFTER_S
         if link.received == self._drawn and online == self._online:
-            return
+            return False
         received, msg = self.feed.latest(link.robot_id)
         if msg is None:
-            return
+            return False
         if self.scene is None:
             robot = self._model(link.robot_id)
             if robot is None or robot.m != len(msg["tensions"]["t_min"]):
-                return
+                return False
             self.scene = RobotScene(self.server, robot, self.opt.trace_points)
             self.scene.set_labels(self.gui_labels.value)
         t0 = time.thread_time()
@@ -263,6 +272,8 @@ class VizServer:
             self.polygon_cost_s.append(time.thread_time() - t1)
             self.last_polygon, self.last_polygon_msg = data, msg
             self._drawn_poly = received
+            return True
+        return False
 
     def _draw_status(self, link: RobotLink | None) -> None:
         msg = self.last_msg if link is not None else None
