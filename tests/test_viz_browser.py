@@ -131,3 +131,19 @@ def test_emergency_stop_button_reaches_the_robot(page, rig):
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / "viewer-estopped.png"))
     rig.to_idle()
+
+
+def test_offline_and_recovery_in_the_page(page, rig):
+    """The control service stops: the page says OFFLINE (screenshot for the docs); it comes back: the page is live
+    again without a reload. Last in this file: it restarts the module's control service."""
+    rig.service.stop()
+    page.locator('#cspr-status[data-online="0"]').wait_for(timeout=20_000)
+    assert "OFFLINE" in page.locator("#cspr-status").inner_text()
+    _close_notifications(page)
+    time.sleep(1.0)
+    page.screenshot(path=str(SHOTS / "viewer-offline.png"))
+    shutil.copyfile(SHOTS / "viewer-offline.png", DOC_IMG.with_name("viewer-offline.png"))
+    rig.service.start()
+    rig.service.wait_alive(rig.session)
+    page.locator('#cspr-status[data-online="1"]').wait_for(timeout=30_000)
+    assert page.problems == [], page.problems

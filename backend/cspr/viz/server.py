@@ -22,12 +22,13 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import viser
 
 from cspr.robot import Robot, RobotConfigError
 from cspr.viz import polygon as poly
 from cspr.viz.feed import BusFeed, RobotLink
-from cspr.viz.scene import _RAMP, AT_MAX_RGB, BOUND_BAND, SLACK_RGB, RobotScene, rgb_hex, tension_rgb
+from cspr.viz.scene import _RAMP, AT_MAX_RGB, BOUND_BAND, OFFLINE_RGB, SLACK_RGB, RobotScene, rgb_hex, tension_rgb
 
 log = logging.getLogger(__name__)
 
@@ -279,7 +280,8 @@ class VizServer:
         msg = self.last_msg if link is not None else None
         self.gui_status.content = self._status_html(link, msg)
         if msg is not None:
-            self.gui_tensions.content = _tension_table(msg, TENSION_SOURCES[self.gui_source.value])
+            online = link is not None and link.alive
+            self.gui_tensions.content = _tension_table(msg, TENSION_SOURCES[self.gui_source.value], online)
             self.table_msg = msg
         if link is not None:
             rows = [
@@ -327,11 +329,12 @@ def _note(colour: str, text: str) -> str:
     return f'<div style="color:{colour};font-size:0.85em">{html.escape(text)}</div>'
 
 
-def _tension_table(msg: dict, source: str) -> str:
-    """The legend (one scale t_min..t_max, the two bound colours) and each cable's tension in its colour."""
+def _tension_table(msg: dict, source: str, online: bool = True) -> str:
+    """The legend (one scale t_min..t_max, the two bound colours) and each cable's tension in its colour (grey
+    when the robot is offline: the numbers are the last known ones)."""
     ten = msg["tensions"]
     t, lo, hi = ten[source], ten["t_min"], ten["t_max"]
-    rgb = tension_rgb(t, lo, hi)
+    rgb = tension_rgb(t, lo, hi) if online else np.tile(OFFLINE_RGB, (len(t), 1))
     stops = ", ".join(rgb_hex(c) for c in _RAMP.astype(int))
     band = round(100 * BOUND_BAND)
     legend = (
