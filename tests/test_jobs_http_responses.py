@@ -36,26 +36,26 @@ JOBS, JOB, QUEUE, ROBOT_P, CMD = (
 )
 EXPECTED: dict[tuple[str, str], set[int]] = {
     ("get", "/health"): set(),
-    ("get", "/api/v1/whoami"): {401},
-    ("get", "/api/v1/session"): {401},
+    ("get", "/api/v1/whoami"): {401, 429},
+    ("get", "/api/v1/session"): {401, 429},
     ("post", JOBS): {400, 401, 403, 404, 409, 413, 422, 429},
-    ("get", JOBS): {401, 422},
-    ("get", f"{JOBS}/export.csv"): {401, 422},
-    ("get", JOB): {401, 404, 422},
+    ("get", JOBS): {401, 422, 429},
+    ("get", f"{JOBS}/export.csv"): {401, 422, 429},
+    ("get", JOB): {401, 404, 422, 429},
     ("post", f"{JOB}/cancel"): {401, 403, 404, 409, 422, 429},
     ("delete", JOB): {401, 403, 404, 409, 422, 429},
     ("patch", JOB): {400, 401, 403, 404, 409, 413, 422, 429},
     ("post", f"{JOB}/move-to-front"): {401, 403, 404, 409, 422, 429},
     ("post", f"{JOB}/requeue"): {401, 403, 404, 409, 422, 429},
-    ("get", QUEUE): {401, 404, 422},
+    ("get", QUEUE): {401, 404, 422, 429},
     ("patch", QUEUE): {400, 401, 403, 404, 413, 422, 429},
     # 409: an advance with auto-advance on, refused by JobStore.update_queue (a rule of the store, not of the API)
     ("post", f"{QUEUE}/advance"): {401, 403, 404, 409, 422, 429},
     ("post", f"{QUEUE}/acknowledge"): {401, 403, 404, 409, 422, 429},
-    ("get", "/api/v1/robots"): {401},
-    ("get", ROBOT_P): {401, 404, 422},
-    ("get", f"{ROBOT_P}/capability"): {401, 404, 422},
-    ("get", f"{ROBOT_P}/workspace"): {401, 404, 422},
+    ("get", "/api/v1/robots"): {401, 429},
+    ("get", ROBOT_P): {401, 404, 422, 429},
+    ("get", f"{ROBOT_P}/capability"): {401, 404, 422, 429},
+    ("get", f"{ROBOT_P}/workspace"): {401, 404, 422, 429},
     ("post", CMD): {401, 403, 404, 409, 422, 429, 503},
 }
 # documented codes no request here can produce (none)
@@ -70,22 +70,28 @@ def serve(tmp: Path, **kw):
 
 @pytest.fixture(scope="module")
 def ctx():
-    """Two servers: ``open`` (no practical write limit) and ``limited`` (one write per token, then 429)."""
+    """Three servers: ``open`` (no practical limit), ``limited`` (one write per token, then 429) and
+    ``read-limited`` (one read per token, then 429)."""
     tmp_open = Path(tempfile.mkdtemp(prefix="cspr-jobs-resp-"))
     tmp_lim = Path(tempfile.mkdtemp(prefix="cspr-jobs-resp-lim-"))
+    tmp_rlim = Path(tempfile.mkdtemp(prefix="cspr-jobs-resp-rlim-"))
     with (
         serve(tmp_open, api_write_rate_per_s=1000, api_write_burst=1000) as port,
         serve(tmp_lim, api_write_rate_per_s=0.001, api_write_burst=1) as port_lim,
+        serve(tmp_rlim, api_read_rate_per_s=0.001, api_read_burst=1) as port_rlim,
     ):
-        db, db_lim = (
+        db, db_lim, db_rlim = (
             Database(f"sqlite:///{tmp_open / 'cspr-jobs.sqlite'}"),
             Database(f"sqlite:///{tmp_lim / 'cspr-jobs.sqlite'}"),
+            Database(f"sqlite:///{tmp_rlim / 'cspr-jobs.sqlite'}"),
         )
         c = {
             "base": f"http://127.0.0.1:{port}",
             "base_lim": f"http://127.0.0.1:{port_lim}",
+            "base_rlim": f"http://127.0.0.1:{port_rlim}",
             "tok": {r: create_token(db, r) for r in ("viewer", "integrator", "operator")},
             "new_limited_token": lambda: create_token(db_lim, "operator"),
+            "new_read_limited_token": lambda: create_token(db_rlim, "operator"),
         }
         op = {"Authorization": f"Bearer {c['tok']['operator']}"}
         done = httpx.post(f"{c['base']}{JOBS}", json=job("resp-done"), headers=op).json()["id"]
@@ -94,6 +100,7 @@ def ctx():
         yield c
         db.close()
         db_lim.close()
+        db_rlim.close()
 
 
 def job(ref: str, **kw) -> dict:
@@ -132,11 +139,16 @@ def as_role(method: str, path: str, role: str, **fmt: str) -> Trigger:
 
 
 def twice_on_the_limited_server(method: str, path: str, **fmt: str) -> Trigger:
-    """The token's one write, then the same request again: 429."""
+    """The token's one write (one read on the read-limited server), then the same request again: 429."""
+    server, new_token = (
+        ("base_rlim", "new_read_limited_token") if method == "get" else ("base_lim", "new_limited_token")
+    )
 
     def go(c: dict) -> httpx.Response:
-        h = {"Authorization": f"Bearer {c['new_limited_token']()}"}
-        url, body = c["base_lim"] + fill(path, **fmt), BODY.get((method, path))
+        h = {"Authorization": f"Bearer {c[new_token]()}"}
+        url, body = c[server] + fill(path, **fmt), BODY.get((method, path))
+        if path.endswith("/workspace"):
+            url += "?z=1.5&nx=2&ny=2"
         httpx.request(method, url, headers=h, json=body)
         return httpx.request(method, url, headers=h, json=body)
 
@@ -148,7 +160,7 @@ TRIGGERS: dict[tuple[str, str, int], Trigger] = {
     # 403: the role lacks the permission (every role may read, so no read route answers 403)
     **{(m, p, 403): as_role(m, p, "viewer") for (m, p), codes in EXPECTED.items() if 403 in codes and p != CMD},
     ("post", CMD, 403): as_role("post", CMD, "integrator", verb="home"),
-    # 429: rate-limited writes (reads are not limited: see test_reads_are_not_rate_limited)
+    # 429: rate-limited writes, and reads (a bucket of their own: see test_reads_are_not_limited_by_writes)
     **{
         (m, p, 429): twice_on_the_limited_server(m, p)
         for (m, p), codes in EXPECTED.items()
@@ -233,8 +245,8 @@ def test_every_documented_error_response_happens(ctx):
     assert not failed, failed
 
 
-def test_reads_are_not_rate_limited(ctx):
-    """On the server that allows one write per token: reads go on, a second write is 429."""
+def test_reads_are_not_limited_by_writes(ctx):
+    """On the server that allows one write per token: reads go on (their own bucket), a second write is 429."""
     h = {"Authorization": f"Bearer {ctx['new_limited_token']()}"}
     for path in (JOBS, f"{JOBS}/export.csv", "/api/v1/robots", fill(QUEUE), fill(f"{ROBOT_P}/capability")) * 4:
         assert httpx.get(ctx["base_lim"] + path, headers=h).status_code == 200, path

@@ -211,14 +211,14 @@ def test_dispatch_loses_to_a_cancel_made_meanwhile(db, plan):
     other = Database(db.url, run_migrations=False)
     bus = FakeBus()
     sched = Scheduler(db, bus, [ROBOT], lease_s=5.0)
-    read_queue = sched.store.queue_order
+    read_queue = sched.store.queue_ids
 
-    def queue_order_then_cancel(session, robot_id):  # the cancel lands just after the scheduler read the queue
-        order = read_queue(session, robot_id)
+    def queue_ids_then_cancel(session, robot_id, offset=0, limit=None):  # the cancel lands just after the read
+        order = read_queue(session, robot_id, offset, limit)
         cancel_now()
         return order
 
-    sched.store.queue_order = queue_order_then_cancel
+    sched.store.queue_ids = queue_ids_then_cancel
     assert look(sched)
     sched.robots[ROBOT].reconciled = True
     sched.robots[ROBOT].mode = "idle"

@@ -54,6 +54,12 @@ class Settings(BaseSettings):
     #: Write rate limit per token (token bucket): sustained writes per second and burst.
     api_write_rate_per_s: float = Field(default=20.0, gt=0.0)
     api_write_burst: int = Field(default=40, ge=1)
+    #: Read rate limit per token (a bucket of its own): sustained reads per second and burst.
+    api_read_rate_per_s: float = Field(default=100.0, gt=0.0)
+    api_read_burst: int = Field(default=200, ge=1)
+    #: Database reads of the API served at once (more wait their turn, holding no CPU): a flood of heavy reads
+    #: then cannot starve the robot commands, which have their own path, of the interpreter.
+    api_read_concurrency: int = Field(default=2, ge=1, le=64)
     #: Role granted without a token: "none" (default: every request needs a token) or "viewer" (anonymous reads).
     api_anonymous_role: str = "none"
     #: Robot ids the job service schedules for (comma-separated), and the robot model (shared/robots) they run.

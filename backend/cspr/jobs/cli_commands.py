@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from typing import Any
 
 from cspr.settings import Settings, get_settings
 
 log = logging.getLogger(__name__)
+
+#: The interpreter's thread switch interval in the job service [s] (Python's default: 0.005).
+SWITCH_INTERVAL_S = 0.001
 
 
 def _settings(args: argparse.Namespace) -> Settings:
@@ -33,6 +37,9 @@ def cmd_api(args: argparse.Namespace) -> int:
     from cspr.jobs.app import create_app
 
     settings = _settings(args)
+    # Hand the interpreter over every 1 ms instead of 5: a thread rendering a heavy read then keeps the event loop,
+    # where the robot commands are served, waiting at most about that long at each step of a command.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
     log.info("job service on http://%s:%d (OpenAPI at /openapi.json)", settings.api_host, settings.api_port)
     uvicorn.run(

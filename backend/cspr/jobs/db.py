@@ -109,7 +109,7 @@ def migrate(engine: Engine) -> None:
 class Database:
     """The job database of one service: engine + session factory (migrated on creation)."""
 
-    def __init__(self, url: str, run_migrations: bool = True) -> None:
+    def __init__(self, url: str, run_migrations: bool = True, read_concurrency: int = 2) -> None:
         self.url = url
         self.engine = make_engine(url)
         if run_migrations:
@@ -118,6 +118,7 @@ class Database:
         # SQLite: a second engine whose transactions begin deferred; elsewhere the same engine
         self.read_engine = make_engine(url, read_only=True) if self.engine.dialect.name == "sqlite" else self.engine
         self.read_sessions = sessionmaker(self.read_engine, expire_on_commit=False)
+        self.read_gate = threading.BoundedSemaphore(read_concurrency)
         # SQLite: writers of this process take turns on a lock, woken at once when it is free, instead of
         # SQLite's busy handler, which polls by sleeping (up to 100 ms at a time: the tail under concurrency).
         # Other processes on the same file still meet the busy handler.
@@ -142,6 +143,13 @@ class Database:
     def read_session(self) -> Session:
         """A new session for reads only (use as a context manager)."""
         return self.read_sessions()
+
+    @contextmanager
+    def gated_read_session(self) -> Iterator[Session]:
+        """A read session taken in turn with the API's other heavy reads (at most ``read_gate``'s count at once;
+        see :attr:`cspr.settings.Settings.api_read_concurrency`). The waiting threads hold no CPU."""
+        with self.read_gate, self.read_sessions() as s:
+            yield s
 
     def close(self) -> None:
         """Dispose of the engines' connections."""

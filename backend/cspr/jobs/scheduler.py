@@ -392,7 +392,7 @@ class Scheduler:
         qs = self.store.queue_row(s, track.robot_id)  # type: ignore[arg-type]
         if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
             return
-        order = self.store.queue_order(s, track.robot_id)  # type: ignore[arg-type]
+        order = self.store.queue_ids(s, track.robot_id, 0, 1)  # type: ignore[arg-type]  (the next job's id only)
         if not order:
             return
         if track.mode != "idle":  # polled once a second and set by the robot's events
@@ -402,7 +402,7 @@ class Scheduler:
         qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
         if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
             return
-        job = s.get(Job, order[0].id, with_for_update=True, populate_existing=True)  # type: ignore[attr-defined]
+        job = s.get(Job, order[0], with_for_update=True, populate_existing=True)  # type: ignore[attr-defined]
         if job is None or job.state != "queued":
             return  # the next tick looks at the queue again
         if not qs.auto_advance:

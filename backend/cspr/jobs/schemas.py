@@ -152,7 +152,10 @@ class QueueStatePublic(BaseModel):
     robot_id: str
     paused: bool
     auto_advance: bool
-    queued: list[str] = Field(description="ids of the queued jobs in dispatch order")
+    queued: list[str] = Field(description="ids of the queued jobs in dispatch order (the page offset, limit)")
+    queued_total: int = Field(default=0, description="how many jobs are queued")
+    offset: int = Field(default=0, description="the page's first position in the dispatch order")
+    limit: int = Field(default=1000, description="the page's size at most")
     active: str | None = Field(description="the dispatched or running job")
     dispatcher: str | None = Field(
         default=None,

@@ -56,7 +56,7 @@ PERMISSIONS: dict[str, Permission] = {
     "read": Permission(
         ("viewer", "integrator", "operator"),
         "read jobs, queues, robots, capability and workspace, and open the live stream",
-        rate_limited=False,
+        rate_limited=True,  # a bucket of its own, apart from the writes' (the stream is not limited)
     ),
     "jobs": Permission(
         ("integrator", "operator"),
@@ -181,6 +181,14 @@ class TokenCache:
         self.ttl_s = ttl_s
         self._cache: dict[str, tuple[float, Principal | None]] = {}
         self._lock = threading.Lock()
+
+    def cached(self, token: str) -> tuple[bool, Principal | None]:
+        """(True, principal or None) if the token was looked up less than ``ttl_s`` ago, else (False, None): no
+        database access (the robot commands' path asks this first)."""
+        hit = self._cache.get(hash_token(token))
+        if hit and time.monotonic() - hit[0] < self.ttl_s:
+            return True, hit[1]
+        return False, None
 
     def lookup(self, token: str) -> Principal | None:
         """The principal of a token, or None if unknown or revoked."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from cspr.bus import contract
 from cspr.jobs.capability import compute_capability, planning_robot
@@ -23,10 +24,14 @@ class Service:
     def __init__(self, settings: Settings, bus: object | None, start_scheduler: bool) -> None:
         self.settings = settings
         self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
-        self.db = Database(database_url(settings))
+        self.db = Database(database_url(settings), read_concurrency=settings.api_read_concurrency)
         self.store = JobStore(self.db)
         self.tokens = TokenCache(self.db)
         self.limiter = RateLimiter(settings.api_write_rate_per_s, settings.api_write_burst)
+        self.read_limiter = RateLimiter(settings.api_read_rate_per_s, settings.api_read_burst)
+        # The robot commands' own path to the bus: their blocking bus call (and a token lookup the cache misses)
+        # runs on these threads, never on the thread pool the reads and writes queue for.
+        self.command_pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="cspr-robot-cmd")
         self.robot = planning_robot(settings.api_robot_model)
         t0 = time.perf_counter()
         self.capabilities = {
@@ -55,6 +60,7 @@ class Service:
             self.scheduler.wake()
 
     def close(self) -> None:
+        self.command_pool.shutdown(wait=False, cancel_futures=True)
         if self.scheduler:
             self.scheduler.stop()
         if self.bus is not None and hasattr(self.bus, "close"):

@@ -14,8 +14,9 @@ import json
 import logging
 import time
 import uuid
+from collections.abc import Iterator
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, tuple_
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -34,6 +35,11 @@ from cspr.jobs.planning import Plan
 from cspr.jobs.schemas import JobCreate, JobPublic, JobsPage, PlannedSegment, QueueStatePublic, Transition
 
 log = logging.getLogger(__name__)
+
+#: Jobs per chunk of the streamed CSV export (each chunk one short read).
+EXPORT_PAGE_JOBS = 200
+#: Largest page of a queue's ids (GET /robots/{id}/queue?limit=).
+QUEUE_PAGE_MAX = 1000
 
 
 class InvalidTransitionError(RuntimeError):
@@ -171,7 +177,7 @@ class JobStore:
 
     def list(self, state: str | None = None, robot_id: str | None = None, offset: int = 0, limit: int = 50) -> JobsPage:
         """Jobs newest first, filtered by state and robot."""
-        with self.db.read_session() as s:
+        with self.db.gated_read_session() as s:
             q = select(Job)
             if state:
                 q = q.where(Job.state == state)
@@ -183,32 +189,56 @@ class JobStore:
 
     def export_csv(self, state: str | None = None, robot_id: str | None = None) -> str:
         """The job history as CSV: one row per transition."""
+        return "".join(self.export_csv_chunks(state, robot_id))
+
+    def export_csv_chunks(
+        self, state: str | None = None, robot_id: str | None = None, page: int = EXPORT_PAGE_JOBS
+    ) -> Iterator[str]:
+        """The job history as CSV, in chunks of ``page`` jobs' transitions (the header first): each chunk is
+        read in its own short read session, so a long export holds neither a snapshot nor the read gate for
+        long, and the answer is streamed. Jobs in creation order, a job's transitions in order; a job created
+        during the export is in it if it sorts after the chunks already sent."""
         out = io.StringIO()
         w = csv.writer(out)
         w.writerow(
             ["job_id", "client_ref", "robot_id", "payload_kg", "priority", "from_state", "to_state", "at", "reason"]
         )
-        with self.db.read_session() as s:
-            q = select(Job, JobTransition).join(JobTransition, JobTransition.job_id == Job.id)
-            if state:
-                q = q.where(Job.state == state)
-            if robot_id:
-                q = q.where(Job.robot_id == robot_id)
-            for job, t in s.execute(q.order_by(Job.created_at, JobTransition.id)):
-                w.writerow(
-                    [
-                        job.id,
-                        job.client_ref,
-                        job.robot_id,
-                        job.payload_kg,
-                        job.priority,
-                        t.from_state or "",
-                        t.to_state,
-                        as_utc(t.at).isoformat(),
-                        t.reason,
-                    ]  # type: ignore[union-attr]
+        yield out.getvalue()
+        after: tuple | None = None  # (created_at, id) of the last job sent
+        while True:
+            out.seek(0)
+            out.truncate()
+            with self.db.gated_read_session() as s:
+                q = select(Job.id, Job.created_at)
+                if state:
+                    q = q.where(Job.state == state)
+                if robot_id:
+                    q = q.where(Job.robot_id == robot_id)
+                if after is not None:
+                    q = q.where(tuple_(Job.created_at, Job.id) > tuple_(*after))
+                keys = s.execute(q.order_by(Job.created_at, Job.id).limit(page)).all()
+                if not keys:
+                    return
+                after = (keys[-1][1], keys[-1][0])
+                rows = s.execute(  # the columns of the CSV only, not the jobs' requests and plans
+                    select(
+                        Job.id,
+                        Job.client_ref,
+                        Job.robot_id,
+                        Job.payload_kg,
+                        Job.priority,
+                        JobTransition.from_state,
+                        JobTransition.to_state,
+                        JobTransition.at,
+                        JobTransition.reason,
+                    )
+                    .join(JobTransition, JobTransition.job_id == Job.id)
+                    .where(Job.id.in_([k[0] for k in keys]))
+                    .order_by(Job.created_at, Job.id, JobTransition.id)
                 )
-        return out.getvalue()
+                for jid, ref, rid, kg, prio, t_from, t_to, at, reason in rows:
+                    w.writerow([jid, ref, rid, kg, prio, t_from or "", t_to, as_utc(at).isoformat(), reason])
+            yield out.getvalue()
 
     # --- queue operations ------------------------------------------------------------------------------------
     def _locked(self, s: Session, job_id: str) -> Job:
@@ -277,6 +307,18 @@ class JobStore:
         )
         return list(s.scalars(q))
 
+    def queue_ids(self, s: Session, robot_id: str, offset: int = 0, limit: int | None = None) -> list[str]:
+        """Ids of a robot's queued jobs in dispatch order, ``offset`` and ``limit`` of them (ids only: a long
+        queue's requests and plans are not read)."""
+        q = (
+            select(Job.id)
+            .where(Job.robot_id == robot_id, Job.state == "queued")
+            .order_by(Job.priority.desc(), Job.order_key, Job.id)
+            .offset(offset)
+            .limit(limit)
+        )
+        return list(s.scalars(q))
+
     def queue_row(self, s: Session, robot_id: str, lock: bool = False) -> QueueState:
         """The robot's queue switches (created on first use; ``lock``: SELECT ... FOR UPDATE on PostgreSQL, and the
         values read afresh, not those of an earlier read in the same session)."""
@@ -302,9 +344,10 @@ class JobStore:
                 self.queue_row(s, rid)
             s.commit()
 
-    def queue_state(self, robot_id: str) -> QueueStatePublic:
-        """Switches, queued ids in order, the active job and the dispatch lease."""
-        with self.db.read_session() as s:
+    def queue_state(self, robot_id: str, offset: int = 0, limit: int = QUEUE_PAGE_MAX) -> QueueStatePublic:
+        """Switches, a page of the queued ids in order (and how many are queued), the active job, the dispatch
+        lease and the hold."""
+        with self.db.gated_read_session() as s:
             qs = s.get(QueueState, robot_id)
             active = s.scalar(select(Job.id).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))
             until = as_utc(qs.lease_until) if qs else None
@@ -312,7 +355,10 @@ class JobStore:
                 robot_id=robot_id,
                 paused=qs.paused if qs else False,
                 auto_advance=qs.auto_advance if qs else True,
-                queued=[j.id for j in self.queue_order(s, robot_id)],
+                queued=self.queue_ids(s, robot_id, offset, limit),
+                queued_total=s.scalar(select(func.count()).where(Job.robot_id == robot_id, Job.state == "queued")) or 0,
+                offset=offset,
+                limit=limit,
                 active=active,
                 dispatcher=qs.leader if qs and until and until > utcnow() else None,
                 held_by=qs.held_by if qs else None,

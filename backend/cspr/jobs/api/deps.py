@@ -5,6 +5,7 @@ parameters, and the small checks the handlers share (:func:`known_robot`, :func:
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
 from typing import Annotated
 
@@ -23,7 +24,7 @@ bearer = HTTPBearer(auto_error=False, description="an API token from `cspr token
 ROBOT_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,62}$"
 
 
-def get_service(request: Request) -> Service:
+async def get_service(request: Request) -> Service:
     """The app's Service (set by the lifespan)."""
     return request.app.state.svc
 
@@ -62,13 +63,28 @@ def get_principal(
 Caller = Annotated[Principal, Depends(get_principal)]
 
 
-def check_write_rate(svc: Service, p: Principal) -> None:
-    """429 with Retry-After when the token's write bucket is empty."""
-    ok, wait = svc.limiter.allow(p.key)
+async def get_principal_now(
+    svc: Svc, request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+) -> Principal:
+    """:func:`get_principal` for the robot commands: on the event loop, from the token cache; a miss looks the
+    token up on the commands' own threads, never waiting for the thread pool the reads and writes queue for."""
+    if cred is not None:
+        if not svc.tokens.cached(cred.credentials)[0]:
+            loop = asyncio.get_running_loop()
+            await loop.run_in_executor(svc.command_pool, svc.tokens.lookup, cred.credentials)
+    return get_principal(svc, request, cred)
+
+
+CallerNow = Annotated[Principal, Depends(get_principal_now)]
+
+
+def check_write_rate(svc: Service, p: Principal, reads: bool = False) -> None:
+    """429 with Retry-After when the token's write bucket (``reads``: its read bucket) is empty."""
+    ok, wait = (svc.read_limiter if reads else svc.limiter).allow(p.key)
     if not ok:
         raise ApiError(
             429,
-            "too many writes",
+            "too many reads" if reads else "too many writes",
             [err("rate_limited", f"retry in {wait:.2f} s")],
             {"Retry-After": str(max(1, round(wait + 0.5)))},
         )
@@ -102,7 +118,7 @@ def authorize(svc: Service, p: Principal, permission: str, what: str = "") -> Pr
             ],
         )
     if perm.rate_limited:
-        check_write_rate(svc, p)
+        check_write_rate(svc, p, reads=permission == "read")
     return p
 
 

@@ -43,7 +43,7 @@ _STATUS_TEXT = {
     409: "Conflict: the job's state does not allow it, or the client_ref was used for another request",
     413: "Request body too large (with a Content-Length or chunked)",
     422: "Invalid request: the field, path segment, pose and reason in `errors`",
-    429: "Too many writes: retry after the Retry-After header's seconds",
+    429: "Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds",
     503: "The robot's control service does not answer",
 }
 

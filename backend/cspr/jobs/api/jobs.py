@@ -7,6 +7,7 @@ import time
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
+from fastapi.responses import StreamingResponse
 
 from cspr.jobs.api import API
 from cspr.jobs.api.deps import (
@@ -75,7 +76,11 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
 
 
 @router.get(
-    "", responses=responses("read", codes=(422,)), summary="List jobs, newest first", description=roles_doc("read")
+    "",
+    response_model=JobsPage,
+    responses=responses("read", codes=(422,)),
+    summary="List jobs, newest first",
+    description=roles_doc("read"),
 )
 def list_jobs(
     _p: Reader,
@@ -84,8 +89,11 @@ def list_jobs(
     robot_id: Annotated[str | None, Query(pattern=ROBOT_ID_PATTERN)] = None,
     offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-) -> JobsPage:
-    return svc.store.list(state, robot_id, offset, limit)
+) -> Response:
+    # rendered here, on the worker thread: a page of 500 jobs is megabytes of JSON that would otherwise be
+    # rendered on the event loop, where the robot commands are served
+    page = svc.store.list(state, robot_id, offset, limit)
+    return Response(page.model_dump_json(), media_type="application/json")
 
 
 @router.get(
@@ -104,8 +112,10 @@ def export_jobs(
     state: Annotated[JobState | None, Query()] = None,
     robot_id: Annotated[str | None, Query(pattern=ROBOT_ID_PATTERN)] = None,
 ) -> Response:
-    return Response(
-        svc.store.export_csv(state, robot_id),
+    # streamed: chunks of EXPORT_PAGE_JOBS jobs, each read in its own short session (Starlette iterates a sync
+    # generator on the thread pool)
+    return StreamingResponse(
+        svc.store.export_csv_chunks(state, robot_id),
         media_type="text/csv",
         headers={"Content-Disposition": 'attachment; filename="cspr-jobs.csv"'},
     )

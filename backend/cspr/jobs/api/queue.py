@@ -22,7 +22,7 @@ from cspr.jobs.api.deps import (
 from cspr.jobs.api.errors import ApiError, err, responses
 from cspr.jobs.schemas import JobPublic, PriorityUpdate, QueueStatePublic, QueueUpdate
 from cspr.jobs.security import roles_doc
-from cspr.jobs.store import InvalidTransitionError
+from cspr.jobs.store import QUEUE_PAGE_MAX, InvalidTransitionError
 
 router = APIRouter(prefix=API, tags=["queue"])
 
@@ -60,12 +60,18 @@ def front_job(job_id: JobIdPath, _p: JobWriter, svc: Svc) -> JobPublic:
 @router.get(
     "/robots/{robot_id}/queue",
     responses=responses("read", codes=(404, 422)),
-    summary="A robot's queue: switches, queued jobs in dispatch order, the active job",
+    summary="A robot's queue: switches, a page of the queued jobs in dispatch order, the active job, the hold",
     description=roles_doc("read"),
 )
-def get_queue(robot_id: RobotIdPath, _p: Reader, svc: Svc) -> QueueStatePublic:
+def get_queue(
+    robot_id: RobotIdPath,
+    _p: Reader,
+    svc: Svc,
+    offset: Annotated[int, Query(ge=0, le=1_000_000, description="first position of the page of queued ids")] = 0,
+    limit: Annotated[int, Query(ge=1, le=QUEUE_PAGE_MAX, description="queued ids at most")] = QUEUE_PAGE_MAX,
+) -> QueueStatePublic:
     rid = known_robot(svc, robot_id)
-    out = svc.store.queue_state(rid)
+    out = svc.store.queue_state(rid, offset, limit)
     if svc.scheduler is not None:
         out.dispatching_here = svc.scheduler.leads(rid)
     return out

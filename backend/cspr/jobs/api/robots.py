@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 from typing import Annotated, Literal
 
@@ -10,7 +11,7 @@ import numpy as np
 from fastapi import APIRouter, Query
 
 from cspr.jobs.api import API
-from cspr.jobs.api.deps import Caller, Reader, RobotIdPath, Svc, authorize, known_robot
+from cspr.jobs.api.deps import CallerNow, Reader, RobotIdPath, Svc, authorize, known_robot
 from cspr.jobs.api.errors import ApiError, err, responses
 from cspr.jobs.schemas import Capability, CommandReply, RobotPublic, WorkspacePublic
 from cspr.jobs.security import PERMISSIONS, ROBOT_COMMAND_VERBS, ROBOT_COMMANDS, roles_doc
@@ -145,13 +146,20 @@ def _verbs_of(permission: str) -> list[str]:
     summary=f"{', '.join(ROBOT_COMMAND_VERBS[:-1])} or {ROBOT_COMMAND_VERBS[-1]} the robot (409 if the robot refuses)",
     description=roles_doc("robot_stop", "robot_restart"),
 )
-def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: Caller, svc: Svc) -> CommandReply:
+async def robot_command(robot_id: RobotIdPath, verb: RobotVerb, p: CallerNow, svc: Svc) -> CommandReply:
+    # The robot commands' own path: on the event loop, no database (the token from the cache), the bus call on
+    # the commands' own threads. A flood of reads or writes queues for the thread pool and the database; an
+    # e-stop never waits behind them (nor behind the scheduler, which has its own thread and bus calls).
     authorize(svc, p, ROBOT_COMMANDS[verb], f"send the robot command {verb}")
     known_robot(svc, robot_id)
     if svc.bus is None:
         raise ApiError(503, "no bus", [err("robot_unreachable", "the job service has no bus connection")])
+    loop = asyncio.get_running_loop()
     try:
-        reply = svc.bus.command(robot_id, verb, {}, timeout=3.0)  # type: ignore[attr-defined]
+        reply = await loop.run_in_executor(
+            svc.command_pool,
+            functools.partial(svc.bus.command, robot_id, verb, {}, timeout=3.0),  # type: ignore[attr-defined]
+        )
     except (TimeoutError, ValueError) as exc:
         raise ApiError(
             503, str(exc), [err("robot_unreachable", str(exc), "is the control service running?", robot_id=robot_id)]
