@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from cspr import _core  # the bus verbs: the C core's table (cspr.bus.contract.VERBS, without importing jsonschema)
 from cspr.robot import Robot, RobotConfigError
 from cspr.settings import get_settings
 from cspr.tension_distribution import distribute
@@ -399,13 +400,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_core(args: argparse.Namespace) -> int:
     """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
+    from cspr.bus.contract import SchemaMismatchError
     from cspr.bus.zenoh_config import BusConfig, BusError
     from cspr.core_service import ControlService, ServiceOptions, parse_endpoints
     from cspr.simulation import Mismatch, SimulationInputError
 
     robot = Robot.load(args.robot)
     try:
-        bus = BusConfig.from_env(
+        bus = BusConfig.from_settings(
             listen=parse_endpoints(args.listen), connect=parse_endpoints(args.connect), mode=args.mode
         )
         opts = ServiceOptions(
@@ -418,7 +420,7 @@ def cmd_core(args: argparse.Namespace) -> int:
             mismatch=Mismatch.parse(args.mismatch),
         )
         service = ControlService(robot, bus, opts)
-    except (SimulationInputError, ValueError) as exc:
+    except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
         log.error("%s", exc)
         return 1
     try:
@@ -429,9 +431,6 @@ def cmd_core(args: argparse.Namespace) -> int:
     return 0
 
 
-VERB_NAMES = ("load", "start", "pause", "resume", "abort", "estop", "reset", "home")
-
-
 def cmd_bus(args: argparse.Namespace) -> int:
     """Talk to control services on the bus: robots, state, cmd, watch."""
     import time
@@ -440,9 +439,11 @@ def cmd_bus(args: argparse.Namespace) -> int:
     from cspr.bus.zenoh_config import BusConfig, BusError
     from cspr.core_service import parse_endpoints
 
-    connect = parse_endpoints(args.connect) or ["tcp/127.0.0.1:7447"]
+    connect = parse_endpoints(args.connect)
+    if connect is None and not get_settings().zenoh_connect.strip():
+        connect = ["tcp/127.0.0.1:7447"]  # the default control service's endpoint
     try:
-        bus = BusConfig.from_env(listen=[], connect=connect, mode=args.mode)
+        bus = BusConfig.from_settings(listen=[], connect=connect, mode=args.mode)
         client = BusClient(bus)
     except (BusError, ValueError) as exc:
         log.error("bus: %s", exc)
@@ -486,6 +487,27 @@ def cmd_bus(args: argparse.Namespace) -> int:
     return 1
 
 
+def cmd_viz(args: argparse.Namespace) -> int:
+    """The live 3D view (viser) of the robots on the bus (runs until SIGINT / SIGTERM)."""
+    from cspr.bus.zenoh_config import BusError
+    from cspr.viz import run
+
+    try:
+        return run(
+            get_settings(),
+            host=args.host,
+            port=args.port,
+            connect=args.connect,
+            robot_ids=args.robot_id,
+            robot_model=args.robot,
+            mode=args.mode,
+            on_ready=lambda line: print(line, flush=True),
+        )
+    except BusError as exc:
+        log.error("bus: %s", exc)
+        return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cspr`` command."""
     p = argparse.ArgumentParser(prog="cspr", description="cspr: control software for cable-suspended parallel robots")
@@ -506,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--payload", type=float, default=0.0, help="payload mass at the platform COM [kg]")
     td.add_argument("--tmin", type=float, default=None, help="minimum tension [N] (default: the robot file's)")
     td.add_argument("--tmax", type=float, default=None, help="maximum tension [N] (default: the robot file's)")
-    td.add_argument("--method", choices=["centroid", "enumeration", "closed_form"], default="centroid")
+    td.add_argument("--method", choices=_core.names()["td_methods"], default="centroid")
     td.add_argument("--plot", type=Path, default=None, help="write the polygon plot (PNG), as the paper's Fig. 1")
     td.add_argument("--json", action="store_true", help="print the result as JSON")
     td.set_defaults(func=cmd_td)
@@ -675,7 +697,7 @@ def _add_simulate_parser(sub: Any) -> None:
     bus = sub.add_parser("bus", help="talk to control services: robots, state, cmd, watch")
     bus.add_argument("action", choices=["robots", "state", "cmd", "watch"])
     bus.add_argument("robot_id", nargs="?", default=None)
-    bus.add_argument("verb", nargs="?", default=None, help="for cmd: " + ", ".join(VERB_NAMES))
+    bus.add_argument("verb", nargs="?", default=None, help="for cmd: " + ", ".join(_core.names()["commands"]))
     bus.add_argument(
         "--body",
         default=None,
@@ -687,11 +709,46 @@ def _add_simulate_parser(sub: Any) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="endpoint of a core or router (default tcp/127.0.0.1:7447)",
+        help="endpoint of a control service or router (repeatable; env CSPR_ZENOH_CONNECT; default tcp/127.0.0.1:7447)",
     )
     bus.add_argument("--mode", choices=["peer", "client"], default=None)
     bus.add_argument("--seconds", type=float, default=10.0, help="for watch: how long")
     bus.set_defaults(func=cmd_bus)
+    _add_viz_parser(sub)
+
+
+def _add_viz_parser(sub: Any) -> None:
+    viz = sub.add_parser(
+        "viz",
+        help="the live 3D view of the robots on the bus (viser web page: cables by tension, feasible polygon, e-stop)",
+        description="A viser web page fed by the Zenoh telemetry: the frame, the platform at its live pose and its "
+        "desired pose, the cables coloured by tension, the feasible polygon of the tension distribution, the mode "
+        "and faults, and an Emergency stop button that goes straight to the robot's cmd/estop. Needs the bus only. "
+        "Settings CSPR_VIZ_* (docs/viewer.md); the arguments override them.",
+    )
+    viz.add_argument("--host", default=None, help="address to serve on (default CSPR_VIZ_HOST or 127.0.0.1)")
+    viz.add_argument("--port", type=int, default=None, help="port of the page and its websocket (default 8080)")
+    viz.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of a core or router (repeatable; default CSPR_VIZ_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
+    )
+    viz.add_argument(
+        "--robot-id",
+        action="append",
+        default=None,
+        metavar="ID",
+        help="robot to show (repeatable); default: every robot whose liveliness token appears",
+    )
+    viz.add_argument(
+        "--robot",
+        default=None,
+        help="robot model for the geometry (shared/robots name or .toml); default: the name the robot's state gives",
+    )
+    viz.add_argument("--mode", choices=["peer", "client"], default=None, help="Zenoh mode (env CSPR_ZENOH_MODE)")
+    viz.set_defaults(func=cmd_viz)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

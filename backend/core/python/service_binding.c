@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "binding_common.h"
+#include "cspr/drive_io_ring.h"
 #include "cspr/robot_service.h"
 
 #define SVC_CAPSULE "cspr._core.service"
@@ -15,6 +16,32 @@ static void svc_free(PyObject *cap)
     if (!svc) return;
     cspr_service_stop(svc);
     free(svc);
+    Py_XDECREF((PyObject *)PyCapsule_GetContext(cap)); /* the attached drive ring, kept alive until now */
+}
+
+cspr_drive_io_ring *cspr_py_ring_of(PyObject *cap);
+
+/* svc_attach_drives(svc, ring) -> None: the loop talks to external drives through ring instead of the simulated
+ * plant. Before svc_start only (CoreError invalid_input otherwise); the service keeps the ring alive. */
+PyObject *cspr_py_svc_attach_drives(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *cap, *oring;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &oring)) return NULL;
+    cspr_robot_service *svc = PyCapsule_GetPointer(cap, SVC_CAPSULE);
+    if (!svc) return NULL;
+    cspr_drive_io_ring *ring = cspr_py_ring_of(oring);
+    if (!ring) return NULL;
+    if (atomic_load(&svc->loop.running) || PyCapsule_GetContext(cap) || ring->m != svc->sim.ctrl.model.m)
+        return cspr_py_raise_status(CSPR_INVALID_INPUT, "svc_attach_drives: once, before svc_start, same m");
+    const cspr_drive_io io = cspr_drive_io_ring_io(ring);
+    cspr_sim_attach_drives(&svc->sim, &io);
+    Py_INCREF(oring);
+    if (PyCapsule_SetContext(cap, oring) < 0) {
+        Py_DECREF(oring);
+        return NULL;
+    }
+    Py_RETURN_NONE;
 }
 
 static cspr_robot_service *svc_of(PyObject *cap) { return PyCapsule_GetPointer(cap, SVC_CAPSULE); }
@@ -80,9 +107,9 @@ PyObject *cspr_py_svc_start(PyObject *self, PyObject *cap)
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
     cspr_status st = cspr_service_start(svc);
-    return Py_BuildValue("{s:i,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "fifo", svc->report.fifo_message, "mlock",
-                         svc->report.mlock_message, "affinity", svc->report.affinity_message, "fifo_ok",
-                         svc->report.fifo_ok, "mlock_ok", svc->report.mlock_ok, "affinity_ok", svc->report.affinity_ok);
+    return Py_BuildValue("{s:i,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "fifo", svc->loop.report.fifo_message, "mlock",
+                         svc->loop.report.mlock_message, "affinity", svc->loop.report.affinity_message, "fifo_ok",
+                         svc->loop.report.fifo_ok, "mlock_ok", svc->loop.report.mlock_ok, "affinity_ok", svc->loop.report.affinity_ok);
 }
 
 PyObject *cspr_py_svc_stop(PyObject *self, PyObject *cap)
@@ -123,8 +150,7 @@ PyObject *cspr_py_svc_send(PyObject *self, PyObject *args)
         cspr_status st = cspr_trajectory_plan(&c->traj, (const double(*)[6])wp, n, &lim);
         if (st != CSPR_OK) {
             free(c);
-            PyErr_Format(PyExc_ValueError, "motion planning: %s", cspr_status_message(st));
-            return NULL;
+            return cspr_py_raise_status(st, "motion planning");
         }
     }
     int ok = cspr_service_send(svc, c);
@@ -154,18 +180,6 @@ PyObject *cspr_py_svc_poll_replies(PyObject *self, PyObject *cap)
     return list;
 }
 
-static const char *event_name(int kind)
-{
-    switch (kind) {
-    case CSPR_EVENT_MODE: return "mode";
-    case CSPR_EVENT_COMPLETED: return "completed";
-    case CSPR_EVENT_ABORTED: return "aborted";
-    case CSPR_EVENT_FAULT: return "fault";
-    case CSPR_EVENT_PROGRESS: return "progress";
-    default: return "unknown";
-    }
-}
-
 PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap)
 {
     (void)self;
@@ -174,7 +188,7 @@ PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap)
     PyObject *list = PyList_New(0);
     cspr_event e;
     while (cspr_service_poll_event(svc, &e)) {
-        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L}", "t", e.t, "kind", event_name(e.kind), "mode",
+        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L}", "t", e.t, "kind", cspr_event_name(e.kind), "mode",
                                     cspr_mode_name(e.mode), "detail", e.detail, "motion_id", (long long)e.motion_id);
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
@@ -203,13 +217,13 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "Oi", &cap, &max_n)) return NULL;
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
-    const int m = svc->sim.plant.model.m;
+    const int m = svc->sim.ctrl.model.m;
     PyObject *list = PyList_New(0);
     cspr_telemetry t;
     for (int k = 0; k < max_n && cspr_service_poll_telemetry(svc, &t); ++k) {
         PyObject *d = Py_BuildValue(
             "{s:d,s:L,s:s,s:L,s:d,s:i,s:d,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:i,s:i,s:i,s:N,s:N,s:d,s:d,s:d,s:d,s:d,"
-            "s:L}",
+            "s:L,s:N,s:N}",
             "t", t.t, "tick", (long long)t.tick, "mode", cspr_mode_name(t.mode), "motion_id", (long long)t.motion_id,
             "progress", t.progress, "segment", t.segment, "payload_kg", t.payload_kg, "x_d", doubles(t.x_d, 6), "xd_d",
             doubles(t.xd_d, 6), "x", doubles(t.x, 6), "xd", doubles(t.xd, 6), "lengths", doubles(t.lengths, m), "t_cmd",
@@ -217,7 +231,8 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
             doubles(t.t_max, m), "td_status", t.td_status, "faults", t.faults, "stop_reasons", t.stop_reasons,
             "vertices", doubles(t.vertices, 2 * t.n_vertices), "centroid", doubles(t.centroid, 2), "margin_lambda",
             t.margin_lambda, "err_pos", t.err_pos, "err_ori", t.err_ori, "tick_us_max", t.tick_us_max,
-            "jitter_us_max", t.jitter_us_max, "overruns", (long long)t.overruns);
+            "jitter_us_max", t.jitter_us_max, "overruns", (long long)t.overruns, "tp", doubles(t.tp, m), "nullspace",
+            doubles(t.nullspace, 2 * m));
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
             Py_DECREF(list);
@@ -233,13 +248,19 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
     (void)self;
     cspr_robot_service *svc = svc_of(cap);
     if (!svc) return NULL;
-    return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i}", "mode",
+    int64_t last_id;
+    int last_outcome;
+    double last_t;
+    cspr_service_last_motion(svc, &last_id, &last_outcome, &last_t);
+    return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i,s:L,s:s,s:d}", "mode",
                          cspr_mode_name(atomic_load(&svc->shared_mode)), "ticks", (long long)atomic_load(&svc->ticks),
-                         "overruns", (long long)atomic_load(&svc->overruns), "telemetry_dropped",
+                         "overruns", (long long)atomic_load(&svc->loop.overruns), "telemetry_dropped",
                          (unsigned long long)atomic_load(&svc->tel_ring.dropped), "events_dropped",
                          (unsigned long long)atomic_load(&svc->event_ring.dropped), "replies_dropped",
                          (unsigned long long)atomic_load(&svc->reply_ring.dropped), "commands_dropped",
-                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.plant.model.m);
+                         (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.ctrl.model.m,
+                         "last_motion_id", (long long)last_id, "last_motion_outcome", cspr_outcome_name(last_outcome),
+                         "last_motion_t", last_t);
 }
 
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap)
@@ -271,4 +292,37 @@ PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs)
         Py_DECREF(list);
     }
     return Py_BuildValue("{s:N,s:N,s:N}", "modes", modes, "commands", cmds, "valid", valid);
+}
+
+/* A tuple of names[0 .. n-1] from one of the C tables. */
+static PyObject *name_tuple(const char *(*name)(int), int first, int n)
+{
+    PyObject *t = PyTuple_New(n - first);
+    if (!t) return NULL;
+    for (int i = first; i < n; ++i) {
+        PyObject *s = PyUnicode_FromString(name(i));
+        if (!s) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i - first, s);
+    }
+    return t;
+}
+
+/* names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses, drive_faults, outcomes}:
+ * the C core's own name tables (enum / bit / code order), so that adding a verb touches the C table only. */
+PyObject *cspr_py_names(PyObject *self, PyObject *noargs)
+{
+    (void)self;
+    (void)noargs;
+    return Py_BuildValue("{s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N}", "modes", name_tuple(cspr_mode_name, 0, CSPR_MODE_COUNT),
+                         "commands", name_tuple(cspr_command_name, 1, CSPR_CMD_COUNT), "faults",
+                         name_tuple(cspr_ctrl_fault_name, 0, CSPR_CTRL_FAULT_COUNT), "stop_reasons",
+                         name_tuple(cspr_stop_reason_name, 0, CSPR_STOP_COUNT), "event_kinds",
+                         name_tuple(cspr_event_name, 1, CSPR_EVENT_COUNT), "td_methods",
+                         name_tuple(cspr_td_method_name, 0, CSPR_TD_METHOD_COUNT), "statuses",
+                         name_tuple(cspr_status_name, 0, CSPR_STATUS_COUNT), "drive_faults",
+                         name_tuple(cspr_drive_fault_name, 0, CSPR_DRIVE_FAULT_COUNT), "outcomes",
+                         name_tuple(cspr_outcome_name, 0, CSPR_OUTCOME_COUNT));
 }

@@ -1,23 +1,27 @@
 /* The robot control service loop: mode state machine, commands, telemetry, events. See cspr/robot_service.h. */
-#define _GNU_SOURCE
 #include "cspr/robot_service.h"
 
-#include <errno.h>
 #include <math.h>
-#include <sched.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/mman.h>
-#include <time.h>
 
 #include "cspr/kinematics.h"
-#include "monotonic_clock.h"
+#include "cspr/transmission.h"
 
 static const char *const MODE_NAMES[CSPR_MODE_COUNT] = {"idle",    "ready",   "running", "paused",
                                                         "stopping", "faulted", "estopped"};
 static const char *const CMD_NAMES[CSPR_CMD_COUNT] = {"none",  "load",  "start", "pause", "resume",
                                                       "abort", "estop", "reset", "home"};
 
+static const char *const EVENT_NAMES[CSPR_EVENT_COUNT] = {"none",    "mode",  "completed",
+                                                          "aborted", "fault", "progress"};
+static const char *const OUTCOME_NAMES[CSPR_OUTCOME_COUNT] = {"", "completed", "aborted", "fault", "estop"};
+
+const char *cspr_event_name(int kind) { return (kind > 0 && kind < CSPR_EVENT_COUNT) ? EVENT_NAMES[kind] : "unknown"; }
+const char *cspr_outcome_name(int outcome)
+{
+    return (outcome >= 0 && outcome < CSPR_OUTCOME_COUNT) ? OUTCOME_NAMES[outcome] : "unknown";
+}
 const char *cspr_mode_name(int mode) { return (mode >= 0 && mode < CSPR_MODE_COUNT) ? MODE_NAMES[mode] : "unknown"; }
 const char *cspr_command_name(int verb) { return (verb > 0 && verb < CSPR_CMD_COUNT) ? CMD_NAMES[verb] : "unknown"; }
 
@@ -88,6 +92,32 @@ static void set_mode(cspr_robot_service *svc, int mode)
     emit(svc, CSPR_EVENT_MODE, mode);
 }
 
+/* Remember how the current motion ended (loop thread only: the single writer of the seqlock). */
+static void finish_motion(cspr_robot_service *svc, int outcome)
+{
+    if (svc->motion_id == 0) return;
+    const uint64_t seq = atomic_load_explicit(&svc->last_seq, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_seq, seq + 1, memory_order_relaxed);
+    atomic_thread_fence(memory_order_release);
+    atomic_store_explicit(&svc->last_motion_id, svc->motion_id, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_outcome, outcome, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_motion_t, svc->sim.t, memory_order_relaxed);
+    atomic_store_explicit(&svc->last_seq, seq + 2, memory_order_release);
+}
+
+void cspr_service_last_motion(cspr_robot_service *svc, int64_t *motion_id, int *outcome, double *t)
+{
+    uint64_t s0, s1;
+    do {
+        s0 = atomic_load_explicit(&svc->last_seq, memory_order_acquire);
+        *motion_id = atomic_load_explicit(&svc->last_motion_id, memory_order_relaxed);
+        *outcome = atomic_load_explicit(&svc->last_outcome, memory_order_relaxed);
+        *t = atomic_load_explicit(&svc->last_motion_t, memory_order_relaxed);
+        atomic_thread_fence(memory_order_acquire);
+        s1 = atomic_load_explicit(&svc->last_seq, memory_order_relaxed);
+    } while ((s0 & 1u) || s0 != s1);
+}
+
 static int load_motion(cspr_robot_service *svc, const cspr_command *c, char *reason, size_t n)
 {
     if (!(c->payload_kg >= 0.0) || !isfinite(c->payload_kg)) {
@@ -150,6 +180,7 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
         case CSPR_CMD_ABORT:
             if (svc->mode == CSPR_MODE_READY) {
                 cspr_sim_hold_here(&svc->sim);
+                finish_motion(svc, CSPR_OUTCOME_ABORTED);
                 svc->motion_id = 0;
                 set_mode(svc, CSPR_MODE_IDLE);
             } else {
@@ -159,6 +190,7 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
             }
             break;
         case CSPR_CMD_ESTOP:
+            if (svc->mode != CSPR_MODE_FAULTED && svc->mode != CSPR_MODE_IDLE) finish_motion(svc, CSPR_OUTCOME_ESTOP);
             cspr_sim_brake(&svc->sim, 1);
             set_mode(svc, CSPR_MODE_ESTOPPED);
             break;
@@ -181,11 +213,16 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
 static void supervise(cspr_robot_service *svc)
 {
     cspr_sim *s = &svc->sim;
-    const int faults = s->stop_reasons & (CSPR_STOP_TD_FAILURE | CSPR_STOP_TRACKING_ERROR);
-    if ((svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED) && faults) {
+    const int faults = cspr_supervisor_faults(&s->sup);
+    const int moving = svc->mode == CSPR_MODE_RUNNING || svc->mode == CSPR_MODE_PAUSED;
+    /* a drive fault brakes the winches in any mode (cspr_sim_step): the service must say faulted, also at rest */
+    const int drive = (faults & CSPR_STOP_DRIVE_FAULT) &&
+                      (svc->mode == CSPR_MODE_IDLE || svc->mode == CSPR_MODE_READY ||
+                       (svc->mode == CSPR_MODE_STOPPING && !svc->stopping_to_fault));
+    if ((moving && faults) || drive) {
         svc->stopping_to_fault = 1;
         set_mode(svc, CSPR_MODE_STOPPING);
-        emit(svc, CSPR_EVENT_FAULT, s->stop_reasons);
+        emit(svc, CSPR_EVENT_FAULT, s->sup.stop_reasons);
     }
     if (svc->mode == CSPR_MODE_RUNNING) {
         const int seg = cspr_trajectory_segment(&s->traj, s->sigma);
@@ -195,6 +232,7 @@ static void supervise(cspr_robot_service *svc)
         }
         if (cspr_sim_finished(s)) {
             emit(svc, CSPR_EVENT_COMPLETED, 0);
+            finish_motion(svc, CSPR_OUTCOME_COMPLETED);
             cspr_sim_hold_here(s);
             svc->motion_id = 0;
             set_mode(svc, CSPR_MODE_IDLE);
@@ -202,9 +240,11 @@ static void supervise(cspr_robot_service *svc)
     } else if (svc->mode == CSPR_MODE_STOPPING && s->phase == CSPR_MOTION_HOLD) {
         cspr_sim_hold_here(s);
         if (svc->stopping_to_fault) {
+            finish_motion(svc, CSPR_OUTCOME_FAULT);
             set_mode(svc, CSPR_MODE_FAULTED);
         } else {
             emit(svc, CSPR_EVENT_ABORTED, 0);
+            finish_motion(svc, CSPR_OUTCOME_ABORTED);
             svc->motion_id = 0;
             set_mode(svc, CSPR_MODE_IDLE);
         }
@@ -228,7 +268,7 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
     if (tick % svc->telemetry_every == 0) {
         cspr_telemetry tl;
         const cspr_sim *s = &svc->sim;
-        const int m = s->plant.model.m;
+        const int m = s->ctrl.model.m;
         memset(&tl, 0, sizeof tl);
         tl.t = s->t;
         tl.tick = tick;
@@ -243,7 +283,7 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         memcpy(tl.x, smp.x, sizeof tl.x);
         memcpy(tl.xd, smp.xd, sizeof tl.xd);
         for (int i = 0; i < m; ++i) {
-            tl.lengths[i] = s->plant.length[i];
+            tl.lengths[i] = s->meas.length_valid ? s->meas.length[i] : cspr_tx_length(&s->ctrl.model, i, s->meas.q[i]);
             tl.t_cmd[i] = smp.t_cmd[i];
             tl.t_sim[i] = smp.t_sim[i];
             tl.t_min[i] = s->ctrl.model.t_min[i];
@@ -251,103 +291,37 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         }
         tl.td_status = (int)smp.td_status;
         tl.faults = (int)smp.faults;
-        tl.stop_reasons = s->stop_reasons;
+        tl.stop_reasons = s->sup.stop_reasons;
         tl.n_vertices = (int)smp.n_vertices;
         memcpy(tl.vertices, smp.vertices, sizeof tl.vertices);
         tl.centroid[0] = smp.centroid[0];
         tl.centroid[1] = smp.centroid[1];
+        memcpy(tl.tp, s->last_tp, sizeof tl.tp);
+        memcpy(tl.nullspace, s->last_nullspace, sizeof tl.nullspace);
         tl.margin_lambda = smp.margin_lambda;
         tl.err_pos = smp.err_pos;
         tl.err_ori = smp.err_ori;
         tl.tick_us_max = svc->tick_us_window;
         tl.jitter_us_max = svc->jitter_us_window;
-        tl.overruns = atomic_load(&svc->overruns);
+        tl.overruns = atomic_load_explicit(&svc->loop.overruns, memory_order_relaxed);
         cspr_spsc_push(&svc->tel_ring, &tl);
         svc->tick_us_window = svc->jitter_us_window = 0.0;
     }
 }
 
-static void *service_main(void *p)
+static int service_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
 {
-    cspr_robot_service *svc = p;
-    const int64_t period = (int64_t)(1e9 / svc->rt.rate_hz + 0.5);
-    struct timespec next;
-    clock_gettime(CLOCK_MONOTONIC, &next);
-    int64_t prev_start = 0, last_compute = 0;
-    while (!atomic_load_explicit(&svc->stop_flag, memory_order_acquire)) {
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
-        const int64_t start = cspr_monotonic_ns();
-        cspr_service_tick(svc, last_compute, prev_start ? start - prev_start : 0);
-        prev_start = start;
-        const int64_t done = cspr_monotonic_ns();
-        last_compute = done - start;
-        next.tv_nsec += period;
-        while (next.tv_nsec >= 1000000000L) {
-            next.tv_nsec -= 1000000000L;
-            ++next.tv_sec;
-        }
-        if (done > (int64_t)next.tv_sec * 1000000000LL + next.tv_nsec) atomic_fetch_add(&svc->overruns, 1);
-    }
-    return NULL;
+    (void)k;
+    cspr_service_tick(ctx, prev_compute_ns, period_ns);
+    return 0; /* runs until cspr_service_stop */
 }
 
 cspr_status cspr_service_start(cspr_robot_service *svc)
 {
-    if (atomic_load(&svc->running)) return CSPR_INVALID_INPUT;
-    cspr_rt_report *rep = &svc->report;
-    memset(rep, 0, sizeof *rep);
-    if (svc->rt.lock_memory) {
-        rep->mlock_ok = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-        snprintf(rep->mlock_message, sizeof rep->mlock_message, rep->mlock_ok ? "mlockall: locked" : "mlockall refused: %s",
-                 strerror(errno));
-    } else {
-        snprintf(rep->mlock_message, sizeof rep->mlock_message, "mlockall: not requested");
-    }
-    pthread_attr_t attr;
-    pthread_attr_init(&attr);
-    if (svc->rt.fifo_priority > 0) {
-        struct sched_param sp = {.sched_priority = svc->rt.fifo_priority};
-        pthread_attr_setinheritsched(&attr, PTHREAD_EXPLICIT_SCHED);
-        pthread_attr_setschedpolicy(&attr, SCHED_FIFO);
-        pthread_attr_setschedparam(&attr, &sp);
-    }
-    if (svc->rt.cpu >= 0) {
-        cpu_set_t set;
-        CPU_ZERO(&set);
-        CPU_SET(svc->rt.cpu, &set);
-        rep->affinity_ok = pthread_attr_setaffinity_np(&attr, sizeof set, &set) == 0;
-        snprintf(rep->affinity_message, sizeof rep->affinity_message,
-                 rep->affinity_ok ? "pinned to CPU %d" : "affinity refused (CPU %d)", svc->rt.cpu);
-    } else {
-        snprintf(rep->affinity_message, sizeof rep->affinity_message, "affinity: not requested");
-    }
-    atomic_store(&svc->stop_flag, 0);
-    int e = pthread_create(&svc->thread, &attr, service_main, svc);
-    if (e != 0 && svc->rt.fifo_priority > 0) {
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO %d refused (%s): normal scheduling",
-                 svc->rt.fifo_priority, strerror(e));
-        pthread_attr_setinheritsched(&attr, PTHREAD_INHERIT_SCHED);
-        e = pthread_create(&svc->thread, &attr, service_main, svc);
-    } else if (svc->rt.fifo_priority > 0) {
-        rep->fifo_ok = 1;
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "SCHED_FIFO priority %d", svc->rt.fifo_priority);
-    } else {
-        snprintf(rep->fifo_message, sizeof rep->fifo_message, "normal scheduling (SCHED_FIFO not requested)");
-    }
-    pthread_attr_destroy(&attr);
-    if (e != 0) return CSPR_INVALID_INPUT;
-    atomic_store(&svc->running, 1);
-    return CSPR_OK;
+    return cspr_rt_loop_start(&svc->loop, &svc->rt, service_tick, svc);
 }
 
-void cspr_service_stop(cspr_robot_service *svc)
-{
-    if (!atomic_load(&svc->running)) return;
-    atomic_store_explicit(&svc->stop_flag, 1, memory_order_release);
-    pthread_join(svc->thread, NULL);
-    atomic_store(&svc->running, 0);
-    if (svc->report.mlock_ok) munlockall();
-}
+void cspr_service_stop(cspr_robot_service *svc) { cspr_rt_loop_stop(&svc->loop); }
 
 void cspr_service_held_pose(cspr_robot_service *svc, double x[6])
 {

@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "test_support.h"
 #include "cspr/kinematics.h"
@@ -17,6 +18,13 @@ typedef struct {
     cspr_spsc_ring *r;
     int n;
 } stress_args;
+
+static int64_t cspr_rt_test_now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
 
 static void *producer(void *p)
 {
@@ -172,11 +180,11 @@ static cspr_robot_service *in_mode(int mode)
         break;
     case CSPR_MODE_FAULTED:
         /* a fault: the supervisor's tracking-error threshold made tiny */
-        svc->sim.cfg.max_position_error_m = 1e-9;
+        svc->sim.sup.cfg.max_position_error_m = 1e-9;
         command(svc, CSPR_CMD_LOAD, 0.5);
         command(svc, CSPR_CMD_START, 0);
         ticks(svc, 4000);
-        svc->sim.cfg.max_position_error_m = 0.05;
+        svc->sim.sup.cfg.max_position_error_m = 0.05;
         break;
     case CSPR_MODE_ESTOPPED: command(svc, CSPR_CMD_ESTOP, 0); break;
     default: break;
@@ -234,6 +242,13 @@ static void test_lifecycle(void)
     completed = drain_events(svc, CSPR_EVENT_COMPLETED);
     CHECK(svc->mode == CSPR_MODE_IDLE && completed == 1, "completes into idle (mode %s, %d events)",
           cspr_mode_name(svc->mode), completed);
+    int64_t last_id;
+    int outcome;
+    double t_end;
+    cspr_service_last_motion(svc, &last_id, &outcome, &t_end);
+    CHECK(last_id == r.id - 1 && outcome == CSPR_OUTCOME_COMPLETED && t_end > 1.0 && t_end <= svc->sim.t,
+          "last motion: id %lld (load was %lld), %s at %g s", (long long)last_id, (long long)(r.id - 1),
+          cspr_outcome_name(outcome), t_end);
     double x[6];
     cspr_sim_desired_pose(&svc->sim, x);
     CHECK(fabs(x[0] - 0.5) < 1e-9, "holds the end pose (x = %g)", x[0]);
@@ -242,25 +257,36 @@ static void test_lifecycle(void)
     ticks(svc, 100);
     int n = 0;
     cspr_telemetry t;
-    while (cspr_service_poll_telemetry(svc, &t)) ++n;
+    double worst = 0.0;
+    while (cspr_service_poll_telemetry(svc, &t)) {
+        ++n;
+        /* the particular solution and nullspace of the TD give back the commanded tensions: t = t_p + N lambda_c */
+        for (int i = 0; i < 8; ++i) {
+            const double ti = t.tp[i] + t.nullspace[2 * i] * t.centroid[0] + t.nullspace[2 * i + 1] * t.centroid[1];
+            worst = fmax(worst, fabs(ti - t.t_cmd[i]));
+        }
+    }
     CHECK(n == 10, "10 telemetry records per 100 ticks, got %d", n);
+    CHECK(worst < 1e-6 && t.tp[0] > 0.0, "t_cmd = t_p + N lambda_c to %g N", worst);
     /* a motion that does not start at the held pose is refused with a reason */
     r = command(svc, CSPR_CMD_LOAD, 0.2); /* starts at x = 0, the robot holds x = 0.5 */
     CHECK(!r.accepted && strstr(r.reason, "held pose"), "load from elsewhere: '%s'", r.reason);
     /* e-stop: brakes on, motors held, the platform stays (cables hold it) */
     r = command(svc, CSPR_CMD_ESTOP, 0);
-    CHECK(r.accepted && svc->sim.plant.brake, "estop engages the brakes");
+    CHECK(r.accepted && svc->sim.sim_drive.plant.brake, "estop engages the brakes");
+    cspr_service_last_motion(svc, &last_id, &outcome, &t_end);
+    CHECK(outcome == CSPR_OUTCOME_COMPLETED, "an e-stop at rest ends no motion (%s)", cspr_outcome_name(outcome));
     double q0[8];
-    memcpy(q0, svc->sim.plant.q, sizeof q0);
+    memcpy(q0, svc->sim.sim_drive.plant.q, sizeof q0);
     ticks(svc, 2000);
     double dq = 0.0;
-    for (int i = 0; i < 8; ++i) dq = fmax(dq, fabs(svc->sim.plant.q[i] - q0[i]));
+    for (int i = 0; i < 8; ++i) dq = fmax(dq, fabs(svc->sim.sim_drive.plant.q[i] - q0[i]));
     double xa[6], va[6];
-    cspr_plant_pose(&svc->sim.plant, xa, va);
+    cspr_plant_pose(&svc->sim.sim_drive.plant, xa, va);
     CHECK(dq == 0.0, "winches held under the brakes (moved %g rad)", dq);
     CHECK(fabs(xa[0] - 0.5) < 2e-3 && fabs(xa[2] - 2.0) < 2e-3, "platform held (%g, %g)", xa[0], xa[2]);
     r = command(svc, CSPR_CMD_RESET, 0);
-    CHECK(r.accepted && !svc->sim.plant.brake && svc->mode == CSPR_MODE_IDLE, "reset releases");
+    CHECK(r.accepted && !svc->sim.sim_drive.plant.brake && svc->mode == CSPR_MODE_IDLE, "reset releases");
     /* unknown verb */
     cspr_command c;
     memset(&c, 0, sizeof c);
@@ -271,8 +297,108 @@ static void test_lifecycle(void)
     free(svc);
 }
 
+/* The name tables are complete, in enum order, and say "unknown" past their end. */
+static void test_names(void)
+{
+    CHECK(strcmp(cspr_command_name(CSPR_CMD_LOAD), "load") == 0 && strcmp(cspr_command_name(CSPR_CMD_HOME), "home") == 0,
+          "verbs");
+    CHECK(strcmp(cspr_command_name(CSPR_CMD_COUNT), "unknown") == 0, "past the verbs");
+    CHECK(strcmp(cspr_mode_name(CSPR_MODE_ESTOPPED), "estopped") == 0 && strcmp(cspr_mode_name(-1), "unknown") == 0,
+          "modes");
+    CHECK(strcmp(cspr_event_name(CSPR_EVENT_PROGRESS), "progress") == 0 && strcmp(cspr_event_name(0), "unknown") == 0,
+          "events");
+    CHECK(strcmp(cspr_ctrl_fault_name(4), "kinematics") == 0 && (1 << 4) == CSPR_CTRL_FAULT_KINEMATICS &&
+              strcmp(cspr_ctrl_fault_name(CSPR_CTRL_FAULT_COUNT), "unknown") == 0,
+          "fault bits");
+    CHECK(strcmp(cspr_stop_reason_name(1), "tracking_error") == 0 && (1 << 1) == CSPR_STOP_TRACKING_ERROR &&
+              strcmp(cspr_stop_reason_name(CSPR_STOP_COUNT), "unknown") == 0,
+          "stop reasons");
+    CHECK(strcmp(cspr_td_method_name(CSPR_TD_CLOSED_FORM), "closed_form") == 0, "td methods");
+    CHECK(strcmp(cspr_status_name(CSPR_DEGENERATE_GEOMETRY), "degenerate_geometry") == 0, "statuses");
+    CHECK(strcmp(cspr_outcome_name(CSPR_OUTCOME_ESTOP), "estop") == 0 && cspr_outcome_name(0)[0] == '\0', "outcomes");
+    for (int k = 0; k < CSPR_STATUS_COUNT; ++k) CHECK(strcmp(cspr_status_name(k), "unknown") != 0, "status %d named", k);
+}
+
+/* How a motion ended is remembered: aborted before start, e-stopped while running. */
+static void test_last_motion(void)
+{
+    int64_t id;
+    int outcome;
+    double t;
+    cspr_robot_service *svc = make_service();
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == 0 && outcome == CSPR_OUTCOME_NONE, "nothing finished yet");
+    cspr_reply r = command(svc, CSPR_CMD_LOAD, 0.5);
+    command(svc, CSPR_CMD_ABORT, 0);
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == r.id && outcome == CSPR_OUTCOME_ABORTED, "unloaded: %s", cspr_outcome_name(outcome));
+    r = command(svc, CSPR_CMD_LOAD, 0.5);
+    command(svc, CSPR_CMD_START, 0);
+    ticks(svc, 100);
+    command(svc, CSPR_CMD_ESTOP, 0);
+    cspr_service_last_motion(svc, &id, &outcome, &t);
+    CHECK(id == r.id && outcome == CSPR_OUTCOME_ESTOP && fabs(t - svc->sim.t) < 1e-3, "e-stopped: %s at %g s",
+          cspr_outcome_name(outcome), t);
+    free(svc);
+}
+
+typedef struct {
+    int64_t n, seen;
+    int64_t first_ns, last_ns;
+    int order_ok;
+} count_ctx;
+
+static int count_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
+{
+    count_ctx *c = ctx;
+    c->order_ok &= (k == c->seen) && (k == 0 ? period_ns == 0 && prev_compute_ns == 0 : period_ns > 0);
+    const int64_t now = cspr_rt_test_now_ns();
+    if (k == 0) c->first_ns = now;
+    c->last_ns = now;
+    ++c->seen;
+    return c->seen >= c->n;
+}
+
+/* The one real-time loop: absolute deadlines at the asked rate, the tick function ends it, SCHED_FIFO refused
+ * (tests run unprivileged) falls back with a message; the service thread runs on it. */
+static void test_rt_loop(void)
+{
+    cspr_rt_loop loop;
+    memset(&loop, 0, sizeof loop);
+    count_ctx c = {200, 0, 0, 0, 1};
+    const cspr_rt_config bad = {0.0, 0, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &bad, count_tick, &c) == CSPR_INVALID_INPUT, "rate 0 refused");
+    const cspr_rt_config cfg = {1000.0, 10, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &cfg, count_tick, &c) == CSPR_OK, "start");
+    CHECK(cspr_rt_loop_start(&loop, &cfg, count_tick, &c) == CSPR_INVALID_INPUT, "already running");
+    cspr_rt_loop_join(&loop);
+    const double span_ms = (double)(c.last_ns - c.first_ns) / 1e6;
+    CHECK(c.seen == 200 && loop.report.ticks == 200 && c.order_ok, "200 ticks in order (%lld)", (long long)c.seen);
+    /* 199 periods of 1 ms on absolute deadlines: never shorter; late ticks are caught up, not accumulated */
+    CHECK(span_ms > 198.0 && span_ms < 400.0, "199 periods took %.1f ms", span_ms);
+    CHECK(loop.report.fifo_message[0] != '\0' && loop.report.mlock_message[0] != '\0', "report: %s; %s",
+          loop.report.fifo_message, loop.report.mlock_message);
+    printf("rt loop: 199 periods of 1 ms in %.1f ms, %lld overruns; %s\n", span_ms, (long long)loop.report.overruns,
+           loop.report.fifo_message);
+    /* the service on the same loop: start, tick, stop */
+    cspr_robot_service *svc = make_service();
+    CHECK(cspr_service_start(svc) == CSPR_OK, "service start");
+    const int64_t t0 = cspr_rt_test_now_ns();
+    while (atomic_load(&svc->ticks) < 100 && cspr_rt_test_now_ns() - t0 < 5000000000LL) {
+        struct timespec ts = {0, 1000000};
+        nanosleep(&ts, NULL);
+    }
+    cspr_service_stop(svc);
+    CHECK(atomic_load(&svc->ticks) >= 100 && !atomic_load(&svc->loop.running), "service ticked %lld times, stopped",
+          (long long)atomic_load(&svc->ticks));
+    free(svc);
+}
+
 int main(void)
 {
+    test_rt_loop();
+    test_last_motion();
+    test_names();
     test_ring();
     test_transition_table();
     test_lifecycle();
