@@ -67,6 +67,28 @@ def bus_job_id(job_id: str, leg: int) -> str:
     return f"{job_id}.{leg}"
 
 
+def _last_motion(st: dict) -> dict | None:
+    """The state's last finished motion ``{id, job_id, outcome, t}``, or None (none finished since the control
+    service started, or a control service older than the field)."""
+    last = st.get("last_motion")
+    return last if isinstance(last, dict) and last.get("job_id") else None
+
+
+def _holder_is_dead_here(leader: str) -> bool:
+    """Whether a lease holder id (``host:pid:uuid``) names a process of this host that no longer exists: its
+    lease need not be waited out (a restart on the same host takes over at once). Any doubt: False."""
+    parts = leader.split(":")
+    if len(parts) < 3 or ":".join(parts[:-2]) != socket.gethostname()[:40] or not parts[-2].isdigit():
+        return False
+    try:
+        os.kill(int(parts[-2]), 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # exists, someone else's
+        return False
+    return False
+
+
 def parse_bus_job_id(value: str | None) -> tuple[str, int] | None:
     """(job id, leg) of a bus job id, or None."""
     if not value or "." not in value:
@@ -146,13 +168,14 @@ class Scheduler:
                 # ours ran out (a stall): whoever held it since may have moved the robot; start afresh
                 log.warning("robot %s: %s's dispatch lease had run out; re-taking it", track.robot_id, self.instance_id)
                 track.leader = False
-            if qs.leader in (None, self.instance_id) or until is None or until < now:
+            dead_here = qs.leader not in (None, self.instance_id) and _holder_is_dead_here(qs.leader)
+            if qs.leader in (None, self.instance_id) or until is None or until < now or dead_here:
                 if qs.leader not in (None, self.instance_id):
                     log.warning(
-                        "robot %s: the dispatch lease of %s ran out at %s; %s takes over",
+                        "robot %s: the dispatch lease of %s %s; %s takes over",
                         track.robot_id,
                         qs.leader,
-                        until,
+                        "is held by a process of this host that has ended" if dead_here else f"ran out at {until}",
                         self.instance_id,
                     )
                 qs.leader = self.instance_id
@@ -306,6 +329,8 @@ class Scheduler:
             # the previous holder saw leg - 1 complete and was waiting the dwell before this leg
             track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
             log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
+        elif (last := _last_motion(st)) is not None and last["job_id"] == bus_job_id(job.id, job.leg):
+            self._reconcile_finished(track, s, job, last, mode)
         else:
             self._finish(
                 s,
@@ -315,6 +340,35 @@ class Scheduler:
                 f"with {'job ' + st['job']['job_id'] if st['job']['job_id'] else 'no job'}: not re-run",
             )
         track.reconciled = True
+
+    def _reconcile_finished(self, track: RobotTrack, s: object, job: Job, last: dict, mode: str) -> None:
+        """The robot's last finished motion (its state's ``last_motion``) is the job's current leg: it finished
+        while nobody followed it. Completed: go on from there, as if its event had been seen; ended otherwise
+        (aborted, fault, e-stop): the job ends with that outcome, which is known, not lost."""
+        outcome, leg = last["outcome"], job.leg
+        if outcome == "completed" and job.state == "running":
+            if leg + 1 >= job.legs_total:
+                self._finish(s, job, "succeeded", f"completed ({job.legs_total} motions; the last seen at restart)")
+            else:
+                job.leg = leg + 1
+                track.next_leg_at = time.monotonic() + job.plan["legs"][job.leg].get("dwell_before_s", 0.0)
+                log.info(
+                    "job %s: leg %d completed while nobody followed it (the robot's last motion); leg %d next",
+                    job.id,
+                    leg,
+                    job.leg,
+                )
+        elif outcome == "aborted" and job.cancel_requested:
+            self._finish(s, job, "cancelled", f"cancelled while running (aborted on leg {leg}, seen at restart)")
+        elif outcome == "completed":  # dispatched, never seen running: a rerun's bus id met an older motion
+            self._finish(
+                s,
+                job,
+                "interrupted",
+                f"leg {leg} was dispatched, the robot is {mode}: its outcome is unknown, not re-run",
+            )
+        else:
+            self._finish(s, job, "failed", f"{outcome} on leg {leg} while the job service was down (robot {mode})")
 
     # --- events ----------------------------------------------------------------------------------------------
     def _on_event(self, track: RobotTrack, ev: dict, s: object) -> None:

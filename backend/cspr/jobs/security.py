@@ -86,14 +86,11 @@ PERMISSIONS: dict[str, Permission] = {
     ),
 }
 
-#: The robot commands the API relays (``POST /robots/{id}/commands/{verb}``): the bus contract's verbs but the two
-#: that run jobs (load, start: the scheduler's alone). The one list: the route's verb type, the capability's
-#: ``robot_commands`` and :data:`ROBOT_COMMANDS` come from it.
-ROBOT_COMMAND_VERBS: tuple[str, ...] = getattr(
-    contract, "ROBOT_COMMAND_VERBS", tuple(v for v in contract.VERBS if v not in ("load", "start"))
-)
-#: The commands that stop motion (any role that may run jobs may send them, never rate-limited).
-STOP_VERBS: tuple[str, ...] = getattr(contract, "STOP_VERBS", ("pause", "abort", "estop"))
+#: The robot commands the API relays (``POST /robots/{id}/commands/{verb}``) and those that stop motion: the bus
+#: contract's lists (its verbs but load and start, which run jobs: the scheduler's alone). The route's verb type,
+#: the capability's ``robot_commands`` and :data:`ROBOT_COMMANDS` come from them.
+ROBOT_COMMAND_VERBS: tuple[str, ...] = contract.ROBOT_COMMAND_VERBS
+STOP_VERBS: tuple[str, ...] = contract.STOP_VERBS
 
 #: The permission each robot command needs: a stop command robot_stop, the others (restarting motion) robot_restart.
 ROBOT_COMMANDS: dict[str, str] = {v: "robot_stop" if v in STOP_VERBS else "robot_restart" for v in ROBOT_COMMAND_VERBS}
