@@ -56,7 +56,7 @@ PERMISSIONS: dict[str, Permission] = {
     "read": Permission(
         ("viewer", "integrator", "operator"),
         "read jobs, queues, robots, capability and workspace, and open the live stream",
-        rate_limited=False,
+        rate_limited=True,  # a bucket of its own, apart from the writes' (the stream is not limited)
     ),
     "jobs": Permission(
         ("integrator", "operator"),
@@ -86,14 +86,11 @@ PERMISSIONS: dict[str, Permission] = {
     ),
 }
 
-#: The robot commands the API relays (``POST /robots/{id}/commands/{verb}``): the bus contract's verbs but the two
-#: that run jobs (load, start: the scheduler's alone). The one list: the route's verb type, the capability's
-#: ``robot_commands`` and :data:`ROBOT_COMMANDS` come from it.
-ROBOT_COMMAND_VERBS: tuple[str, ...] = getattr(
-    contract, "ROBOT_COMMAND_VERBS", tuple(v for v in contract.VERBS if v not in ("load", "start"))
-)
-#: The commands that stop motion (any role that may run jobs may send them, never rate-limited).
-STOP_VERBS: tuple[str, ...] = getattr(contract, "STOP_VERBS", ("pause", "abort", "estop"))
+#: The robot commands the API relays (``POST /robots/{id}/commands/{verb}``) and those that stop motion: the bus
+#: contract's lists (its verbs but load and start, which run jobs: the scheduler's alone). The route's verb type,
+#: the capability's ``robot_commands`` and :data:`ROBOT_COMMANDS` come from them.
+ROBOT_COMMAND_VERBS: tuple[str, ...] = contract.ROBOT_COMMAND_VERBS
+STOP_VERBS: tuple[str, ...] = contract.STOP_VERBS
 
 #: The permission each robot command needs: a stop command robot_stop, the others (restarting motion) robot_restart.
 ROBOT_COMMANDS: dict[str, str] = {v: "robot_stop" if v in STOP_VERBS else "robot_restart" for v in ROBOT_COMMAND_VERBS}
@@ -181,6 +178,14 @@ class TokenCache:
         self.ttl_s = ttl_s
         self._cache: dict[str, tuple[float, Principal | None]] = {}
         self._lock = threading.Lock()
+
+    def cached(self, token: str) -> tuple[bool, Principal | None]:
+        """(True, principal or None) if the token was looked up less than ``ttl_s`` ago, else (False, None): no
+        database access (the robot commands' path asks this first)."""
+        hit = self._cache.get(hash_token(token))
+        if hit and time.monotonic() - hit[0] < self.ttl_s:
+            return True, hit[1]
+        return False, None
 
     def lookup(self, token: str) -> Principal | None:
         """The principal of a token, or None if unknown or revoked."""
