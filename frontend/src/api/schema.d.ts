@@ -221,7 +221,7 @@ export interface paths {
             cookie?: never;
         };
         /**
-         * A robot's queue: switches, queued jobs in dispatch order, the active job
+         * A robot's queue: switches, a page of the queued jobs in dispatch order, the active job, the hold
          * @description **Roles:** viewer, integrator, operator (read jobs, queues, robots, capability and workspace, and open the live stream).
          */
         get: operations["get_queue_api_v1_robots__robot_id__queue_get"];
@@ -838,9 +838,27 @@ export interface components {
             auto_advance: boolean;
             /**
              * Queued
-             * @description ids of the queued jobs in dispatch order
+             * @description ids of the queued jobs in dispatch order (the page offset, limit)
              */
             queued: string[];
+            /**
+             * Queued Total
+             * @description how many jobs are queued
+             * @default 0
+             */
+            queued_total: number;
+            /**
+             * Offset
+             * @description the page's first position in the dispatch order
+             * @default 0
+             */
+            offset: number;
+            /**
+             * Limit
+             * @description the page's size at most
+             * @default 1000
+             */
+            limit: number;
             /**
              * Active
              * @description the dispatched or running job
@@ -1142,6 +1160,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
         };
     };
     session_api_v1_session_get: {
@@ -1164,6 +1191,15 @@ export interface operations {
             };
             /** @description Missing, malformed, unknown or revoked token */
             401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1207,6 +1243,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1310,7 +1355,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1397,7 +1442,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1440,6 +1485,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1490,6 +1544,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -1565,7 +1628,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1664,7 +1727,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1741,7 +1804,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1818,7 +1881,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1895,7 +1958,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -1908,7 +1971,12 @@ export interface operations {
     };
     get_queue_api_v1_robots__robot_id__queue_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description first position of the page of queued ids */
+                offset?: number;
+                /** @description queued ids at most */
+                limit?: number;
+            };
             header?: never;
             path: {
                 /** @description robot id */
@@ -1947,6 +2015,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2035,7 +2112,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -2112,7 +2189,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -2191,7 +2268,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
-            /** @description Too many writes: retry after the Retry-After header's seconds */
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
             429: {
                 headers: {
                     [name: string]: unknown;
@@ -2222,6 +2299,15 @@ export interface operations {
             };
             /** @description Missing, malformed, unknown or revoked token */
             401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2279,6 +2365,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorResponse"];
                 };
             };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
         };
     };
     get_capability_api_v1_robots__robot_id__capability_get: {
@@ -2322,6 +2417,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2387,6 +2491,15 @@ export interface operations {
             };
             /** @description Invalid request: the field, path segment, pose and reason in `errors` */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Too many requests (the token's read or write rate limit): retry after the Retry-After header's seconds */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
