@@ -12,7 +12,7 @@ CORE_HDR := $(wildcard $(CORE)/include/cspr/*.h $(CORE)/src/*.h)
 CFLAGS_COMMON := -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -I$(CORE)/include -I$(CORE)/src
 BUILD := build/c
 
-.PHONY: all venv build run test test-c test-c-asan test-py test-console console chromium system-deps bench lint clean
+.PHONY: all venv build run test screenshots test-c test-c-asan test-py test-console console chromium system-deps bench lint clean
 
 all: build
 
@@ -96,6 +96,10 @@ test-py: build system-deps console chromium
 	$(PY) -m pytest -q
 
 test: test-c test-c-asan test-console test-py
+
+# Refresh the screenshots the docs show (docs/img/console-*.png, viewer*.png) from the browser tests.
+screenshots: build system-deps console chromium
+	CSPR_TEST_DOC_SCREENSHOTS=1 $(PY) -m pytest -q tests/browser tests/test_viz_browser.py
 
 lint: build
 	$(VENV)/bin/ruff check backend tests bench

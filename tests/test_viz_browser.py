@@ -3,19 +3,19 @@
 Chromium renders WebGL in software here (swiftshader flags in viz_procs.CHROMIUM_ARGS), a few frames per second,
 enough to check that the page loads without console errors, that the scene is drawn (the canvas is not blank), that
 the polygon panel reached the page, and that the Emergency stop button reaches the robot. The screenshots go to
-out/screenshots/ and, for the documentation, to docs/img/viewer.png.
+out/screenshots/ (and, with ``make screenshots``, to docs/img/viewer*.png for the documentation).
 """
 
 from __future__ import annotations
 
 import io
 import os
-import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from doc_screenshots import publish
 from viz_procs import CHROMIUM, CHROMIUM_ARGS, start_viewer, stop_viewer, svg_points, wait_until
 from zenoh_procs import Rig
 
@@ -24,7 +24,6 @@ Image = pytest.importorskip("PIL.Image")
 
 REPO = Path(__file__).resolve().parents[1]
 SHOTS = REPO / "out" / "screenshots"
-DOC_IMG = REPO / "docs" / "img" / "viewer.png"
 #: The page, the websocket and the software-rendered first frame take a while on a loaded 2-core machine [ms].
 LOAD_TIMEOUT_MS = 60_000
 
@@ -111,8 +110,7 @@ def test_screenshot_of_a_motion(page, rig, viewer):
     shot = SHOTS / "viewer.png"
     page.screenshot(path=str(shot))
     assert shot.stat().st_size > 20_000
-    DOC_IMG.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(shot, DOC_IMG)
+    publish(shot, "viewer.png")
     assert viewer.scene.labels[0].visible and viewer.scene.payload.visible
     rig.wait_mode("idle", timeout=30.0)
     page.get_by_label("Cable labels").uncheck()
@@ -142,7 +140,7 @@ def test_offline_and_recovery_in_the_page(page, rig):
     _close_notifications(page)
     time.sleep(1.0)
     page.screenshot(path=str(SHOTS / "viewer-offline.png"))
-    shutil.copyfile(SHOTS / "viewer-offline.png", DOC_IMG.with_name("viewer-offline.png"))
+    publish(SHOTS / "viewer-offline.png", "viewer-offline.png")
     rig.service.start()
     rig.service.wait_alive(rig.session)
     page.locator('#cspr-status[data-online="1"]').wait_for(timeout=30_000)

@@ -1,23 +1,23 @@
 """Fixtures of the browser tests: one real stack (``cspr core`` + the job service serving the built console) per
 module and Debian's Chromium driven by Playwright (Python, its own driver; never ``playwright install``).
 
-Screenshots go to ``out/screenshots/`` (test artifacts); the ones docs/console.md shows are copied to docs/img/.
+Screenshots go to ``out/screenshots/`` (test artifacts); ``make screenshots`` also refreshes the ones docs/console.md
+shows in docs/img/ (tests/doc_screenshots.py).
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from console_stack import ConsoleStack
+from doc_screenshots import publish
 
 CHROMIUM = os.environ.get("CSPR_TEST_CHROMIUM", "/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "out" / "screenshots"
-DOC_IMG = ROOT / "docs" / "img"
 # Flags that keep a headless Chromium quiet on a closed network (no background connections, no QUIC).
 CHROMIUM_ARGS = [
     "--headless",
@@ -94,11 +94,10 @@ def new_page(browser: object) -> Iterator[object]:
 
 
 def shot(page: object, name: str, doc: bool = False) -> Path:
-    """Screenshot to out/screenshots/<name>.png (and docs/img/console-<name>.png when doc)."""
+    """Screenshot to out/screenshots/<name>.png (and docs/img/console-<name>.png when doc, on demand)."""
     SHOTS.mkdir(parents=True, exist_ok=True)
     path = SHOTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=False)  # type: ignore[attr-defined]
     if doc:
-        DOC_IMG.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(path, DOC_IMG / f"console-{name}.png")
+        publish(path, f"console-{name}.png")
     return path
