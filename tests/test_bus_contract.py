@@ -288,6 +288,7 @@ def test_telemetry_and_state_of_older_producers_still_validate():
     bus.validate("telemetry", old)
     st = state_example()
     del st["last_motion"]
+    del st["motion"]
     bus.validate("state", st)
 
 
@@ -298,6 +299,20 @@ def test_state_last_motion():
     bus.validate("state", none_yet)
     for outcome in bus.MOTION_OUTCOMES:
         bus.validate("state", bus.make_state(**{**_STATE_ARGS, "last_motion_outcome": outcome}))
+
+
+def test_state_motion_is_the_planned_path_of_the_current_motion():
+    path = [[0.0, 0.0, 2.0, 0.0, 0.0, 0.0], [0.5, 0.2, 1.8, 0.0, 0.0, 0.17]]
+    st = bus.make_state(**{**_STATE_ARGS, "motion_path_id": 3, "motion_waypoints": path})
+    assert st["motion"] == {"id": 3, "waypoints": path}
+    bus.validate("state", st)
+    # no motion, or its waypoints unknown: null
+    assert bus.make_state(**{**_STATE_ARGS, "motion_path_id": 0, "motion_waypoints": path})["motion"] is None
+    assert bus.make_state(**{**_STATE_ARGS, "motion_path_id": 3})["motion"] is None
+    bad = copy.deepcopy(st)
+    bad["motion"]["waypoints"][1].append(0.0)  # 7 numbers: not a pose
+    with pytest.raises(bus.ContractError):
+        bus.validate("state", bad)
 
 
 def test_builders_clip_progress_and_segment():

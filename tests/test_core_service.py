@@ -894,12 +894,22 @@ def test_published_messages_validate_against_the_schemas(own_rig, capsys):
         x = -0.05 if here[0] > 0.0 else 0.05
         wps = [[x, 0.02 * i, HOME[2], 0.0, 0.0, 0.0], [x, 0.02 * i + 0.05, HOME[2], 0.0, 0.0, 2.0]]
         rig.ok("load", {"waypoints": wps, "limits": QUICK_LIMITS, "job_id": f"job-s{i}"}, after="ready")
+        loaded = rig.state()
+        states.append(loaded)
+        # the state names the loaded motion's planned path: the held pose, then the waypoints (deg -> rad)
+        path = np.asarray(loaded["motion"]["waypoints"])
+        assert loaded["mode"] == "ready" and path.shape == (3, 6), loaded["motion"]
+        np.testing.assert_allclose(path[0], here, atol=1e-6)
+        np.testing.assert_allclose(path[1:, :3], np.asarray(wps)[:, :3], atol=1e-12)
+        np.testing.assert_allclose(path[1:, 3:], np.radians(np.asarray(wps)[:, 3:]), atol=1e-12)
         rig.ok("start", after="running")
         done = rig.wait_event(lambda e: e["kind"] == "completed", 5.0, n)
+        assert done["motion_id"] == loaded["motion"]["id"]
         rig.wait_event(lambda e: e["kind"] == "mode" and e["mode"] == "idle", 2.0, n)
         lm = last_motion()
         assert lm["id"] == done["motion_id"] and lm["job_id"] == f"job-s{i}" and lm["outcome"] == "completed", lm
         assert abs(lm["t"] - done["t"]) < 0.01, (lm, done)
+        assert states[-1]["motion"] is None  # idle: no current motion
     # aborted
     n = len(rig.events)
     rig.ok("load", {"waypoints": [away_from(rig)], "limits": SLOW_LIMITS, "job_id": "job-abort"}, after="ready")

@@ -86,6 +86,7 @@ def test_platform_and_cables_follow_the_telemetry(rig, viewer):
     rig.ok("start", after="running")
     # while it moves: the drawn pose is the pose of the message drawn, and the cables end on the platform's B_i
     seen_running = 0
+    planned_seen: list[np.ndarray] = []  # the planned path drawn while running: the state's waypoints
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline and seen_running < 5:
         msg = viewer.last_msg
@@ -106,8 +107,15 @@ def test_platform_and_cables_follow_the_telemetry(rig, viewer):
             lengths = np.linalg.norm(ends - ROBOT.frame_points, axis=1)
             np.testing.assert_allclose(lengths, msg["cable_lengths"], atol=5e-3)
             seen_running += 1
+            with viewer._lock:
+                if viewer.scene.planned.visible and viewer.scene.planned_motion_id == msg["motion_id"]:
+                    planned_seen.append(np.asarray(viewer.scene.planned.points, dtype=float).copy())
         time.sleep(0.1)
     assert seen_running == 5, "the viewer did not draw the motion"
+    # the planned path is the loaded motion: one straight segment from the pose it started at to the target
+    assert planned_seen, "no planned path drawn while the motion ran"
+    assert planned_seen[-1].shape == (1, 2, 3)
+    np.testing.assert_allclose(planned_seen[-1][0, 1], target[:3], atol=1e-6)
     rig.wait_event(lambda e: e["kind"] == "completed", 20.0, n)
     wait_until(lambda: viewer.last_msg["mode"] == "idle", 5.0, "viewer showing idle")
     pos = viewer.scene.platform.position
@@ -117,7 +125,6 @@ def test_platform_and_cables_follow_the_telemetry(rig, viewer):
     # the travelled trace ends at the platform
     assert viewer.scene.trace.visible
     np.testing.assert_allclose(viewer.scene.trace.points[-1, 1], pos, atol=3e-3)
-    assert viewer.scene.planned.visible
     rig.goto()
 
 

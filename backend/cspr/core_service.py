@@ -49,6 +49,8 @@ TD_STATUS = dict(enumerate(contract.STATUSES))
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
 MOTION_JOBS_KEPT = 256
+# Modes with a current motion (loaded, running, paused or stopping): the state carries its planned path.
+MOTION_MODES = frozenset({"ready", "running", "paused", "stopping"})
 
 
 @dataclass
@@ -113,6 +115,9 @@ class ControlService:
         # job id of each motion (load/home command id), for telemetry and events; bounded: a motion is long gone
         # after MOTION_JOBS_KEPT later loads
         self._motion_jobs: OrderedDict[int, str | None] = OrderedDict()
+        # motion id -> its waypoints [m, rad], the first the held pose it starts from (the state's planned path)
+        self._motion_paths: OrderedDict[int, list[list[float]]] = OrderedDict()
+        self._loaded_motion = 0  # the motion of the last accepted load or home
         self._latest: dict | None = None
         self._latest_lock = threading.Lock()
         self._stop = threading.Event()
@@ -314,6 +319,9 @@ class ControlService:
             last_motion_job_id=self._motion_jobs.get(last_id),
             last_motion_outcome=info["last_motion_outcome"],
             last_motion_t=info["last_motion_t"],
+            # the planned path while a motion is loaded or under way (the loop's mode now, not the last telemetry's)
+            motion_path_id=self._loaded_motion if mode in MOTION_MODES else 0,
+            motion_waypoints=self._motion_paths.get(self._loaded_motion),
         )
 
     def _on_state(self, query: object) -> None:
@@ -374,8 +382,11 @@ class ControlService:
         cid = next(self._ids)
         if verb in ("load", "home"):
             self._motion_jobs[cid] = req.get("job_id")
+            self._motion_paths[cid] = waypoints
             while len(self._motion_jobs) > MOTION_JOBS_KEPT:
                 self._motion_jobs.popitem(last=False)
+            while len(self._motion_paths) > MOTION_JOBS_KEPT:
+                self._motion_paths.popitem(last=False)
         done = threading.Event()
         self._pending[cid] = done
         with self._send_lock:
@@ -387,6 +398,8 @@ class ControlService:
             self._pending.pop(cid, None)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
         rep = self._replies.pop(cid)
+        if rep["accepted"] and verb in ("load", "home"):
+            self._loaded_motion = cid
         if rep["accepted"]:
             log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
         else:

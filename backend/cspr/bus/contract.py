@@ -782,11 +782,15 @@ def make_state(
     last_motion_job_id: str | None = None,
     last_motion_outcome: str = "",
     last_motion_t: float = 0.0,
+    motion_path_id: int = 0,
+    motion_waypoints: Sequence[Sequence[float]] | None = None,
     wall_time: float | None = None,
 ) -> dict:
     """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min).
     ``last_motion`` is the last finished motion (id, its job id, outcome one of MOTION_OUTCOMES, loop time t [s]),
-    or null while none has finished (last_motion_id 0 or last_motion_outcome "", as the C core reports it)."""
+    or null while none has finished (last_motion_id 0 or last_motion_outcome "", as the C core reports it).
+    ``motion`` is the current motion's planned path (motion ``motion_path_id``, its ``motion_waypoints`` in rad, the
+    first row the pose it started from), or null without one."""
     last_motion = None
     if last_motion_id and last_motion_outcome:
         last_motion = {
@@ -814,4 +818,9 @@ def make_state(
         "robot": {"name": robot_name, "m": len(t_min), "t_min": _floats(t_min), "t_max": _floats(t_max)},
         "zenoh": dict(zenoh),
         "last_motion": last_motion,
+        "motion": (
+            {"id": int(motion_path_id), "waypoints": [_floats(row) for row in motion_waypoints]}
+            if motion_path_id and motion_waypoints
+            else None
+        ),
     }

@@ -193,8 +193,8 @@ class RobotScene:
             "/robot/offline", "OFFLINE", position=(0.0, 0.0, float(A[:, 2].max()) + 0.5), visible=False
         )
         self._trace = _Polyline(trace_points)
-        self._planned = _Polyline(trace_points)
         self._motion_id: int | None = None
+        self.planned_motion_id: int | None = None  # the motion whose planned path is drawn
         self.labels_on = False
         self.last_rgb = np.zeros((self.m, 3), np.uint8)
         self.last_ends = np.zeros((self.m, 3))
@@ -236,18 +236,24 @@ class RobotScene:
 
     def _paths(self, msg: dict, x: np.ndarray, x_d: np.ndarray) -> None:
         motion = int(msg.get("motion_id") or 0)
-        moving = msg.get("mode") in ("running", "paused", "stopping")
-        if motion != self._motion_id and moving:
+        if motion != self._motion_id:
+            # a new motion: its planned path comes from the state (set_planned); until then none is shown
             self._motion_id = motion
-            self._planned.clear()
-        # the planned path of the current motion: the desired positions the trajectory has visited (the bus
-        # contract does not carry the loaded waypoints yet)
-        if moving and self._planned.add(x_d[:3]):
-            self.planned.points = self._planned.segments()
-            self.planned.visible = True
+            self.planned_motion_id = None
+            self.planned.visible = False
         if self._trace.add(x[:3]):
             self.trace.points = self._trace.segments()
             self.trace.visible = len(self._trace) >= 2
+
+    def set_planned(self, motion_id: int, waypoints: Sequence[Sequence[float]]) -> None:
+        """Draw the planned path of a motion: its waypoints [m, rad] (the first the pose it starts from) joined by
+        the straight segments the trajectory runs; ignored unless it is the motion being drawn."""
+        if motion_id != self._motion_id or len(waypoints) < 2:
+            return
+        p = np.asarray(waypoints, dtype=np.float32)[:, :3]
+        self.planned.points = np.stack([p[:-1], p[1:]], axis=1)
+        self.planned.visible = True
+        self.planned_motion_id = motion_id
 
     def set_labels(self, on: bool) -> None:
         self.labels_on = on

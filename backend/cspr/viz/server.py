@@ -79,6 +79,7 @@ class VizServer:
         self._thread: threading.Thread | None = None
         self._lock = threading.RLock()  # the render thread and the GUI callbacks (robot choice, labels)
         self._drawn = -1  # telemetry count of the last drawn message
+        self._path_asked = 0  # the motion whose planned path was last asked for
         self._drawn_poly = -1
         self._online: bool | None = None
         self.last_msg: dict | None = None
@@ -168,6 +169,7 @@ class VizServer:
             self.scene.remove()
         self.scene = None
         self._drawn = self._drawn_poly = -1
+        self._path_asked = 0
         self._online = None
 
     # --- e-stop ----------------------------------------------------------------------------------------------
@@ -245,6 +247,28 @@ class VizServer:
         if self.robot_id is None and ids:
             self._select(ids[0])
 
+    def _want_planned_path(self, robot_id: str, msg: dict) -> None:
+        """Ask the state for the planned path of a motion drawn for the first time (in a thread of its own: the
+        query can take up to its timeout, the render loop must not wait)."""
+        motion = int(msg.get("motion_id") or 0)
+        if not motion or motion == self._path_asked or self.scene is None:
+            return
+        self._path_asked = motion
+        scene = self.scene
+
+        def fetch() -> None:
+            state = self.feed.state(robot_id, timeout=1.0)
+            path = (state or {}).get("motion")
+            if path and int(path["id"]) == motion:
+                with self._lock:
+                    if self.scene is scene:
+                        with self.server.atomic():
+                            scene.set_planned(motion, path["waypoints"])
+            elif state is None:
+                self._path_asked = 0  # no answer: ask again with the next message
+
+        threading.Thread(target=fetch, name="cspr-viz-path", daemon=True).start()
+
     def _draw(self, link: RobotLink, draw_polygon: bool) -> bool:
         """Draw the newest telemetry if it is new (or the online state changed); True if the polygon was drawn."""
         online = link.alive and link.received > 0 and time.monotonic() - link.received_at < STALE_AFTER_S
@@ -265,6 +289,7 @@ class VizServer:
         self.frame_cost_s.append(time.thread_time() - t0)
         self.frames += 1
         self._drawn, self._online, self.last_msg = received, online, msg
+        self._want_planned_path(link.robot_id, msg)
         if draw_polygon and received != self._drawn_poly:
             t1 = time.thread_time()
             data = poly.polygon_data(msg, self.scene.robot)
