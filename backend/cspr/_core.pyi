@@ -211,6 +211,26 @@ def workspace_grid(
 ) -> tuple[int, int]:
     """-> (status, compute_ns)"""
 
+def path_check(
+    model: dict[str, Any],
+    starts: Buffer,
+    ends: Buffer,
+    payload_kg: Buffer,
+    n_seg: int,
+    limits: dict[str, float],
+    pose_min: Buffer,
+    pose_max: Buffer,
+    length_min: float,
+    length_max: float,
+    step_m: float,
+    step_rad: float,
+    min_samples: int,
+    ints_out: Buffer | None,
+    doubles_out: Buffer | None,
+    /,
+) -> tuple[int, int, int]:
+    """-> (status, n_samples, compute_ns); with None outputs it only counts the samples (path_check.h)."""
+
 def bench(
     stage: int,
     W: Buffer,

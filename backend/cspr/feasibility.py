@@ -19,17 +19,27 @@ parse. Which tension bounds apply is the robot's business: the job service passe
 both ends included, so that consecutive samples are at most ``step_m`` apart in position and ``step_rad`` in each
 angle; a segment of zero length is one sample (s = 0). :func:`check_path` checks every sample and solves the tension
 distributions of a segment in one batched, warm-started C call.
+
+**With dynamics** (:func:`check_segments_dynamic`, the job service's check): the segments are timed by the C
+trajectory generator the robot runs (quintic rest-to-rest, the same limits), sampled in time (every segment at
+``N = max(ceil(1.875 spans) + 1, min_samples)`` even instants plus the two instants of peak acceleration, so that
+consecutive samples stay within ``step_m`` and ``step_rad``), and every sample gets the tests above plus the
+tension distribution of the inverse-dynamics wrench (eqs. (18)-(20)) at the planned velocity and acceleration
+(``infeasible_dynamics`` when only that one fails): all segments in one C call (``cspr/path_check.h``).
 """
 
 from __future__ import annotations
 
 import math
+import weakref
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from cspr import _core
 from cspr.robot import KinematicsError, Robot
 from cspr.tension_distribution import TDStatus, distribute, distribute_batch
 
@@ -37,12 +47,14 @@ __all__ = [
     "AXES",
     "DEFAULT_STEP_M",
     "DEFAULT_STEP_RAD",
+    "DynamicPathCheck",
     "Feasibility",
     "Kind",
     "PathCheck",
     "check_path",
     "check_pose",
     "check_poses",
+    "check_segments_dynamic",
     "payload_limit",
     "sample_path",
 ]
@@ -53,7 +65,9 @@ AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 DEFAULT_STEP_M: float = 0.05
 DEFAULT_STEP_RAD: float = math.radians(3.0)
 
-Kind = Literal["ok", "non_finite", "pose_limit", "kinematics", "cable_length", "infeasible_tensions"]
+Kind = Literal[
+    "ok", "non_finite", "pose_limit", "kinematics", "cable_length", "infeasible_tensions", "infeasible_dynamics"
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +116,8 @@ class Feasibility:
             lo, hi = self.bounds or (math.nan, math.nan)
             return f"cable {self.cable_1} length {self.value:.3f} m outside [{lo:g}, {hi:g}] m"
         label = self.td_status.label if self.td_status is not None else "not solved"
+        if self.kind == "infeasible_dynamics":
+            return f"no admissible tensions for the planned motion with {self.mass_kg:g} kg ({label})"
         return f"no admissible tensions with {self.mass_kg:g} kg ({label})"
 
     @property
@@ -306,3 +322,182 @@ def payload_limit(robot: Robot, pose: npt.ArrayLike, hi_kg: float, tol_kg: float
         else:
             hi = mid
     return float(math.floor(lo))
+
+
+#: The C path check's verdict codes (cspr_path_kind) as :data:`Kind`.
+_PATH_KINDS: tuple[Kind, ...] = (
+    "ok",
+    "pose_limit",
+    "kinematics",
+    "cable_length",
+    "infeasible_tensions",
+    "infeasible_dynamics",
+)
+#: Evenly spaced instants per segment at least (short, fast segments): a 9-point grid in time plus the two peaks.
+DEFAULT_MIN_SAMPLES = 9
+
+_models: weakref.WeakKeyDictionary[Robot, dict] = weakref.WeakKeyDictionary()
+
+
+def _core_model(robot: Robot) -> dict:
+    """The C core's model of the robot (no payload), built once per Robot (it is frozen)."""
+    model = _models.get(robot)
+    if model is None:
+        # imported here: cspr.simulation imports this module
+        from cspr.simulation import model_dict
+
+        model = model_dict(robot)
+        _models[robot] = model
+    return model
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicPathCheck:
+    """Every sample of a checked path, in segment then time order (n samples). Units: s, m, rad, N, N m.
+
+    ``static_*`` are the tension distribution of the platform plus payload at rest, ``dyn_*`` that of the
+    inverse-dynamics wrench at the planned velocity and acceleration; statuses are -1 and margins NaN where it did
+    not run. ``x``, ``xd``, ``xdd`` are the planned pose, Euler-rate velocity and acceleration (as the trajectory
+    generator gives them), ``wrench`` the inverse-dynamics wrench the cables must apply.
+    """
+
+    segment: np.ndarray  # (n,) segment index
+    t: np.ndarray  # (n,) time since the segment's start [s]
+    s: np.ndarray  # (n,) position along the segment in [0, 1]
+    kind_code: np.ndarray  # (n,) cspr_path_kind
+    index: np.ndarray  # (n,) axis or cable of a pose_limit or cable_length failure, else -1
+    value: np.ndarray  # (n,) the offending coordinate [m, rad], cable length [m] or core status
+    x: np.ndarray  # (n, 6) [m, rad]
+    xd: np.ndarray  # (n, 6) [m/s, rad/s]
+    xdd: np.ndarray  # (n, 6) [m/s^2, rad/s^2]
+    wrench: np.ndarray  # (n, 6) [N, N m]
+    static_status: np.ndarray  # (n,)
+    static_margin_N: np.ndarray  # noqa: N815  (n,) [N]
+    static_weakest: np.ndarray  # (n,)
+    dyn_status: np.ndarray  # (n,)
+    dyn_margin_N: np.ndarray  # noqa: N815  (n,) [N]
+    dyn_weakest: np.ndarray  # (n,)
+    t_static: np.ndarray  # (n, m) [N]
+    t_dyn: np.ndarray  # (n, m) [N]
+    payload_kg: np.ndarray  # (segments,) [kg]
+    durations_s: np.ndarray  # (segments,) time of each segment [s]
+    compute_ns: int  # wall time of the C call [ns]
+
+    @property
+    def ok(self) -> bool:
+        """Every sample is feasible, at rest and in motion."""
+        return bool((self.kind_code == 0).all())
+
+    def kind(self, j: int) -> Kind:
+        """The verdict of sample j."""
+        return _PATH_KINDS[int(self.kind_code[j])]
+
+    def rows(self, k: int) -> np.ndarray:
+        """Indices of segment k's samples."""
+        return np.flatnonzero(self.segment == k)
+
+    def first_failure(self, k: int) -> int | None:
+        """Index (into all samples) of segment k's first infeasible sample, None when all hold."""
+        bad = np.flatnonzero((self.segment == k) & (self.kind_code != 0))
+        return int(bad[0]) if bad.size else None
+
+    def verdict(self, robot: Robot, j: int) -> Feasibility:
+        """Sample j's verdict as the static check's :class:`Feasibility` (margin and tensions: those in motion
+        when feasible)."""
+        kg = float(self.payload_kg[int(self.segment[j])])
+        base = {"payload_kg": kg, "mass_kg": float(robot.mass + kg)}
+        kind = self.kind(j)
+        if kind == "pose_limit":
+            k = int(self.index[j])
+            bounds = (float(robot.pose_min[k]), float(robot.pose_max[k]))
+            return Feasibility(False, kind, axis=k, value=float(self.value[j]), bounds=bounds, **base)
+        if kind == "kinematics":
+            code = int(self.value[j])
+            return Feasibility(False, kind, core_status=code, core_message=_core.status_message(code), **base)
+        if kind == "cable_length":
+            bounds = (float(robot.cable_length_min), float(robot.cable_length_max))
+            k = int(self.index[j])
+            return Feasibility(False, kind, cable=k, value=float(self.value[j]), bounds=bounds, **base)
+        if kind == "infeasible_tensions":
+            return Feasibility(False, kind, td_status=TDStatus(int(self.static_status[j])), **base)
+        if kind == "infeasible_dynamics":
+            return Feasibility(False, kind, td_status=TDStatus(int(self.dyn_status[j])), **base)
+        return Feasibility(
+            True,
+            "ok",
+            td_status=TDStatus(int(self.dyn_status[j])),
+            tensions=self.t_dyn[j].copy(),
+            margin_N=float(self.dyn_margin_N[j]),
+            weakest_cable=int(self.dyn_weakest[j]),
+            **base,
+        )
+
+
+def check_segments_dynamic(
+    robot: Robot,
+    starts: npt.ArrayLike,
+    ends: npt.ArrayLike,
+    payload_kg: Sequence[float] | npt.ArrayLike,
+    limits: Mapping[str, float],
+    step_m: float = DEFAULT_STEP_M,
+    step_rad: float = DEFAULT_STEP_RAD,
+    min_samples: int = DEFAULT_MIN_SAMPLES,
+) -> DynamicPathCheck:
+    """Check the straight segments starts[k] -> ends[k] (S, 6) [m, rad], each carrying payload_kg[k] [kg] at the
+    platform's centre of mass, timed by the trajectory generator with ``limits`` (the keys of
+    :class:`cspr.simulation.MotionLimits`: v_max_lin [m/s], a_max_lin [m/s^2], v_max_ang [rad/s], a_max_ang
+    [rad/s^2], dwell_s [s]): pose and cable-length limits, tensions at rest and in motion, in one C call.
+
+    Raises:
+        ValueError: shapes, a negative payload, limits or steps the core refuses, m != 8 (the centroid TD).
+    """
+    A = np.ascontiguousarray(starts, dtype=np.float64).reshape(-1, 6)
+    B = np.ascontiguousarray(ends, dtype=np.float64).reshape(-1, 6)
+    kg = np.ascontiguousarray(payload_kg, dtype=np.float64).reshape(-1)
+    if len(A) != len(B) or len(kg) != len(A) or len(A) == 0:
+        raise ValueError(f"check_segments_dynamic: {len(A)} starts, {len(B)} ends, {len(kg)} payloads")
+    model = _core_model(robot)
+    lim = {k: float(limits[k]) for k in ("v_max_lin", "a_max_lin", "v_max_ang", "a_max_ang", "dwell_s")}
+    lo, hi = np.ascontiguousarray(robot.pose_min), np.ascontiguousarray(robot.pose_max)
+    lmin, lmax = float(robot.cable_length_min), float(robot.cable_length_max)
+    S, m = len(A), robot.m
+    common = (model, A, B, kg, S, lim, lo, hi, lmin, lmax, float(step_m), float(step_rad), int(min_samples))
+    st, n, _ = _core.path_check(*common, None, None)
+    if st != 0:
+        raise ValueError(f"check_segments_dynamic: {_core.status_message(st)} (status {st})")
+    ints = np.empty((7, n), dtype=np.int32)
+    dbl = np.empty(n * (29 + 2 * m))
+    st, n2, ns = _core.path_check(*common, ints, dbl)
+    if st != 0 or n2 != n:
+        raise ValueError(f"check_segments_dynamic: {_core.status_message(st)} (status {st})")
+
+    def block(start: int, width: int) -> np.ndarray:
+        return dbl[start * n : (start + width) * n].reshape(n, width) if width > 1 else dbl[start * n : (start + 1) * n]
+
+    static_margin, dyn_margin = block(3, 1), block(4, 1)
+    seg = ints[0]
+    t = block(0, 1)
+    durations = np.array([float(t[seg == k].max()) if (seg == k).any() else 0.0 for k in range(S)])
+    return DynamicPathCheck(
+        segment=seg,
+        t=t,
+        s=block(1, 1),
+        kind_code=ints[1],
+        index=ints[2],
+        value=block(2, 1),
+        x=block(5, 6),
+        xd=block(11, 6),
+        xdd=block(17, 6),
+        wrench=block(23, 6),
+        static_status=ints[3],
+        static_margin_N=np.where(ints[3] >= 0, static_margin, np.nan),
+        static_weakest=ints[4],
+        dyn_status=ints[5],
+        dyn_margin_N=np.where(ints[5] >= 0, dyn_margin, np.nan),
+        dyn_weakest=ints[6],
+        t_static=block(29, m),
+        t_dyn=block(29 + m, m),
+        payload_kg=kg,
+        durations_s=durations,
+        compute_ns=int(ns),
+    )

@@ -365,6 +365,8 @@ PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap);
 /* workspace binding (workspace_binding.c) */
 PyObject *cspr_py_workspace_grid(PyObject *self, PyObject *args);
+/* path-check binding (path_check_binding.c) */
+PyObject *cspr_py_path_check(PyObject *self, PyObject *args);
 
 static PyMethodDef methods[] = {
     {"sim_new", cspr_py_sim_new, METH_VARARGS, "sim_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, waypoints, limits)"},
@@ -380,6 +382,9 @@ static PyMethodDef methods[] = {
     {"workspace_grid", cspr_py_workspace_grid, METH_VARARGS,
      "workspace_grid(a, b, m, mass, com, gravity, t_min, t_max, z, rpy, x_min, x_max, nx, y_min, y_max, ny, "
      "feasible_out, margin_out|None) -> (status, compute_ns); GIL released"},
+    {"path_check", cspr_py_path_check, METH_VARARGS,
+     "path_check(model, starts, ends, payload_kg, n_seg, limits, pose_min, pose_max, length_min, length_max, step_m, "
+     "step_rad, min_samples, ints_out|None, doubles_out|None) -> (status, n_samples, compute_ns); GIL released"},
     {"bench", py_bench, METH_VARARGS, "bench(stage, ...) -> None; per-pass mean ns per call into ns_out"},
     {"svc_new", cspr_py_svc_new, METH_VARARGS, "svc_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, x0, home, rt, every)"},
     {"svc_start", cspr_py_svc_start, METH_O, "svc_start(svc) -> report dict"},

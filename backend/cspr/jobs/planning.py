@@ -10,25 +10,39 @@ one bus ``load`` + ``start`` each: leg 0 "to_pick" [A1, P] empty, leg 1 "carry" 
 leg 2 "retreat" [R] empty; the scheduler waits ``dwell_s`` between legs (grip, release). The move from wherever the
 robot is to A1 is checked by the control service when leg 0 is loaded (it knows the current pose).
 
-Every segment is sampled by :func:`cspr.feasibility.sample_path` (every ``step_m`` and every 3 deg, ends included)
-and each sample is checked by :func:`cspr.feasibility.check_poses` (pose limits, cable lengths within the winch
-limits, admissible tensions with the C tension distribution for the platform plus the payload, one batched call
-per segment); the first failure of a segment becomes an :class:`ErrorItem` built from the verdict's fields (kind,
-axis or cable, value, limit), naming the segment, the pose, the cable or axis, the limit, the value and a hint.
-:func:`profile_job` returns the same errors with the tension margin of every sample (the console's preview and
-``POST /api/v1/jobs/validate``); :func:`plan_job` shares its code and adds the legs.
+The five segments are checked with dynamics in one C call (:func:`cspr.feasibility.check_segments_dynamic`): each
+is timed by the trajectory generator the robot runs with the limits its leg sends (:func:`job_limits`: the job's
+speed, the other limits of the control service's defaults), sampled in time (at most ``step_m`` and 3 deg apart,
+ends and the instants of peak acceleration included), and every sample is checked for the pose limits, the cable
+lengths within the winch limits, admissible tensions of the C tension distribution for the platform plus the
+payload at rest, and for the wrench of the planned motion (inverse dynamics, eqs. (18)-(20)). The first failure of
+a segment becomes an :class:`ErrorItem` built from the verdict's fields (kind, axis or cable, value, limit), naming
+the segment, the pose, the cable or axis, the limit, the value and a hint; a job feasible at rest but not at its
+speed (``infeasible_dynamics``) gets the highest speed (0.01 m/s steps) at which the whole path passes, searched by
+bisection (:func:`dynamic_speed_limit`). :func:`profile_job` returns the same errors with the tension margins at
+rest and in motion of every sample (the console's preview and ``POST /api/v1/jobs/validate``); :func:`plan_job`
+shares its code and adds the legs.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cspr.errors import CsprError
-from cspr.feasibility import AXES, DEFAULT_STEP_RAD, Feasibility, PathCheck, check_path
+from cspr.feasibility import (
+    AXES,
+    DEFAULT_STEP_RAD,
+    DynamicPathCheck,
+    Feasibility,
+    PathCheck,
+    check_path,
+    check_segments_dynamic,
+)
 from cspr.jobs.capability import payload_limit
 from cspr.jobs.schemas import (
     ErrorItem,
@@ -41,11 +55,15 @@ from cspr.jobs.schemas import (
     WeakestPoint,
 )
 from cspr.robot import Robot
+from cspr.simulation import MotionLimits
+from cspr.tension_distribution import TDStatus
 
 log = logging.getLogger(__name__)
 
 #: Angular sampling of a segment [rad] (3 deg).
 ANGLE_STEP_RAD = DEFAULT_STEP_RAD
+#: Slowest speed the speed hint considers [m/s], and its resolution.
+SPEED_HINT_MIN_M_S = 0.01
 
 
 class JobRejectedError(CsprError, ValueError):
@@ -161,9 +179,19 @@ def _limit_text(lo: float, hi: float, unit: str) -> str:
     return f"[{lo:g}, {hi:g}] {unit}"
 
 
-def error_item(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, v: Feasibility) -> ErrorItem:
+def error_item(
+    robot: Robot,
+    seg: Segment,
+    pose: np.ndarray,
+    fraction: float,
+    v: Feasibility,
+    speed_m_s: float | None = None,
+    speed_ok_m_s: float | None = None,
+) -> ErrorItem:
     """The ErrorItem of a failed verdict at ``pose`` (m, rad), ``fraction`` along ``seg``: built from the verdict's
-    fields (kind, axis or cable, value, limit), never from a message."""
+    fields (kind, axis or cable, value, limit), never from a message. An ``infeasible_dynamics`` verdict names the
+    requested speed ``speed_m_s`` [m/s] and, when one exists, the slower speed ``speed_ok_m_s`` at which the job
+    passes."""
     where = f"{seg.name} segment at {fmt_pose(pose)}"
     refs: dict[str, object] = {"segment": seg.name, "pose": _deg(pose), "fraction": round(fraction, 3)}
     if v.kind == "cable_length" and v.cable is not None and v.bounds is not None and v.value is not None:
@@ -214,6 +242,26 @@ def error_item(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, v:
             error_references=_refs(**refs),
             hint=hint,
         )
+    if v.kind == "infeasible_dynamics":
+        refs["payload_kg"] = seg.payload_kg
+        if v.td_status is not None:
+            refs["td_status"] = v.td_status.label
+        refs["speed_m_s"] = speed_m_s
+        refs["speed_ok_m_s"] = speed_ok_m_s
+        tmin, tmax = float(robot.t_min.min()), float(robot.t_max.max())
+        at = f" at {speed_m_s:g} m/s" if speed_m_s is not None else ""
+        if speed_ok_m_s is not None:
+            hint = f"lower speed_m_s to {speed_ok_m_s:g} m/s or less (the whole path passes at that speed)"
+        else:
+            hint = "no slower speed passes (the rotation or acceleration limits bind): move the pose inwards"
+        return ErrorItem(
+            error_type="infeasible_dynamics",
+            error_description=f"{where}: feasible at rest but no admissible tensions in [{tmin:g}, {tmax:g}] N for "
+            f"the planned motion{at} with {seg.payload_kg:g} kg payload (inertia of "
+            f"{robot.mass + seg.payload_kg:g} kg at the planned acceleration)",
+            error_references=_refs(**refs),
+            hint=hint,
+        )
     if v.core_status is not None:
         refs["core_status"] = v.core_status
     return ErrorItem(
@@ -252,81 +300,176 @@ def job_segments(job: JobCreate) -> list[Segment]:
     ]
 
 
-@dataclass
-class _Checked:
-    segments: list[Segment]
-    paths: list[PathCheck]
-    errors: list[ErrorItem]
+def job_limits(job: JobCreate, base: MotionLimits | None = None) -> dict[str, float]:
+    """The limits every leg of the job sends with its ``load`` (and the path check times the path with): the job's
+    speed as v_max_lin [m/s], no dwell inside a leg, the other limits those of ``base`` (default: the control
+    service's defaults, :class:`cspr.simulation.MotionLimits`)."""
+    limits = (base or MotionLimits()).model_dump()
+    limits.update(v_max_lin=float(job.speed_m_s), dwell_s=0.0)
+    return limits
 
 
-def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float) -> _Checked:
-    """The checks a submission gets, in order: the named poses, then (if they pass) every segment's samples."""
-    errors = _check_named_poses(robot, job, max_tilt_deg)
-    segments = job_segments(job)
-    if errors:
-        return _Checked(segments, [], errors)
-    paths = []
-    for seg in segments:
-        item, path = check_segment(robot, seg, step_m)
-        paths.append(path)
-        if item is not None:
-            errors.append(item)
-    return _Checked(segments, paths, errors)
-
-
-def _sample(s: float, pose: np.ndarray, v: Feasibility) -> ProfileSample:
-    return ProfileSample(
-        s=round(s, 6),
-        pose=_deg(pose),
-        kind=v.kind,
-        margin_N=None if v.margin_N is None else round(v.margin_N, 3),
-        cable=v.weakest_cable_1,
-        td_status=v.td_status.label if v.td_status is not None else None,
+def _run_check(robot: Robot, segments: list[Segment], limits: Mapping[str, float], step_m: float) -> DynamicPathCheck:
+    return check_segments_dynamic(
+        robot,
+        [seg.start for seg in segments],
+        [seg.end for seg in segments],
+        [seg.payload_kg for seg in segments],
+        limits,
+        step_m,
+        ANGLE_STEP_RAD,
     )
 
 
-def profile_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: float = 15.0) -> JobProfile:
-    """The job's feasibility profile: the errors a submission would get and the margin of every sample."""
-    checked = _check_job(robot, job, step_m, max_tilt_deg)
+def dynamic_speed_limit(
+    robot: Robot, segments: list[Segment], limits: Mapping[str, float], step_m: float
+) -> float | None:
+    """The highest speed limit v_max_lin [m/s] (a multiple of 0.01 m/s, at most the one in ``limits``) at which no
+    sample of the path is ``infeasible_dynamics``; None when even 0.01 m/s does not pass. The sampled poses do not
+    depend on the speed (the samples are at fixed fractions of each segment's time), so the other verdicts do not
+    change with it. Bisection on v: the inertial wrench falls with the acceleration, which falls with v while v
+    binds; the result is checked, not assumed."""
+
+    def passes(v: float) -> bool:
+        check = _run_check(robot, segments, {**limits, "v_max_lin": v}, step_m)
+        return not bool((check.kind_code == 5).any())
+
+    lo, hi = SPEED_HINT_MIN_M_S, float(limits["v_max_lin"])
+    if hi <= lo or not passes(lo):
+        return None
+    while hi - lo > 0.5 * SPEED_HINT_MIN_M_S:
+        mid = 0.5 * (lo + hi)
+        if passes(mid):
+            lo = mid
+        else:
+            hi = mid
+    rounded = math.floor(lo / SPEED_HINT_MIN_M_S + 1e-9) * SPEED_HINT_MIN_M_S
+    if rounded >= SPEED_HINT_MIN_M_S and passes(rounded):
+        return round(rounded, 2)
+    return round(lo, 4)
+
+
+@dataclass
+class _Checked:
+    segments: list[Segment]
+    check: DynamicPathCheck | None
+    errors: list[ErrorItem]
+    limits: dict[str, float]
+
+
+def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float, base: MotionLimits | None) -> _Checked:
+    """The checks a submission gets, in order: the named poses, then (if they pass) every segment's samples, at rest
+    and in motion."""
+    errors = _check_named_poses(robot, job, max_tilt_deg)
+    segments = job_segments(job)
+    limits = job_limits(job, base)
+    if errors:
+        return _Checked(segments, None, errors, limits)
+    check = _run_check(robot, segments, limits, step_m)
+    speed_ok: float | None = None
+    if bool((check.kind_code == 5).any()):
+        speed_ok = dynamic_speed_limit(robot, segments, limits, step_m)
+    for k, seg in enumerate(segments):
+        j = check.first_failure(k)
+        if j is not None:
+            v = check.verdict(robot, j)
+            errors.append(error_item(robot, seg, check.x[j], float(check.s[j]), v, job.speed_m_s, speed_ok))
+    return _Checked(segments, check, errors, limits)
+
+
+def _margin(value: float) -> float | None:
+    return None if math.isnan(value) else round(float(value), 3)
+
+
+def _cable(status: int, weakest: int) -> int | None:
+    return weakest + 1 if status in (0, 1) and weakest >= 0 else None
+
+
+def _sample(check: DynamicPathCheck, j: int) -> ProfileSample:
+    static_status = int(check.static_status[j])
+    dyn_status = int(check.dyn_status[j])
+    return ProfileSample(
+        s=round(float(check.s[j]), 6),
+        pose=_deg(check.x[j]),
+        kind=check.kind(j),
+        margin_N=_margin(check.static_margin_N[j]) if static_status in (0, 1) else None,
+        cable=_cable(static_status, int(check.static_weakest[j])),
+        td_status=TDStatus(static_status).label if static_status >= 0 else None,
+        t_s=round(float(check.t[j]), 6),
+        dynamic_margin_N=_margin(check.dyn_margin_N[j]) if dyn_status in (0, 1) else None,
+        dynamic_cable=_cable(dyn_status, int(check.dyn_weakest[j])),
+    )
+
+
+def _weakest(
+    check: DynamicPathCheck, segments: list[Segment], margins: np.ndarray, status: np.ndarray, weakest: np.ndarray
+) -> WeakestPoint | None:
+    usable = np.where((status == 0) | (status == 1), margins, np.nan)
+    if np.isnan(usable).all():
+        return None
+    j = int(np.nanargmin(usable))
+    return WeakestPoint(
+        segment=segments[int(check.segment[j])].name,
+        s=round(float(check.s[j]), 6),
+        pose=_deg(check.x[j]),
+        cable=int(weakest[j]) + 1,
+        margin_N=round(float(usable[j]), 3),
+    )
+
+
+def profile_job(
+    robot: Robot,
+    job: JobCreate,
+    step_m: float = 0.05,
+    max_tilt_deg: float = 15.0,
+    limits: MotionLimits | None = None,
+) -> JobProfile:
+    """The job's feasibility profile: the errors a submission would get and the margins at rest and in motion of
+    every sample (``limits``: the control service's motion limits, :func:`job_limits`)."""
+    checked = _check_job(robot, job, step_m, max_tilt_deg, limits)
     segments: list[SegmentProfile] = []
-    weakest: WeakestPoint | None = None
-    for seg, path in zip(checked.segments, checked.paths, strict=False):
-        samples = [_sample(float(s), p, v) for s, p, v in zip(path.s, path.poses, path.verdicts, strict=True)]
-        segments.append(SegmentProfile(name=seg.name, payload_kg=seg.payload_kg, samples=samples))
-        k = path.weakest()
-        if k is not None:
-            v = path.verdicts[k]
-            assert v.margin_N is not None and v.weakest_cable_1 is not None  # a feasible verdict has both
-            if weakest is None or v.margin_N < weakest.margin_N:
-                weakest = WeakestPoint(
-                    segment=seg.name,
-                    s=round(float(path.s[k]), 6),
-                    pose=_deg(path.poses[k]),
-                    cable=v.weakest_cable_1,
-                    margin_N=round(v.margin_N, 3),
-                )
+    weakest = weakest_dynamic = None
+    duration = None
+    check = checked.check
+    if check is not None:
+        for k, seg in enumerate(checked.segments):
+            samples = [_sample(check, int(j)) for j in check.rows(k)]
+            segments.append(SegmentProfile(name=seg.name, payload_kg=seg.payload_kg, samples=samples))
+        weakest = _weakest(check, checked.segments, check.static_margin_N, check.static_status, check.static_weakest)
+        weakest_dynamic = _weakest(check, checked.segments, check.dyn_margin_N, check.dyn_status, check.dyn_weakest)
+        duration = round(float(check.durations_s.sum()), 6)
     return JobProfile(
         feasible=not checked.errors,
         errors=checked.errors,
         segments=segments,
         weakest=weakest,
+        weakest_dynamic=weakest_dynamic,
+        duration_s=duration,
         t_min_N=float(robot.t_min.min()),
         t_max_N=float(robot.t_max.max()),
     )
 
 
-def plan_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: float = 15.0) -> Plan:
-    """Plan and check a pick-and-place job; raises JobRejectedError with every problem found (one per segment)."""
-    checked = _check_job(robot, job, step_m, max_tilt_deg)
+def plan_job(
+    robot: Robot,
+    job: JobCreate,
+    step_m: float = 0.05,
+    max_tilt_deg: float = 15.0,
+    limits: MotionLimits | None = None,
+) -> Plan:
+    """Plan and check a pick-and-place job; raises JobRejectedError with every problem found (one per segment).
+    ``limits``: the control service's motion limits (:func:`job_limits`); the legs send them with the job's speed."""
+    checked = _check_job(robot, job, step_m, max_tilt_deg, limits)
     if checked.errors:
         raise JobRejectedError(checked.errors)
+    assert checked.check is not None  # no errors: the segments were checked
     segments = checked.segments
-    samples = sum(len(path.s) for path in checked.paths)
+    samples = len(checked.check.t)
     A1, P = segments[0].start, segments[0].end
     L, A2, Q = segments[1].end, segments[2].end, segments[3].end
     R = segments[4].end
     kg = job.payload_kg
-    limits = {"v_max_lin": job.speed_m_s, "dwell_s": 0.0}
+    limits = checked.limits
 
     def rows(*poses: np.ndarray, after: np.ndarray | None = None) -> list[list[float]]:
         out: list[list[float]] = []
@@ -344,4 +487,5 @@ def plan_job(robot: Robot, job: JobCreate, step_m: float = 0.05, max_tilt_deg: f
     retreat = rows(R, after=Q if carry else P)
     if retreat:
         legs.append(Leg("retreat", retreat, 0.0, limits, dwell_before_s=job.dwell_s))
-    return Plan(segments=segments, legs=legs, samples=samples)
+    timings = {"path_check_ms": checked.check.compute_ns * 1e-6}
+    return Plan(segments=segments, legs=legs, samples=samples, timings=timings)

@@ -195,12 +195,22 @@ class ProfileSample(BaseModel):
 
     s: float = Field(description="position along the segment, 0 at its start, 1 at its end")
     pose: list[float] = Field(description="x, y, z [m], rx, ry, rz [deg]")
-    kind: str = Field(description="the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions")
+    kind: str = Field(
+        description="the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions (at rest), "
+        "infeasible_dynamics (feasible at rest, not at the planned speed)"
+    )
     margin_N: float | None = Field(  # noqa: N815
         description="min over cables of min(t - t_min, t_max - t) [N] of the centroid tensions; null if infeasible"
     )
     cable: int | None = Field(description="the weakest cable (1-based, smallest margin); null if infeasible")
     td_status: str | None = Field(description="status of the tension distribution (null when it did not run)")
+    t_s: float | None = Field(default=None, description="planned time since the segment's start [s]")
+    dynamic_margin_N: float | None = Field(  # noqa: N815
+        default=None,
+        description="the same margin [N] for the wrench of the planned motion (gravity, payload, inertia at the "
+        "planned velocity and acceleration); null if infeasible or not solved",
+    )
+    dynamic_cable: int | None = Field(default=None, description="the weakest cable in motion (1-based)")
 
 
 class SegmentProfile(BaseModel):
@@ -229,6 +239,12 @@ class JobProfile(BaseModel):
     errors: list[ErrorItem] = Field(description="the errors a submission would get (empty when feasible)")
     segments: list[SegmentProfile] = Field(description="empty when a pick or place pose itself is refused")
     weakest: WeakestPoint | None
+    weakest_dynamic: WeakestPoint | None = Field(
+        default=None, description="the sample with the smallest tension margin in motion (planned speed)"
+    )
+    duration_s: float | None = Field(
+        default=None, description="planned motion time of the five segments at the job's speed, dwells excluded [s]"
+    )
     t_min_N: float = Field(description="lowest tension bound used (the rated planning model) [N]")  # noqa: N815
     t_max_N: float = Field(description="highest tension bound used (the rated limit) [N]")  # noqa: N815
 
