@@ -15,10 +15,12 @@ import td_reference as ref
 from cspr import _core
 from cspr.errors import CoreStatusError, CsprError
 from cspr.feasibility import (
+    DEFAULT_STEP_M,
     _static_wrenches,
     check_path,
     check_pose,
     check_poses,
+    check_segments_dynamic,
     payload_limit,
     sample_path,
 )
@@ -281,3 +283,112 @@ def test_no_regex_parses_core_error_text() -> None:
             assert not any(w in pattern.lower() for w in _ERROR_WORDS), f"{where}: {pattern!r} reads error text"
     assert seen >= 1  # the scan sees the patterns that exist (robot ids, endpoints, token redaction)
     assert "import re" not in (BACKEND / "jobs" / "planning.py").read_text()
+
+
+# --- the path check with dynamics (cspr/path_check.h) ----------------------------------------------------------
+
+
+def _rot(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rx(phi) Ry(theta) Rz(psi), written out here (independent of the core)."""
+    cx, sx, cy, sy, cz, sz = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def _quintic(tau: float) -> tuple[float, float, float]:
+    return (
+        10 * tau**3 - 15 * tau**4 + 6 * tau**5,
+        30 * tau**2 - 60 * tau**3 + 30 * tau**4,
+        60 * tau - 180 * tau**2 + 120 * tau**3,
+    )
+
+
+LIMITS = {"v_max_lin": 0.5, "a_max_lin": 1.0, "v_max_ang": 0.3, "a_max_ang": 0.3, "dwell_s": 0.0}
+
+
+def test_dynamic_check_follows_the_trajectory_and_agrees_with_newton_euler(rated: Robot) -> None:
+    """The samples are the quintic time law of trajectory.h (computed here), and each wrench is Newton-Euler about
+    the centre of mass (computed here with the angular velocity and acceleration differentiated numerically from
+    the rotation matrices): the C path check's inverse dynamics agrees."""
+    a = np.array([0.5, 0.2, 1.5, 0.0, 0.0, 0.0])
+    b = np.array([-0.5, -0.3, 1.6, 0.05, -0.05, 0.3])
+    kg = 50.0
+    check = check_segments_dynamic(rated, [a], [b], [kg], LIMITS)
+    d = b - a
+    dp, da = float(np.linalg.norm(d[:3])), float(np.abs(d[3:]).max())
+    T = max(1.875 * dp / 0.5, math.sqrt(5.773502691896258 * dp / 1.0), 1.875 * da / 0.3, math.sqrt(5.7735 * da / 0.3))
+    assert check.durations_s[0] == pytest.approx(T, rel=1e-9)
+    M, c, inertia = rated.mass + kg, rated.com, rated.inertia
+    g = np.array([0.0, 0.0, -9.81])
+
+    def pose(t: float) -> np.ndarray:
+        return a + _quintic(t / T)[0] * d
+
+    def omega(t: float, h: float = 1e-5) -> np.ndarray:
+        R = _rot(*pose(t)[3:])
+        dR = (_rot(*pose(t + h)[3:]) - _rot(*pose(t - h)[3:])) / (2 * h)
+        S = dR @ R.T  # skew(omega)
+        return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+    assert len(check.t) > 20
+    for j in range(len(check.t)):
+        t = float(check.t[j])
+        s, sd, sdd = _quintic(t / T)
+        np.testing.assert_allclose(check.x[j], a + s * d, atol=1e-12)
+        np.testing.assert_allclose(check.xd[j], sd / T * d, atol=1e-12)
+        np.testing.assert_allclose(check.xdd[j], sdd / T**2 * d, atol=1e-12)
+        if 1e-3 < t < T - 1e-3:
+            h = 1e-4
+            w = omega(t)
+            alpha = (omega(t + h) - omega(t - h)) / (2 * h)
+            R = _rot(*check.x[j, 3:])
+            rc = R @ c
+            acc = check.xdd[j, :3] + np.cross(alpha, rc) + np.cross(w, np.cross(w, rc))
+            F = M * (acc - g)
+            Ic = R @ inertia @ R.T
+            tau = Ic @ alpha + np.cross(w, Ic @ w) + np.cross(rc, F)
+            np.testing.assert_allclose(check.wrench[j], np.concatenate([F, tau]), atol=2e-4, rtol=1e-6)
+        assert check.kind(j) == "ok"
+        # the tensions balance their wrenches, within the bounds
+        W = rated.wrench_matrix(check.x[j])
+        np.testing.assert_allclose(W @ check.t_dyn[j], check.wrench[j], atol=1e-6)
+        np.testing.assert_allclose(W @ check.t_static[j], rated.static_wrench(check.x[j], M - rated.mass), atol=1e-6)
+        assert (check.t_dyn[j] >= rated.t_min - 1e-9).all() and (check.t_dyn[j] <= rated.t_max + 1e-9).all()
+        assert check.dyn_margin_N[j] == pytest.approx(
+            np.minimum(check.t_dyn[j] - rated.t_min, rated.t_max - check.t_dyn[j]).min()
+        )
+    # consecutive samples within the steps, and the acceleration peak of the time law is one of the samples
+    steps = np.diff(check.x, axis=0)
+    assert np.linalg.norm(steps[:, :3], axis=1).max() <= DEFAULT_STEP_M + 1e-12
+    assert np.abs(steps[:, 3:]).max() <= math.radians(3.0) + 1e-12
+    assert np.abs(check.xdd[:, 0]).max() == pytest.approx(5.773502691896258 / T**2 * abs(d[0]), rel=1e-12)
+    assert check.s[0] == 0.0 and check.s[-1] == 1.0
+
+
+def test_dynamic_check_tells_rest_from_motion_and_names_what_failed(rated: Robot) -> None:
+    # a 1.5 m lift of 400 kg: holdable at rest, not at 6 m/s^2 of vertical acceleration
+    a, b = np.array([0.0, 0.0, 1.0, 0, 0, 0]), np.array([0.0, 0.0, 2.5, 0, 0, 0])
+    slow = check_segments_dynamic(rated, [a], [b], [400.0], {**LIMITS, "v_max_lin": 0.05, "a_max_lin": 0.05})
+    fast = check_segments_dynamic(rated, [a], [b], [400.0], {**LIMITS, "v_max_lin": 5.0, "a_max_lin": 6.0})
+    assert slow.ok and not fast.ok
+    np.testing.assert_allclose(slow.x, fast.x, atol=1e-12)  # the same poses: fractions of the segment's time
+    bad = np.flatnonzero(fast.kind_code != 0)
+    assert {fast.kind(int(j)) for j in bad} == {"infeasible_dynamics"}
+    assert np.isnan(fast.dyn_margin_N[bad]).all() and (fast.static_margin_N[bad] > 0).all()
+    v = fast.verdict(rated, int(bad[0]))
+    assert not v.ok and v.kind == "infeasible_dynamics" and v.td_status == TDStatus.INFEASIBLE
+    # at rest, the verdicts are the static check's
+    static = check_poses(rated, fast.x, 400.0)
+    assert all(sv.ok for sv in static)
+    np.testing.assert_allclose(fast.static_margin_N, [sv.margin_N for sv in static], atol=1e-6)
+    # a pose limit and a cable length are named with their axis or cable and value
+    low = np.array([0.0, 0.0, 0.5, 0, 0, 0])
+    out = check_segments_dynamic(rated, [low], [np.array([0, 0, -0.5, 0, 0, 0])], [0.0], LIMITS)
+    j = out.first_failure(0)
+    assert j is not None and out.kind(j) == "pose_limit"
+    pv = out.verdict(rated, j)
+    assert pv.axis == 2 and pv.value is not None and pv.value < rated.pose_min[2] and pv.bounds == (0.0, 5.0)
+    with pytest.raises(ValueError, match="invalid input"):
+        check_segments_dynamic(rated, [a], [b], [-1.0], LIMITS)

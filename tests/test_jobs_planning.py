@@ -8,12 +8,13 @@ import time
 
 import numpy as np
 import pytest
-from cspr.feasibility import check_pose
+from cspr.feasibility import check_path, check_pose
 from cspr.jobs.capability import CONTRACT_PAYLOAD_MAX_KG, compute_capability, payload_limit, planning_robot
-from cspr.jobs.planning import JobRejectedError, Segment, error_item, plan_job, profile_job
+from cspr.jobs.planning import JobRejectedError, Segment, error_item, job_segments, plan_job, profile_job
 from cspr.jobs.schemas import JobCreate
 from cspr.robot import Robot
 from cspr.settings import Settings
+from cspr.simulation import MotionLimits
 from pydantic import ValidationError
 from td_reference import lp_min_1norm
 
@@ -264,3 +265,56 @@ def test_profile_of_an_infeasible_job_gives_the_submission_errors_and_the_margin
     named = profile_job(robot, job(place={"x": 9.0, "y": 0, "z": 1.0}))
     assert not named.feasible and named.segments == [] and named.weakest is None
     assert named.errors[0].error_type == "pose_limit"
+
+
+#: A control service configured for quick moves (2 m/s^2): the job's legs send these limits with its speed.
+QUICK = MotionLimits(a_max_lin=2.0)
+
+
+def test_job_feasible_at_rest_but_not_at_its_speed_is_refused_with_a_slower_speed_that_passes(robot):
+    # 500 kg carried at 1 m/s: every sample holds at rest (the static check), the acceleration of the lift and of
+    # the place cannot be produced within [100, 2500] N
+    body = job(payload_kg=500, speed_m_s=1.0)
+    for seg in job_segments(body):
+        assert check_path(robot, seg.start, seg.end, seg.payload_kg, 0.05).ok, seg.name
+    assert plan_job(robot, body).legs[1].limits["a_max_lin"] == 0.5  # the default 0.5 m/s^2 holds it
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(robot, body, limits=QUICK)
+    errors = err.value.errors
+    assert errors and {e.error_type for e in errors} == {"infeasible_dynamics"}
+    assert {refs(e)["segment"] for e in errors} >= {"lift", "place"}
+    first = refs(errors[0])
+    assert first["speed_m_s"] == "1.0" and first["td_status"] == "infeasible" and first["payload_kg"] == "500.0"
+    v_ok = float(first["speed_ok_m_s"])
+    assert 0.01 <= v_ok < 1.0 and f"{v_ok:g} m/s" in errors[0].hint
+    assert "feasible at rest" in errors[0].error_description
+    # the hint passes, and it is the highest speed that does (0.01 m/s resolution)
+    plan = plan_job(robot, job(payload_kg=500, speed_m_s=v_ok), limits=QUICK)
+    assert all(leg.limits["v_max_lin"] == v_ok and leg.limits["a_max_lin"] == 2.0 for leg in plan.legs)
+    with pytest.raises(JobRejectedError):
+        plan_job(robot, job(payload_kg=500, speed_m_s=round(v_ok + 0.02, 2)), limits=QUICK)
+    # the profile: feasible at rest everywhere, the dynamic margins missing where the motion fails
+    prof = profile_job(robot, body, limits=QUICK)
+    assert not prof.feasible and [e.model_dump() for e in prof.errors] == [e.model_dump() for e in errors]
+    samples = [p for s in prof.segments for p in s.samples]
+    assert all(p.margin_N is not None and p.margin_N > 0 for p in samples)
+    failed = [p for p in samples if p.kind == "infeasible_dynamics"]
+    assert failed and all(p.dynamic_margin_N is None and p.dynamic_cable is None for p in failed)
+    assert prof.weakest_dynamic is not None and prof.weakest_dynamic.margin_N >= 0
+    assert prof.duration_s is not None and prof.duration_s > 0
+
+
+def test_profile_reports_the_margins_in_motion_at_the_planned_times(robot):
+    prof = profile_job(robot, job(speed_m_s=0.5), limits=QUICK)
+    assert prof.feasible
+    for seg in prof.segments:
+        times = [p.t_s for p in seg.samples]
+        assert times[0] == 0.0 and (np.diff(times) > 0).all()
+        assert all(p.dynamic_margin_N is not None and 1 <= p.dynamic_cable <= 8 for p in seg.samples)
+        # at rest (both ends) the margins at rest and in motion are the same tensions
+        for p in (seg.samples[0], seg.samples[-1]):
+            assert p.dynamic_margin_N == pytest.approx(p.margin_N, abs=1e-3)
+    # in motion the margins differ somewhere (the inertia of 141 kg at up to 2 m/s^2)
+    assert any(abs(p.dynamic_margin_N - p.margin_N) > 1.0 for s in prof.segments for p in s.samples)
+    assert prof.weakest_dynamic is not None
+    assert prof.weakest_dynamic.margin_N == min(p.dynamic_margin_N for s in prof.segments for p in s.samples)

@@ -356,9 +356,10 @@ class DynamicPathCheck:
     """Every sample of a checked path, in segment then time order (n samples). Units: s, m, rad, N, N m.
 
     ``static_*`` are the tension distribution of the platform plus payload at rest, ``dyn_*`` that of the
-    inverse-dynamics wrench at the planned velocity and acceleration; statuses are -1 and margins NaN where it did
-    not run. ``x``, ``xd``, ``xdd`` are the planned pose, Euler-rate velocity and acceleration (as the trajectory
-    generator gives them), ``wrench`` the inverse-dynamics wrench the cables must apply.
+    inverse-dynamics wrench at the planned velocity and acceleration; statuses are -1 where it did not run, margins
+    NaN where it found no admissible tensions (or did not run). ``x``, ``xd``, ``xdd`` are the planned pose,
+    Euler-rate velocity and acceleration (as the trajectory generator gives them), ``wrench`` the inverse-dynamics
+    wrench the cables must apply.
     """
 
     segment: np.ndarray  # (n,) segment index
@@ -490,10 +491,10 @@ def check_segments_dynamic(
         xdd=block(17, 6),
         wrench=block(23, 6),
         static_status=ints[3],
-        static_margin_N=np.where(ints[3] >= 0, static_margin, np.nan),
+        static_margin_N=np.where((ints[3] == 0) | (ints[3] == 1), static_margin, np.nan),
         static_weakest=ints[4],
         dyn_status=ints[5],
-        dyn_margin_N=np.where(ints[5] >= 0, dyn_margin, np.nan),
+        dyn_margin_N=np.where((ints[5] == 0) | (ints[5] == 1), dyn_margin, np.nan),
         dyn_weakest=ints[6],
         t_static=block(29, m),
         t_dyn=block(29 + m, m),
