@@ -478,7 +478,8 @@ def check_segments_dynamic(
     static_margin, dyn_margin = block(3, 1), block(4, 1)
     seg = ints[0]
     t = block(0, 1)
-    durations = np.array([float(t[seg == k].max()) if (seg == k).any() else 0.0 for k in range(S)])
+    # every segment has at least one sample and ends at tau = 1 (t = its duration): the last sample of each
+    durations = t[np.r_[np.flatnonzero(np.diff(seg)), n - 1]]
     return DynamicPathCheck(
         segment=seg,
         t=t,

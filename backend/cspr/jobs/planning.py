@@ -475,7 +475,7 @@ def plan_job(
         out: list[list[float]] = []
         prev = after
         for p in poses:
-            if prev is None or not np.allclose(p, prev, atol=1e-9):
+            if prev is None or float(np.abs(p - prev).max()) > 1e-9:
                 out.append(_deg(p))
             prev = p
         return out
