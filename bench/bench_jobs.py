@@ -5,9 +5,9 @@ temporary SQLite file: WAL, synchronous=FULL), creates an operator token with ``
 robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive:
 
 - job submissions (``POST /api/v1/jobs``, each validated in full: types and ranges, then the physics of the whole
-  path with the C tension distribution, then committed to disk before the 201) with 1 client and with 8 concurrent
-  clients, ``--seconds`` each: jobs per second and latency p50/p99/max; the server's own validation time is read
-  from its log ("validated in X ms");
+  path at rest and in motion in one C call (cspr/path_check.h), then committed to disk before the 201) with 1
+  client and with 8 concurrent clients, ``--seconds`` each: jobs per second and latency p50/p99/max; the server's
+  own validation time is read from its log ("validated in X ms");
 - ``GET /api/v1/robots/{id}/capability`` (cached at startup: serialisation only) and ``GET /api/v1/jobs`` (first
   page of 50 with the thousands of jobs just submitted), ``--reads`` requests each; ``GET /health`` as the
   framework's floor.
@@ -22,6 +22,7 @@ server on 127.0.0.1 (tests/pg_server.py: Debian's PostgreSQL, ``make test`` inst
 
 Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--database sqlite|postgresql|both]
        [--out out/bench_jobs.json]
+       python bench/bench_jobs.py --validation-only N   (plan_job in this process only: N repeats, no service)
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from bench_machine import machine
 
 ROBOT = "bench-1"
 START_TIMEOUT_S = 30.0
-#: A feasible job with a 30 kg payload across 1 m: 5 segments, about 70 checked poses.
+#: A feasible job with a 30 kg payload across 1 m: 5 segments, about 100 samples checked at rest and in motion.
 JOB = {
     "pick": {"x": 0.5, "y": 0.2, "z": 1.5},
     "place": {"x": -0.5, "y": 0.0, "z": 1.5, "rz": 10},
@@ -184,7 +185,9 @@ def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dic
 
 
 def in_process_validation_ms(repeats: int = 30) -> dict:
-    """plan_job of the same job in this process (no HTTP, no database): the reference for the server's figure."""
+    """plan_job of the same job in this process (no HTTP, no database): the reference for the server's figure.
+    ``path_check_ms``: the C path check alone (cspr/path_check.h: timing, inverse dynamics and both tension
+    distributions of every sample, one call)."""
     from cspr.jobs.capability import planning_robot
     from cspr.jobs.planning import plan_job
     from cspr.jobs.schemas import JobCreate
@@ -192,12 +195,52 @@ def in_process_validation_ms(repeats: int = 30) -> dict:
     robot = planning_robot("cogiro")
     job = JobCreate.model_validate({"client_ref": "ref", **JOB})
     plan = plan_job(robot, job)
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        plan_job(robot, job)
+        p = plan_job(robot, job)
         ts.append(time.perf_counter() - t0)
-    return {**percentiles_ms(ts), "poses_checked": plan.samples}
+        cs.append(p.timings["path_check_ms"] * 1e-3)
+    return {**percentiles_ms(ts), "poses_checked": plan.samples, "path_check_ms": percentiles_ms(cs)}
+
+
+def dynamic_refusal_ms(repeats: int = 10) -> dict:
+    """plan_job of a job feasible at rest but not at its speed (500 kg at 1 m/s, a control service at 2 m/s^2):
+    the refusal with its speed hint (bisection over the speed: about a dozen path checks)."""
+    from cspr.jobs.capability import planning_robot
+    from cspr.jobs.planning import JobRejectedError, plan_job
+    from cspr.jobs.schemas import JobCreate
+    from cspr.simulation import MotionLimits
+
+    robot = planning_robot("cogiro")
+    body = {**JOB, "place": {"x": -0.5, "y": -0.3, "z": 1.6, "rz": 10}, "payload_kg": 500, "speed_m_s": 1.0}
+    job = JobCreate.model_validate({"client_ref": "ref", **body})
+    ts, hint = [], ""
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        try:
+            plan_job(robot, job, limits=MotionLimits(a_max_lin=2.0))
+        except JobRejectedError as exc:
+            hint = exc.errors[0].hint
+        ts.append(time.perf_counter() - t0)
+    return {**percentiles_ms(ts), "hint": hint}
+
+
+def validation_only(repeats: int) -> int:
+    """``--validation-only``: the in-process figures alone (no service, no database)."""
+    host = machine()
+    ok = in_process_validation_ms(repeats)
+    refused = dynamic_refusal_ms(max(3, repeats // 50))
+    host["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
+
+    def lat(p: dict) -> str:
+        return f"p50 {p['p50']:.3f} ms  p99 {p['p99']:.3f} ms  max {p['max']:.3f} ms  (n={p['n']})"
+
+    print(f"machine: {host['cpu']}, {host['cores']} cores, load {host['loadavg_before']} -> {host['loadavg_after']}")
+    print(f"validation in-process (plan_job, 5 segments, {ok['poses_checked']} samples): {lat(ok)}")
+    print(f"  of which the C path check: {lat(ok['path_check_ms'])}")
+    print(f"refusal at speed with the speed hint: {lat(refused)}  ({refused['hint']})")
+    return 0
 
 
 def main() -> int:
@@ -208,7 +251,12 @@ def main() -> int:
     ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
     ap.add_argument("--database", choices=("sqlite", "postgresql", "both"), default="both")
     ap.add_argument("--out", type=Path, default=Path("out/bench_jobs.json"))
+    ap.add_argument(
+        "--validation-only", type=int, metavar="N", default=0, help="only the in-process validation, N repeats"
+    )
     args = ap.parse_args()
+    if args.validation_only:
+        return validation_only(args.validation_only)
     kinds = ("sqlite", "postgresql") if args.database == "both" else (args.database,)
     results = {}
     for kind in kinds:
@@ -325,6 +373,7 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
             rows.append(("  of which validation", lat(ph["server_validation_ms"]) + "  (the server's log)"))
     rows += [
         ("validation in-process", lat(reference) + f"  ({reference['poses_checked']} poses; no HTTP, no database)"),
+        ("  of which the C path check", lat(reference["path_check_ms"])),
         ("GET capability", lat(read["capability"]["latency_ms"]) + f"  {read['capability']['bytes']} B"),
         (
             "GET job list",
