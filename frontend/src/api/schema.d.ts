@@ -605,6 +605,13 @@ export interface components {
              */
             segments: components["schemas"]["SegmentProfile"][];
             weakest: components["schemas"]["WeakestPoint"] | null;
+            /** @description the sample with the smallest tension margin in motion (planned speed) */
+            weakest_dynamic?: components["schemas"]["WeakestPoint"] | null;
+            /**
+             * Duration S
+             * @description planned motion time of the five segments at the job's speed, dwells excluded [s]
+             */
+            duration_s?: number | null;
             /**
              * T Min N
              * @description lowest tension bound used (the rated planning model) [N]
@@ -806,7 +813,7 @@ export interface components {
             pose: number[];
             /**
              * Kind
-             * @description the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions
+             * @description the verdict: ok, pose_limit, kinematics, cable_length, infeasible_tensions (at rest), infeasible_dynamics (feasible at rest, not at the planned speed)
              */
             kind: string;
             /**
@@ -824,6 +831,21 @@ export interface components {
              * @description status of the tension distribution (null when it did not run)
              */
             td_status: string | null;
+            /**
+             * T S
+             * @description planned time since the segment's start [s]
+             */
+            t_s?: number | null;
+            /**
+             * Dynamic Margin N
+             * @description the same margin [N] for the wrench of the planned motion (gravity, payload, inertia at the planned velocity and acceleration); null if infeasible or not solved
+             */
+            dynamic_margin_N?: number | null;
+            /**
+             * Dynamic Cable
+             * @description the weakest cable in motion (1-based)
+             */
+            dynamic_cable?: number | null;
         };
         /**
          * QueueStatePublic
