@@ -120,7 +120,7 @@ ROBOT_COMMAND_VERBS: tuple[str, ...] = tuple(v for v in VERBS if v not in ("load
 #: Message kinds accepted by :func:`validate` and :func:`schema`.
 KINDS = ("telemetry", "state", "event", "reply", *(f"command.{v}" for v in VERBS))
 #: Outcomes of a finished motion (the state's ``last_motion.outcome``).
-MOTION_OUTCOMES = ("completed", "aborted", "fault", "estop")
+MOTION_OUTCOMES: tuple[str, ...] = tuple(o for o in _NAMES["outcomes"] if o)  # the C table less "" (none yet)
 #: Zenoh encoding to put on every payload.
 ENCODING = "application/json"
 #: Largest payload :func:`decode` accepts (a 64-waypoint command is a few kB).
