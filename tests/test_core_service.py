@@ -576,6 +576,9 @@ def test_two_robots_side_by_side(capsys):
             msgs = r.tel.messages()
             assert {m["robot_id"] for m in msgs} == {r.rid}
             assert set(r.tel.keys) == {contract.key_telemetry(r.rid)}
+        # the wildcard subscriber hears both robots (its declaration reaches each peer on its own link: wait for it)
+        for rid in ("t-left", "t-right"):
+            assert both.wait_for(lambda m, rid=rid: m["robot_id"] == rid, 5.0) is not None, f"no telemetry of {rid}"
         for key, m in both.keyed():
             assert contract.parse_key(key) == (m["robot_id"], "telemetry")
         assert {m["robot_id"] for m in both.messages()} == {"t-left", "t-right"}
