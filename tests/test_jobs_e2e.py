@@ -193,7 +193,10 @@ def test_restart_mid_job_follows_not_reruns(stack):
     assert loads_of(stack, job["id"]) == [f"{job['id']}.0", f"{job['id']}.1", f"{job['id']}.2"]  # none twice
 
 
-def test_restart_while_robot_idle_interrupts(stack):
+def test_restart_after_an_abort_fails_with_the_robots_outcome(stack):
+    """The robot is aborted while the job service is down: at the restart its last finished motion (the state's
+    last_motion) is the job's leg, aborted: the job fails with that outcome (known, not lost), is never re-run by
+    itself, and holds the robot's queue until the operator's requeue."""
     h = stack.h
     httpx.patch(f"{stack.url}/api/v1/robots/{ROBOT}/queue", json={"paused": False}, headers=h)
     # a first motion of several seconds (the pick 1.2 m from the centre, 0.25 m/s), so that the abort below lands
@@ -207,8 +210,10 @@ def test_restart_while_robot_idle_interrupts(stack):
     time.sleep(1.0)
     stack.start_api()
     done = wait_state(stack, job["id"], {"succeeded", "failed", "cancelled", "interrupted"})
-    assert done["state"] == "interrupted"
-    assert "not re-run" in done["reason"]
+    assert done["state"] == "failed", done["reason"]
+    assert "aborted on leg 0 while the job service was down" in done["reason"]
+    held = httpx.get(f"{stack.url}/api/v1/robots/{ROBOT}/queue", headers=h).json()
+    assert held["held_by"] == job["id"]
     time.sleep(1.0)
     assert len(loads_of(stack, job["id"])) == 1
     # an operator who has checked the robot requeues it (an integrator may not): it runs again, from leg 0
@@ -222,7 +227,7 @@ def test_restart_while_robot_idle_interrupts(stack):
         "queued",
         "dispatched",
         "running",
-        "interrupted",
+        "failed",
         "queued",
         "dispatched",
         "running",
@@ -230,7 +235,7 @@ def test_restart_while_robot_idle_interrupts(stack):
     ]
     assert done["transitions"][4]["reason"] == "requeued by e2e-operator"
     j = job["id"]
-    assert loads_of(stack, j) == [f"{j}.0", f"{j}.0", f"{j}.1", f"{j}.2"]  # the interrupted leg 0, then the rerun
+    assert loads_of(stack, j) == [f"{j}.0", f"{j}.0", f"{j}.1", f"{j}.2"]  # the aborted leg 0, then the rerun
     assert httpx.post(f"{stack.url}/api/v1/jobs/{j}/requeue", headers=h).status_code == 409  # succeeded: no
 
 

@@ -8,9 +8,11 @@ cancelled (if we asked) or failed; ``fault`` or an e-stop -> failed. A rejected 
 control service's reason.
 
 At startup, jobs left dispatched/running are reconciled with the robot's state: if the robot is still on the
-job's current leg, the scheduler follows it again; if it is idle at the end of that leg (progress 1), the leg is
-taken as completed; otherwise the job is ``interrupted`` (never re-run automatically: what happened while the
-service was down is unknown).
+job's current leg, the scheduler follows it again; if it is idle at the end of that leg (progress 1), or its last
+finished motion (the state's ``last_motion``) is that leg completed, the leg is taken as completed; a last motion
+of that leg that ended otherwise ends the job with that outcome; otherwise the job is ``interrupted`` (never
+re-run automatically: what happened while the service was down is unknown). A job that ends failed or interrupted
+holds its robot's queue until an operator acknowledges (:meth:`JobStore.acknowledge`) or requeues it.
 
 Several instances may share one database (PostgreSQL, or one SQLite file on one host): per robot, only the holder
 of the dispatch lease (``queue_state.leader`` / ``lease_until``, renewed every ``LEASE_RENEW_S``) dispatches and
