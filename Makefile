@@ -107,6 +107,7 @@ bench: build system-deps
 	$(PY) bench/bench_messages.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
+	$(PY) bench/bench_estop.py --json out/bench_estop.json
 	$(MAKE) console chromium
 	$(PY) bench/bench_console.py
 	$(PY) bench/bench_viz.py
