@@ -97,10 +97,17 @@ def test_batched_static_wrenches_are_the_robots(robot: Robot) -> None:
 
 
 def test_the_failing_test_is_named_with_its_value_and_limit(robot: Robot) -> None:
-    v = check_pose(robot, [0, 0, 2, 0, 3.5, 0])  # ry = 3.5 rad, beyond pi
-    assert (v.ok, v.kind, v.axis, v.axis_name) == (False, "pose_limit", 4, "ry")
-    assert v.value == 3.5 and v.bounds == (float(robot.pose_min[4]), float(robot.pose_max[4]))
+    v = check_pose(robot, [0, 0, 5.5, 0, 0, 0])  # z = 5.5 m, above the 5 m limit
+    assert (v.ok, v.kind, v.axis, v.axis_name) == (False, "pose_limit", 2, "z")
+    assert v.value == 5.5 and v.bounds == (float(robot.pose_min[2]), float(robot.pose_max[2]))
     assert v.td_status is None
+    # an angle is limited only when its limits span less than a full turn (CoGiRo's +-pi bound nothing)
+    assert check_pose(robot, [0, 0, 2, 0, 0, 3.5]).kind != "pose_limit"
+    tight = dataclasses.replace(
+        robot, pose_min=np.r_[robot.pose_min[:3], -0.5, -0.5, -0.5], pose_max=np.r_[robot.pose_max[:3], 0.5, 0.5, 0.5]
+    )
+    v = check_pose(tight, [0, 0, 2, 0, 0.6, 0])
+    assert (v.kind, v.axis_name, v.value, v.bounds) == ("pose_limit", "ry", 0.6, (-0.5, 0.5))
     v = check_pose(robot, [0, math.nan, 2, 0, 0, 0])
     assert (v.kind, v.axis) == ("non_finite", 1)
     short = dataclasses.replace(robot, cable_length_max=12.0)
@@ -178,7 +185,7 @@ def test_payload_limit_agrees_with_an_independent_lp(rated: Robot) -> None:
             for m in (kg, kg + 2.0)
         ]
         assert 0 < kg < 1000 and lp[0].ok and not lp[1].ok
-    assert payload_limit(rated, np.array([0, 0, 2.0, 0, 3.5, 0]), 1000.0) == -1.0  # outside the pose limits
+    assert payload_limit(rated, np.array([0, 0, 5.5, 0, 0, 0]), 1000.0) == -1.0  # outside the pose limits
 
 
 def test_poses_refuse_a_bad_shape_or_payload(robot: Robot) -> None:

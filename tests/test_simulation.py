@@ -351,7 +351,7 @@ def test_pause_resume(robot: Robot) -> None:
     [
         ([HOME, (8.0, 0, 2, 0, 0, 0)], r"waypoint 2 .*coordinate 0 outside the pose limits"),
         ([(0, 0, -0.5, 0, 0, 0), HOME], r"waypoint 1 .*coordinate 2 outside the pose limits"),
-        ([HOME, (0, 0, 2, 0, 3.5, 0)], r"waypoint 2 .*coordinate 4 outside the pose limits"),
+        ([HOME, (0, 0, 5.5, 0, 0, 0)], r"waypoint 2 .*coordinate 2 outside the pose limits"),
         ([HOME, (6.5, 4.5, 0.5, 0, 0, 0)], r"waypoint 2 .*no admissible tensions with 91.058 kg \(infeasible\)"),
         # both ends statically feasible; the straight line between them passes the infeasible middle of y = 4 m
         ([HOME, (-4.5, 4.0, 2.0, 0, 0, 0), (4.5, 4.0, 2.0, 0, 0, 0)], r"segment 2->3 at .*no admissible tensions"),
@@ -396,11 +396,11 @@ def test_refused_heavy_payload(robot: Robot) -> None:
 def test_refusal_carries_the_verdict_as_data(robot: Robot) -> None:
     # the error is data first: kind, axis or cable, value, limit and the pose, read without parsing the message
     with pytest.raises(SimulationInputError) as err:
-        Simulator(robot, np.array([HOME, (0, 0, 2, 0, 3.5, 0)]))
+        Simulator(robot, np.array([HOME, (0, 0, 5.5, 0, 0, 0)]))
     v = err.value.feasibility
-    assert v is not None and (v.kind, v.axis, v.value) == ("pose_limit", 4, 3.5)
-    assert v.bounds == (float(robot.pose_min[4]), float(robot.pose_max[4]))
-    np.testing.assert_array_equal(err.value.pose, [0, 0, 2, 0, 3.5, 0])
+    assert v is not None and (v.kind, v.axis, v.value) == ("pose_limit", 2, 5.5)
+    assert v.bounds == (float(robot.pose_min[2]), float(robot.pose_max[2]))
+    np.testing.assert_array_equal(err.value.pose, [0, 0, 5.5, 0, 0, 0])
     # on a segment: the first infeasible sample, whose pose lies strictly between the (feasible) waypoints
     a, b = np.array([-4.5, 4.0, 2.0, 0, 0, 0]), np.array([4.5, 4.0, 2.0, 0, 0, 0])
     with pytest.raises(SimulationInputError, match="segment 2->3") as err:

@@ -29,6 +29,7 @@ import numpy as np
 from cspr import _core
 from cspr.bus import contract
 from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.feasibility import unwrap_angles
 from cspr.robot import Robot
 from cspr.simulation import (
     ControllerGains,
@@ -429,7 +430,8 @@ class ControlService:
         rows = [here, *target]  # the motion starts where the robot holds
         if len(rows) > _core.MAX_WAYPOINTS:
             raise SimulationInputError(f"{len(rows) - 1} waypoints: at most {_core.MAX_WAYPOINTS - 1}")
-        waypoints = np.vstack(rows)
+        # each angle turns the short way from the pose before it (rz 179 -> -179 deg is a 2 deg turn, not 358)
+        waypoints = unwrap_angles(np.vstack(rows))
         check_motion(self.robot, waypoints, payload_kg, self.opt.sim.path_check_step_m, from_current=True)
         limits = self.opt.limits.model_dump()
         if req.get("limits"):

@@ -3,7 +3,8 @@
 A pose (m, rad) with a payload (kg, at the platform's centre of mass) is feasible when, in this order:
 
 1. every coordinate is finite (``non_finite``) and within the model's pose limits ``[pose_min, pose_max]``
-   (``pose_limit``);
+   (``pose_limit``), except an angle whose limits span a full turn: it is free (rz = 190 deg is the orientation of
+   rz = -170 deg, and paths unwrap angles to turn the short way, :func:`unwrap_angles`);
 2. the C core computes the wrench matrix and the cable lengths (``kinematics`` when it refuses, e.g. a cable of
    zero length);
 3. every cable length is within the winch limits ``[cable_length_min, cable_length_max]`` (``cable_length``);
@@ -54,6 +55,33 @@ DEFAULT_STEP_M: float = 0.05
 DEFAULT_STEP_RAD: float = math.radians(3.0)
 
 Kind = Literal["ok", "non_finite", "pose_limit", "kinematics", "cable_length", "infeasible_tensions"]
+
+
+#: An angle whose pose limits span at least a full turn (less this tolerance [rad]) has no limit: any value is
+#: the same orientation as one within them (each Euler angle of R = Rx Ry Rz is 2 pi periodic).
+FULL_TURN_TOL_RAD = 1e-3
+
+
+def limited_axes(robot: Robot) -> np.ndarray:
+    """(6,) bool: the pose coordinates the limits bound (positions always; an angle unless its range is a full turn)."""
+    span = robot.pose_max - robot.pose_min
+    limited = np.ones(6, dtype=bool)
+    limited[3:] = span[3:] < 2.0 * math.pi - FULL_TURN_TOL_RAD
+    return limited
+
+
+def unwrap_angles(poses: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """Poses (k, 6) [m, rad] whose angles are shifted by whole turns so that each step from the previous pose
+    (``start`` first, if given) turns at most half a turn per angle: a path from rz 179 deg to rz -179 deg turns
+    2 deg, not 358 (the orientation of every pose is unchanged)."""
+    out = np.array(poses, dtype=float, copy=True)
+    prev = None if start is None else np.asarray(start, dtype=float)
+    for i in range(len(out)):
+        if prev is not None:
+            d = out[i, 3:] - prev[3:]
+            out[i, 3:] -= 2.0 * math.pi * np.round(d / (2.0 * math.pi))
+        prev = out[i]
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,13 +185,14 @@ def check_poses(robot: Robot, poses: npt.ArrayLike, payload_kg: float = 0.0) -> 
     R = np.empty((K, 3, 3))
     passed: list[int] = []
     lmin, lmax = robot.cable_length_min, robot.cable_length_max
+    limited = limited_axes(robot)
     for i, p in enumerate(P):
         finite = np.isfinite(p)
         if not finite.all():
             k = int(np.flatnonzero(~finite)[0])
             verdicts[i] = Feasibility(False, "non_finite", axis=k, value=float(p[k]), **base)
             continue
-        out = np.flatnonzero((p < robot.pose_min) | (p > robot.pose_max))
+        out = np.flatnonzero(((p < robot.pose_min) | (p > robot.pose_max)) & limited)
         if out.size:
             k = int(out[0])
             bounds = (float(robot.pose_min[k]), float(robot.pose_max[k]))

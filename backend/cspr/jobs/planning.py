@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cspr.errors import CsprError
-from cspr.feasibility import AXES, DEFAULT_STEP_RAD, Feasibility, PathCheck, check_path
+from cspr.feasibility import AXES, DEFAULT_STEP_RAD, Feasibility, PathCheck, check_path, unwrap_angles
 from cspr.jobs.capability import payload_limit
 from cspr.jobs.schemas import (
     ErrorItem,
@@ -235,14 +235,19 @@ def check_segment(robot: Robot, seg: Segment, step_m: float) -> tuple[ErrorItem 
 
 
 def job_segments(job: JobCreate) -> list[Segment]:
-    """The five straight segments of a pick-and-place job (m, rad), with the payload each carries."""
+    """The five straight segments of a pick-and-place job (m, rad), with the payload each carries. The angles are
+    unwrapped along the path so that it turns the short way (pick rz 179 deg to place rz -179 deg turns 2 deg,
+    reaching rz 181 deg: the same orientation as -179)."""
     kg = job.payload_kg
-    A1 = _rad(job.pick, job.approach_height_m)
-    P = _rad(job.pick)
-    L = _rad(job.pick, job.lift_height_m)
-    A2 = _rad(job.place, job.approach_height_m)
-    Q = _rad(job.place)
-    R = _rad(job.place, job.retreat_height_m)
+    poses = [
+        _rad(job.pick, job.approach_height_m),
+        _rad(job.pick),
+        _rad(job.pick, job.lift_height_m),
+        _rad(job.place, job.approach_height_m),
+        _rad(job.place),
+        _rad(job.place, job.retreat_height_m),
+    ]
+    A1, P, L, A2, Q, R = unwrap_angles(np.stack(poses))
     return [
         Segment("approach", A1, P, 0.0),
         Segment("lift", P, L, kg),
