@@ -89,6 +89,7 @@ def compute_capability(
         },
         operating_box={"min": [x0, y0, z0], "max": [x1, y1, z1]},
         payload_max_centre_kg=centre_kg,
+        payload_max_centre_pose=[round(float(v), 4) for v in (*centre[:3], *np.degrees(centre[3:]))],
         payload_max_workspace_kg=workspace_kg,
         payload_contract_max_kg=CONTRACT_PAYLOAD_MAX_KG,
         payload_grid=grid,

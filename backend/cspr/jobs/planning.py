@@ -201,7 +201,11 @@ def error_item(robot: Robot, seg: Segment, pose: np.ndarray, fraction: float, v:
                 f"{where}: no admissible tensions {bounds} with {seg.payload_kg:g} kg payload "
                 f"({robot.mass + seg.payload_kg:g} kg with the platform)"
             )
-            hint = f"at most about {best:g} kg is feasible at this pose; reduce the payload or move the pose"
+            hint = (
+                f"at most about {best:g} kg is feasible at this pose (z = {pose[2]:.2f} m); reduce the payload, "
+                "lower the path (lift, approach heights) or move it towards the centre: the capability's payload "
+                "at the centre holds at the operating box's centre height only"
+            )
         else:
             carried = f"; this segment carries {seg.payload_kg:g} kg" if seg.payload_kg > 0 else ""
             description = (

@@ -250,7 +250,15 @@ class Capability(BaseModel):
     units: dict[str, str]
     workspace_bounds: dict[str, list[float]] = Field(description="pose limits of the model (m, deg): min, max")
     operating_box: dict[str, list[float]] = Field(description="box over which payload_max_workspace_kg holds (m)")
-    payload_max_centre_kg: float = Field(description="largest feasible payload at the workspace centre")
+    payload_max_centre_kg: float = Field(
+        description="largest feasible payload at the centre of the operating box (payload_max_centre_pose), level. "
+        "It holds at that pose only: the limit falls with height and distance from the centre, and a job is checked "
+        "along its whole path (the lift and approach heights too), so a job at the centre's x, y with nearly this "
+        "payload can be refused where its path rises above that height"
+    )
+    payload_max_centre_pose: list[float] = Field(
+        description="the pose payload_max_centre_kg is computed at: x, y, z [m], rx, ry, rz [deg]"
+    )
     payload_max_workspace_kg: float = Field(description="largest payload feasible at every grid point of the box")
     payload_contract_max_kg: float = Field(description="bus contract upper bound of payload_kg")
     payload_grid: list[PayloadAt]

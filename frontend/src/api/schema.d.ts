@@ -418,9 +418,14 @@ export interface components {
             };
             /**
              * Payload Max Centre Kg
-             * @description largest feasible payload at the workspace centre
+             * @description largest feasible payload at the centre of the operating box (payload_max_centre_pose), level. It holds at that pose only: the limit falls with height and distance from the centre, and a job is checked along its whole path (the lift and approach heights too), so a job at the centre's x, y with nearly this payload can be refused where its path rises above that height
              */
             payload_max_centre_kg: number;
+            /**
+             * Payload Max Centre Pose
+             * @description the pose payload_max_centre_kg is computed at: x, y, z [m], rx, ry, rz [deg]
+             */
+            payload_max_centre_pose: number[];
             /**
              * Payload Max Workspace Kg
              * @description largest payload feasible at every grid point of the box
