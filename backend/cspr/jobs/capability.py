@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from cspr import feasibility
+from cspr.bus import contract
 from cspr.feasibility import check_pose
 from cspr.jobs.schemas import Capability, JobCreate, PayloadAt
 from cspr.robot import Robot
@@ -32,10 +33,9 @@ from cspr.simulation import MotionLimits
 log = logging.getLogger(__name__)
 
 #: The bus contract's upper bound of command.load's payload_kg.
-CONTRACT_PAYLOAD_MAX_KG = 1000.0
-#: Actions a job may contain, and the robot commands the API relays.
+CONTRACT_PAYLOAD_MAX_KG = contract.PAYLOAD_MAX_KG
+#: Actions a job may contain.
 SUPPORTED_ACTIONS = ("pick_and_place",)
-ROBOT_COMMANDS = ("pause", "resume", "abort", "estop", "reset", "home")
 
 
 def feasible(robot: Robot, pose: np.ndarray, payload_kg: float) -> bool:
@@ -104,7 +104,7 @@ def compute_capability(
         tension_limits_newton=[float(robot.t_min.min()), float(robot.t_max.max())],
         tension_limits_control_newton=[float(robot.t_min.min()), control_t_max],
         supported_actions=list(SUPPORTED_ACTIONS),
-        robot_commands=list(ROBOT_COMMANDS),
+        robot_commands=list(contract.ROBOT_COMMAND_VERBS),
     )
     log.info(
         "capability of %s: payload %g kg at the centre, %g kg over the operating box (%d points, %.2f s)",

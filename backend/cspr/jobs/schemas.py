@@ -12,7 +12,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-RobotId = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id on the bus")]
+from cspr.bus import contract
+
+RobotId = Annotated[str, Field(pattern=contract.ROBOT_ID_PATTERN, description="robot id on the bus")]
 ClientRef = Annotated[
     str,
     Field(
@@ -58,7 +60,9 @@ class JobCreate(_In):
     robot_id: RobotId | None = Field(default=None, description="robot to run it (default: the service's first)")
     pick: PoseDeg = Field(description="platform pose at the grasp (m, deg)")
     place: PoseDeg = Field(description="platform pose at the release (m, deg)")
-    payload_kg: float = Field(ge=0.0, le=1000.0, description="payload mass [kg], at the platform's centre of mass")
+    payload_kg: float = Field(
+        ge=0.0, le=contract.PAYLOAD_MAX_KG, description="payload mass [kg], at the platform's centre of mass"
+    )
     approach_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="approach above pick/place [m]")
     lift_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="lift above the pick pose [m]")
     retreat_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="retreat above the place pose [m]")

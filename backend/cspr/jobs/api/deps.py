@@ -12,6 +12,7 @@ from typing import Annotated
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from cspr.bus import contract
 from cspr.jobs.api.errors import ApiError, err
 from cspr.jobs.schemas import JobPublic
 from cspr.jobs.security import PERMISSIONS, Principal
@@ -21,7 +22,7 @@ from cspr.jobs.store import InvalidTransitionError, JobNotFoundError
 bearer = HTTPBearer(auto_error=False, description="an API token from `cspr token create`")
 
 #: Robot ids as the bus contract allows them (cspr.bus.contract.check_robot_id).
-ROBOT_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,62}$"
+ROBOT_ID_PATTERN = contract.ROBOT_ID_PATTERN
 
 
 async def get_service(request: Request) -> Service:

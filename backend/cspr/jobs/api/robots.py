@@ -10,6 +10,7 @@ from typing import Annotated, Literal
 import numpy as np
 from fastapi import APIRouter, Query
 
+from cspr.bus import contract
 from cspr.jobs.api import API
 from cspr.jobs.api.deps import CallerNow, Reader, RobotIdPath, Svc, authorize, known_robot
 from cspr.jobs.api.errors import ApiError, err, responses
@@ -78,7 +79,9 @@ def get_workspace(
     rx: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about x [deg]")] = 0.0,
     ry: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about y [deg]")] = 0.0,
     rz: Annotated[float, Query(ge=-180.0, le=180.0, description="rotation about z [deg]")] = 0.0,
-    payload_kg: Annotated[float, Query(ge=0.0, le=1000.0, description="payload at the platform COM [kg]")] = 0.0,
+    payload_kg: Annotated[
+        float, Query(ge=0.0, le=contract.PAYLOAD_MAX_KG, description="payload at the platform COM [kg]")
+    ] = 0.0,
     nx: Annotated[int, Query(ge=2, le=201, description="samples along x")] = 41,
     ny: Annotated[int, Query(ge=2, le=201, description="samples along y")] = 31,
 ) -> WorkspacePublic:
