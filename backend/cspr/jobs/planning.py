@@ -42,6 +42,7 @@ from cspr.feasibility import (
     PathCheck,
     check_path,
     check_segments_dynamic,
+    unwrap_angles,
 )
 from cspr.jobs.capability import payload_limit
 from cspr.jobs.schemas import (
@@ -229,7 +230,11 @@ def error_item(
                 f"{where}: no admissible tensions {bounds} with {seg.payload_kg:g} kg payload "
                 f"({robot.mass + seg.payload_kg:g} kg with the platform)"
             )
-            hint = f"at most about {best:g} kg is feasible at this pose; reduce the payload or move the pose"
+            hint = (
+                f"at most about {best:g} kg is feasible at this pose (z = {pose[2]:.2f} m); reduce the payload, "
+                "lower the path (lift, approach heights) or move it towards the centre: the capability's payload "
+                "at the centre holds at the operating box's centre height only"
+            )
         else:
             carried = f"; this segment carries {seg.payload_kg:g} kg" if seg.payload_kg > 0 else ""
             description = (
@@ -283,14 +288,19 @@ def check_segment(robot: Robot, seg: Segment, step_m: float) -> tuple[ErrorItem 
 
 
 def job_segments(job: JobCreate) -> list[Segment]:
-    """The five straight segments of a pick-and-place job (m, rad), with the payload each carries."""
+    """The five straight segments of a pick-and-place job (m, rad), with the payload each carries. The angles are
+    unwrapped along the path so that it turns the short way (pick rz 179 deg to place rz -179 deg turns 2 deg,
+    reaching rz 181 deg: the same orientation as -179)."""
     kg = job.payload_kg
-    A1 = _rad(job.pick, job.approach_height_m)
-    P = _rad(job.pick)
-    L = _rad(job.pick, job.lift_height_m)
-    A2 = _rad(job.place, job.approach_height_m)
-    Q = _rad(job.place)
-    R = _rad(job.place, job.retreat_height_m)
+    poses = [
+        _rad(job.pick, job.approach_height_m),
+        _rad(job.pick),
+        _rad(job.pick, job.lift_height_m),
+        _rad(job.place, job.approach_height_m),
+        _rad(job.place),
+        _rad(job.place, job.retreat_height_m),
+    ]
+    A1, P, L, A2, Q, R = unwrap_angles(np.stack(poses))
     return [
         Segment("approach", A1, P, 0.0),
         Segment("lift", P, L, kg),

@@ -12,7 +12,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-RobotId = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,62}$", description="robot id on the bus")]
+from cspr.bus import contract
+
+RobotId = Annotated[str, Field(pattern=contract.ROBOT_ID_PATTERN, description="robot id on the bus")]
 ClientRef = Annotated[
     str,
     Field(
@@ -58,7 +60,9 @@ class JobCreate(_In):
     robot_id: RobotId | None = Field(default=None, description="robot to run it (default: the service's first)")
     pick: PoseDeg = Field(description="platform pose at the grasp (m, deg)")
     place: PoseDeg = Field(description="platform pose at the release (m, deg)")
-    payload_kg: float = Field(ge=0.0, le=1000.0, description="payload mass [kg], at the platform's centre of mass")
+    payload_kg: float = Field(
+        ge=0.0, le=contract.PAYLOAD_MAX_KG, description="payload mass [kg], at the platform's centre of mass"
+    )
     approach_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="approach above pick/place [m]")
     lift_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="lift above the pick pose [m]")
     retreat_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="retreat above the place pose [m]")
@@ -266,7 +270,15 @@ class Capability(BaseModel):
     units: dict[str, str]
     workspace_bounds: dict[str, list[float]] = Field(description="pose limits of the model (m, deg): min, max")
     operating_box: dict[str, list[float]] = Field(description="box over which payload_max_workspace_kg holds (m)")
-    payload_max_centre_kg: float = Field(description="largest feasible payload at the workspace centre")
+    payload_max_centre_kg: float = Field(
+        description="largest feasible payload at the centre of the operating box (payload_max_centre_pose), level. "
+        "It holds at that pose only: the limit falls with height and distance from the centre, and a job is checked "
+        "along its whole path (the lift and approach heights too), so a job at the centre's x, y with nearly this "
+        "payload can be refused where its path rises above that height"
+    )
+    payload_max_centre_pose: list[float] = Field(
+        description="the pose payload_max_centre_kg is computed at: x, y, z [m], rx, ry, rz [deg]"
+    )
     payload_max_workspace_kg: float = Field(description="largest payload feasible at every grid point of the box")
     payload_contract_max_kg: float = Field(description="bus contract upper bound of payload_kg")
     payload_grid: list[PayloadAt]
