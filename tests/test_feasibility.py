@@ -399,3 +399,13 @@ def test_dynamic_check_tells_rest_from_motion_and_names_what_failed(rated: Robot
     assert pv.axis == 2 and pv.value is not None and pv.value < rated.pose_min[2] and pv.bounds == (0.0, 5.0)
     with pytest.raises(ValueError, match="invalid input"):
         check_segments_dynamic(rated, [a], [b], [-1.0], LIMITS)
+
+
+def test_dynamic_check_leaves_a_full_turn_angle_free(rated: Robot) -> None:
+    # CoGiRo's rz limits span a full turn: rz 3.0 -> 3.3 rad (past pi) is a 0.3 rad yaw, not a pose-limit failure
+    a = np.array([0.0, 0.0, 1.5, 0.0, 0.0, 3.0])
+    b = np.array([0.0, 0.0, 1.5, 0.0, 0.0, 3.3])
+    assert b[5] > rated.pose_max[5]
+    check = check_segments_dynamic(rated, [a], [b], [0.0], LIMITS)
+    assert check.ok, {check.kind(j) for j in range(len(check.t))}
+    assert [v.ok for v in check_poses(rated, check.x)] == [True] * len(check.t)
