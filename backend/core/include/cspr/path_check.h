@@ -33,8 +33,9 @@
 #include "cspr/trajectory.h"
 
 #define CSPR_PATH_MAX_SEGMENTS 64
-#define CSPR_PATH_MAX_SAMPLES 65536 /* per call */
-#define CSPR_PATH_MAX_SEGMENT_SAMPLES 16384
+/* Bounds on the samples (a 17 m diagonal at the smallest step the job service allows, 1 mm, is 32 000 samples) */
+#define CSPR_PATH_MAX_SAMPLES (1 << 21)         /* per call */
+#define CSPR_PATH_MAX_SEGMENT_SAMPLES (1 << 20) /* per segment */
 
 typedef enum {
     CSPR_PATH_OK = 0,
