@@ -387,28 +387,32 @@ def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float,
     return _Checked(segments, check, errors, limits)
 
 
-def _margin(value: float) -> float | None:
-    return None if math.isnan(value) else round(float(value), 3)
-
-
-def _cable(status: int, weakest: int) -> int | None:
-    return weakest + 1 if status in (0, 1) and weakest >= 0 else None
-
-
-def _sample(check: DynamicPathCheck, j: int) -> ProfileSample:
-    static_status = int(check.static_status[j])
-    dyn_status = int(check.dyn_status[j])
-    return ProfileSample(
-        s=round(float(check.s[j]), 6),
-        pose=_deg(check.x[j]),
-        kind=check.kind(j),
-        margin_N=_margin(check.static_margin_N[j]) if static_status in (0, 1) else None,
-        cable=_cable(static_status, int(check.static_weakest[j])),
-        td_status=TDStatus(static_status).label if static_status >= 0 else None,
-        t_s=round(float(check.t[j]), 6),
-        dynamic_margin_N=_margin(check.dyn_margin_N[j]) if dyn_status in (0, 1) else None,
-        dynamic_cable=_cable(dyn_status, int(check.dyn_weakest[j])),
-    )
+def _samples(check: DynamicPathCheck) -> list[ProfileSample]:
+    """Every sample of the check as the profile's ProfileSample (rounded as :func:`_deg`: 6 decimals, margins 3),
+    the arrays converted in bulk (a Python round per number cost more than the C check)."""
+    poses = np.round(np.concatenate([check.x[:, :3], np.degrees(check.x[:, 3:])], axis=1), 6).tolist()
+    s, t = np.round(check.s, 6).tolist(), np.round(check.t, 6).tolist()
+    ms, md = np.round(check.static_margin_N, 3).tolist(), np.round(check.dyn_margin_N, 3).tolist()
+    st, dt = check.static_status.tolist(), check.dyn_status.tolist()
+    sw, dw = check.static_weakest.tolist(), check.dyn_weakest.tolist()
+    labels = {int(v): v.label for v in TDStatus}
+    out = []
+    for j in range(len(s)):
+        ok_s, ok_d = st[j] in (0, 1), dt[j] in (0, 1)
+        out.append(
+            ProfileSample(
+                s=s[j],
+                pose=poses[j],
+                kind=check.kind(j),
+                margin_N=ms[j] if ok_s else None,
+                cable=sw[j] + 1 if ok_s and sw[j] >= 0 else None,
+                td_status=labels.get(st[j]) if st[j] >= 0 else None,
+                t_s=t[j],
+                dynamic_margin_N=md[j] if ok_d else None,
+                dynamic_cable=dw[j] + 1 if ok_d and dw[j] >= 0 else None,
+            )
+        )
+    return out
 
 
 def _weakest(
@@ -442,8 +446,9 @@ def profile_job(
     duration = None
     check = checked.check
     if check is not None:
+        every = _samples(check)
         for k, seg in enumerate(checked.segments):
-            samples = [_sample(check, int(j)) for j in check.rows(k)]
+            samples = [every[int(j)] for j in check.rows(k)]
             segments.append(SegmentProfile(name=seg.name, payload_kg=seg.payload_kg, samples=samples))
         weakest = _weakest(check, checked.segments, check.static_margin_N, check.static_status, check.static_weakest)
         weakest_dynamic = _weakest(check, checked.segments, check.dyn_margin_N, check.dyn_status, check.dyn_weakest)
