@@ -59,6 +59,8 @@ class Settings(BaseSettings):
     #: Folder of the built operator console the job service serves at ``/`` (its index.html and assets/); when
     #: it holds no index.html, ``/`` answers a page saying how to build it.
     api_console_dir: Path = DEFAULT_CONSOLE_DIR
+    #: The live 3D view the console links to (``cspr viz``); empty: http://<viz_host>:<viz_port>/.
+    api_viewer_url: str = ""
     #: Largest request body accepted [bytes] (413 above).
     api_max_body_bytes: int = Field(default=65536, ge=1024)
     #: Write rate limit per token (token bucket): sustained writes per second and burst.

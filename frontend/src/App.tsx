@@ -90,6 +90,9 @@ function Console({ session, onSignOut }: { session: Session; onSignOut: () => vo
         <span className="who" data-testid="role">
           {session.name ? `${session.name}, ` : ""}role <b>{session.grants.role}</b>
         </span>
+        <a className="btn" href={session.viewerUrl} target="_blank" rel="noopener" data-testid="viewer-link">
+          3D view
+        </a>
         <button type="button" className="btn" onClick={onSignOut}>Sign out</button>
         <div className="estop-spacer" aria-hidden="true" />
       </header>

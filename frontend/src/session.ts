@@ -9,6 +9,7 @@ export interface Session {
   token: string;
   name: string;
   grants: Grants;
+  viewerUrl: string; // the live 3D view (cspr viz) this console links to
 }
 
 export function storedToken(): string | null {
@@ -40,5 +41,5 @@ export async function signIn(token: string): Promise<Session> {
   } catch {
     /* not kept */
   }
-  return { token, name: r.data.name, grants: grantsForRole(r.data.role, allowed) };
+  return { token, name: r.data.name, grants: grantsForRole(r.data.role, allowed), viewerUrl: r.data.viewer_url };
 }

@@ -354,3 +354,4 @@ class SessionPublic(BaseModel):
     role: Role | Literal["anonymous"]
     permissions: list[PermissionPublic]
     robot_commands: dict[str, str] = Field(description="robot command verb -> the permission it needs")
+    viewer_url: str = Field(description="the live 3D view (cspr viz) the console links to (CSPR_API_VIEWER_URL)")

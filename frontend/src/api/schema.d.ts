@@ -50,7 +50,7 @@ export interface paths {
         };
         /**
          * The caller's role and, for every permission, whether it has it and, if not, the role needed
-         * @description The operator console reads it to disable what the role may not do and say why. `robot_commands` maps each robot command verb to the permission it needs. **Roles:** viewer, integrator, operator (read jobs, queues, robots, capability and workspace, and open the live stream).
+         * @description The operator console reads it to disable what the role may not do and say why. `robot_commands` maps each robot command verb to the permission it needs; `viewer_url` is the live 3D view to link to. **Roles:** viewer, integrator, operator (read jobs, queues, robots, capability and workspace, and open the live stream).
          */
         get: operations["session_api_v1_session_get"];
         put?: never;
@@ -961,6 +961,11 @@ export interface components {
             robot_commands: {
                 [key: string]: string;
             };
+            /**
+             * Viewer Url
+             * @description the live 3D view (cspr viz) the console links to (CSPR_API_VIEWER_URL)
+             */
+            viewer_url: string;
         };
         /**
          * TokenInfo

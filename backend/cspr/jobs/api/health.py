@@ -6,7 +6,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from cspr.jobs.api import API
-from cspr.jobs.api.deps import Reader
+from cspr.jobs.api.deps import Reader, Svc
 from cspr.jobs.api.errors import responses
 from cspr.jobs.schemas import PermissionPublic, SessionPublic, TokenInfo
 from cspr.jobs.security import PERMISSIONS, ROBOT_COMMANDS, roles_doc
@@ -34,9 +34,10 @@ def whoami(p: Reader) -> TokenInfo:
     responses=responses("read"),
     summary="The caller's role and, for every permission, whether it has it and, if not, the role needed",
     description="The operator console reads it to disable what the role may not do and say why. `robot_commands` "
-    "maps each robot command verb to the permission it needs. " + roles_doc("read"),
+    "maps each robot command verb to the permission it needs; `viewer_url` is the live 3D view to link to. "
+    + roles_doc("read"),
 )
-def session(p: Reader) -> SessionPublic:
+def session(p: Reader, svc: Svc) -> SessionPublic:
     perms = [
         PermissionPublic(
             permission=key,
@@ -47,4 +48,8 @@ def session(p: Reader) -> SessionPublic:
         )
         for key, perm in PERMISSIONS.items()
     ]
-    return SessionPublic(name=p.name, role=p.role, permissions=perms, robot_commands=dict(ROBOT_COMMANDS))  # type: ignore[arg-type]
+    s = svc.settings
+    viewer = s.api_viewer_url or f"http://{s.viz_host}:{s.viz_port}/"
+    return SessionPublic(  # type: ignore[arg-type]
+        name=p.name, role=p.role, permissions=perms, robot_commands=dict(ROBOT_COMMANDS), viewer_url=viewer
+    )
