@@ -448,6 +448,7 @@ class Simulator:
             summary.update(
                 {
                     "rt_overruns": int(report.get("overruns", 0)),
+                    "rt_skipped_periods": int(report.get("skipped", 0)),
                     "rt_period_us_p50": float(np.percentile(per, 50)),
                     "rt_jitter_us_p50": float(np.percentile(jitter, 50)),
                     "rt_jitter_us_p99": float(np.percentile(jitter, 99)),

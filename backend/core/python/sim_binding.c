@@ -331,8 +331,9 @@ PyObject *cspr_py_rt_run(PyObject *self, PyObject *args)
     PyBuffer_Release(&lb);
     PyBuffer_Release(&pb);
     PyBuffer_Release(&cb);
-    return Py_BuildValue("{s:i,s:L,s:L,s:L,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "ticks",
-                         (long long)rep.ticks, "overruns", (long long)rep.overruns, "logged", (long long)rep.logged,
+    return Py_BuildValue("{s:i,s:L,s:L,s:L,s:L,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "ticks",
+                         (long long)rep.ticks, "overruns", (long long)rep.overruns, "skipped",
+                         (long long)rep.skipped, "logged", (long long)rep.logged,
                          "fifo", rep.fifo_message, "mlock", rep.mlock_message, "affinity", rep.affinity_message,
                          "fifo_ok", rep.fifo_ok, "mlock_ok", rep.mlock_ok, "affinity_ok", rep.affinity_ok);
 }

@@ -56,6 +56,9 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
     if (!c || !model || !cfg) return CSPR_INVALID_INPUT;
     cspr_status st = cspr_robot_model_check(model);
     if (st != CSPR_OK) return st;
+    /* the centroid TD the controller runs every tick needs a degree of redundancy of 2: refuse any other robot
+     * here rather than accept it and hold t_min forever on an "unsupported" TD status */
+    if (model->m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
     if (!(cfg->dt > 0.0) || !isfinite(cfg->dt) || cfg->dt > 0.1) return CSPR_INVALID_INPUT;
     if (!nonneg_finite(cfg->kp, 6) || !nonneg_finite(cfg->ki, 6) || !nonneg_finite(cfg->kd, 6) ||
         !nonneg_finite(cfg->integral_limit, 6))

@@ -37,7 +37,15 @@ static void *loop_main(void *p)
         last_compute = ts_ns(&done) - start;
         atomic_store_explicit(&L->last_compute_ns, last_compute, memory_order_relaxed);
         ts_add(&next, period);
-        if (ts_ns(&done) > ts_ns(&next)) atomic_fetch_add_explicit(&L->overruns, 1, memory_order_relaxed);
+        const int64_t late = ts_ns(&done) - ts_ns(&next);
+        if (late > 0) {
+            /* overrun: the deadlines already missed are skipped (counted), not run back to back: a burst of
+             * catch-up ticks would feed the drives commands computed for instants that are gone */
+            const int64_t missed = late / period + 1;
+            ts_add(&next, missed * period);
+            atomic_fetch_add_explicit(&L->overruns, 1, memory_order_relaxed);
+            atomic_fetch_add_explicit(&L->skipped, missed, memory_order_relaxed);
+        }
         atomic_fetch_add_explicit(&L->ticks, 1, memory_order_relaxed);
         if (end) break;
     }
@@ -56,6 +64,7 @@ cspr_status cspr_rt_loop_start(cspr_rt_loop *L, const cspr_rt_config *cfg, cspr_
     atomic_store(&L->stop_flag, 0);
     atomic_store(&L->ticks, 0);
     atomic_store(&L->overruns, 0);
+    atomic_store(&L->skipped, 0);
     atomic_store(&L->last_compute_ns, 0);
     cspr_rt_report *rep = &L->report;
     memset(rep, 0, sizeof *rep);
@@ -116,6 +125,7 @@ void cspr_rt_loop_join(cspr_rt_loop *L)
     atomic_store(&L->running, 0);
     L->report.ticks = atomic_load(&L->ticks);
     L->report.overruns = atomic_load(&L->overruns);
+    L->report.skipped = atomic_load(&L->skipped);
     if (L->report.mlock_ok) munlockall();
 }
 

@@ -2,13 +2,15 @@
  * velocity / acceleration, the inverse dynamics against an independent Newton-Euler written here from the rotation
  * matrix and its time derivatives, the joint inverse kinematics (finite differences), the simulated plant (static
  * hold, conservative oscillation, slack, Coulomb stiction, encoder quantisation, bad input) and the controller
- * (configuration checks, bad input, tensions always admissible, the TD failure policy).
+ * (configuration checks, a model it cannot run refused, bad input, tensions always admissible, the TD failure
+ * policy) and the real-time loop's overrun rule (missed deadlines skipped, counted).
  * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000). */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #define TEST_RNG_SEED 0x2545F4914F6CDD1Dull
 #include "test_support.h"
@@ -16,6 +18,7 @@
 #include "cspr/dynamics.h"
 #include "cspr/kinematics.h"
 #include "cspr/plant.h"
+#include "cspr/rt_loop.h"
 #include "cspr/tension_distribution.h"
 #include "rotation.h"
 
@@ -835,6 +838,15 @@ static void test_controller_init(void)
     cspr_controller_default_config(&cfg);
     cspr_controller c;
     CHECK(cspr_controller_init(&c, &md, &cfg) == CSPR_OK, "defaults");
+    {
+        /* a robot the controller's TD cannot run (degree of redundancy != 2) is refused at init, clearly */
+        cspr_robot_model m7 = md;
+        m7.m = 7;
+        CHECK(cspr_robot_model_check(&m7) == CSPR_OK, "a 7-cable model is a valid model");
+        CHECK(cspr_controller_init(&c, &m7, &cfg) == CSPR_UNSUPPORTED, "m = 7 refused as unsupported");
+        CHECK(strstr(cspr_status_message(CSPR_UNSUPPORTED), "m = 8") != NULL, "the status says why");
+        CHECK(cspr_controller_init(&c, &md, &cfg) == CSPR_OK, "m = 8 accepted again");
+    }
     const double bad_vals[3] = {-1.0, NAN, INFINITY};
     int rejected = 0, tried = 0;
     for (int v = 0; v < 3; ++v)
@@ -1141,6 +1153,50 @@ static void test_controller_policy(void)
     CHECK(nonneg, "held tensions below t_min");
 }
 
+/* The overrun rule: a tick that runs past its next deadlines makes the loop skip them (counted), never run the
+ * missed ticks back to back. One tick of a 1 kHz loop stalls for 10.5 ms. */
+typedef struct {
+    int64_t start_ns[64];
+    int n;
+} stall_ctx;
+
+static int stall_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
+{
+    (void)period_ns, (void)prev_compute_ns;
+    stall_ctx *s = ctx;
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    s->start_ns[k] = (int64_t)now.tv_sec * 1000000000LL + now.tv_nsec;
+    s->n = (int)k + 1;
+    if (k == 5) {
+        const struct timespec stall = {0, 10500000};
+        nanosleep(&stall, NULL);
+    }
+    return k + 1 >= 40;
+}
+
+static void test_rt_overrun_skips(void)
+{
+    cspr_rt_loop loop;
+    memset(&loop, 0, sizeof loop);
+    stall_ctx s;
+    memset(&s, 0, sizeof s);
+    const cspr_rt_config cfg = {1000.0, 0, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &cfg, stall_tick, &s) == CSPR_OK, "loop start");
+    cspr_rt_loop_join(&loop);
+    CHECK(s.n == 40, "40 ticks (%d)", s.n);
+    CHECK(loop.report.overruns >= 1 && loop.report.skipped >= 9, "overruns %lld, skipped deadlines %lld (>= 9)",
+          (long long)loop.report.overruns, (long long)loop.report.skipped);
+    /* after the stall: no burst. Back to back (< 0.2 ms apart) would be ~10 ticks under the old rule. */
+    int burst = 0;
+    for (int k = 7; k < 20; ++k)
+        if (s.start_ns[k] - s.start_ns[k - 1] < 200000) ++burst;
+    CHECK(burst <= 2, "%d ticks back to back after the stall", burst);
+    /* the ticks stay on the original grid of 1 ms deadlines (start - first start close to a whole ms) */
+    const double after = (double)(s.start_ns[6] - s.start_ns[0]) / 1e6;
+    CHECK(after >= 16.0, "tick 6 started %.2f ms after tick 0 (the next free deadline after 5 + 10.5 ms)", after);
+}
+
 int main(int argc, char **argv)
 {
     const int count = (argc > 1) ? atoi(argv[1]) : 20000;
@@ -1158,5 +1214,6 @@ int main(int argc, char **argv)
     test_controller_bad_input();
     test_controller_policy();
     test_controller_random(count);
+    test_rt_overrun_skips();
     return test_summary();
 }

@@ -93,7 +93,8 @@ typedef struct {
 /* Defaults tuned on the simulated CoGiRo (docs/control.md). */
 void cspr_controller_default_config(cspr_controller_config *cfg);
 
-/* CSPR_INVALID_INPUT for a bad model, non-finite or negative gains, dt <= 0, ... */
+/* CSPR_INVALID_INPUT for a bad model, non-finite or negative gains, dt <= 0, ...; CSPR_UNSUPPORTED for a model
+ * the controller cannot run (m != 8: its tension distribution needs a degree of redundancy of 2). */
 cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *model, const cspr_controller_config *cfg);
 
 /* Forget integrator, filters and warm start (after a stop or a fault reset); seed the held tensions. */

@@ -1,6 +1,8 @@
 /* The real-time loop, the one used by `cspr simulate --realtime` (cspr_rt_run_sim) and by the control service
  * thread (cspr/robot_service.h): a thread that calls a tick function at a fixed rate on absolute deadlines
- * (clock_nanosleep TIMER_ABSTIME on CLOCK_MONOTONIC, so a late tick does not shift the ones after it):
+ * (clock_nanosleep TIMER_ABSTIME on CLOCK_MONOTONIC, so a late tick does not shift the ones after it; a tick that
+ * ends past the next deadline is an overrun, and the deadlines it missed are skipped and counted, never run back to
+ * back):
  * read -> step -> write inside the tick function, nothing else in the loop (no allocation, no I/O).
  *
  * Start-up, before the first tick and never inside the loop: mlockall(MCL_CURRENT | MCL_FUTURE) if asked, CPU
@@ -26,6 +28,7 @@ typedef struct {
 typedef struct {
     int64_t ticks;       /* ticks run */
     int64_t overruns;    /* ticks that finished after the next deadline */
+    int64_t skipped;     /* deadlines skipped after overruns (periods in which no tick started) */
     int64_t logged;      /* samples written (cspr_rt_run_sim) */
     int fifo_ok, mlock_ok, affinity_ok;
     char fifo_message[96], mlock_message[96], affinity_message[96];
@@ -43,7 +46,7 @@ typedef struct {
     pthread_t thread;
     _Atomic int stop_flag;        /* set by cspr_rt_loop_stop */
     _Atomic int running;          /* 1 between a successful start and stop / join */
-    _Atomic int64_t ticks, overruns;
+    _Atomic int64_t ticks, overruns, skipped;
     _Atomic int64_t last_compute_ns; /* duration of the last tick [ns] */
     cspr_rt_report report;        /* written by start (messages) and at the end (ticks, overruns) */
 } cspr_rt_loop;
