@@ -238,7 +238,14 @@ def test_schemas_missing_a_core_verb_refuse_to_load(monkeypatch, tmp_path):
 
 def test_flag_names_match_the_simulation():
     sim = pytest.importorskip("cspr.simulation")
-    bits = [sim.FAULT_TD_FAILED, sim.FAULT_PID_DROPPED, sim.FAULT_TD_HOLD, sim.FAULT_TORQUE_LIMIT, sim.FAULT_KINEMATICS]
+    bits = [
+        sim.FAULT_TD_FAILED,
+        sim.FAULT_PID_DROPPED,
+        sim.FAULT_TD_HOLD,
+        sim.FAULT_TORQUE_LIMIT,
+        sim.FAULT_KINEMATICS,
+        sim.FAULT_PID_SCALED,
+    ]
     assert bits == [1 << i for i in range(len(bus.FAULTS))]
     assert sim.STOP_REASONS == {1 << i: name for i, name in enumerate(bus.STOP_REASONS)}
     assert bus.names_from_bits(sim.FAULT_TD_HOLD | sim.FAULT_KINEMATICS, bus.FAULTS) == ["td_hold", "kinematics"]

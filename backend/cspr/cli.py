@@ -631,7 +631,7 @@ def _add_simulate_parser(sub: Any) -> None:
         "--mismatch",
         default=None,
         metavar="K=V,...",
-        help="plant vs model: factors mass, friction, inertia; geometry_mm (random frame-point error [mm]), seed; "
+        help="plant vs model: factors mass, friction, inertia, stiffness (cable EA); geometry_mm (random frame-point error [mm]), seed; "
         "e.g. mass=1.1,friction=1.2",
     )
     sim.add_argument("--no-friction-ff", action="store_true", help="disable the dry-friction feedforward")

@@ -84,14 +84,25 @@ def write_summary(
 
 
 # --- CSV ---------------------------------------------------------------------------------------------------------
+RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+ACC_UNITS = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
+
+
 def csv_columns(robot_m: int) -> list[str]:
-    """The header of log.csv for m cables (each name with its unit in brackets, unitless ones without)."""
+    """The header of log.csv for m cables (each name with its unit in brackets, unitless ones without).
+
+    One row is one control tick k: the measurement of time t_k (``x``, ``q_meas``, ``t_sim``), the desired state of
+    the same tick (``x_d`` and its Euler-rate velocity ``xd_d`` and acceleration ``xdd_d``, ``q_d`` with the wound-in
+    stretch) and the command computed from them (``t_cmd``, ``torque``, applied over [t_k, t_k + dt])."""
     cols = ["t[s]", "sigma[s]", "phase"]
-    for prefix in ("x_d", "x", "x_eval"):
+    cols += [f"x_d_{a}[{u}]" for a, u in zip(POSE_AXES, POSE_UNITS, strict=True)]
+    cols += [f"xd_d_{a}[{u}]" for a, u in zip(POSE_AXES, RATE_UNITS, strict=True)]
+    cols += [f"xdd_d_{a}[{u}]" for a, u in zip(POSE_AXES, ACC_UNITS, strict=True)]
+    for prefix in ("x", "x_eval"):
         cols += [f"{prefix}_{a}[{u}]" for a, u in zip(POSE_AXES, POSE_UNITS, strict=True)]
     for prefix in ("f", "f_ff"):
         cols += [f"{prefix}_{a}[{u}]" for a, u in zip(WRENCH_AXES, WRENCH_UNITS, strict=True)]
-    for prefix, unit in (("t_cmd", "N"), ("t_sim", "N"), ("torque", "Nm")):
+    for prefix, unit in (("t_cmd", "N"), ("t_sim", "N"), ("torque", "Nm"), ("q_d", "rad"), ("q_meas", "rad")):
         cols += [f"{prefix}_{i + 1}[{unit}]" for i in range(robot_m)]
     cols += ["td_status", "faults", "margin_lambda[N]", "margin_tension[N]", "err_pos[mm]", "err_ori[deg]", "ctrl[us]"]
     return cols
@@ -109,8 +120,8 @@ def csv_table(result: SimulationResult, robot_m: int) -> tuple[np.ndarray, list[
         return a[:, :k]
 
     parts = [block("t", 1), block("sigma", 1), block("phase", 1)]
-    parts += [block(name, 6) for name in ("x_d", "x", "x_eval", "f", "f_ff")]
-    parts += [block(name, robot_m) for name in ("t_cmd", "t_sim", "torque")]
+    parts += [block(name, 6) for name in ("x_d", "xd_d", "xdd_d", "x", "x_eval", "f", "f_ff")]
+    parts += [block(name, robot_m) for name in ("t_cmd", "t_sim", "torque", "q_d", "q_meas")]
     parts += [block("td_status", 1), block("faults", 1), block("margin_lambda", 1), block("margin_tension", 1)]
     parts += [block("err_pos", 1) * 1e3, np.degrees(block("err_ori", 1)), block("ctrl_ns", 1) / 1e3]
     table = np.hstack(parts)
@@ -120,15 +131,49 @@ def csv_table(result: SimulationResult, robot_m: int) -> tuple[np.ndarray, list[
     return table, integer
 
 
-def write_csv(result: SimulationResult, path: Path | str, robot_m: int) -> Path:
-    """Write one row per logged tick (see csv_columns for the header)."""
+def _per_cable(value: Sequence[float] | np.ndarray | float | None, m: int) -> list[float] | None:
+    if value is None:
+        return None
+    a = np.broadcast_to(np.asarray(value, dtype=float), (m,))
+    return [float(v) for v in a]
+
+
+def write_csv(
+    result: SimulationResult,
+    path: Path | str,
+    robot_m: int,
+    *,
+    t_min: Sequence[float] | np.ndarray | float | None = None,
+    t_max: Sequence[float] | np.ndarray | float | None = None,
+    dt_s: float | None = None,
+) -> Path:
+    """Write one row per logged tick (see csv_columns for the header) and its sidecar ``log.csv.json``: the column
+    names and units, the tension bounds t_min / t_max per cable [N], the control period and the logging interval,
+    so that the log can be checked without the robot's config."""
     path = Path(path)
     table, integer = csv_table(result, robot_m)
     fmt = ["%d" if i else "%.10g" for i in integer]
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savetxt(path, table, fmt=fmt, delimiter=",", header=",".join(csv_columns(robot_m)), comments="")
+    side = {
+        "columns": csv_columns(robot_m),
+        "m": robot_m,
+        "t_min_N": _per_cable(t_min, robot_m),
+        "t_max_N": _per_cable(t_max, robot_m),
+        "dt_s": dt_s,
+        "log_every_ticks": result.summary.get("log_every_ticks"),
+        "row": "tick k: measurement of t_k, desired state of the same tick, command applied over [t_k, t_k + dt]",
+        "error": "err_pos = |p_d(t_k) - p(t_k)| [mm], err_ori = rotation angle between R_d and R [deg]",
+    }
+    sidecar_path(path).write_text(json.dumps(jsonable(side), indent=2, allow_nan=False) + "\n")
     log.info("log written to %s (%d rows)", path, len(table))
     return path
+
+
+def sidecar_path(csv_path: Path | str) -> Path:
+    """The JSON sidecar of a log.csv (``log.csv.json``)."""
+    p = Path(csv_path)
+    return p.with_name(p.name + ".json")
 
 
 # --- figures -----------------------------------------------------------------------------------------------------
@@ -265,7 +310,8 @@ def write_all(
     out_dir (created). Returns the paths written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(result, out / CSV_FILE, robot_m)]
+    files = [write_csv(result, out / CSV_FILE, robot_m, t_min=t_min, t_max=t_max, dt_s=result.summary.get("dt_s"))]
+    files.append(sidecar_path(files[0]))
     if plots:
         files.append(plot_tensions(result, out / TENSIONS_FILE, t_min=t_min, t_max=t_max, title=title))
         files.append(plot_tracking(result, out / TRACKING_FILE, title=title and f"Tracking error — {title}"))

@@ -44,6 +44,7 @@ FAULT_PID_DROPPED = 1 << _FAULT_NAMES.index("pid_dropped")
 FAULT_TD_HOLD = 1 << _FAULT_NAMES.index("td_hold")
 FAULT_TORQUE_LIMIT = 1 << _FAULT_NAMES.index("torque_limit")
 FAULT_KINEMATICS = 1 << _FAULT_NAMES.index("kinematics")
+FAULT_PID_SCALED = 1 << _FAULT_NAMES.index("pid_scaled")
 #: Stop reason bit -> name.
 STOP_REASONS: dict[int, str] = {1 << i: name for i, name in enumerate(_core.names()["stop_reasons"])}
 
@@ -120,6 +121,7 @@ class Mismatch(_Strict):
     mass: float = Field(default=1.0, gt=0.1, le=10.0)  # plant mass = factor x model mass
     friction: float = Field(default=1.0, ge=0.0, le=10.0)  # plant viscous and dry friction factor
     inertia: float = Field(default=1.0, gt=0.1, le=10.0)  # plant motor inertia factor
+    stiffness: float = Field(default=1.0, gt=0.1, le=10.0)  # plant cable axial stiffness EA factor
     geometry_mm: float = Field(default=0.0, ge=0.0, le=100.0)  # random frame-point error (seeded) [mm]
     seed: int = 1
 
@@ -151,6 +153,8 @@ class SimConfig(_Strict):
     stop_time_s: float = Field(default=0.5, gt=0.0, le=10.0)  # controlled stop / resume ramp [s]
     max_position_error_m: float = Field(default=0.05, gt=0.0, le=1.0)  # supervisor threshold [m]
     path_check_step_m: float = Field(default=0.05, gt=0.0, le=1.0)  # sampling of the pre-motion check [m]
+    # at each start from rest, the static wrench the model misses (payload, mass error) from the measured tensions
+    estimate_bias: bool = True
 
 
 def model_dict(robot: Robot, payload_kg: float = 0.0, home_pose: Sequence[float] = (0, 0, 2, 0, 0, 0)) -> dict:
@@ -187,6 +191,7 @@ def apply_mismatch(model: dict, mismatch: Mismatch) -> dict:
     true["viscous"] = [v * mismatch.friction for v in model["viscous"]]
     true["dry"] = [v * mismatch.friction for v in model["dry"]]
     true["motor_inertia"] = [v * mismatch.inertia for v in model["motor_inertia"]]
+    true["cable_EA"] = model["cable_EA"] * mismatch.stiffness
     if mismatch.geometry_mm > 0.0:
         rng = np.random.default_rng(mismatch.seed)
         a = np.asarray(model["a"]).reshape(-1, 3)
@@ -310,6 +315,7 @@ class Simulator:
             "n_substeps": c.n_substeps,
             "stop_time_s": c.stop_time_s,
             "max_position_error_m": c.max_position_error_m,
+            "estimate_bias": int(c.estimate_bias),
         }
         status, handle = _core.sim_new(
             self.ctrl_model, ctrl_cfg, self.plant_model, sim_cfg, wp.tolist(), self.limits.model_dump()
@@ -406,12 +412,14 @@ class Simulator:
         self, c: dict, ctrl_ns: np.ndarray, ticks: int, wall: float, report: dict, period: np.ndarray | None
     ) -> dict:
         st = self.state()
+        k = st["stats"]  # every-tick figures, computed in C (the logged rows are a decimated view)
         dt = 1.0 / self.config.rate_hz
         t_cmd = c["t_cmd"]
         steps = np.abs(np.diff(t_cmd, axis=0)).max() if len(t_cmd) > 1 else 0.0
         log_every_ticks = max(1, round((c["t"][1] - c["t"][0]) / dt)) if len(c["t"]) > 1 else 1
-        err_mm = c["err_pos"] * 1e3
         faults = c["faults"].astype(int)
+        n_err = max(1, int(k["err_ticks"]))
+        t_min = np.asarray(self.ctrl_model["t_min"], dtype=float)
         summary = {
             "duration_s": float(st["t"]),
             "motion_duration_s": float(self.duration_s),
@@ -421,12 +429,19 @@ class Simulator:
             "td_failures": int(st["td_failures"]),
             "min_tension_N": float(t_cmd.min()),
             "max_tension_N": float(t_cmd.max()),
-            "min_simulated_tension_N": float(c["t_sim"].min()),
-            "max_tension_step_N": float(steps / log_every_ticks),
+            "min_simulated_tension_N": float(k["min_sim_tension"]),
+            "min_margin_to_t_min_N": float(k["min_margin_tmin"]),
+            "min_margin_to_t_max_N": float(k["min_margin_tmax"]),
+            "max_tension_step_N": float(k["max_tension_step"]),
             "max_tension_step_logged_N": float(steps),
-            "tracking_error_max_mm": float(err_mm.max()),
-            "tracking_error_rms_mm": float(np.sqrt(np.mean(err_mm**2))),
-            "orientation_error_max_deg": float(np.degrees(c["err_ori"].max())),
+            "tracking_error_max_mm": float(k["err_pos_max"] * 1e3),
+            "tracking_error_rms_mm": float(math.sqrt(k["err_pos_sq_sum"] / n_err) * 1e3),
+            "orientation_error_max_deg": float(math.degrees(k["err_ori_max"])),
+            "slack_ticks": int(k["slack_ticks"]),
+            "pid_scaled_ticks": int(k["pid_scaled_ticks"]),
+            "dt_s": dt,
+            "t_min_N": t_min.tolist(),
+            "t_max_N": list(self.ctrl_model["t_max"]),
             "tick_us_p50": float(np.percentile(ctrl_ns, 50) / 1e3),
             "tick_us_p99": float(np.percentile(ctrl_ns, 99) / 1e3),
             "tick_us_max": float(ctrl_ns.max() / 1e3),

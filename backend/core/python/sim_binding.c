@@ -156,6 +156,8 @@ int cspr_py_parse_sim_config(PyObject *osc, cspr_sim_config *sc)
         cspr_py_dict_double(osc, "stop_time_s", &sc->stop_time_s) < 0 ||
         cspr_py_dict_double(osc, "max_position_error_m", &sc->max_position_error_m) < 0)
         return -1;
+    /* optional (default 1): estimate the model's static wrench bias from measured tensions at each start */
+    if (PyDict_GetItemString(osc, "estimate_bias") && dict_int(osc, "estimate_bias", &sc->estimate_bias) < 0) return -1;
     return 0;
 }
 
@@ -264,11 +266,18 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
     if (!s) return NULL;
     cspr_drive_report rep;
     s->io.report(s->io.ctx, &rep);
-    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L}", "t", s->t, "sigma", s->sigma, "phase", s->phase,
-                         "stop_reasons", s->sup.stop_reasons, "td_failures", (long long)s->sup.td_failures,
-                         "torque_limit_ticks", (long long)s->sup.torque_limit_ticks, "slack_events",
-                         (int)rep.slack_events, "finished", cspr_sim_finished(s), "duration",
-                         cspr_trajectory_duration(&s->traj), "tick", (long long)s->tick);
+    const cspr_sim_stats *k = &s->stats;
+    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L,s:{s:L,s:L,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:L,s:L}}",
+                         "t", s->t, "sigma", s->sigma, "phase", s->phase, "stop_reasons", s->sup.stop_reasons,
+                         "td_failures", (long long)s->sup.td_failures, "torque_limit_ticks",
+                         (long long)s->sup.torque_limit_ticks, "slack_events", (int)rep.slack_events, "finished",
+                         cspr_sim_finished(s), "duration", cspr_trajectory_duration(&s->traj), "tick",
+                         (long long)s->tick, "stats", "ticks", (long long)k->ticks, "err_ticks",
+                         (long long)k->err_ticks, "err_pos_max", k->err_pos_max, "err_pos_sq_sum", k->err_pos_sq_sum,
+                         "err_ori_max", k->err_ori_max, "max_tension_step", k->max_tension_step, "min_margin_tmin",
+                         k->min_margin_tmin, "min_margin_tmax", k->min_margin_tmax, "min_sim_tension",
+                         k->min_sim_tension, "slack_ticks", (long long)k->slack_ticks, "pid_scaled_ticks",
+                         (long long)k->pid_scaled_ticks);
 }
 
 PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs)

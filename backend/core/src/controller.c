@@ -14,12 +14,13 @@
 #include "vec3.h"
 
 /* Names of the CSPR_CTRL_FAULT_* bits, bit order (the bus and the Python side take them from here). */
-static const char *const FAULT_NAMES[CSPR_CTRL_FAULT_COUNT] = {"td_failed", "pid_dropped", "td_hold", "torque_limit",
-                                                               "kinematics"};
+static const char *const FAULT_NAMES[CSPR_CTRL_FAULT_COUNT] = {"td_failed",    "pid_dropped", "td_hold",
+                                                               "torque_limit", "kinematics",  "pid_scaled"};
 
 const char *cspr_ctrl_fault_name(int k) { return (k >= 0 && k < CSPR_CTRL_FAULT_COUNT) ? FAULT_NAMES[k] : "unknown"; }
 
 #define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
+#define CSPR_PID_SCALE_ITER 4 /* bisection steps on the PID fraction when f_ff + f_PID is infeasible (1/16 resolution) */
 
 void cspr_controller_default_config(cspr_controller_config *cfg)
 {
@@ -85,6 +86,39 @@ void cspr_controller_reset(cspr_controller *c, const double t_hold[])
     c->have_prev = 0;
     if (t_hold)
         for (int i = 0; i < c->model.m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = t_hold[i];
+}
+
+cspr_status cspr_controller_estimate_bias(cspr_controller *c, const double x[6], const double t_meas[])
+{
+    if (!c || !x || !t_meas) return CSPR_INVALID_INPUT;
+    const cspr_robot_model *md = &c->model;
+    const int m = md->m;
+    for (int j = 0; j < 6; ++j)
+        if (!isfinite(x[j])) return CSPR_INVALID_INPUT;
+    for (int i = 0; i < m; ++i)
+        if (!isfinite(t_meas[i]) || t_meas[i] < 0.0) return CSPR_INVALID_INPUT;
+    double W[6 * CSPR_MAX_CABLES], f0[6];
+    const double zero[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    cspr_status st = cspr_wrench_matrix(&md->a[0][0], &md->b[0][0], m, x, W, NULL);
+    if (st != CSPR_OK) return st;
+    st = cspr_inverse_dynamics(md, x, zero, zero, f0); /* the model's static wrench at x */
+    if (st != CSPR_OK) return st;
+    /* a plausible bias: at most half the model's weight [N], and that weight on a 1 m lever [N m]: beyond that the
+     * model (payload declared) is wrong, not off, and the clamp keeps a bad reading from commanding it */
+    const double weight = md->mass * sqrt(dot3(md->gravity, md->gravity));
+    for (int j = 0; j < 6; ++j) {
+        double w = 0.0;
+        for (int i = 0; i < m; ++i) w += W[j * m + i] * t_meas[i];
+        const double lim = 0.5 * weight * 1.0;
+        c->f_bias[j] = cspr_dmin(cspr_dmax(w - f0[j], -lim), lim);
+        /* the feedforward now holds the measured static wrench; the integrator, which held (part of) it, restarts
+         * from zero (at rest, in steady state, the commanded wrench stays the same) */
+        c->integral[j] = 0.0;
+    }
+    /* the motors sit where the measured tensions stretch the cables: the stretch wound into q_d starts there, so the
+     * first joint error is the pose error, not a stretch the model did not expect */
+    for (int i = 0; i < m; ++i) c->t_stretch[i] = c->t_ff[i] = c->t_last[i] = t_meas[i];
+    return CSPR_OK;
 }
 
 cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
@@ -205,6 +239,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         out->compute_ns = cspr_monotonic_ns() - t0;
         return st;
     }
+    /* the static wrench the model misses (payload, mass error), estimated at rest from the measured tensions */
+    for (int j = 0; j < 6; ++j) out->f_ff[j] += c->f_bias[j];
     /* f_ff is smooth and the stretch is low-passed: its tensions are refreshed every STRETCH_DECIMATION ticks (and
      * on demand by the failure policy below), which keeps the tick at one TD most of the time */
     cspr_td_result td_ff;
@@ -254,16 +290,41 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     cspr_td_result td;
     st = cspr_td_solve_factored(&qr, out->f, md->t_min, md->t_max, &c->warm, &td);
     out->td_status = st;
+    out->pid_scale = 1.0;
     int integrate = in->integrate;
     if (!cspr_status_is_success(st)) {
-        out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
+        /* f_ff + f_PID is not balanceable within [t_min, t_max]. The feedforward alone first (solved afresh if this
+         * tick did not), then the largest fraction alpha of the PID wrench that is (bisection, CSPR_PID_SCALE_ITER
+         * TD calls): the correction saturates instead of vanishing, and the integrator, frozen, is scaled by alpha
+         * so that the wind-up that made the wrench infeasible unwinds (a held, wound-up integrator kept the wrench
+         * infeasible for good: 158 456 ticks of failure and a platform held 61 mm off). */
         integrate = 0;
         if (!have_ff) st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
-        st = st_ff;
-        td = td_ff;
-        if (cspr_status_is_success(st)) {
-            out->faults |= CSPR_CTRL_FAULT_PID_DROPPED;
-            for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j];
+        if (cspr_status_is_success(st_ff)) {
+            double lo = 0.0, hi = 1.0, f_try[6];
+            cspr_td_result td_try;
+            td = td_ff;
+            st = st_ff;
+            for (int it = 0; it < CSPR_PID_SCALE_ITER; ++it) {
+                const double mid = 0.5 * (lo + hi);
+                for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + mid * f_pid[j];
+                const cspr_status s_try = cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
+                if (cspr_status_is_success(s_try)) lo = mid, td = td_try, st = s_try;
+                else hi = mid;
+            }
+            out->pid_scale = lo;
+            for (int j = 0; j < 6; ++j) {
+                out->f[j] = out->f_ff[j] + lo * f_pid[j];
+                c->integral[j] *= lo;
+            }
+            if (lo > 0.0) {
+                out->faults |= CSPR_CTRL_FAULT_PID_SCALED;
+            } else {
+                out->faults |= CSPR_CTRL_FAULT_TD_FAILED | CSPR_CTRL_FAULT_PID_DROPPED;
+            }
+        } else {
+            out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
+            st = st_ff;
         }
     }
     if (cspr_status_is_success(st)) {

@@ -18,7 +18,8 @@ typedef struct {
 
 #define FIELD(f, n) {#f, (int)(offsetof(cspr_sim_sample, f) / sizeof(double)), n}
 static const field_t FIELDS[] = {
-    FIELD(t, 1), FIELD(sigma, 1), FIELD(phase, 1), FIELD(x_d, 6), FIELD(xd_d, 6), FIELD(x, 6), FIELD(xd, 6),
+    FIELD(t, 1), FIELD(sigma, 1), FIELD(phase, 1), FIELD(x_d, 6), FIELD(xd_d, 6), FIELD(xdd_d, 6), FIELD(x, 6),
+    FIELD(xd, 6),
     FIELD(x_eval, 6), FIELD(f, 6), FIELD(f_ff, 6), FIELD(dx, 6), FIELD(t_cmd, CSPR_MAX_CABLES),
     FIELD(t_sim, CSPR_MAX_CABLES), FIELD(torque, CSPR_MAX_CABLES), FIELD(q_d, CSPR_MAX_CABLES),
     FIELD(q_meas, CSPR_MAX_CABLES), FIELD(td_status, 1), FIELD(faults, 1), FIELD(margin_lambda, 1),
@@ -41,6 +42,7 @@ void cspr_sim_default_config(cspr_sim_config *cfg)
     cfg->n_substeps = 1; /* converged: 1, 2 and 4 substeps agree to 1 um on Table I (docs/control.md) */
     cfg->stop_time_s = 0.5;
     cfg->max_position_error_m = 0.05;
+    cfg->estimate_bias = 1;
 }
 
 /* Static-equilibrium tensions of a model at pose x (centroid TD). */
@@ -87,6 +89,7 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
     s->phase = CSPR_MOTION_HOLD;
     s->ctrl_mass_target = ctrl_model->mass;
     s->io.read(s->io.ctx, &s->meas);
+    s->stats.min_margin_tmin = s->stats.min_margin_tmax = s->stats.min_sim_tension = INFINITY;
     return CSPR_OK;
 }
 
@@ -106,6 +109,13 @@ static void ramp(cspr_sim *s, double to, int phase)
 
 void cspr_sim_start(cspr_sim *s)
 {
+    /* at rest before the motion: the static wrench the model misses, from the measured tensions (when the drives
+     * measure them), into the feedforward */
+    if (s->cfg.estimate_bias && s->phase == CSPR_MOTION_HOLD && s->meas.tension_valid && !s->brake) {
+        double x[6];
+        cspr_sim_desired_pose(s, x);
+        cspr_controller_estimate_bias(&s->ctrl, x, s->meas.tension);
+    }
     /* the trajectory starts from rest at a waypoint and accelerates smoothly by itself: no ramp needed */
     s->phase = CSPR_MOTION_RUN;
     s->sigma_dot = 1.0;
@@ -224,15 +234,46 @@ int cspr_sim_finished(const cspr_sim *s)
     return s->phase == CSPR_MOTION_HOLD && s->sigma >= cspr_trajectory_duration(&s->traj);
 }
 
+/* The every-tick figures (cspr_sim_stats). */
+static void update_stats(cspr_sim *s, const cspr_drive_measurement *ms, const double x_d[6],
+                         const cspr_controller_output *out, double err_pos, double err_ori, int ran)
+{
+    cspr_sim_stats *st = &s->stats;
+    const cspr_robot_model *md = &s->ctrl.model;
+    ++st->ticks;
+    (void)x_d;
+    if (ms->pose_valid) {
+        ++st->err_ticks;
+        st->err_pos_max = cspr_dmax(st->err_pos_max, err_pos);
+        st->err_pos_sq_sum += err_pos * err_pos;
+        st->err_ori_max = cspr_dmax(st->err_ori_max, err_ori);
+    }
+    if (ms->tension_valid)
+        for (int i = 0; i < md->m; ++i) st->min_sim_tension = cspr_dmin(st->min_sim_tension, ms->tension[i]);
+    if (ms->slack_mask) ++st->slack_ticks;
+    if (out->faults & CSPR_CTRL_FAULT_PID_SCALED) ++st->pid_scaled_ticks;
+    if (!ran) {
+        s->have_t_prev = 0; /* brakes: the next controller tick starts a new sequence of steps */
+        return;
+    }
+    for (int i = 0; i < md->m; ++i) {
+        if (s->have_t_prev) st->max_tension_step = cspr_dmax(st->max_tension_step, fabs(out->tensions[i] - s->t_prev[i]));
+        st->min_margin_tmin = cspr_dmin(st->min_margin_tmin, out->tensions[i] - md->t_min[i]);
+        st->min_margin_tmax = cspr_dmin(st->min_margin_tmax, md->t_max[i] - out->tensions[i]);
+        s->t_prev[i] = out->tensions[i];
+    }
+    s->have_t_prev = 1;
+}
+
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
 {
-    advance_path(s);
     s->ctrl.model.mass = cspr_ramp_toward(s->ctrl.model.mass, s->ctrl_mass_target, s->ctrl_mass_rate * s->cfg.dt);
-    /* 1. read the drives; without a trustworthy measurement the loop cannot be closed: brakes */
+    /* 1. read the drives at t_k; without a trustworthy measurement the loop cannot be closed: brakes */
     cspr_drive_measurement meas;
     const cspr_status rst = s->io.read(s->io.ctx, &meas);
     if (cspr_supervisor_check_drives(&s->sup, rst, &meas)) cspr_sim_brake(s, 1);
-    /* 2. the desired state at the present path time */
+    /* 2. the desired state at the path time of this same tick, sigma_k: the controller compares the measurement of
+     * t_k with it, and the logged error is |p_d(sigma_k) - p(t_k)| (the path advances after the write) */
     cspr_controller_input in;
     double x[6], v[6], a[6];
     cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);
@@ -244,9 +285,13 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     const int m = s->ctrl.model.m;
     memcpy(in.q_meas, meas.q, sizeof(double) * (size_t)m);
     in.integrate = 1;
+    const double t_k = s->t;
+    const double sigma_k = s->sigma;
+    const int phase_k = s->phase;
     /* 3. the controller */
     cspr_controller_output out;
     cspr_status st = CSPR_OK;
+    const int ran = !s->brake;
     if (s->brake) {
         /* brakes on: the controller is not run; report the held tensions, no torque */
         memset(&out, 0, sizeof out);
@@ -257,30 +302,45 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     }
     /* 4. the supervisor: a TD failure stops the motion smoothly on the path */
     if (cspr_supervisor_check_controller(&s->sup, out.faults)) cspr_sim_pause(s);
-    /* 5. write the drives (the simulated plant advances by dt) */
+    /* 5. write the drives (the simulated plant advances by dt), then the path time */
     cspr_drive_command cmd;
     cmd.m = m;
     memcpy(cmd.torque, out.torque, sizeof(double) * (size_t)m);
     cmd.brake = s->brake;
     cmd.tick = s->tick;
     const cspr_status pst = s->io.write(s->io.ctx, &cmd);
+    advance_path(s);
     s->t += s->cfg.dt;
     ++s->tick;
-    /* 6. the state that command produced: a large tracking error stops the motion smoothly on the path */
+    /* 6. the state that command produced (t_k+1) against the desired pose of sigma_k+1: a large tracking error stops
+     * the motion smoothly on the path */
     s->io.read(s->io.ctx, &s->meas);
-    if (cspr_supervisor_check_motion(&s->sup, in.x_d, &s->meas)) cspr_sim_pause(s);
+    double x_next[6];
+    cspr_trajectory_eval(&s->traj, s->sigma, x_next, NULL, NULL);
+    if (cspr_supervisor_check_motion(&s->sup, x_next, &s->meas)) cspr_sim_pause(s);
     s->last_ctrl_ns = out.compute_ns;
     memcpy(s->last_tp, out.tp, sizeof s->last_tp);
     memcpy(s->last_nullspace, out.nullspace, sizeof s->last_nullspace);
+    /* the same-tick error of the measurement the controller used */
+    double err_pos = 0.0, err_ori = 0.0;
+    if (meas.pose_valid) {
+        const double ep[3] = {in.x_d[0] - meas.pose[0], in.x_d[1] - meas.pose[1], in.x_d[2] - meas.pose[2]};
+        err_pos = sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2]);
+        err_ori = cspr_orientation_error(in.x_d + 3, meas.pose + 3);
+    }
+    update_stats(s, &meas, in.x_d, &out, err_pos, err_ori, ran);
     if (sample) {
-        const cspr_drive_measurement *ms = &s->meas;
+        /* one row = tick k: the measurement of t_k, the desired state of sigma_k and the command computed from them
+         * (applied over [t_k, t_k+1]) */
+        const cspr_drive_measurement *ms = &meas;
         memset(sample, 0, sizeof *sample);
-        sample->t = s->t;
-        sample->sigma = s->sigma;
-        sample->phase = s->phase;
+        sample->t = t_k;
+        sample->sigma = sigma_k;
+        sample->phase = phase_k;
         for (int j = 0; j < 6; ++j) {
             sample->x_d[j] = in.x_d[j];
             sample->xd_d[j] = in.xd_d[j];
+            sample->xdd_d[j] = in.xdd_d[j];
             sample->x[j] = ms->pose[j];
             sample->xd[j] = ms->pose_rate[j];
             sample->x_eval[j] = out.x_eval[j];
@@ -303,8 +363,8 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         memcpy(sample->vertices, out.vertices, sizeof(double) * 2 * (size_t)out.n_vertices);
         sample->centroid[0] = out.centroid[0];
         sample->centroid[1] = out.centroid[1];
-        sample->err_pos = s->sup.last_err_pos;
-        sample->err_ori = ms->pose_valid ? cspr_orientation_error(in.x_d + 3, ms->pose + 3) : 0.0;
+        sample->err_pos = err_pos;
+        sample->err_ori = err_ori;
         sample->ctrl_ns = (double)out.compute_ns;
         sample->slack_mask = ms->slack_mask;
     }

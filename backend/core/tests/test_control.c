@@ -1023,6 +1023,7 @@ static void test_controller_random(int count)
     double t0[8];
     seeded_controller(&c, &md, t0);
     int n_ok = 0, n_pid_dropped = 0, n_hold = 0, n_rejected = 0, n_invalid = 0, bad_bounds = 0, bad_policy = 0;
+    int n_scaled = 0;
     int bad_torque = 0, bad_residual = 0;
     double t_prev[8];
     memcpy(t_prev, t0, sizeof t_prev);
@@ -1080,6 +1081,7 @@ static void test_controller_random(int count)
             const int dropped = (out.faults & CSPR_CTRL_FAULT_PID_DROPPED) != 0;
             const int hold = (out.faults & CSPR_CTRL_FAULT_TD_HOLD) != 0;
             if (dropped == hold) ++bad_policy; /* exactly one of the two */
+            if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) ++bad_policy; /* a scaled PID is not a failure */
             if (dropped) {
                 ++n_pid_dropped;
                 if (maxdiff(out.f, out.f_ff, 6) != 0.0) ++bad_policy;
@@ -1088,6 +1090,10 @@ static void test_controller_random(int count)
                 ++n_hold;
                 if (maxdiff(out.tensions, t_prev, 8) != 0.0) ++bad_policy;
             }
+        } else if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
+            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible */
+            ++n_scaled;
+            if (cspr_status_is_success(out.td_status) || !(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
         } else {
             ++n_ok;
             if (!cspr_status_is_success(out.td_status)) ++bad_policy;
@@ -1113,8 +1119,9 @@ static void test_controller_random(int count)
     CHECK(bad_torque == 0, "%d non-finite or over-limit torques", bad_torque);
     CHECK(bad_policy == 0, "%d ticks breaking the failure policy", bad_policy);
     CHECK(bad_residual == 0, "%d ticks with W t != f (worst %.3g)", bad_residual, worst_res);
-    CHECK(n_ok > count / 10 && n_pid_dropped > 0 && n_hold > 0 && n_rejected > 0,
-          "all branches: ok %d dropped %d hold %d rejected %d", n_ok, n_pid_dropped, n_hold, n_rejected);
+    CHECK(n_ok > count / 10 && n_pid_dropped > 0 && n_hold > 0 && n_rejected > 0 && n_scaled > 0,
+          "all branches: ok %d scaled %d dropped %d hold %d rejected %d", n_ok, n_scaled, n_pid_dropped, n_hold,
+          n_rejected);
     printf("controller random (%d ticks): TD ok %d, PID dropped %d, held %d, rejected input/pose %d (invalid %d); "
            "tensions always in bounds, worst residual %.2g\n",
            count, n_ok, n_pid_dropped, n_hold, n_rejected, n_invalid, worst_res);
@@ -1143,6 +1150,27 @@ static void test_controller_policy(void)
     CHECK(tensions_in_bounds(&md, out.tensions), "dropped-PID tensions in bounds");
     CHECK(maxdiff(out.f, out.f_ff, 6) == 0.0, "f = f_ff after dropping the PID");
     memcpy(t_good, out.tensions, sizeof t_good);
+    {
+        /* a correction a little too large: scaled down, not dropped, no failure (the motion goes on) */
+        cspr_controller cs;
+        cspr_robot_model ms;
+        double ts[8];
+        seeded_controller(&cs, &ms, ts);
+        cspr_controller_step(&cs, &in, &out);
+        double scale_seen = 1.0;
+        int scaled_ok = 0;
+        for (double e = 0.002; e < 0.5 && !scaled_ok; e *= 1.3) {
+            cspr_controller_input mid = in;
+            for (int i = 0; i < 8; ++i) mid.q_meas[i] += ((i % 2) ? 1.0 : -1.0) * e / ms.r[i];
+            cspr_controller_reset(&cs, ts);
+            cspr_controller_step(&cs, &mid, &out);
+            if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
+                scaled_ok = !(out.faults & CSPR_CTRL_FAULT_TD_FAILED) && tensions_in_bounds(&ms, out.tensions);
+                scale_seen = out.pid_scale;
+            }
+        }
+        CHECK(scaled_ok && scale_seen > 0.0 && scale_seen < 1.0, "PID scaled by %g without a TD failure", scale_seen);
+    }
     cspr_controller_input acc = in;
     acc.xdd_d[2] = -50.0; /* 5 g downwards: the cables would have to push */
     CHECK(cspr_controller_step(&c, &acc, &out) == CSPR_OK, "infeasible tick");

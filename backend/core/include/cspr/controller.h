@@ -7,10 +7,13 @@
  *   Gamma = I_m qdd_d + F_v qd_d + F_s sgn_eps(qd_d) + tau_TD                    (21)
  *
  * W and J+ are evaluated at the desired pose x_d (motor angles are the only measurement, as on CoGiRo).
- * When the TD finds no admissible tensions, the controller never commands a pushing cable (policy, in order):
- *   1. use the feedforward wrench's tensions (f = f_ff, already solved this tick): flag CSPR_CTRL_FAULT_PID_DROPPED;
- *   2. else hold the last admissible tensions: flag CSPR_CTRL_FAULT_TD_HOLD;
- * and in both cases raise CSPR_CTRL_FAULT_TD_FAILED, which the supervisor turns into a controlled stop.
+ * When the TD finds no admissible tensions for f_ff + f_PID, the controller never commands a pushing cable (policy,
+ * in order, within the tick; the integrator is frozen and scaled by alpha):
+ *   1. the largest fraction alpha in (0, 1) of the PID wrench with which f_ff + alpha f_PID is feasible (bisection to
+ *      1/16): flag CSPR_CTRL_FAULT_PID_SCALED, a saturation, not a failure (the motion goes on, counted);
+ *   2. else (alpha = 0) the feedforward wrench's tensions: flags CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
+ *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
+ * CSPR_CTRL_FAULT_TD_FAILED is what the supervisor turns into a controlled stop.
  * Real-time safe: init copies the configuration; step does no allocation, no I/O. */
 #ifndef CSPR_CONTROLLER_H
 #define CSPR_CONTROLLER_H
@@ -25,7 +28,8 @@
 #define CSPR_CTRL_FAULT_TD_HOLD 4         /* held the last admissible tensions */
 #define CSPR_CTRL_FAULT_TORQUE_LIMIT 8    /* a motor torque was clamped to its limit */
 #define CSPR_CTRL_FAULT_KINEMATICS 16     /* IK / W failed at x_d (degenerate geometry, rank) */
-#define CSPR_CTRL_FAULT_COUNT 5           /* number of fault bits above */
+#define CSPR_CTRL_FAULT_PID_SCALED 32     /* f_ff + f_PID infeasible: used f_ff + alpha f_PID, 0 < alpha < 1 (no stop) */
+#define CSPR_CTRL_FAULT_COUNT 6           /* number of fault bits above */
 
 /* Name of fault bit index k (bit 1 << k): "td_failed", "pid_dropped", ...; "unknown" out of range. The one table. */
 const char *cspr_ctrl_fault_name(int k);
@@ -58,6 +62,7 @@ typedef struct {
     double dx_prev[6];
     double dx_dot[6];             /* filtered d(dx)/dt */
     double t_last[CSPR_MAX_CABLES];/* last admissible tensions [N] */
+    double f_bias[6];             /* static wrench the model misses, added to f_ff [N, N m] (estimate_bias) */
     double t_stretch[CSPR_MAX_CABLES]; /* low-passed tensions for the stretch compensation [N] */
     int have_prev;
     int64_t tick;                 /* steps since init */
@@ -79,6 +84,7 @@ typedef struct {
     double dq[CSPR_MAX_CABLES];           /* joint error q_d - q_meas [rad] */
     double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
     int td_status;                        /* status of the first TD call */
+    double pid_scale;                     /* fraction of the PID wrench in f (1; < 1 under the failure policy) */
     int faults;                           /* CSPR_CTRL_FAULT_* bits of this tick */
     int n_vertices;                       /* feasible polygon, in the TD's lambda plane */
     double vertices[CSPR_MAX_VERTICES * 2];
@@ -99,6 +105,14 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
 
 /* Forget integrator, filters and warm start (after a stop or a fault reset); seed the held tensions. */
 void cspr_controller_reset(cspr_controller *c, const double t_hold[]);
+
+/* Estimate, at rest at pose x [m, rad], the static wrench the model misses (payload or mass error) from the
+ * measured tensions t_meas [N]: f_bias = W(x) t_meas - g_model(x), clamped per axis to half the model's weight [N]
+ * (and that on a 1 m lever [N m]). From then on f_ff includes it (feedforward, its TD, the stretch); the
+ * integrator, which held it so far, restarts from zero; the stretch starts from t_meas. Call at rest only
+ * (before a motion starts, after a payload ramp): during motion the tensions carry dynamics and friction.
+ * CSPR_INVALID_INPUT for non-finite input or negative tensions. */
+cspr_status cspr_controller_estimate_bias(cspr_controller *c, const double x[6], const double t_meas[]);
 
 /* One tick. Returns CSPR_OK, or CSPR_INVALID_INPUT / CSPR_DEGENERATE_GEOMETRY / CSPR_RANK_DEFICIENT when the
  * input or the pose is unusable, in which case out->torque holds the last admissible tensions' torques. */

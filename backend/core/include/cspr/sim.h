@@ -26,7 +26,24 @@ typedef struct {
     int n_substeps;               /* plant integration steps per tick */
     double stop_time_s;           /* duration of a controlled stop / resume ramp [s] */
     double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] */
+    int estimate_bias;            /* 1: at each start from rest, cspr_controller_estimate_bias from measured tensions */
 } cspr_sim_config;
+
+/* Figures over every tick (the Python summary's source; logged rows are a decimated view). The tracking error is
+ * |p_d(sigma_k) - p(t_k)|: the desired pose of the same tick as the measurement the controller used. */
+typedef struct {
+    int64_t ticks;                /* ticks stepped */
+    int64_t err_ticks;            /* ticks with a measured pose (the error statistics' count) */
+    double err_pos_max;           /* max |p_d - p| [m] */
+    double err_pos_sq_sum;        /* sum of |p_d - p|^2 [m^2] (rms = sqrt(sum / err_ticks)) */
+    double err_ori_max;           /* max rotation angle between R_d and R [rad] */
+    double max_tension_step;      /* max over ticks and cables of |t_cmd(k) - t_cmd(k-1)| [N] (controller ticks) */
+    double min_margin_tmin;       /* min over ticks and cables of t_cmd - t_min [N] */
+    double min_margin_tmax;       /* min over ticks and cables of t_max - t_cmd [N] */
+    double min_sim_tension;       /* min over ticks and cables of the measured tension [N] (0: a slack cable) */
+    int64_t slack_ticks;          /* ticks with at least one slack cable */
+    int64_t pid_scaled_ticks;     /* ticks whose PID wrench was scaled down to stay feasible */
+} cspr_sim_stats;
 
 typedef struct {
     cspr_controller ctrl;
@@ -46,6 +63,9 @@ typedef struct {
     int64_t last_ctrl_ns;         /* controller compute time of the last tick [ns] */
     double ctrl_mass_target;      /* the controller model's mass being ramped to [kg] */
     double ctrl_mass_rate;        /* its ramp rate [kg/s] */
+    cspr_sim_stats stats;         /* every-tick figures since init (not from logged rows) */
+    double t_prev[CSPR_MAX_CABLES];       /* the previous tick's commanded tensions [N] (for the per-tick step) */
+    int have_t_prev;              /* 0 until a tick ran the controller (and after the brakes) */
     double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
     double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
 } cspr_sim;
@@ -53,7 +73,7 @@ typedef struct {
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
 typedef struct {
     double t, sigma, phase;
-    double x_d[6], xd_d[6], x[6], xd[6], x_eval[6];
+    double x_d[6], xd_d[6], xdd_d[6], x[6], xd[6], x_eval[6]; /* desired pose, rate and acceleration, measured */
     double f[6], f_ff[6], dx[6];
     double t_cmd[CSPR_MAX_CABLES], t_sim[CSPR_MAX_CABLES], torque[CSPR_MAX_CABLES];
     double q_d[CSPR_MAX_CABLES], q_meas[CSPR_MAX_CABLES];
