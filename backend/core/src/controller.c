@@ -20,7 +20,10 @@ static const char *const FAULT_NAMES[CSPR_CTRL_FAULT_COUNT] = {"td_failed",    "
 const char *cspr_ctrl_fault_name(int k) { return (k >= 0 && k < CSPR_CTRL_FAULT_COUNT) ? FAULT_NAMES[k] : "unknown"; }
 
 #define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
-#define CSPR_PID_SCALE_ITER 4 /* bisection steps on the PID fraction when f_ff + f_PID is infeasible (1/16 resolution) */
+#define CSPR_PID_SCALE_DOWN 8 /* halvings of the PID fraction tried when f_ff + f_PID is infeasible (down to 1/256) */
+#define CSPR_PID_SCALE_ITER 2 /* then bisection steps between the first feasible fraction and twice it */
+#define CSPR_PID_BLEED 0.99   /* integrator factor per tick while even 1/256 of the PID is infeasible (time constant
+                               * 50 ms at 2 kHz) */
 
 void cspr_controller_default_config(cspr_controller_config *cfg)
 {
@@ -294,10 +297,11 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     int integrate = in->integrate;
     if (!cspr_status_is_success(st)) {
         /* f_ff + f_PID is not balanceable within [t_min, t_max]. The feedforward alone first (solved afresh if this
-         * tick did not), then the largest fraction alpha of the PID wrench that is (bisection, CSPR_PID_SCALE_ITER
-         * TD calls): the correction saturates instead of vanishing, and the integrator, frozen, is scaled by alpha
-         * so that the wind-up that made the wrench infeasible unwinds (a held, wound-up integrator kept the wrench
-         * infeasible for good: 158 456 ticks of failure and a platform held 61 mm off). */
+         * tick did not), then the largest fraction alpha of the PID wrench that is (at most 10 TD calls): the
+         * correction saturates instead of vanishing, and the integrator is frozen (anti-windup); if no fraction is
+         * feasible it is bled, so that a wind-up that made the wrench infeasible unwinds (dropping the PID and
+         * holding a wound-up integrator kept the wrench infeasible for good: 158 456 ticks of failure and a
+         * platform held 61 mm off). */
         integrate = 0;
         if (!have_ff) st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
         if (cspr_status_is_success(st_ff)) {
@@ -305,7 +309,15 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
             cspr_td_result td_try;
             td = td_ff;
             st = st_ff;
-            for (int it = 0; it < CSPR_PID_SCALE_ITER; ++it) {
+            /* geometric search first (alpha = 1/2, 1/4, ... 1/2^CSPR_PID_SCALE_DOWN): a large error keeps a small
+             * but non-zero correction, so the platform is pulled back instead of held off; then bisection */
+            for (int it = 1; it <= CSPR_PID_SCALE_DOWN && lo == 0.0; ++it) {
+                const double a = ldexp(1.0, -it);
+                for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + a * f_pid[j];
+                const cspr_status s_try = cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
+                if (cspr_status_is_success(s_try)) lo = a, hi = 2.0 * a, td = td_try, st = s_try;
+            }
+            for (int it = 0; it < CSPR_PID_SCALE_ITER && lo > 0.0; ++it) {
                 const double mid = 0.5 * (lo + hi);
                 for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + mid * f_pid[j];
                 const cspr_status s_try = cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
@@ -315,7 +327,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
             out->pid_scale = lo;
             for (int j = 0; j < 6; ++j) {
                 out->f[j] = out->f_ff[j] + lo * f_pid[j];
-                c->integral[j] *= lo;
+                /* alpha = 0: the integrator's wind-up is what is infeasible: bleed it */
+                if (lo == 0.0) c->integral[j] *= CSPR_PID_BLEED;
             }
             if (lo > 0.0) {
                 out->faults |= CSPR_CTRL_FAULT_PID_SCALED;

@@ -8,10 +8,12 @@
  *
  * W and J+ are evaluated at the desired pose x_d (motor angles are the only measurement, as on CoGiRo).
  * When the TD finds no admissible tensions for f_ff + f_PID, the controller never commands a pushing cable (policy,
- * in order, within the tick; the integrator is frozen and scaled by alpha):
- *   1. the largest fraction alpha in (0, 1) of the PID wrench with which f_ff + alpha f_PID is feasible (bisection to
- *      1/16): flag CSPR_CTRL_FAULT_PID_SCALED, a saturation, not a failure (the motion goes on, counted);
- *   2. else (alpha = 0) the feedforward wrench's tensions: flags CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
+ * in order, within the tick; the integrator is frozen):
+ *   1. the largest fraction alpha in [1/256, 1) of the PID wrench with which f_ff + alpha f_PID is feasible (halvings,
+ *      then two bisection steps): flag CSPR_CTRL_FAULT_PID_SCALED, a saturation, not a failure (the motion goes on,
+ *      counted);
+ *   2. else (alpha = 0) the feedforward wrench's tensions, and the integrator bled by 1 % per tick: flags
+ *      CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
  *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
  * CSPR_CTRL_FAULT_TD_FAILED is what the supervisor turns into a controlled stop.
  * Real-time safe: init copies the configuration; step does no allocation, no I/O. */
