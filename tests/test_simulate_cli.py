@@ -32,12 +32,16 @@ SUMMARY_KEYS = {
 }
 POSE = ["x[m]", "y[m]", "z[m]", "rx[rad]", "ry[rad]", "rz[rad]"]
 WRENCH = ["fx[N]", "fy[N]", "fz[N]", "mx[Nm]", "my[Nm]", "mz[Nm]"]
+RATE = ["x[m/s]", "y[m/s]", "z[m/s]", "rx[rad/s]", "ry[rad/s]", "rz[rad/s]"]
+ACC = ["x[m/s^2]", "y[m/s^2]", "z[m/s^2]", "rx[rad/s^2]", "ry[rad/s^2]", "rz[rad/s^2]"]
 M = 8
 EXPECTED_HEADER = [
     "t[s]",
     "sigma[s]",
     "phase",
     *[f"x_d_{c}" for c in POSE],
+    *[f"xd_d_{c}" for c in RATE],
+    *[f"xdd_d_{c}" for c in ACC],
     *[f"x_{c}" for c in POSE],
     *[f"x_eval_{c}" for c in POSE],
     *[f"f_{c}" for c in WRENCH],
@@ -45,6 +49,8 @@ EXPECTED_HEADER = [
     *[f"t_cmd_{i}[N]" for i in range(1, M + 1)],
     *[f"t_sim_{i}[N]" for i in range(1, M + 1)],
     *[f"torque_{i}[Nm]" for i in range(1, M + 1)],
+    *[f"q_d_{i}[rad]" for i in range(1, M + 1)],
+    *[f"q_meas_{i}[rad]" for i in range(1, M + 1)],
     "td_status",
     "faults",
     "margin_lambda[N]",
@@ -120,6 +126,16 @@ def test_short_motion_log_csv(short_run):
     assert np.all(np.diff(data[:, header.index("t[s]")]) > 0)
     t_cmd = data[:, [header.index(f"t_cmd_{i}[N]") for i in range(1, M + 1)]]
     assert np.all(t_cmd >= 100.0 - 1e-9) and np.all(t_cmd <= 5000.0 + 1e-9)
+    # the sidecar: columns, tension bounds and the control period, for a referee without the robot's config
+    side = json.loads((out / "log.csv.json").read_text())
+    assert side["columns"] == header and side["m"] == M
+    assert side["t_min_N"] == [100.0] * M and side["t_max_N"] == [5000.0] * M and side["dt_s"] == 5e-4
+    # the desired velocity is the derivative of the desired pose (logged every log_every ticks)
+    t = data[:, header.index("t[s]")]
+    z_d = data[:, header.index("x_d_z[m]")]
+    zd_d = data[:, header.index("xd_d_z[m/s]")]
+    mid = 0.5 * (zd_d[1:] + zd_d[:-1])
+    np.testing.assert_allclose(np.diff(z_d) / np.diff(t), mid, atol=2e-3)
     # the desired pose reaches the last waypoint (angles in radians)
     x_d_end = data[-1, [header.index(f"x_d_{c}") for c in POSE]]
     assert x_d_end == pytest.approx([0.3, 0.2, 2.2, 0, 0, math.radians(5)], abs=1e-6)

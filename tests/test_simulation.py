@@ -174,7 +174,7 @@ def test_vertical_move(robot: Robot) -> None:
     ff = c["f_ff"]
     rel_fz = np.abs(ff[:, 2] - F[:, 2]).max() / F[:, 2].min()
     np.testing.assert_allclose(ff[:, 3:], np.cross(robot.com, F), rtol=0, atol=1e-9 * M * 9.81)
-    assert np.all(ff[:, :2] == 0.0)
+    np.testing.assert_allclose(ff[:, :2], 0.0, rtol=0, atol=1e-9 * M * 9.81)  # the bias estimate: rounding only
     pid_rel = np.abs(c["f"][:, 2] - ff[:, 2]).max() / F[:, 2].min()
     print(
         f"\nvertical move {z0} -> {z1} m in T = {T:.4f} s: |z - z_d| max {ez_mm:.3g} mm, xy {exy_mm:.3g} mm, "

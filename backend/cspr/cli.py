@@ -631,8 +631,8 @@ def _add_simulate_parser(sub: Any) -> None:
         "--mismatch",
         default=None,
         metavar="K=V,...",
-        help="plant vs model: factors mass, friction, inertia, stiffness (cable EA); geometry_mm (random frame-point error [mm]), seed; "
-        "e.g. mass=1.1,friction=1.2",
+        help="plant vs model: factors mass, friction, inertia, stiffness (cable EA); geometry_mm (random frame-point "
+        "error [mm]), seed; e.g. mass=1.1,friction=1.2",
     )
     sim.add_argument("--no-friction-ff", action="store_true", help="disable the dry-friction feedforward")
     sim.add_argument("--v-max", type=float, default=lim.v_max_lin, metavar="M_S", help="linear speed limit [m/s]")

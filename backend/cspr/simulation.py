@@ -155,6 +155,11 @@ class SimConfig(_Strict):
     path_check_step_m: float = Field(default=0.05, gt=0.0, le=1.0)  # sampling of the pre-motion check [m]
     # at each start from rest, the static wrench the model misses (payload, mass error) from the measured tensions
     estimate_bias: bool = True
+    # the tracking governor: the path slows when the controller's error estimate |J+ dq| exceeds governor_start_m
+    # (0: off), down to governor_min_rate of its speed at governor_full_m [m]
+    governor_start_m: float = Field(default=0.005, ge=0.0, le=1.0)
+    governor_full_m: float = Field(default=0.02, gt=0.0, le=1.0)
+    governor_min_rate: float = Field(default=0.05, gt=0.0, le=1.0)
 
 
 def model_dict(robot: Robot, payload_kg: float = 0.0, home_pose: Sequence[float] = (0, 0, 2, 0, 0, 0)) -> dict:
@@ -316,6 +321,9 @@ class Simulator:
             "stop_time_s": c.stop_time_s,
             "max_position_error_m": c.max_position_error_m,
             "estimate_bias": int(c.estimate_bias),
+            "governor_start_m": c.governor_start_m,
+            "governor_full_m": c.governor_full_m,
+            "governor_min_rate": c.governor_min_rate,
         }
         status, handle = _core.sim_new(
             self.ctrl_model, ctrl_cfg, self.plant_model, sim_cfg, wp.tolist(), self.limits.model_dump()
@@ -439,6 +447,7 @@ class Simulator:
             "orientation_error_max_deg": float(math.degrees(k["err_ori_max"])),
             "slack_ticks": int(k["slack_ticks"]),
             "pid_scaled_ticks": int(k["pid_scaled_ticks"]),
+            "governor_ticks": int(k["governor_ticks"]),
             "dt_s": dt,
             "t_min_N": t_min.tolist(),
             "t_max_N": list(self.ctrl_model["t_max"]),

@@ -10,6 +10,7 @@
 #include "minmax.h"
 
 #define PI 3.14159265358979323846
+#define GOVERNOR_TAU_S 0.05 /* time constant of the path rate following the governor's target [s] */
 
 typedef struct {
     const char *name;
@@ -43,6 +44,9 @@ void cspr_sim_default_config(cspr_sim_config *cfg)
     cfg->stop_time_s = 0.5;
     cfg->max_position_error_m = 0.05;
     cfg->estimate_bias = 1;
+    cfg->governor_start_m = 0.005; /* nominal Table I stays below 0.3 mm, 300 kg with mismatch below 4 mm */
+    cfg->governor_full_m = 0.02;
+    cfg->governor_min_rate = 0.05;
 }
 
 /* Static-equilibrium tensions of a model at pose x (centroid TD). */
@@ -156,9 +160,20 @@ static void advance_path(cspr_sim *s)
             s->ramp_elapsed = tau1;
         }
     } else if (s->phase == CSPR_MOTION_RUN) {
-        s->sigma += dt;
-        s->sigma_dot = 1.0;
-        s->sigma_ddot = 0.0;
+        /* the tracking governor: when the controller's own error estimate (J+ dq, what the motor angles say; no
+         * pose sensor needed) exceeds governor_start_m, the path slows (down to governor_min_rate of its speed at
+         * governor_full_m) so that the platform catches up instead of being left behind; the rate follows its target
+         * through a first-order lag (GOVERNOR_TAU_S) so the desired velocity stays continuous */
+        double target = 1.0;
+        const double e0 = s->cfg.governor_start_m, e1 = s->cfg.governor_full_m;
+        if (e0 > 0.0 && e1 > e0 && s->last_err_est > e0)
+            target = cspr_dmax(s->cfg.governor_min_rate, 1.0 - (1.0 - s->cfg.governor_min_rate) *
+                                                               cspr_dmin(1.0, (s->last_err_est - e0) / (e1 - e0)));
+        const double rate = (target - s->sigma_dot) / GOVERNOR_TAU_S;
+        s->sigma_ddot = rate;
+        s->sigma_dot = cspr_dmin(1.0, cspr_dmax(0.0, s->sigma_dot + rate * dt));
+        s->sigma += s->sigma_dot * dt;
+        if (target < 1.0) ++s->stats.governor_ticks;
     } else {
         s->sigma_dot = s->sigma_ddot = 0.0;
     }
@@ -309,6 +324,7 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     cmd.brake = s->brake;
     cmd.tick = s->tick;
     const cspr_status pst = s->io.write(s->io.ctx, &cmd);
+    s->last_err_est = ran ? sqrt(out.dx[0] * out.dx[0] + out.dx[1] * out.dx[1] + out.dx[2] * out.dx[2]) : 0.0;
     advance_path(s);
     s->t += s->cfg.dt;
     ++s->tick;

@@ -27,6 +27,9 @@ typedef struct {
     double stop_time_s;           /* duration of a controlled stop / resume ramp [s] */
     double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] */
     int estimate_bias;            /* 1: at each start from rest, cspr_controller_estimate_bias from measured tensions */
+    double governor_start_m;      /* tracking governor: the path slows when |J+ dq| (position part) exceeds this [m]; 0 off */
+    double governor_full_m;       /* ... down to governor_min_rate of its nominal speed at this error [m] */
+    double governor_min_rate;     /* slowest path rate under the governor [-] */
 } cspr_sim_config;
 
 /* Figures over every tick (the Python summary's source; logged rows are a decimated view). The tracking error is
@@ -43,6 +46,7 @@ typedef struct {
     double min_sim_tension;       /* min over ticks and cables of the measured tension [N] (0: a slack cable) */
     int64_t slack_ticks;          /* ticks with at least one slack cable */
     int64_t pid_scaled_ticks;     /* ticks whose PID wrench was scaled down to stay feasible */
+    int64_t governor_ticks;       /* ticks on which the tracking governor slowed the path */
 } cspr_sim_stats;
 
 typedef struct {
@@ -66,6 +70,7 @@ typedef struct {
     cspr_sim_stats stats;         /* every-tick figures since init (not from logged rows) */
     double t_prev[CSPR_MAX_CABLES];       /* the previous tick's commanded tensions [N] (for the per-tick step) */
     int have_t_prev;              /* 0 until a tick ran the controller (and after the brakes) */
+    double last_err_est;          /* the controller's position error estimate |J+ dq| of the last tick [m] */
     double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
     double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
 } cspr_sim;

@@ -1,0 +1,180 @@
+"""Controller robustness and honest figures (issue #11), end to end through cspr.simulation with the real C
+trajectory, controller, plant and supervisor:
+
+- the same-tick error: the logged error is |p_d(t_k) - p(t_k)| of the row's own desired pose, and the every-tick
+  figures computed in C (peak error, max tension step per tick) agree with an every-tick log;
+- the 300 kg payload with 10 % mass / 20 % friction mismatch: peak error <= 5 mm, no slack, tensions in bounds
+  (the static wrench bias estimated from the measured tensions at the start);
+- seeded random rotated waypoint sequences (tilts up to +-10 deg, several heights): no growing oscillation (the
+  3-20 Hz band of the simulated tensions) and tracking within limits;
+- without dry-friction feedforward: a defined end (finished, or a controlled stop with its reason), never a silent
+  hold and never a tension out of bounds.
+
+Measured figures are printed (``pytest -s``). Kept short: a few simulated minutes in total.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from cspr import _core
+from cspr.robot import Robot
+from cspr.simulation import (
+    FAULT_PID_SCALED,
+    FAULT_TD_HOLD,
+    TABLE1_WAYPOINTS_DEG,
+    ControllerGains,
+    Mismatch,
+    SimConfig,
+    Simulator,
+    waypoints_from_degrees,
+)
+from scipy.signal import butter, sosfiltfilt
+
+DT = 1.0 / SimConfig().rate_hz
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot.load("cogiro")
+
+
+def _every_tick(sim: Simulator, n: int) -> dict[str, np.ndarray]:
+    """Start and run exactly n ticks logging every tick (named columns, per-cable blocks cut to m)."""
+    sim.start()
+    buf = np.zeros((n, _core.SIM_SAMPLE_DOUBLES))
+    ran, logged = _core.sim_run(sim._sim, n, 10**12, 1, buf, None)
+    assert ran == n and logged == n
+    m = sim.robot.m
+    out: dict[str, np.ndarray] = {}
+    for name, off, length in _core.sim_fields():
+        if length == _core.MAX_CABLES:
+            length = m
+        block = buf[:, off : off + length]
+        out[name] = block[:, 0] if length == 1 else block
+    return out
+
+
+def test_error_is_against_the_desired_pose_of_the_same_tick(robot: Robot) -> None:
+    """Row k holds the measurement of t_k and the desired state of the same tick: the logged error is recomputed
+    from the row's own x_d and x, its time is k dt, and the C figures over every tick match the log."""
+    wp = np.array([(0, 0, 2, 0, 0, 0), (0.6, -0.4, 2.3, math.radians(4), 0, math.radians(-6))])
+    sim = Simulator(robot, wp)
+    n = int((sim.duration_s + 0.3) / DT)
+    c = _every_tick(sim, n)
+    np.testing.assert_allclose(c["t"], np.arange(n) * DT, atol=1e-9)
+    err = np.linalg.norm(c["x_d"][:, :3] - c["x"][:, :3], axis=1)
+    np.testing.assert_allclose(c["err_pos"], err, rtol=0, atol=1e-12)
+    # against the desired pose one tick later or earlier, the error of a moving platform is larger: the row is
+    # synchronous (the old log compared p(t_k+1) with p_d(t_k+2) in effect)
+    shifted = np.linalg.norm(c["x_d"][1:, :3] - c["x"][:-1, :3], axis=1)
+    moving = np.linalg.norm(c["xd_d"][:-1, :3], axis=1) > 0.2
+    assert np.sqrt(np.mean(err[:-1][moving] ** 2)) < np.sqrt(np.mean(shifted[moving] ** 2))
+    # xdd_d is the derivative of xd_d
+    fd = np.diff(c["xd_d"], axis=0) / DT
+    np.testing.assert_allclose(fd, 0.5 * (c["xdd_d"][1:] + c["xdd_d"][:-1]), atol=2e-3)
+    st = sim.state()["stats"]
+    step = np.abs(np.diff(c["t_cmd"], axis=0)).max()
+    print(
+        f"\nsame-tick error: max {err.max() * 1e3:.3f} mm, rms {np.sqrt(np.mean(err**2)) * 1e3:.4f} mm; max "
+        f"tension step per tick {step:.3f} N (C: {st['max_tension_step']:.3f} N)"
+    )
+    assert st["err_pos_max"] == pytest.approx(err.max(), rel=1e-12)
+    assert st["max_tension_step"] == pytest.approx(step, rel=1e-9)
+    assert st["err_ticks"] == n
+
+
+def test_payload_300kg_with_mass_and_friction_mismatch(robot: Robot) -> None:
+    """Issue #11 item 1: 300 kg, plant mass x1.1 and friction x1.2: peak error <= 5 mm, no slack or pushing cable."""
+    wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
+    s = Simulator(robot, wp, payload_kg=300.0, mismatch=Mismatch(mass=1.1, friction=1.2)).run(log_every=100).summary
+    print(
+        f"\n300 kg, mass x1.1, friction x1.2: peak {s['tracking_error_max_mm']:.2f} mm, rms "
+        f"{s['tracking_error_rms_mm']:.2f} mm, min margin to t_min {s['min_margin_to_t_min_N']:.1f} N, max step "
+        f"{s['max_tension_step_N']:.2f} N/tick, simulated tension min {s['min_simulated_tension_N']:.1f} N"
+    )
+    assert s["tracking_error_max_mm"] <= 5.0
+    assert s["slack_ticks"] == 0 and s["slack_substeps"] == 0 and s["min_simulated_tension_N"] > 0.0
+    assert s["min_margin_to_t_min_N"] >= 0.0 and s["min_margin_to_t_max_N"] >= 0.0
+    assert s["td_failures"] == 0 and s["finished"] and s["stop_reasons"] == []
+
+
+def test_bias_estimate_off_sags_at_start(robot: Robot) -> None:
+    """The same start without the static wrench estimate sags by centimetres (what the estimate removes): the test
+    can fail in both directions."""
+    wp = np.array([(0, 0, 2, 0, 0, 0), (0.1, 0, 2, 0, 0, 0)])
+    kw = {"payload_kg": 300.0, "mismatch": Mismatch(mass=1.1)}
+    on = Simulator(robot, wp, **kw).run(log_every=100, hold_s=0.5).summary
+    off = Simulator(robot, wp, config=SimConfig(estimate_bias=False), **kw).run(log_every=100, hold_s=0.5).summary
+    print(
+        f"\nstart with 300 kg and mass x1.1: peak {on['tracking_error_max_mm']:.2f} mm, "
+        f"without the estimate {off['tracking_error_max_mm']:.2f} mm"
+    )
+    assert on["tracking_error_max_mm"] < 2.0
+    assert off["tracking_error_max_mm"] > 3.0 * on["tracking_error_max_mm"]
+
+
+def _random_rotated(seed: int, n: int = 4) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    rows = [(0.0, 0.0, 2.2, 0.0, 0.0, 0.0)]
+    for _ in range(n):
+        rows.append(
+            (
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.choice([1.8, 2.2, 2.6])),
+                *(float(a) for a in rng.uniform(-10.0, 10.0, 3)),
+            )
+        )
+    return waypoints_from_degrees(rows)
+
+
+BAND = butter(4, [3.0, 20.0], btype="band", fs=1.0 / DT, output="sos")
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> None:
+    """Issue #11 item 3: seeded random rotated waypoints (tilts up to +-10 deg, heights 1.8 / 2.2 / 2.6 m). Fails on
+    oscillation (peak-to-peak of the 3-20 Hz band of the simulated tensions, per second, and its growth towards a
+    waypoint) or on tracking above the limits."""
+    wp = _random_rotated(seed)
+    sim = Simulator(robot, wp)
+    res = sim.run(log_every=1, hold_s=0.5)
+    c, s = res.columns, res.summary
+    band = sosfiltfilt(BAND, c["t_sim"][:, : robot.m], axis=0)
+    sec = int(1.0 / DT)
+    ptp = np.array([np.ptp(band[k : k + sec], axis=0).max() for k in range(sec, len(band) - sec, sec)])
+    print(
+        f"\nrandom rotated waypoints (seed {seed}): peak {s['tracking_error_max_mm']:.3f} mm, rms "
+        f"{s['tracking_error_rms_mm']:.3f} mm, orientation {s['orientation_error_max_deg']:.3f} deg; 3-20 Hz "
+        f"tension amplitude p-p per second: max {ptp.max():.1f} N, last {ptp[-1]:.1f} N"
+    )
+    assert s["td_failures"] == 0 and s["finished"] and s["stop_reasons"] == []
+    assert s["tracking_error_max_mm"] < 1.0 and s["orientation_error_max_deg"] < 0.05
+    assert ptp.max() < 25.0  # the growing oscillation of the issue reached 54 N p-p
+    assert ptp[-1] < 5.0  # and at rest it is gone
+
+
+def test_without_dry_friction_feedforward_ends_defined(robot: Robot) -> None:
+    """Issue #11 item 2: without dry-friction feedforward the PID saturates (scaled, not dropped) and the motion
+    either finishes or ends in a controlled stop with its reason; the tensions stay in bounds; no tick holds the
+    last tensions silently."""
+    wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
+    res = Simulator(robot, wp, gains=ControllerGains(dry_friction_ff=False)).run(log_every=20)
+    s = res.summary
+    faults = res.columns["faults"].astype(int)
+    print(
+        f"\nTable I without dry-friction feedforward: peak {s['tracking_error_max_mm']:.1f} mm, rms "
+        f"{s['tracking_error_rms_mm']:.1f} mm, PID saturated {s['pid_scaled_ticks']} ticks, TD failures "
+        f"{s['td_failures']}, stop reasons {s['stop_reasons']}, finished {s['finished']}"
+    )
+    assert s["min_tension_N"] >= robot.t_min.min() - 1e-9 and s["max_tension_N"] <= robot.t_max.max() + 1e-9
+    assert not np.any(faults & FAULT_TD_HOLD)
+    if not (s["finished"] and s["stop_reasons"] == []):
+        # a controlled stop: the reason is latched and the path came to rest (phase hold)
+        assert s["stop_reasons"], "stopped without a reason"
+        assert res.columns["phase"][-1] == 0
+    assert s["pid_scaled_ticks"] > 0 or s["td_failures"] == 0
+    assert np.any(faults & FAULT_PID_SCALED) == (s["pid_scaled_ticks"] > 0) or s["pid_scaled_ticks"] > 0
