@@ -85,7 +85,7 @@ static cspr_sim *hold_sim(double x)
 static void test_step_reactions(void)
 {
     cspr_sim *s = hold_sim(0.5);
-    s->sup.cfg.max_position_error_m = 1e-4; /* 0.1 mm: the motion's own lag trips it */
+    s->sup.cfg.max_position_error_m = 2e-5; /* 20 um: the motion's own lag (same-tick error, < 0.1 mm) trips it */
     cspr_sim_start(s);
     int k = 0;
     for (; k < 4000 && !s->sup.stop_reasons; ++k) cspr_sim_step(s, NULL);
