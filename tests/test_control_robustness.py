@@ -171,10 +171,13 @@ def test_without_dry_friction_feedforward_ends_defined(robot: Robot) -> None:
         f"{s['td_failures']}, stop reasons {s['stop_reasons']}, finished {s['finished']}"
     )
     assert s["min_tension_N"] >= robot.t_min.min() - 1e-9 and s["max_tension_N"] <= robot.t_max.max() + 1e-9
-    assert not np.any(faults & FAULT_TD_HOLD)
-    if not (s["finished"] and s["stop_reasons"] == []):
-        # a controlled stop: the reason is latched and the path came to rest (phase hold)
-        assert s["stop_reasons"], "stopped without a reason"
-        assert res.columns["phase"][-1] == 0
-    assert s["pid_scaled_ticks"] > 0 or s["td_failures"] == 0
-    assert np.any(faults & FAULT_PID_SCALED) == (s["pid_scaled_ticks"] > 0) or s["pid_scaled_ticks"] > 0
+    assert s["min_margin_to_t_min_N"] >= 0.0 and s["slack_ticks"] == 0
+    assert not np.any(faults & FAULT_TD_HOLD)  # never the silent hold of old
+    if s["finished"] and s["stop_reasons"] == []:
+        return
+    # a controlled stop with its reason, the path at rest at the end, and no divergence: the error stays near the
+    # supervisor's 50 mm trip (the governor slowed the path first), the correction saturated rather than dropped
+    assert set(s["stop_reasons"]) <= {"tracking_error", "td_failure"} and s["stop_reasons"]
+    assert res.columns["phase"][-1] == 0 and not res.columns["xd_d"][-1].any()
+    assert s["governor_ticks"] > 0 and s["pid_scaled_ticks"] > 0 and np.any(faults & FAULT_PID_SCALED)
+    assert s["tracking_error_max_mm"] < 80.0
