@@ -105,14 +105,18 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
  * outlive the sim. The controller keeps its state; call before the motion starts. */
 void cspr_sim_attach_drives(cspr_sim *s, const cspr_drive_io *io);
 
-/* Start (or restart from its current path time) the trajectory at nominal speed. */
+/* Start (or restart from its current path time) the trajectory at nominal speed. At rest, with measured tensions and
+ * cfg.estimate_bias, first estimates the static wrench the controller's model misses (cspr_controller_estimate_bias). */
 void cspr_sim_start(cspr_sim *s);
 /* Smooth stop on the path over cfg.stop_time_s (pause); resume ramps back up. */
 void cspr_sim_pause(cspr_sim *s);
 void cspr_sim_resume(cspr_sim *s);
 
-/* One control tick: read the drives, desired state, controller, supervisor, write the drives (the simulated plant
- * advances by dt), then read the state the command produced for the tracking check. Fills *sample if not NULL.
+/* One control tick k: read the drives (measurement of t_k), the desired state at the path time of the same tick
+ * (sigma_k), controller, supervisor, write the drives (the simulated plant advances by dt), advance the path time
+ * (the tracking governor may slow it), then read the state the command produced for the tracking check against the
+ * desired pose of sigma_k+1. Fills *sample if not NULL: row k pairs the measurement of t_k with the desired state of
+ * sigma_k (err_pos = |p_d - p| of the same tick). Updates s->stats (every-tick figures).
  * Returns the write's status if it failed, else the controller's. */
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample);
 
