@@ -104,6 +104,7 @@ lint: build
 bench: build system-deps
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
+	$(PY) bench/control_margins.py --out out/control_margins.png
 	$(PY) bench/bench_messages.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py
