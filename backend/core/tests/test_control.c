@@ -2,13 +2,15 @@
  * velocity / acceleration, the inverse dynamics against an independent Newton-Euler written here from the rotation
  * matrix and its time derivatives, the joint inverse kinematics (finite differences), the simulated plant (static
  * hold, conservative oscillation, slack, Coulomb stiction, encoder quantisation, bad input) and the controller
- * (configuration checks, bad input, tensions always admissible, the TD failure policy).
+ * (configuration checks, a model it cannot run refused, bad input, tensions always admissible, the TD failure
+ * policy) and the real-time loop's overrun rule (missed deadlines skipped, counted).
  * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000). */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #define TEST_RNG_SEED 0x2545F4914F6CDD1Dull
 #include "test_support.h"
@@ -16,6 +18,7 @@
 #include "cspr/dynamics.h"
 #include "cspr/kinematics.h"
 #include "cspr/plant.h"
+#include "cspr/rt_loop.h"
 #include "cspr/tension_distribution.h"
 #include "rotation.h"
 
@@ -835,6 +838,15 @@ static void test_controller_init(void)
     cspr_controller_default_config(&cfg);
     cspr_controller c;
     CHECK(cspr_controller_init(&c, &md, &cfg) == CSPR_OK, "defaults");
+    {
+        /* a robot the controller's TD cannot run (degree of redundancy != 2) is refused at init, clearly */
+        cspr_robot_model m7 = md;
+        m7.m = 7;
+        CHECK(cspr_robot_model_check(&m7) == CSPR_OK, "a 7-cable model is a valid model");
+        CHECK(cspr_controller_init(&c, &m7, &cfg) == CSPR_UNSUPPORTED, "m = 7 refused as unsupported");
+        CHECK(strstr(cspr_status_message(CSPR_UNSUPPORTED), "m = 8") != NULL, "the status says why");
+        CHECK(cspr_controller_init(&c, &md, &cfg) == CSPR_OK, "m = 8 accepted again");
+    }
     const double bad_vals[3] = {-1.0, NAN, INFINITY};
     int rejected = 0, tried = 0;
     for (int v = 0; v < 3; ++v)
@@ -1011,6 +1023,7 @@ static void test_controller_random(int count)
     double t0[8];
     seeded_controller(&c, &md, t0);
     int n_ok = 0, n_pid_dropped = 0, n_hold = 0, n_rejected = 0, n_invalid = 0, bad_bounds = 0, bad_policy = 0;
+    int n_scaled = 0;
     int bad_torque = 0, bad_residual = 0;
     double t_prev[8];
     memcpy(t_prev, t0, sizeof t_prev);
@@ -1068,6 +1081,7 @@ static void test_controller_random(int count)
             const int dropped = (out.faults & CSPR_CTRL_FAULT_PID_DROPPED) != 0;
             const int hold = (out.faults & CSPR_CTRL_FAULT_TD_HOLD) != 0;
             if (dropped == hold) ++bad_policy; /* exactly one of the two */
+            if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) ++bad_policy; /* a scaled PID is not a failure */
             if (dropped) {
                 ++n_pid_dropped;
                 if (maxdiff(out.f, out.f_ff, 6) != 0.0) ++bad_policy;
@@ -1076,6 +1090,10 @@ static void test_controller_random(int count)
                 ++n_hold;
                 if (maxdiff(out.tensions, t_prev, 8) != 0.0) ++bad_policy;
             }
+        } else if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
+            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible */
+            ++n_scaled;
+            if (cspr_status_is_success(out.td_status) || !(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
         } else {
             ++n_ok;
             if (!cspr_status_is_success(out.td_status)) ++bad_policy;
@@ -1101,8 +1119,9 @@ static void test_controller_random(int count)
     CHECK(bad_torque == 0, "%d non-finite or over-limit torques", bad_torque);
     CHECK(bad_policy == 0, "%d ticks breaking the failure policy", bad_policy);
     CHECK(bad_residual == 0, "%d ticks with W t != f (worst %.3g)", bad_residual, worst_res);
-    CHECK(n_ok > count / 10 && n_pid_dropped > 0 && n_hold > 0 && n_rejected > 0,
-          "all branches: ok %d dropped %d hold %d rejected %d", n_ok, n_pid_dropped, n_hold, n_rejected);
+    CHECK(n_ok > count / 10 && n_pid_dropped > 0 && n_hold > 0 && n_rejected > 0 && n_scaled > 0,
+          "all branches: ok %d scaled %d dropped %d hold %d rejected %d", n_ok, n_scaled, n_pid_dropped, n_hold,
+          n_rejected);
     printf("controller random (%d ticks): TD ok %d, PID dropped %d, held %d, rejected input/pose %d (invalid %d); "
            "tensions always in bounds, worst residual %.2g\n",
            count, n_ok, n_pid_dropped, n_hold, n_rejected, n_invalid, worst_res);
@@ -1131,6 +1150,27 @@ static void test_controller_policy(void)
     CHECK(tensions_in_bounds(&md, out.tensions), "dropped-PID tensions in bounds");
     CHECK(maxdiff(out.f, out.f_ff, 6) == 0.0, "f = f_ff after dropping the PID");
     memcpy(t_good, out.tensions, sizeof t_good);
+    {
+        /* a correction a little too large: scaled down, not dropped, no failure (the motion goes on) */
+        cspr_controller cs;
+        cspr_robot_model ms;
+        double ts[8];
+        seeded_controller(&cs, &ms, ts);
+        cspr_controller_step(&cs, &in, &out);
+        double scale_seen = 1.0;
+        int scaled_ok = 0;
+        for (double e = 0.002; e < 0.5 && !scaled_ok; e *= 1.3) {
+            cspr_controller_input mid = in;
+            for (int i = 0; i < 8; ++i) mid.q_meas[i] += ((i % 2) ? 1.0 : -1.0) * e / ms.r[i];
+            cspr_controller_reset(&cs, ts);
+            cspr_controller_step(&cs, &mid, &out);
+            if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
+                scaled_ok = !(out.faults & CSPR_CTRL_FAULT_TD_FAILED) && tensions_in_bounds(&ms, out.tensions);
+                scale_seen = out.pid_scale;
+            }
+        }
+        CHECK(scaled_ok && scale_seen > 0.0 && scale_seen < 1.0, "PID scaled by %g without a TD failure", scale_seen);
+    }
     cspr_controller_input acc = in;
     acc.xdd_d[2] = -50.0; /* 5 g downwards: the cables would have to push */
     CHECK(cspr_controller_step(&c, &acc, &out) == CSPR_OK, "infeasible tick");
@@ -1139,6 +1179,50 @@ static void test_controller_policy(void)
     int nonneg = 1;
     for (int i = 0; i < 8; ++i) nonneg &= out.tensions[i] >= md.t_min[i];
     CHECK(nonneg, "held tensions below t_min");
+}
+
+/* The overrun rule: a tick that runs past its next deadlines makes the loop skip them (counted), never run the
+ * missed ticks back to back. One tick of a 1 kHz loop stalls for 10.5 ms. */
+typedef struct {
+    int64_t start_ns[64];
+    int n;
+} stall_ctx;
+
+static int stall_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
+{
+    (void)period_ns, (void)prev_compute_ns;
+    stall_ctx *s = ctx;
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    s->start_ns[k] = (int64_t)now.tv_sec * 1000000000LL + now.tv_nsec;
+    s->n = (int)k + 1;
+    if (k == 5) {
+        const struct timespec stall = {0, 10500000};
+        nanosleep(&stall, NULL);
+    }
+    return k + 1 >= 40;
+}
+
+static void test_rt_overrun_skips(void)
+{
+    cspr_rt_loop loop;
+    memset(&loop, 0, sizeof loop);
+    stall_ctx s;
+    memset(&s, 0, sizeof s);
+    const cspr_rt_config cfg = {1000.0, 0, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &cfg, stall_tick, &s) == CSPR_OK, "loop start");
+    cspr_rt_loop_join(&loop);
+    CHECK(s.n == 40, "40 ticks (%d)", s.n);
+    CHECK(loop.report.overruns >= 1 && loop.report.skipped >= 9, "overruns %lld, skipped deadlines %lld (>= 9)",
+          (long long)loop.report.overruns, (long long)loop.report.skipped);
+    /* after the stall: no burst. Back to back (< 0.2 ms apart) would be ~10 ticks under the old rule. */
+    int burst = 0;
+    for (int k = 7; k < 20; ++k)
+        if (s.start_ns[k] - s.start_ns[k - 1] < 200000) ++burst;
+    CHECK(burst <= 2, "%d ticks back to back after the stall", burst);
+    /* the ticks stay on the original grid of 1 ms deadlines (start - first start close to a whole ms) */
+    const double after = (double)(s.start_ns[6] - s.start_ns[0]) / 1e6;
+    CHECK(after >= 16.0, "tick 6 started %.2f ms after tick 0 (the next free deadline after 5 + 10.5 ms)", after);
 }
 
 int main(int argc, char **argv)
@@ -1158,5 +1242,6 @@ int main(int argc, char **argv)
     test_controller_bad_input();
     test_controller_policy();
     test_controller_random(count);
+    test_rt_overrun_skips();
     return test_summary();
 }

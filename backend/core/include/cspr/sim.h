@@ -27,7 +27,28 @@ typedef struct {
     double stop_time_s;           /* duration of a controlled stop / resume ramp [s] */
     double max_position_error_m;  /* supervisor: tracking error that triggers a controlled stop [m] (copied into
                                    * s->sup.cfg at init; the supervisor's copy is the one in use) */
+    int estimate_bias;            /* 1: at each start from rest, cspr_controller_estimate_bias from measured tensions */
+    double governor_start_m;      /* tracking governor: the path slows when |J+ dq| (position part) exceeds this [m]; 0 off */
+    double governor_full_m;       /* ... down to governor_min_rate of its nominal speed at this error [m] */
+    double governor_min_rate;     /* slowest path rate under the governor [-] */
 } cspr_sim_config;
+
+/* Figures over every tick (the Python summary's source; logged rows are a decimated view). The tracking error is
+ * |p_d(sigma_k) - p(t_k)|: the desired pose of the same tick as the measurement the controller used. */
+typedef struct {
+    int64_t ticks;                /* ticks stepped */
+    int64_t err_ticks;            /* ticks with a measured pose (the error statistics' count) */
+    double err_pos_max;           /* max |p_d - p| [m] */
+    double err_pos_sq_sum;        /* sum of |p_d - p|^2 [m^2] (rms = sqrt(sum / err_ticks)) */
+    double err_ori_max;           /* max rotation angle between R_d and R [rad] */
+    double max_tension_step;      /* max over ticks and cables of |t_cmd(k) - t_cmd(k-1)| [N] (controller ticks) */
+    double min_margin_tmin;       /* min over ticks and cables of t_cmd - t_min [N] */
+    double min_margin_tmax;       /* min over ticks and cables of t_max - t_cmd [N] */
+    double min_sim_tension;       /* min over ticks and cables of the measured tension [N] (0: a slack cable) */
+    int64_t slack_ticks;          /* ticks with at least one slack cable */
+    int64_t pid_scaled_ticks;     /* ticks whose PID wrench was scaled down to stay feasible */
+    int64_t governor_ticks;       /* ticks on which the tracking governor slowed the path */
+} cspr_sim_stats;
 
 typedef struct {
     cspr_controller ctrl;
@@ -47,6 +68,10 @@ typedef struct {
     int64_t last_ctrl_ns;         /* controller compute time of the last tick [ns] */
     double ctrl_mass_target;      /* the controller model's mass being ramped to [kg] */
     double ctrl_mass_rate;        /* its ramp rate [kg/s] */
+    cspr_sim_stats stats;         /* every-tick figures since init (not from logged rows) */
+    double t_prev[CSPR_MAX_CABLES];       /* the previous tick's commanded tensions [N] (for the per-tick step) */
+    int have_t_prev;              /* 0 until a tick ran the controller (and after the brakes) */
+    double last_err_est;          /* the controller's position error estimate |J+ dq| of the last tick [m] */
     double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
     double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
 } cspr_sim;
@@ -54,7 +79,7 @@ typedef struct {
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */
 typedef struct {
     double t, sigma, phase;
-    double x_d[6], xd_d[6], x[6], xd[6], x_eval[6];
+    double x_d[6], xd_d[6], xdd_d[6], x[6], xd[6], x_eval[6]; /* desired pose, rate and acceleration, measured */
     double f[6], f_ff[6], dx[6];
     double t_cmd[CSPR_MAX_CABLES], t_sim[CSPR_MAX_CABLES], torque[CSPR_MAX_CABLES];
     double q_d[CSPR_MAX_CABLES], q_meas[CSPR_MAX_CABLES];
@@ -81,14 +106,18 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
  * outlive the sim. The controller keeps its state; call before the motion starts. */
 void cspr_sim_attach_drives(cspr_sim *s, const cspr_drive_io *io);
 
-/* Start (or restart from its current path time) the trajectory at nominal speed. */
+/* Start (or restart from its current path time) the trajectory at nominal speed. At rest, with measured tensions and
+ * cfg.estimate_bias, first estimates the static wrench the controller's model misses (cspr_controller_estimate_bias). */
 void cspr_sim_start(cspr_sim *s);
 /* Smooth stop on the path over cfg.stop_time_s (pause); resume ramps back up. */
 void cspr_sim_pause(cspr_sim *s);
 void cspr_sim_resume(cspr_sim *s);
 
-/* One control tick: read the drives, desired state, controller, supervisor, write the drives (the simulated plant
- * advances by dt), then read the state the command produced for the tracking check. Fills *sample if not NULL.
+/* One control tick k: read the drives (measurement of t_k), the desired state at the path time of the same tick
+ * (sigma_k), controller, supervisor, write the drives (the simulated plant advances by dt), advance the path time
+ * (the tracking governor may slow it), then read the state the command produced for the tracking check against the
+ * desired pose of sigma_k+1. Fills *sample if not NULL: row k pairs the measurement of t_k with the desired state of
+ * sigma_k (err_pos = |p_d - p| of the same tick). Updates s->stats (every-tick figures).
  * Returns the write's status if it failed, else the controller's. */
 cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample);
 
