@@ -71,6 +71,8 @@ def test_sign_in_shows_role_and_live_robot(stack: ConsoleStack, new_page) -> Non
     assert page.locator("[data-testid=polygon] line.bound").count() >= 4
     assert float(page.get_by_test_id("td-margin").inner_text()) > 0
     shot(page, "robot", doc=True)
+    # the header links to the live 3D view the job service names (CSPR_API_VIEWER_URL / viz host and port)
+    expect(page.get_by_test_id("viewer-link")).to_have_attribute("href", "http://127.0.0.1:8080/")
     page.get_by_role("button", name="Sign out").click()
     expect(page.get_by_label("Token")).to_be_visible()
 
