@@ -356,6 +356,8 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args);
 PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap);
 PyObject *cspr_py_svc_names(PyObject *self, PyObject *noargs);
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_wake_seq(PyObject *self, PyObject *cap);
+PyObject *cspr_py_svc_wait(PyObject *self, PyObject *args);
 PyObject *cspr_py_names(PyObject *self, PyObject *noargs);
 PyObject *cspr_py_svc_attach_drives(PyObject *self, PyObject *args);
 /* drive binding (drive_binding.c) */
@@ -390,6 +392,9 @@ static PyMethodDef methods[] = {
     {"svc_poll_telemetry", cspr_py_svc_poll_telemetry, METH_VARARGS, "svc_poll_telemetry(svc, max_n) -> [dict]"},
     {"svc_info", cspr_py_svc_info, METH_O, "svc_info(svc) -> dict"},
     {"svc_held_pose", cspr_py_svc_held_pose, METH_O, "svc_held_pose(svc) -> [6] the pose held now [m, rad]"},
+    {"svc_wake_seq", cspr_py_svc_wake_seq, METH_O, "svc_wake_seq(svc) -> int: the loop's wake-up sequence now"},
+    {"svc_wait", cspr_py_svc_wait, METH_VARARGS,
+     "svc_wait(svc, seen, timeout_s) -> int: block (GIL released) until the loop pushes after `seen`, or timeout"},
     {"svc_names", cspr_py_svc_names, METH_NOARGS, "svc_names() -> {modes, commands}"},
     {"names", cspr_py_names, METH_NOARGS,
      "names() -> {modes, commands, faults, stop_reasons, event_kinds, td_methods, statuses, drive_faults, outcomes}: "

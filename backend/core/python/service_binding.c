@@ -188,8 +188,9 @@ PyObject *cspr_py_svc_poll_events(PyObject *self, PyObject *cap)
     PyObject *list = PyList_New(0);
     cspr_event e;
     while (cspr_service_poll_event(svc, &e)) {
-        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L}", "t", e.t, "kind", cspr_event_name(e.kind), "mode",
-                                    cspr_mode_name(e.mode), "detail", e.detail, "motion_id", (long long)e.motion_id);
+        PyObject *d = Py_BuildValue("{s:d,s:s,s:s,s:i,s:L,s:d}", "t", e.t, "kind", cspr_event_name(e.kind), "mode",
+                                    cspr_mode_name(e.mode), "detail", e.detail, "motion_id", (long long)e.motion_id,
+                                    "wall_time", e.wall_time);
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
             Py_DECREF(list);
@@ -223,7 +224,7 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
     for (int k = 0; k < max_n && cspr_service_poll_telemetry(svc, &t); ++k) {
         PyObject *d = Py_BuildValue(
             "{s:d,s:L,s:s,s:L,s:d,s:i,s:d,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:i,s:i,s:i,s:N,s:N,s:d,s:d,s:d,s:d,s:d,"
-            "s:L,s:N,s:N}",
+            "s:L,s:N,s:N,s:d}",
             "t", t.t, "tick", (long long)t.tick, "mode", cspr_mode_name(t.mode), "motion_id", (long long)t.motion_id,
             "progress", t.progress, "segment", t.segment, "payload_kg", t.payload_kg, "x_d", doubles(t.x_d, 6), "xd_d",
             doubles(t.xd_d, 6), "x", doubles(t.x, 6), "xd", doubles(t.xd, 6), "lengths", doubles(t.lengths, m), "t_cmd",
@@ -232,7 +233,7 @@ PyObject *cspr_py_svc_poll_telemetry(PyObject *self, PyObject *args)
             "vertices", doubles(t.vertices, 2 * t.n_vertices), "centroid", doubles(t.centroid, 2), "margin_lambda",
             t.margin_lambda, "err_pos", t.err_pos, "err_ori", t.err_ori, "tick_us_max", t.tick_us_max,
             "jitter_us_max", t.jitter_us_max, "overruns", (long long)t.overruns, "tp", doubles(t.tp, m), "nullspace",
-            doubles(t.nullspace, 2 * m));
+            doubles(t.nullspace, 2 * m), "wall_time", t.wall_time);
         if (!d || PyList_Append(list, d) < 0) {
             Py_XDECREF(d);
             Py_DECREF(list);
@@ -261,6 +262,38 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
                          (unsigned long long)atomic_load(&svc->cmd_ring.dropped), "m", svc->sim.ctrl.model.m,
                          "last_motion_id", (long long)last_id, "last_motion_outcome", cspr_outcome_name(last_outcome),
                          "last_motion_t", last_t);
+}
+
+/* svc_wake_seq(cap) -> int: the loop's wake-up sequence now (read it before draining the rings). */
+PyObject *cspr_py_svc_wake_seq(PyObject *self, PyObject *cap)
+{
+    (void)self;
+    cspr_robot_service *svc = svc_of(cap);
+    if (!svc) return NULL;
+    return PyLong_FromUnsignedLong(cspr_service_wake_seq(svc));
+}
+
+/* svc_wait(cap, seen, timeout_s) -> int: block, the GIL released, until the loop pushes a reply, an event or
+ * telemetry after the sequence `seen` (at once if it already did), svc_stop, or timeout_s [s]; returns the sequence
+ * now (== seen: timed out). */
+PyObject *cspr_py_svc_wait(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *cap;
+    unsigned long seen;
+    double timeout_s;
+    if (!PyArg_ParseTuple(args, "Okd", &cap, &seen, &timeout_s)) return NULL;
+    cspr_robot_service *svc = svc_of(cap);
+    if (!svc) return NULL;
+    if (!(timeout_s >= 0.0) || timeout_s > 3600.0) {
+        PyErr_SetString(PyExc_ValueError, "svc_wait: timeout_s in [0, 3600] s");
+        return NULL;
+    }
+    uint32_t now;
+    Py_BEGIN_ALLOW_THREADS;
+    now = cspr_service_wait(svc, (uint32_t)seen, (int64_t)(timeout_s * 1e9));
+    Py_END_ALLOW_THREADS;
+    return PyLong_FromUnsignedLong(now);
 }
 
 PyObject *cspr_py_svc_held_pose(PyObject *self, PyObject *cap)

@@ -1,9 +1,15 @@
 /* The robot control service loop: mode state machine, commands, telemetry, events. See cspr/robot_service.h. */
+#define _GNU_SOURCE /* syscall(2) for the futex */
 #include "cspr/robot_service.h"
 
+#include <limits.h>
+#include <linux/futex.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/syscall.h>
+#include <time.h>
+#include <unistd.h>
 
 #include "cspr/kinematics.h"
 #include "cspr/transmission.h"
@@ -78,10 +84,59 @@ cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *c
     return CSPR_OK;
 }
 
+/* Wall clock [s since the Unix epoch]: clock_gettime(CLOCK_REALTIME) is served by the vDSO on Linux x86-64 and
+ * arm64 (no kernel entry), read only when a record is emitted. */
+static double wall_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
 static void emit(cspr_robot_service *svc, int kind, int detail)
 {
-    const cspr_event ev = {svc->sim.t, kind, svc->mode, detail, svc->motion_id};
+    const cspr_event ev = {svc->sim.t, kind, svc->mode, detail, svc->motion_id, wall_now()};
     cspr_spsc_push(&svc->event_ring, &ev);
+    svc->wake_pending = 1;
+}
+
+static long futex(_Atomic uint32_t *addr, int op, uint32_t val, const struct timespec *timeout)
+{
+    /* _Atomic uint32_t has the representation of uint32_t (C11 7.17.6 note, GCC/Clang on Linux) */
+    return syscall(SYS_futex, (uint32_t *)addr, op, val, timeout, NULL, 0);
+}
+
+/* Publish this tick's pushes to the non-RT side: one atomic increment, and one non-blocking FUTEX_WAKE only when
+ * the pump sleeps in cspr_service_wait. The sequence increment and the waiter check are both seq_cst, mirroring
+ * the waiter's (register, re-check) pair: either the loop sees the waiter, or the waiter sees the new sequence. */
+static void wake_non_rt(cspr_robot_service *svc)
+{
+    atomic_fetch_add(&svc->wake_seq, 1u);
+    if (atomic_load(&svc->wake_waiters) > 0) futex(&svc->wake_seq, FUTEX_WAKE_PRIVATE, INT_MAX, NULL);
+}
+
+uint32_t cspr_service_wake_seq(cspr_robot_service *svc) { return atomic_load(&svc->wake_seq); }
+
+uint32_t cspr_service_wait(cspr_robot_service *svc, uint32_t seen, int64_t timeout_ns)
+{
+    uint32_t now = atomic_load(&svc->wake_seq);
+    if (now != seen || timeout_ns <= 0) return now;
+    struct timespec deadline, t;
+    clock_gettime(CLOCK_MONOTONIC, &deadline);
+    const int64_t end_ns = (int64_t)deadline.tv_sec * 1000000000LL + deadline.tv_nsec + timeout_ns;
+    atomic_fetch_add(&svc->wake_waiters, 1u);
+    for (;;) {
+        now = atomic_load(&svc->wake_seq);
+        if (now != seen) break;
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        const int64_t left = end_ns - ((int64_t)t.tv_sec * 1000000000LL + t.tv_nsec);
+        if (left <= 0) break;
+        const struct timespec rel = {(time_t)(left / 1000000000LL), (long)(left % 1000000000LL)};
+        /* returns at once (EAGAIN) if the sequence already moved; EINTR and spurious wake-ups loop */
+        futex(&svc->wake_seq, FUTEX_WAIT_PRIVATE, seen, &rel);
+    }
+    atomic_fetch_sub(&svc->wake_waiters, 1u);
+    return now;
 }
 
 static void set_mode(cspr_robot_service *svc, int mode)
@@ -207,6 +262,7 @@ static void handle_command(cspr_robot_service *svc, const cspr_command *c)
     }
     r.mode_after = svc->mode;
     cspr_spsc_push(&svc->reply_ring, &r);
+    svc->wake_pending = 1;
 }
 
 /* Transitions driven by the motion itself. */
@@ -306,8 +362,15 @@ void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t pe
         tl.tick_us_max = svc->tick_us_window;
         tl.jitter_us_max = svc->jitter_us_window;
         tl.overruns = atomic_load_explicit(&svc->loop.overruns, memory_order_relaxed);
+        tl.wall_time = wall_now();
         cspr_spsc_push(&svc->tel_ring, &tl);
         svc->tick_us_window = svc->jitter_us_window = 0.0;
+        svc->wake_pending = 1;
+    }
+    /* at most one wake-up per tick, after everything the tick pushed (replies, events, telemetry) */
+    if (svc->wake_pending) {
+        svc->wake_pending = 0;
+        wake_non_rt(svc);
     }
 }
 
@@ -323,7 +386,11 @@ cspr_status cspr_service_start(cspr_robot_service *svc)
     return cspr_rt_loop_start(&svc->loop, &svc->rt, service_tick, svc);
 }
 
-void cspr_service_stop(cspr_robot_service *svc) { cspr_rt_loop_stop(&svc->loop); }
+void cspr_service_stop(cspr_robot_service *svc)
+{
+    cspr_rt_loop_stop(&svc->loop);
+    wake_non_rt(svc); /* a waiter returns now rather than at its timeout */
+}
 
 void cspr_service_held_pose(cspr_robot_service *svc, double x[6])
 {

@@ -394,8 +394,57 @@ static void test_rt_loop(void)
     free(svc);
 }
 
+/* The non-RT side's wake-up: the sequence moves once per tick that pushed something (telemetry every 10th tick,
+ * a reply, an event), not on a quiet tick; a wait on a moved sequence returns at once, a wait on the current one
+ * times out; on the running loop a waiter is woken by every telemetry record and sees each one (no poll). */
+static void test_wake(void)
+{
+    cspr_robot_service *svc = make_service();
+    uint32_t s0 = cspr_service_wake_seq(svc);
+    cspr_service_tick(svc, 0, 0); /* tick 0: a telemetry record */
+    uint32_t s1 = cspr_service_wake_seq(svc);
+    CHECK(s1 == s0 + 1, "telemetry tick wakes once (%u -> %u)", s0, s1);
+    ticks(svc, 9); /* ticks 1..9: nothing pushed */
+    CHECK(cspr_service_wake_seq(svc) == s1, "quiet ticks do not wake");
+    CHECK(cspr_service_wait(svc, s0, 1000000000LL) == s1, "a moved sequence returns at once");
+    const int64_t t0 = cspr_rt_test_now_ns();
+    CHECK(cspr_service_wait(svc, s1, 20000000LL) == s1, "no push: times out");
+    const double waited_ms = (double)(cspr_rt_test_now_ns() - t0) / 1e6;
+    CHECK(waited_ms >= 19.0, "waited %.1f ms of 20", waited_ms);
+    command(svc, CSPR_CMD_ESTOP, 0.0); /* tick 10: telemetry, a reply and a mode event in one tick */
+    CHECK(cspr_service_wake_seq(svc) == s1 + 1, "one wake-up per tick, whatever it pushed");
+    drain_events(svc, CSPR_EVENT_MODE);
+    drain_telemetry(svc);
+    free(svc);
+
+    svc = make_service();
+    CHECK(cspr_service_start(svc) == CSPR_OK, "service start");
+    int records = 0, wakes = 0, ordered = 1;
+    int64_t last_tick = -1;
+    uint32_t seen = cspr_service_wake_seq(svc);
+    while (records < 50) {
+        const uint32_t now = cspr_service_wait(svc, seen, 2000000000LL);
+        if (now == seen) break; /* 2 s without a record: the loop is not waking us */
+        seen = now;
+        ++wakes;
+        cspr_telemetry t;
+        while (cspr_service_poll_telemetry(svc, &t)) {
+            ordered &= t.tick > last_tick && t.wall_time > 1e9;
+            last_tick = t.tick;
+            ++records;
+        }
+    }
+    cspr_service_stop(svc);
+    CHECK(records >= 50 && ordered, "woken for %d records in order (%d wake-ups)", records, wakes);
+    const int64_t t1 = cspr_rt_test_now_ns();
+    CHECK(cspr_service_wait(svc, cspr_service_wake_seq(svc), 1000000LL) == cspr_service_wake_seq(svc), "stopped");
+    CHECK(cspr_rt_test_now_ns() - t1 < 1000000000LL, "a timed wait on a stopped service returns");
+    free(svc);
+}
+
 int main(void)
 {
+    test_wake();
     test_rt_loop();
     test_last_motion();
     test_names();

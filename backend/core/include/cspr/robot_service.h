@@ -100,6 +100,7 @@ typedef struct {
     int mode;                     /* mode after the event */
     int detail;
     int64_t motion_id;            /* id of the load/home command that created the motion */
+    double wall_time;             /* wall clock when the loop emitted it [s since the Unix epoch] */
 } cspr_event;
 
 typedef struct {
@@ -123,6 +124,7 @@ typedef struct {
     double tick_us_max;           /* largest tick compute time since the previous telemetry record [us] */
     double jitter_us_max;         /* largest |period - nominal| since the previous record [us] */
     int64_t overruns;             /* since start */
+    double wall_time;             /* wall clock when the loop sampled it [s since the Unix epoch] */
 } cspr_telemetry;
 
 #define CSPR_SVC_CMD_CAP 16
@@ -159,6 +161,11 @@ typedef struct {
     _Atomic int64_t last_motion_id;
     _Atomic int last_outcome;     /* cspr_motion_outcome */
     _Atomic double last_motion_t; /* loop time it ended [s] */
+    /* wake-up of the non-RT side: the loop bumps wake_seq once at the end of a tick that pushed a reply, an event
+     * or telemetry, and makes one FUTEX_WAKE only if a waiter sleeps (wake_waiters > 0); see cspr_service_wait */
+    int wake_pending;             /* loop thread only: something was pushed during this tick */
+    _Atomic uint32_t wake_seq;
+    _Atomic uint32_t wake_waiters;
 } cspr_robot_service;
 
 /* Initialise (the caller owns the memory; large: allocate it once, e.g. with malloc, before real time). The plant
@@ -177,6 +184,13 @@ int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd);
 int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out);
 int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out);
 int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out);
+
+/* Wake-up of the non-RT side without polling. Read the sequence, drain the rings, then wait with that value:
+ * cspr_service_wait returns at once if the loop pushed anything since (the sequence moved), else sleeps on a
+ * futex until the loop's next push, cspr_service_stop, or timeout_ns [ns] (<= 0: no wait). Returns the sequence
+ * now (== seen: timed out). One waiter thread is the intended use; several are safe (all are woken). */
+uint32_t cspr_service_wake_seq(cspr_robot_service *svc);
+uint32_t cspr_service_wait(cspr_robot_service *svc, uint32_t seen, int64_t timeout_ns);
 
 /* The pose the loop holds (or follows) now, as of its last tick [m, rad]: what a new motion must start from. */
 void cspr_service_held_pose(cspr_robot_service *svc, double x[6]);
