@@ -4,15 +4,19 @@ Starts one ``cspr core`` subprocess on a free loopback port, connects a client s
 
 - telemetry for ``--seconds`` (default 10) with nothing else going on: rate received, loss (gaps in ``seq``), and
   latency from the message's ``wall_time`` to its receive time (same host, same clock) p50/p99/max;
-- command round trips (a get on the queryable until its reply) while telemetry keeps flowing: ``state`` and a
-  rejected ``start`` (the robot is idle), ``--commands`` of each, interleaved;
+- command round trips (a get on the queryable until its reply) while telemetry keeps flowing: ``state``, a
+  rejected ``start`` (the robot is idle), ``estop`` and ``reset`` (accepted), ``--commands`` of each, interleaved
+  (4 x 250 = 1 000 commands by default); for the e-stop also request -> loop braked: the wall time the loop
+  stamped on its ``mode`` event (estopped) minus the wall time the request was sent (same host, same clock);
+- telemetry latency is from the loop's own sampling time (the message's ``wall_time``, stamped by the C loop)
+  to this process's receive time: the pump's wake-up, the JSON encoding and Zenoh are all in it;
 - the control service's real-time loop meanwhile, from the telemetry: ``loop.overruns`` at the start and the end,
   ``loop.jitter_us_max`` and ``loop.tick_us_max`` maxima, ``loop.telemetry_dropped``.
 
 The machine (CPU model, cores, load average before and after: other processes on the host show up in the tails)
 is printed with the table; the figures are written to ``out/bench_bus.json``.
 
-Usage: python bench/bench_bus.py [--seconds S] [--commands N] [--out out/bench_bus.json]
+Usage: python bench/bench_bus.py [--seconds S] [--commands N] [--telemetry-hz HZ] [--out out/bench_bus.json]
 """
 
 from __future__ import annotations
@@ -48,7 +52,8 @@ def loop_figures(msgs: list[dict]) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="telemetry window [s]")
-    ap.add_argument("--commands", type=int, default=200, help="round trips of each kind")
+    ap.add_argument("--commands", type=int, default=250, help="round trips of each of the 4 kinds")
+    ap.add_argument("--telemetry-hz", type=float, default=500.0, help="the control service's telemetry rate [Hz]")
     ap.add_argument("--robot-id", default="bench-1")
     ap.add_argument(
         "--fifo-priority", type=int, default=0, help="the control service's SCHED_FIFO priority (0: normal)"
@@ -61,7 +66,14 @@ def main() -> int:
     args = ap.parse_args()
 
     host = machine()
-    extra = ["--fifo-priority", str(args.fifo_priority), "--cpu", str(args.cpu)]
+    extra = [
+        "--fifo-priority",
+        str(args.fifo_priority),
+        "--cpu",
+        str(args.cpu),
+        "--telemetry-hz",
+        str(args.telemetry_hz),
+    ]
     host["core_args"] = extra
     rig = Rig.start(args.robot_id, extra=extra)
     try:
@@ -91,7 +103,7 @@ def main() -> int:
         }
         # command round trips, telemetry still flowing
         i1 = len(rig.tel)
-        rtt_state, rtt_start = [], []
+        rtt_state, rtt_start, rtt_estop, rtt_reset, estop_to_loop = [], [], [], [], []
         for _ in range(args.commands):
             reply, rtt = get_json(rig.session, contract.key_state(rig.rid))
             assert reply is not None and reply["mode"] == "idle", reply
@@ -99,11 +111,28 @@ def main() -> int:
             r, rtt = rig.cmd_rtt("start")
             assert not r["accepted"], r
             rtt_start.append(rtt)
+            e0 = len(rig.events)
+            sent = time.time()
+            r, rtt = rig.cmd_rtt("estop")
+            assert r["accepted"] and r["mode"] == "estopped", r
+            rtt_estop.append(rtt)
+            hit = rig.events.wait_for(lambda e: e["kind"] == "mode" and e["mode"] == "estopped", 2.0, e0)
+            assert hit is not None, "no estopped mode event"
+            estop_to_loop.append(hit[1]["wall_time"] - sent)
+            r, rtt = rig.cmd_rtt("reset")
+            assert r["accepted"] and r["mode"] == "idle", r
+            rtt_reset.append(rtt)
         during = rig.tel.messages(i1)
         commands = {
             "state": percentiles_ms(rtt_state),
             "start_rejected": percentiles_ms(rtt_start),
+            "estop": percentiles_ms(rtt_estop),
+            "estop_request_to_loop": percentiles_ms(estop_to_loop),
+            "reset": percentiles_ms(rtt_reset),
+            "total": 4 * args.commands,
+            "answered": len(rtt_state) + len(rtt_start) + len(rtt_estop) + len(rtt_reset),
             "telemetry_lost_meanwhile": seq_gaps(during)[0],
+            "telemetry_latency_meanwhile_ms": percentiles_ms(t - m["wall_time"] for t, m in rig.tel.snapshot(i1)),
         }
         whole = rig.tel.messages(i0)
         loop = loop_figures(whole)
@@ -120,17 +149,28 @@ def main() -> int:
         ("client GC", "on" if args.gc else "off while measuring"),
         ("telemetry rate", f"{telemetry['rate_hz']:.1f} Hz ({telemetry['received']} in {telemetry['seconds']:.2f} s)"),
         ("telemetry lost", f"{telemetry['lost']} (out of order {telemetry['out_of_order']})"),
-        ("telemetry latency", f"p50 {lat['p50']:.3f} ms  p99 {lat['p99']:.3f} ms  max {lat['max']:.3f} ms"),
+        (
+            "telemetry latency",
+            f"(loop sample -> received) p50 {lat['p50']:.3f} ms  p99 {lat['p99']:.3f} ms  max {lat['max']:.3f} ms",
+        ),
         ("telemetry size", f"{telemetry['bytes_per_message']} B"),
         (
             "publish interval",
             f"p50 {gap['p50']:.3f} ms  p99 {gap['p99']:.3f} ms  max {gap['max']:.3f} ms  (the control service's pump)",
         ),
     ]
-    for name, key in (("state RTT", "state"), ("rejected start RTT", "start_rejected")):
+    for name, key in (
+        ("state RTT", "state"),
+        ("rejected start RTT", "start_rejected"),
+        ("e-stop RTT", "estop"),
+        ("e-stop request->loop", "estop_request_to_loop"),
+        ("reset RTT", "reset"),
+        ("telemetry lat. (cmds)", "telemetry_latency_meanwhile_ms"),
+    ):
         p = commands[key]
         rows.append((name, f"p50 {p['p50']:.3f} ms  p99 {p['p99']:.3f} ms  max {p['max']:.3f} ms  (n={p['n']})"))
     rows += [
+        ("commands answered", f"{commands['answered']} of {commands['total']}"),
         ("telemetry lost (cmds)", str(commands["telemetry_lost_meanwhile"])),
         (
             "loop overruns",

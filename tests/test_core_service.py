@@ -718,6 +718,67 @@ def test_estop_latency_while_running(own_rig, capsys):
     assert all(m["mode"] == "estopped" for t, m in rig.tel.snapshot(n_tel) if t >= t_first)
 
 
+def test_telemetry_at_500_hz_none_lost(capsys):
+    """--telemetry-hz 500 on the 2 kHz loop: one record every 4th tick, each published (no seq gap, none dropped
+    by the ring), loop times exactly 2 ms apart, wall_time the loop's sampling time (before the receive)."""
+    r = Rig.start("t-tel-500", extra=["--telemetry-hz", "500"])
+    try:
+        with no_gc():
+            i0 = len(r.tel)
+            time.sleep(2.0)
+            items = r.tel.snapshot(i0)
+    finally:
+        r.close()
+    msgs = [m for _, m in items]
+    assert len(msgs) > 100, "telemetry at 500 Hz"
+    missing, bad_order = seq_gaps(msgs)
+    assert missing == 0 and bad_order == 0, f"seq gaps: {missing} missing, {bad_order} out of order"
+    steps = np.diff([m["t"] for m in msgs])
+    assert np.allclose(steps, 4 / 2000.0, atol=1e-9), f"loop-time steps {steps.min()} .. {steps.max()} s"
+    assert msgs[-1]["loop"]["telemetry_dropped"] == msgs[0]["loop"]["telemetry_dropped"]
+    assert all(t >= m["wall_time"] for t, m in items), "wall_time is stamped by the loop, before the receive"
+    lat = percentiles_ms(t - m["wall_time"] for t, m in items)
+    span = items[-1][0] - items[0][0]
+    size = len(contract.encode(msgs[-1]))
+    report(
+        capsys,
+        f"telemetry --telemetry-hz 500: {(len(items) - 1) / span:.1f} Hz received, {size} B, "
+        f"loop sample -> receive {fmt(lat)}",
+    )
+
+
+def test_commands_answered_while_telemetry_flows(idle_rig, capsys):
+    """100 e-stop / reset pairs while telemetry flows: every command answered with its own reply, the loop's
+    'estopped' event stamped between the send and the reply's arrival (the loop acted before the reply left),
+    events in order, no telemetry lost."""
+    rig = idle_rig
+    n = 100
+    to_loop, rtt_estop, rtt_reset = [], [], []
+    with no_gc():
+        i_tel, i_ev = len(rig.tel), len(rig.events)
+        for i in range(n):
+            e0 = len(rig.events)
+            sent = time.time()
+            r, rtt = rig.cmd_rtt("estop", {"request_id": f"e-{i}"})
+            received = time.time()
+            assert r["accepted"] and r["mode"] == "estopped" and r["request_id"] == f"e-{i}", r
+            hit = rig.wait_event(lambda e: e["kind"] == "mode" and e["mode"] == "estopped", 2.0, e0)
+            assert sent <= hit["wall_time"] <= received, (sent, hit["wall_time"], received)
+            to_loop.append(hit["wall_time"] - sent)
+            rtt_estop.append(rtt)
+            r, rtt = rig.cmd_rtt("reset", {"request_id": f"r-{i}"})
+            assert r["accepted"] and r["mode"] == "idle" and r["request_id"] == f"r-{i}", r
+            rtt_reset.append(rtt)
+        time.sleep(0.1)
+        tel, events = rig.tel.messages(i_tel), rig.events.messages(i_ev)
+    modes = [e["mode"] for e in events if e["kind"] == "mode"]
+    assert modes == ["estopped", "idle"] * n, modes[:6]
+    assert [e["seq"] for e in events] == list(range(events[0]["seq"], events[0]["seq"] + len(events)))
+    assert seq_gaps(tel) == (0, 0)
+    report(capsys, f"e-stop request -> loop braked (event wall_time): {fmt(percentiles_ms(to_loop))}")
+    report(capsys, f"e-stop RTT: {fmt(percentiles_ms(rtt_estop))}; reset RTT: {fmt(percentiles_ms(rtt_reset))}")
+
+
 # --- 8. the CLI -----------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "listen, message",

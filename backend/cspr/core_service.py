@@ -48,6 +48,8 @@ TD_STATUS = dict(enumerate(contract.STATUSES))
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
+#: Longest sleep of the pump with nothing pushed [s]: only bounds how late it sees stop(); data wakes it at once.
+PUMP_IDLE_WAIT_S = 0.2
 MOTION_JOBS_KEPT = 256
 # Modes with a current motion (loaded, running, paused or stopping): the state carries its planned path.
 MOTION_MODES = frozenset({"ready", "running", "paused", "stopping"})
@@ -196,24 +198,31 @@ class ControlService:
 
     # --- the pump: rings -> bus ---------------------------------------------------------------------------------
     def _pump_loop(self) -> None:
-        period = 1.0 / max(self.opt.telemetry_hz, 50.0) / 2.0
+        """Rings -> bus, woken by the loop: it blocks in svc_wait (GIL released) until the loop pushes a reply, an
+        event or telemetry, then drains all three. Read the sequence before draining: a push during the drain moves
+        it and the next wait returns at once, so nothing waits for a later push."""
+        seen = _core.svc_wake_seq(self._svc)
         while not self._stop.is_set():
             try:
-                for rep in _core.svc_poll_replies(self._svc):
-                    ev = self._pending.pop(rep["id"], None)
-                    self._replies[rep["id"]] = rep
-                    if ev is not None:
-                        ev.set()
-                for e in _core.svc_poll_events(self._svc):
-                    self._publish_event(e)
-                records = _core.svc_poll_telemetry(self._svc, 256)
-                if records:
-                    info = _core.svc_info(self._svc)
-                    for rec in records:
-                        self._publish_telemetry(rec, info)
+                self._drain()
             except Exception:  # the bus must not kill the loop's outlet
                 log.exception("pump error")
-            time.sleep(period)
+            seen = _core.svc_wait(self._svc, seen, PUMP_IDLE_WAIT_S)
+
+    def _drain(self) -> None:
+        """Replies first (a command's caller is waiting on its event), then events, then telemetry."""
+        for rep in _core.svc_poll_replies(self._svc):
+            self._replies[rep["id"]] = rep
+            ev = self._pending.pop(rep["id"], None)
+            if ev is not None:
+                ev.set()
+        for e in _core.svc_poll_events(self._svc):
+            self._publish_event(e)
+        records = _core.svc_poll_telemetry(self._svc, 256)
+        if records:
+            info = _core.svc_info(self._svc)
+            for rec in records:
+                self._publish_telemetry(rec, info)
 
     def _telemetry_message(self, r: dict, info: dict) -> dict:
         """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
@@ -255,6 +264,7 @@ class ControlService:
             jitter_us_max=r["jitter_us_max"],
             overruns=r["overruns"],
             telemetry_dropped=info["telemetry_dropped"],
+            wall_time=r["wall_time"],  # when the loop sampled it, not when the pump published it
         )
 
     def _publish_telemetry(self, rec: dict, info: dict) -> None:
@@ -279,6 +289,7 @@ class ControlService:
             detail=detail,
             job_id=self._motion_jobs.get(e["motion_id"]),
             motion_id=e["motion_id"],
+            wall_time=e["wall_time"],  # when the loop emitted it (an e-stop's: when the loop braked)
         )
         self._seq_ev += 1
         self._pub_ev.put(contract.encode(msg))
