@@ -84,6 +84,8 @@ def main() -> int:
         gc.freeze()
         if not args.gc:
             gc.disable()
+        # the telemetry that queued in this process during that collection would be measured as bus latency
+        time.sleep(0.5)
         # telemetry alone
         i0 = len(rig.tel)
         time.sleep(args.seconds)

@@ -718,12 +718,64 @@ def test_estop_latency_while_running(own_rig, capsys):
     assert all(m["mode"] == "estopped" for t, m in rig.tel.snapshot(n_tel) if t >= t_first)
 
 
+def test_svc_wait_wakes_on_each_push_and_releases_the_gil():
+    """The pump's primitive: svc_wait returns when the loop pushed telemetry (every 10th tick at 200 Hz), at once on
+    an old sequence, on timeout with nothing pushed (loop not started), and another Python thread runs meanwhile
+    (the GIL is released while it sleeps)."""
+    from cspr import _core
+    from cspr.bus import BusConfig
+    from cspr.core_service import ControlService
+    from cspr.robot import Robot
+
+    svc = ControlService(Robot.load("cogiro"), BusConfig())._svc
+    seen = _core.svc_wake_seq(svc)
+    assert _core.svc_wait(svc, seen, 0.05) == seen  # not started: nothing pushed, a timeout
+    counted = []
+    stop = threading.Event()
+
+    def spin() -> None:  # pure Python: runs only while the waiting thread does not hold the GIL
+        n = 0
+        while not stop.is_set():
+            n += 1
+        counted.append(n)
+
+    th = threading.Thread(target=spin)
+    th.start()
+    try:
+        assert _core.svc_wait(svc, seen, 0.2) == seen
+    finally:
+        stop.set()
+        th.join()
+    assert counted[0] > 1000, "the other thread ran while svc_wait slept"
+    assert _core.svc_start(svc)["status"] == 0
+    try:
+        records, wakes = [], 0
+        deadline = time.monotonic() + 10.0
+        while len(records) < 40 and time.monotonic() < deadline:
+            now = _core.svc_wait(svc, seen, 2.0)
+            assert now != seen, "the running loop woke the waiter within 2 s"
+            seen = now
+            wakes += 1
+            records += _core.svc_poll_telemetry(svc, 256)
+        assert len(records) >= 40 and wakes >= 1
+        assert set(np.diff([r["tick"] for r in records]).tolist()) == {10}, "every record, in order"
+        old = (seen - 1) & 0xFFFFFFFF
+        assert _core.svc_wait(svc, old, 1.0) != old  # an old sequence: returns at once with a newer one
+    finally:
+        _core.svc_stop(svc)
+    t0 = time.monotonic()
+    last = _core.svc_wake_seq(svc)
+    assert _core.svc_wait(svc, last, 0.05) == last  # stopped: nothing more is pushed
+    assert time.monotonic() - t0 < 5.0
+
+
 def test_telemetry_at_500_hz_none_lost(capsys):
     """--telemetry-hz 500 on the 2 kHz loop: one record every 4th tick, each published (no seq gap, none dropped
     by the ring), loop times exactly 2 ms apart, wall_time the loop's sampling time (before the receive)."""
     r = Rig.start("t-tel-500", extra=["--telemetry-hz", "500"])
     try:
         with no_gc():
+            time.sleep(0.5)  # what queued in this process during no_gc's collection is not the bus's latency
             i0 = len(r.tel)
             time.sleep(2.0)
             items = r.tel.snapshot(i0)

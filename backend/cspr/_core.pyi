@@ -109,6 +109,7 @@ class Event(TypedDict):
     mode: str
     detail: int
     motion_id: int
+    wall_time: float  # when the loop emitted it [s since the Unix epoch]
 
 class Telemetry(TypedDict):
     t: float
@@ -140,6 +141,7 @@ class Telemetry(TypedDict):
     overruns: int
     tp: list[float]  # the TD's particular solution t_p [N] (m)
     nullspace: list[float]  # its nullspace basis N, m x 2 row-major: t = t_p + N lambda
+    wall_time: float  # when the loop sampled it [s since the Unix epoch]
 
 class DriveRingInfo(TypedDict):
     m: int
@@ -292,6 +294,12 @@ def svc_poll_events(svc: ServiceHandle, /) -> list[Event]: ...
 def svc_poll_telemetry(svc: ServiceHandle, max_n: int, /) -> list[Telemetry]: ...
 def svc_info(svc: ServiceHandle, /) -> SvcInfo: ...
 def svc_held_pose(svc: ServiceHandle, /) -> list[float]: ...
+def svc_wake_seq(svc: ServiceHandle, /) -> int:
+    """The loop's wake-up sequence now: read it before draining the rings, then svc_wait on it."""
+
+def svc_wait(svc: ServiceHandle, seen: int, timeout_s: float, /) -> int:
+    """Block (GIL released) until the loop pushes a reply, an event or telemetry after ``seen`` (at once if it
+    already did), svc_stop, or ``timeout_s`` [s]; the sequence now (== seen: timed out)."""
 def svc_names() -> SvcNames: ...
 def svc_attach_drives(svc: ServiceHandle, ring: DriveRing, /) -> None:
     """External drives instead of the simulated plant; once, before svc_start (CoreError otherwise)."""

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 
 from cspr import _core
 from cspr.bus import contract
@@ -137,8 +138,16 @@ class ControlService:
         self._session = open_session(self.bus)
         s = self._session
         rid = self.robot_id
-        self._pub_tel = s.declare_publisher(contract.key_telemetry(rid), encoding=contract.ENCODING)
-        self._pub_ev = s.declare_publisher(contract.key_events(rid), encoding=contract.ENCODING)
+        # BLOCK, not Zenoh's default DROP for puts: after a stall of the host, the burst of records the pump then
+        # publishes can fill Zenoh's transmit queue, and DROP loses them silently (seq gaps seen at 500 Hz on a
+        # loaded machine). Blocked, the pump lets the loop's ring buffer them (256 records), and a real overflow is
+        # counted there (loop.telemetry_dropped) instead of vanishing.
+        self._pub_tel = s.declare_publisher(
+            contract.key_telemetry(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._pub_ev = s.declare_publisher(
+            contract.key_events(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._entities += [self._pub_tel, self._pub_ev]
         # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
         self._entities.append(s.declare_queryable(contract.key_cmd_all(rid), self._on_command))
