@@ -300,6 +300,7 @@ def svc_wake_seq(svc: ServiceHandle, /) -> int:
 def svc_wait(svc: ServiceHandle, seen: int, timeout_s: float, /) -> int:
     """Block (GIL released) until the loop pushes a reply, an event or telemetry after ``seen`` (at once if it
     already did), svc_stop, or ``timeout_s`` [s]; the sequence now (== seen: timed out)."""
+
 def svc_names() -> SvcNames: ...
 def svc_attach_drives(svc: ServiceHandle, ring: DriveRing, /) -> None:
     """External drives instead of the simulated plant; once, before svc_start (CoreError otherwise)."""

@@ -3,8 +3,9 @@
 The C loop thread (``cspr/robot_service.h``) owns the controller, the simulated plant and the mode state machine;
 this module only moves data between its lock-free rings and the bus:
 
-- a pump thread drains telemetry (published on ``cspr/<id>/telemetry`` at the loop's telemetry rate, 200 Hz by
-  default), events (``cspr/<id>/events``) and command replies;
+- a pump thread, woken by the loop whenever it pushes something (``svc_wait``: a futex, no polling), drains
+  command replies, events (``cspr/<id>/events``) and telemetry (published on ``cspr/<id>/telemetry`` at the loop's
+  telemetry rate, 200 Hz by default, ``--telemetry-hz`` up to the loop rate);
 - queryables ``cspr/<id>/cmd/<verb>`` validate a request against the bus contract, check a motion before it is
   loaded (pose and cable limits, admissible tensions with the payload), hand it to the loop and answer with the
   loop's own decision (accepted, or rejected with the reason and the current mode);
