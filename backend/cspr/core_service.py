@@ -50,6 +50,8 @@ TD_STATUS = dict(enumerate(contract.STATUSES))
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
+#: How long a command waits for the pump to hand its reply over before draining the reply ring itself [s].
+REPLY_PUMP_GRACE_S = 0.01
 #: Longest sleep of the pump with nothing pushed [s]: only bounds how late it sees stop(); data wakes it at once.
 PUMP_IDLE_WAIT_S = 0.2
 MOTION_JOBS_KEPT = 256
@@ -116,6 +118,8 @@ class ControlService:
         self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
         self._pending: dict[int, threading.Event] = {}
         self._replies: dict[int, dict] = {}
+        # the reply ring has one consumer at a time: the pump, or a waiting command whose pump is held up
+        self._reply_lock = threading.Lock()
         # job id of each motion (load/home command id), for telemetry and events; bounded: a motion is long gone
         # after MOTION_JOBS_KEPT later loads
         self._motion_jobs: OrderedDict[int, str | None] = OrderedDict()
@@ -221,11 +225,7 @@ class ControlService:
 
     def _drain(self) -> None:
         """Replies first (a command's caller is waiting on its event), then events, then telemetry."""
-        for rep in _core.svc_poll_replies(self._svc):
-            self._replies[rep["id"]] = rep
-            ev = self._pending.pop(rep["id"], None)
-            if ev is not None:
-                ev.set()
+        self._hand_over_replies()
         for e in _core.svc_poll_events(self._svc):
             self._publish_event(e)
         records = _core.svc_poll_telemetry(self._svc, 256)
@@ -233,6 +233,15 @@ class ControlService:
             info = _core.svc_info(self._svc)
             for rec in records:
                 self._publish_telemetry(rec, info)
+
+    def _hand_over_replies(self) -> None:
+        """Drain the loop's replies and set the event of each waiting command."""
+        with self._reply_lock:
+            for rep in _core.svc_poll_replies(self._svc):
+                self._replies[rep["id"]] = rep
+                ev = self._pending.pop(rep["id"], None)
+                if ev is not None:
+                    ev.set()
 
     def _telemetry_message(self, r: dict, info: dict) -> dict:
         """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
@@ -415,6 +424,10 @@ class ControlService:
         if not ok:
             self._pending.pop(cid, None)
             return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)
+        # the pump sets the event as soon as the loop has answered (it is woken by the loop); should the pump be held
+        # up in a publish blocked by a slow consumer, the command drains the reply ring itself after a while
+        if not done.wait(REPLY_PUMP_GRACE_S):
+            self._hand_over_replies()
         if not done.wait(REPLY_TIMEOUT_S):
             self._pending.pop(cid, None)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
