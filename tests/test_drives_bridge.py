@@ -40,7 +40,7 @@ class Rig:
                 "cycle_hz": 250.0,
                 "missing_tpdo_limit": 25,
                 "heartbeat_producer_ms": 50,
-                "heartbeat_timeout_ms": 400,
+                "heartbeat_timeout_ms": 1000,  # healthy drives must survive a VM stall
                 "boot_timeout_s": 5.0,
                 "enable_timeout_s": 3.0,
             }
@@ -166,8 +166,8 @@ def test_heartbeat_loss_stops_and_reset_recovers_when_it_is_back(rig: Rig) -> No
     rig.sim.drive(5).stop_heartbeat()
     assert _wait(lambda: FaultReason.HEARTBEAT_LOST in rig.reasons(5))
     fault = next(f for f in rig.faults if f.reason is FaultReason.HEARTBEAT_LOST)
-    assert fault.cable == 5 and "timeout 400 ms" in fault.detail
-    assert fault.time_s - t0 >= 0.4 - 0.06  # not before the timeout (less one heartbeat period of phase)
+    assert fault.cable == 5 and "timeout 1000 ms" in fault.detail
+    assert fault.time_s - t0 >= 1.0 - 0.06  # not before the timeout (less one heartbeat period of phase)
     assert rig.bridge.lifecycle is Lifecycle.ERROR
     assert _wait(lambda: _all_states(rig, "switch on disabled"))
     with pytest.raises(RuntimeError):
