@@ -131,9 +131,6 @@ def test_infeasible_job_shows_reason_at_field_and_segment(stack: ConsoleStack, n
 
 
 def test_preview_plots_margins(stack: ConsoleStack, new_page) -> None:
-    probe = httpx.post(f"{stack.url}/api/v1/jobs/validate", json={}, headers=stack.h(), timeout=10)
-    if probe.status_code in (404, 405):
-        pytest.skip("this job service has no POST /api/v1/jobs/validate yet (issue #10, the dry run)")
     page, _ = new_page()
     sign_in(page, stack)
     tab(page, "New job")
@@ -295,3 +292,20 @@ def test_offline_state_and_recovery(stack: ConsoleStack, new_page) -> None:
     expect(banner).to_have_count(0, timeout=30_000)
     expect(page.get_by_test_id("robot-mode")).to_contain_text("Idle")
     expect(page.get_by_test_id("tension-1")).to_have_text(re.compile(r"^\d+ N"))
+
+
+def test_job_service_restart_reconnects_without_reload(stack: ConsoleStack, new_page) -> None:
+    page, probs = new_page()
+    sign_in(page, stack)
+    expect(page.get_by_test_id("robot-mode")).to_contain_text("Idle")
+    page.evaluate("window.__sameDocument = true")  # gone if the page reloads
+    stack.api.stop()
+    expect(page.get_by_test_id("offline-banner")).to_contain_text("reconnecting", timeout=10_000)
+    stack.api.start()
+    stack.api.wait_healthy(stack.url, timeout=60)
+    expect(page.get_by_test_id("offline-banner")).to_have_count(0, timeout=30_000)
+    expect(page.get_by_test_id("tension-1")).to_have_text(re.compile(r"^\d+ N"))
+    seq0 = int(page.locator("[data-seq]").get_attribute("data-seq") or -1)
+    page.wait_for_function(f"Number(document.querySelector('[data-seq]').getAttribute('data-seq')) > {seq0}")
+    assert page.evaluate("window.__sameDocument") is True
+    assert probs.http, "the outage was not seen by the page (no refused request)"

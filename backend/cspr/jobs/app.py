@@ -16,6 +16,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from cspr.jobs.api import console, health, jobs, queue, robots, stream
+from cspr.jobs.api.conformance import AllowedMethods, publish_limits
 from cspr.jobs.api.errors import err, install_error_handlers
 from cspr.jobs.schemas import ErrorResponse
 from cspr.jobs.security import parse_origins, roles_table
@@ -112,15 +113,24 @@ class _TooLargeError(Exception):
 
 
 class _RedactTokens(logging.Filter):
-    """Hide bearer tokens that travel in a URL (the stream's ?token=) from uvicorn's log lines."""
+    """Hide bearer tokens that travel in a URL (``?token=``, the stream's and any a client adds to a REST URL)
+    from uvicorn's log lines.
+
+    The record keeps its shape: uvicorn's access formatter reads its five arguments (client, method, path, HTTP
+    version, status), so the token is replaced in each string argument and in the message, never by flattening
+    the record into one string (which broke every access line carrying a token)."""
 
     _pattern = re.compile(r"(token=)[^&\s\"']+")
 
+    def _redact(self, value: object) -> object:
+        return self._pattern.sub(r"\1<redacted>", value) if isinstance(value, str) and "token=" in value else value
+
     def filter(self, record: logging.LogRecord) -> bool:
-        msg = record.getMessage()
-        if "token=" in msg:
-            record.msg = self._pattern.sub(r"\1<redacted>", msg)
-            record.args = ()
+        record.msg = self._redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(self._redact(a) for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: self._redact(v) for k, v in record.args.items()}
         return True
 
 
@@ -169,6 +179,7 @@ def create_app(
         "read permission, and refuses a handshake whose `Origin` header is not one of the origins CORS allows.",
         lifespan=lifespan,
     )
+    app.add_middleware(AllowedMethods, fastapi_app=app)  # inside CORS: a preflight is CORS's to answer
     app.add_middleware(
         CORSMiddleware,
         allow_origins=origins,
@@ -178,6 +189,7 @@ def create_app(
     app.add_middleware(BodyLimit, max_bytes=settings.api_max_body_bytes)
 
     install_error_handlers(app)
+    publish_limits(app, settings)
     # the console's catch-all route comes last: every API route matches first
     for module in (health, jobs, queue, robots, stream, console):
         app.include_router(module.router)
