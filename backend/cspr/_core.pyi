@@ -6,6 +6,7 @@ written in place. Units: m, rad, N, N m, kg, s unless a name says otherwise. Sta
 ``cspr_status`` table (``names()["statuses"]``); :class:`CoreError` carries one when the binding raises.
 """
 
+from collections.abc import Sequence
 from typing import Any, Final, Literal, TypedDict, final
 
 from typing_extensions import Buffer
@@ -35,6 +36,10 @@ class ServiceHandle:
 @final
 class DriveRing:
     """Opaque: the rings to external drives (``drive_ring_new``)."""
+
+@final
+class PlantHandle:
+    """Opaque: a simulated plant on its own (``plant_new``), the shafts of simulated CAN drives."""
 
 _Pose = list[float] | tuple[float, ...]  # 6 values [m, rad]
 _Waypoints = list[list[float]] | list[tuple[float, ...]]
@@ -140,6 +145,12 @@ class Telemetry(TypedDict):
     overruns: int
     tp: list[float]  # the TD's particular solution t_p [N] (m)
     nullspace: list[float]  # its nullspace basis N, m x 2 row-major: t = t_p + N lambda
+
+class PlantInfo(TypedDict):
+    m: int
+    slack_events: int  # integration substeps with a slack cable since init
+    slack_mask: int  # bit i: cable i slack at the last substep
+    brake: int  # 1: the brakes held the motor angles in the last step
 
 class DriveRingInfo(TypedDict):
     m: int
@@ -315,3 +326,27 @@ def drive_ring_pop(ring: DriveRing, torque_out: Buffer, /) -> Literal[-1, 0, 1]:
     """The newest command: -1 none since the last pop, 0 torques written to torque_out [N m], 1 brake."""
 
 def drive_ring_info(ring: DriveRing, /) -> DriveRingInfo: ...
+def sim_attach_drives(sim: SimHandle, ring: DriveRing, /) -> None:
+    """The simulation's control step on external drives through ring instead of its plant; once, before running."""
+
+# --- the plant on its own (simulated drives' shafts) --------------------------------------------------------
+def plant_new(model: dict, x0: Sequence[float], n_substeps: int, /) -> PlantHandle:
+    """The plant of ``sim_new``'s plant_model at rest at x0 [m, rad], cables at the static (centroid TD) tensions."""
+
+def plant_step(
+    plant: PlantHandle,
+    torque: Buffer,
+    span_s: float,
+    max_dt_s: float,
+    brake: int,
+    q_out: Buffer,
+    qd_out: Buffer,
+    tension_out: Buffer,
+    pose_out: Buffer,
+    /,
+) -> int:
+    """Advance span_s [s] with motor torques [N m] held (steps of at most max_dt_s; brake 1 holds the motors);
+    writes encoder angles [rad], speeds [rad/s], tensions [N] (m float64 each) and the pose [m, rad] (6). Returns
+    the steps taken. GIL released, no allocation."""
+
+def plant_info(plant: PlantHandle, /) -> PlantInfo: ...

@@ -319,6 +319,11 @@ class Simulator:
         self._sim = handle
         self.duration_s = _core.sim_state(handle)["duration"]
 
+    def attach_drives(self, ring: object) -> None:
+        """Run on external drives through the core's drive rings (``cspr.drives.link``) instead of the in-C plant;
+        before ``run``. The log's pose columns then hold no measured pose (the drives measure none)."""
+        _core.sim_attach_drives(self._sim, ring)
+
     # --- validation before motion -------------------------------------------------------------------------
     def check_motion(self) -> None:
         """Reject an unreachable or statically infeasible motion before it starts (see :func:`check_motion`)."""

@@ -363,6 +363,11 @@ PyObject *cspr_py_drive_ring_new(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap);
+/* plant binding (plant_binding.c) */
+PyObject *cspr_py_plant_new(PyObject *self, PyObject *args);
+PyObject *cspr_py_plant_step(PyObject *self, PyObject *args);
+PyObject *cspr_py_plant_info(PyObject *self, PyObject *cap);
+PyObject *cspr_py_sim_attach_drives(PyObject *self, PyObject *args);
 /* workspace binding (workspace_binding.c) */
 PyObject *cspr_py_workspace_grid(PyObject *self, PyObject *args);
 
@@ -402,6 +407,13 @@ static PyMethodDef methods[] = {
     {"drive_ring_pop", cspr_py_drive_ring_pop, METH_VARARGS,
      "drive_ring_pop(ring, torque_out) -> -1 none, 0 torques, 1 brake; GIL released"},
     {"drive_ring_info", cspr_py_drive_ring_info, METH_O, "drive_ring_info(ring) -> dict"},
+    {"plant_new", cspr_py_plant_new, METH_VARARGS, "plant_new(model, x0, n_substeps) -> plant (static equilibrium)"},
+    {"plant_step", cspr_py_plant_step, METH_VARARGS,
+     "plant_step(plant, torque, span_s, max_dt_s, brake, q_out, qd_out, tension_out, pose_out) -> steps; GIL "
+     "released"},
+    {"plant_info", cspr_py_plant_info, METH_O, "plant_info(plant) -> dict"},
+    {"sim_attach_drives", cspr_py_sim_attach_drives, METH_VARARGS,
+     "sim_attach_drives(sim, ring): the simulation on external drives instead of its plant (before running)"},
     {"check_status", py_check_status, METH_VARARGS, "check_status(code, context='') -> None; raises CoreError"},
     {"status_name", py_status_name, METH_O, "status_name(code) -> str"},
     {"status_message", py_status_message, METH_O, "status_message(code) -> str"},

@@ -162,6 +162,7 @@ int cspr_py_parse_sim_config(PyObject *osc, cspr_sim_config *sc)
 static void sim_free(PyObject *cap)
 {
     void *p = PyCapsule_GetPointer(cap, CAPSULE_NAME);
+    Py_XDECREF((PyObject *)PyCapsule_GetContext(cap)); /* an attached drive ring (sim_attach_drives), kept alive */
     free(p);
 }
 

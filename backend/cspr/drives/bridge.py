@@ -317,13 +317,18 @@ class DriveBridge:
         states = {d.cable: d.state.value for d in self._drives}
         raise RuntimeError(f"drives not enabled within {timeout} s (state per cable): {states}")
 
-    def disable(self, timeout_s: float | None = None) -> None:
-        """ACTIVE -> CONFIGURED: disable voltage on every drive (brakes applied)."""
+    def request_disable(self) -> None:
+        """ACTIVE -> CONFIGURED without waiting (real-time safe: from the cyclic thread's ``on_measurement``):
+        disable voltage on every drive from the next RPDOs on, targets 0 (the brakes close)."""
         with self._lock:
             if self.lifecycle is Lifecycle.ACTIVE:
                 self.lifecycle = Lifecycle.CONFIGURED
             self._wanted = State.SWITCH_ON_DISABLED
             self._targets = [0] * self.config.m
+
+    def disable(self, timeout_s: float | None = None) -> None:
+        """ACTIVE -> CONFIGURED: disable voltage on every drive (brakes applied)."""
+        self.request_disable()
         self._wait(
             self._all_in(State.SWITCH_ON_DISABLED), self.config.enable_timeout_s if timeout_s is None else timeout_s
         )

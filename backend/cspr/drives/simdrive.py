@@ -283,6 +283,9 @@ class SimulatedDrive:
                 units = max(-limit, min(limit, units))
             self._torque_units = max(-32768, min(32767, units))
             torque = self._torque_units * sc.nm_per_unit
+            hold = getattr(self.shafts, "hold", None)  # a shaft model with brakes (PlantShafts)
+            if hold is not None:
+                hold(self.cable, self.state is not State.OPERATION_ENABLED)
             self._position, self._velocity = self.shafts.sample(self.cable, torque, t_s)
             if self.mute_tpdo:
                 return
