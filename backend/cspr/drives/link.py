@@ -147,6 +147,9 @@ class DriveLink:
         budget_s = max(config.missing_tpdo_limit, 1) / config.cycle_hz
         self.max_stale_ticks = max(math.ceil(control_rate_hz / config.cycle_hz), math.ceil(budget_s * control_rate_hz))
         self.ring = _core.drive_ring_new(self.m, self.max_stale_ticks)
+        #: wait between pushing a sample and popping the command [s]: 1.2 control ticks, at most a quarter of the
+        #: CAN period left after the TPDO window
+        self.command_wait_s = min(1.2 / control_rate_hz, 0.25 * (1.0 - config.tpdo_window) / config.cycle_hz)
         self._tensions = tensions
         self._on_fault = on_fault
         self._q = np.zeros(self.m)
@@ -171,6 +174,9 @@ class DriveLink:
         )
         self.pushes += 1
         self.ring_full += 0 if ok else 1
+        # give the control loop one tick (and a bit) to compute on this sample, so the RPDOs of this cycle carry
+        # the torque of this cycle's measurement (else a whole CAN period more of delay)
+        time.sleep(self.command_wait_s)
         got = _core.drive_ring_pop(self.ring, self._cmd)
         if got == 0:
             self.last_torques[:] = self._cmd
