@@ -125,3 +125,17 @@ PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap)
                          (unsigned long long)atomic_load(&d->cmd_ring.dropped), "stale_ticks",
                          (long long)atomic_load(&d->stale_ticks_shared));
 }
+
+/* drive_ring_set_extrapolation(ring, dt_s) -> None: first-order hold between samples (0: zero-order hold) */
+PyObject *cspr_py_drive_ring_set_extrapolation(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *cap;
+    double dt;
+    if (!PyArg_ParseTuple(args, "Od", &cap, &dt)) return NULL;
+    cspr_drive_io_ring *d = cspr_py_ring_of(cap);
+    if (!d) return NULL;
+    const cspr_status st = cspr_drive_io_ring_set_extrapolation(d, dt);
+    if (st != CSPR_OK) return cspr_py_raise_status(st, "drive_ring_set_extrapolation: dt_s >= 0");
+    Py_RETURN_NONE;
+}

@@ -16,6 +16,13 @@ cspr_status cspr_drive_io_ring_init(cspr_drive_io_ring *d, int m, int max_stale_
     return CSPR_OK;
 }
 
+cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt)
+{
+    if (!d || !(dt >= 0.0) || !isfinite(dt)) return CSPR_INVALID_INPUT;
+    d->extrapolate_dt = dt;
+    return CSPR_OK;
+}
+
 static cspr_status ring_read(void *ctx, cspr_drive_measurement *out)
 {
     cspr_drive_io_ring *d = ctx;
@@ -35,6 +42,13 @@ static cspr_status ring_read(void *ctx, cspr_drive_measurement *out)
         return CSPR_INVALID_INPUT;
     }
     memcpy(out->q, d->latest.q, sizeof(double) * (size_t)m);
+    if (d->extrapolate_dt > 0.0) {
+        /* ticks since the sample: 0 on its tick (until the write), then stale_run + 1; bounded by the stale limit */
+        int64_t k = d->fresh ? 0 : d->stale_run + 1;
+        if (k > d->max_stale_ticks + 1) k = d->max_stale_ticks + 1;
+        const double h = (double)k * d->extrapolate_dt;
+        for (int i = 0; i < m; ++i) out->q[i] += d->latest.qd[i] * h;
+    }
     memcpy(out->qd, d->latest.qd, sizeof(double) * (size_t)m);
     out->tension_valid = d->latest.tension_valid;
     if (out->tension_valid) memcpy(out->tension, d->latest.tension, sizeof(double) * (size_t)m);

@@ -156,9 +156,40 @@ static void test_ring_latest_and_stale(void)
     free(d);
 }
 
+/* First-order hold between samples: q + qd k dt, k ticks since the sample, bounded by the stale limit. */
+static void test_ring_extrapolation(void)
+{
+    cspr_drive_io_ring *d = malloc(sizeof *d);
+    cspr_drive_io_ring_init(d, 8, 3);
+    CHECK(cspr_drive_io_ring_set_extrapolation(d, -1e-3) == CSPR_INVALID_INPUT, "negative dt refused");
+    CHECK(cspr_drive_io_ring_set_extrapolation(d, 5e-4) == CSPR_OK, "dt 0.5 ms");
+    const cspr_drive_io io = cspr_drive_io_ring_io(d);
+    const cspr_drive_sample s = sample(1, 10.0); /* q_i = 10 + i [rad], qd_i = 0.1 i [rad/s] */
+    cspr_drive_ring_push_measurement(d, &s);
+    cspr_drive_measurement meas;
+    cspr_drive_command cmd;
+    memset(&cmd, 0, sizeof cmd);
+    cmd.m = 8;
+    io.read(io.ctx, &meas);
+    CHECK(meas.q[2] == 12.0 && meas.qd[2] == 0.2, "on the sample's tick: the sample (q2 %g)", meas.q[2]);
+    for (int k = 1; k <= 6; ++k) {
+        io.write(io.ctx, &cmd);
+        io.read(io.ctx, &meas);
+        const int kk = k < 4 ? k : 4;
+        const double want = 12.0 + 0.2 * kk * 5e-4;
+        CHECK(fabs(meas.q[2] - want) < 1e-12 && meas.qd[2] == 0.2, "tick %d: q2 %.9f, want %.9f", k, meas.q[2], want);
+    }
+    const cspr_drive_sample s2 = sample(2, 20.0);
+    cspr_drive_ring_push_measurement(d, &s2);
+    io.read(io.ctx, &meas);
+    CHECK(meas.q[2] == 22.0, "a fresh sample: no extrapolation (q2 %g)", meas.q[2]);
+    free(d);
+}
+
 int main(void)
 {
     test_sim_matches_plant();
     test_ring_latest_and_stale();
+    test_ring_extrapolation();
     return test_summary();
 }

@@ -8,7 +8,8 @@
 - :class:`DriveLink`: per CAN cycle (the bridge's ``on_measurement``, in its cyclic thread) it pushes the cycle's
   motor angles [rad] and speeds [rad/s] and fault bits into the core's measurement ring and pops the newest torque
   command [N m] for the RPDOs of the same cycle. The control loop (2 kHz) runs between CAN cycles on the newest
-  sample (zero-order hold); the ring's staleness limit is set from the bridge's own missing-TPDO budget.
+  sample, extrapolated by its velocity to the tick (first-order hold, ``_core.drive_ring_set_extrapolation``);
+  the ring's staleness limit is set from the bridge's own missing-TPDO budget.
 
 Units: the core's q is the motor angle [rad] and its torque the motor torque [N m], as are the drives' position
 and torque (the bridge scales counts <-> rad and per mille <-> N m from ``[drives.scaling]``), so the link does
@@ -129,6 +130,8 @@ class DriveLink:
         control_rate_hz: the core's loop rate [Hz] (the staleness limit is computed from it).
         tensions: simulated load cells (``PlantShafts.tension``) passed with every sample, or None (real drives).
         on_fault: called with each :class:`DriveFault` (from the bridge's threads).
+        first_order_hold: between samples the loop reads q + qd * (ticks since the sample) / control_rate_hz
+            (else the sample as it is, a zero-order hold).
     """
 
     def __init__(
@@ -139,6 +142,7 @@ class DriveLink:
         tensions: np.ndarray | None = None,
         on_fault: Callable[[DriveFault], None] | None = None,
         bridge_factory: Callable[..., DriveBridge] = DriveBridge,
+        first_order_hold: bool = True,
     ) -> None:
         self.config = config
         self.m = config.m
@@ -147,6 +151,11 @@ class DriveLink:
         budget_s = max(config.missing_tpdo_limit, 1) / config.cycle_hz
         self.max_stale_ticks = max(math.ceil(control_rate_hz / config.cycle_hz), math.ceil(budget_s * control_rate_hz))
         self.ring = _core.drive_ring_new(self.m, self.max_stale_ticks)
+        # between CAN samples the control loop sees q + qd * (time since the sample): a zero-order hold of a 500 Hz
+        # sample costs the 2 kHz loop ten times its tracking (Table I: 3.1 mm peak instead of 0.3 mm, docs/drives.md)
+        self.first_order_hold = first_order_hold
+        if first_order_hold:
+            _core.drive_ring_set_extrapolation(self.ring, 1.0 / control_rate_hz)
         #: wait between pushing a sample and popping the command [s]: 1.2 control ticks, at most a quarter of the
         #: CAN period left after the TPDO window
         self.command_wait_s = min(1.2 / control_rate_hz, 0.25 * (1.0 - config.tpdo_window) / config.cycle_hz)
