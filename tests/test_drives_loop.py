@@ -18,9 +18,9 @@ import pytest
 from cspr import _core
 from cspr.drives.bridge import DriveFault, FaultReason, Lifecycle
 from cspr.drives.config import DrivesConfig, load_drives_config
-from cspr.drives.link import CORE_FAULT_COMM, CORE_FAULT_DRIVE, SimulatedCan, core_fault_bits
+from cspr.drives.link import CORE_FAULT_COMM, CORE_FAULT_DRIVE, PlantShafts, SimulatedCan, core_fault_bits
 from cspr.robot import Robot
-from cspr.simulation import STOP_REASONS, Simulator, waypoints_from_degrees
+from cspr.simulation import STOP_REASONS, TABLE1_WAYPOINTS_DEG, Simulator, waypoints_from_degrees
 
 DRIVE_FAULT_STOP = next(bit for bit, name in STOP_REASONS.items() if name == "drive_fault")
 
@@ -186,3 +186,77 @@ def test_drive_faults_stop_the_robot(loop: Loop, fault: str) -> None:
     assert _wait(lambda: (m := bridge.latest()) is not None and not any(m.fault_bits), 3.0)
     # the simulation's core stays stopped (it has no reset verb): the control service's reset, which also
     # enables the drives again, is in tests/test_drives_service.py
+
+
+# --- Table I with the CAN timing, deterministic ---------------------------------------------------------------
+
+
+def run_can_timing(
+    robot: Robot, waypoints: np.ndarray, cycle_hz: float, *, first_order_hold: bool = True, delay: bool = True
+) -> tuple[np.ndarray, dict, dict]:
+    """The C simulation on the drive rings, the C plant as the drives' shafts, in lockstep with the CAN cycle's
+    timing but without frames (no real time, so no VM stall in the figures): at SYNC k the drives sample the
+    shafts and the sample goes into the ring; one control tick later the newest command is popped and sent, and
+    the drives apply it from SYNC k+1 on; the loop runs 2000 / cycle_hz ticks per cycle. Returns the
+    platform's position error |p_d - p| at each SYNC [mm], the simulation's state and the plant's info.
+    At 2 kHz with ``delay=False`` (the command applied at once) this is the direct simulation, step for step."""
+    sim = Simulator(robot, waypoints)
+    m = robot.m
+    shafts = PlantShafts(sim.plant_model, waypoints[0].tolist())
+    for c in range(m):
+        shafts.hold(c, False)
+    ring = _core.drive_ring_new(m, 1000)
+    if first_order_hold:
+        _core.drive_ring_set_extrapolation(ring, 1.0 / sim.config.rate_hz)
+    sim.attach_drives(ring)
+    period = 1.0 / cycle_hz
+    ticks = round(sim.config.rate_hz / cycle_hz)
+    n_cycles = int((sim.duration_s + 1.0) * cycle_hz)
+    row = np.zeros((1, _core.SIM_SAMPLE_DOUBLES))
+    none = np.zeros((0, _core.SIM_SAMPLE_DOUBLES))
+    x_col = next(off for name, off, _ in _core.sim_fields() if name == "x_d")
+    cmd = np.zeros(m)
+    # the holding torques at the start: r t of the plant's equilibrium tensions
+    applied = np.asarray(sim.plant_model["r"]) * shafts.tension
+    latched = applied.copy()
+    err = np.zeros(n_cycles)
+    sim.start()
+    for k in range(n_cycles):
+        applied = latched  # SYNC k: the drives apply the target latched in cycle k - 1
+        for c in range(m):
+            shafts.sample(c, float(applied[c]), k * period)
+        pose = shafts.pose.copy()
+        _core.drive_ring_push(ring, k + 1, round(k * period * 1e9), shafts.q, shafts.qd, shafts.tension, 0)
+        _core.sim_run(sim._sim, 1, 0, 1, row, None)  # the tick that reads this sample
+        err[k] = 1e3 * float(np.linalg.norm(row[0, x_col : x_col + 3] - pose[:3]))
+        if _core.drive_ring_pop(ring, cmd) == 0:
+            latched = cmd.copy()
+        if not delay:
+            for c in range(m):  # the same instant: re-sample with the new torque (no time passes)
+                shafts.sample(c, float(latched[c]), k * period)
+        _core.sim_run(sim._sim, ticks - 1, 0, 1, none, None)
+    return err, sim.state(), shafts.info()
+
+
+def test_table1_with_the_can_timing_tracks_like_the_direct_simulation() -> None:
+    """Table I (all of it) at 500 Hz CAN timing (sample at SYNC, the command applied at the next SYNC, first-order
+    hold between samples) tracks like the direct 2 kHz simulation; a zero-order hold does not."""
+    robot = Robot.load("cogiro")
+    wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
+    direct = Simulator(robot, wp).run(log_every=4)
+    ref, st_ref, _ = run_can_timing(robot, wp, 2000.0, delay=False)  # the direct simulation, measured as below
+    d_peak, d_rms = float(ref.max()), float(np.sqrt(np.mean(ref**2)))
+    err, st, plant = run_can_timing(robot, wp, 500.0)
+    peak, rms = float(err.max()), float(np.sqrt(np.mean(err**2)))
+    err0, _, _ = run_can_timing(robot, wp[:3], 500.0, first_order_hold=False)
+    print(
+        f"\nTable I: direct 2 kHz peak {d_peak:.3f} mm rms {d_rms:.3f} mm (its own summary: "
+        f"{direct.summary['tracking_error_max_mm']:.3f} / {direct.summary['tracking_error_rms_mm']:.3f}); "
+        f"500 Hz CAN timing, first-order hold: "
+        f"peak {peak:.3f} mm rms {rms:.3f} mm (difference {peak - d_peak:+.3f} / {rms - d_rms:+.3f} mm); "
+        f"zero-order hold, first 2 segments: peak {err0.max():.3f} mm; slack substeps {plant['slack_events']}"
+    )
+    assert st["finished"] and st["stop_reasons"] == 0 and st["td_failures"] == 0
+    assert direct.summary["finished"] and st_ref["finished"]
+    assert peak < 1.5 * d_peak + 0.05 and rms < 1.5 * d_rms + 0.05  # [mm]
+    assert err0.max() > 3.0 * peak  # the hold matters: without it the 500 Hz sample costs several times more
