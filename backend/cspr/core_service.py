@@ -67,6 +67,14 @@ class ServiceOptions:
     limits: MotionLimits = field(default_factory=MotionLimits)
     mismatch: Mismatch = field(default_factory=Mismatch)
     sim: SimConfig = field(default_factory=SimConfig)
+    #: the winches: "simulated" (the in-C plant), "simulated-can" (simulated CiA 402 drives on python-can virtual
+    #: buses moved by the C plant, through the CAN bridge) or "can" (the robot file's [drives] buses: SocketCAN)
+    drives: str = "simulated"
+    #: the [drives] table (default: the robot file's); only for "simulated-can" and "can"
+    drives_config: object | None = None
+
+
+DRIVES_CHOICES = ("simulated", "simulated-can", "can")
 
 
 class ControlService:
@@ -104,6 +112,7 @@ class ControlService:
         if status != 0:
             raise SimulationInputError(f"control service initialisation failed: {_core.status_message(status)}")
         self._svc = handle
+        self._drives = self._make_drives(x0)
         # the C core's verb codes: VERBS is its table in enum order, from 1 (0 is no command)
         self._verb_code = {name: i + 1 for i, name in enumerate(contract.VERBS)}
         self._ids = itertools.count(1)
@@ -124,6 +133,41 @@ class ControlService:
         self._pump: threading.Thread | None = None
         self.rt_report: dict = {}
 
+    def _make_drives(self, x0: np.ndarray) -> object | None:
+        """The CAN drives in the loop's place of the plant (cspr.drives.link), or None for the in-C plant."""
+        kind = self.opt.drives
+        if kind not in DRIVES_CHOICES:
+            raise ValueError(f"drives: {kind!r} is not one of {', '.join(DRIVES_CHOICES)}")
+        self.drive_faults: list = []  # DriveFault of the bridge, newest last (named in the fault events)
+        if kind == "simulated":
+            return None
+        from cspr.drives.config import load_drives_config
+        from cspr.drives.link import DriveLink, SimulatedCan
+
+        cfg = self.opt.drives_config or load_drives_config(self.robot.source_path)
+        if kind == "simulated-can":
+            drives: object = SimulatedCan(
+                cfg,
+                self.plant_model,
+                x0.tolist(),
+                self.opt.rate_hz,
+                prefix=f"cspr-{self.robot_id}",
+                n_substeps=self.opt.sim.n_substeps,
+                on_fault=self.drive_faults.append,
+            )
+            ring = drives.ring
+        else:
+            drives = DriveLink(cfg, self.opt.rate_hz, on_fault=self.drive_faults.append)
+            ring = drives.ring
+        _core.svc_attach_drives(self._svc, ring)
+        return drives
+
+    @property
+    def drive_link(self) -> object | None:
+        """The DriveLink of CAN drives (None with the in-C plant)."""
+        d = self._drives
+        return None if d is None else getattr(d, "link", d)
+
     # --- lifecycle --------------------------------------------------------------------------------------------
     def start(self) -> None:
         """Open the bus, declare everything, start the loop thread and the pump."""
@@ -136,7 +180,11 @@ class ControlService:
         # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
         self._entities.append(s.declare_queryable(contract.key_cmd_all(rid), self._on_command))
         self._entities.append(s.declare_queryable(contract.key_state(rid), self._on_state))
+        if self._drives is not None:
+            self._drives.start()  # CONFIGURED: samples flow into the ring before the loop reads it
         self.rt_report = _core.svc_start(self._svc)
+        if self.drive_link is not None:
+            self.drive_link.enable()  # on the loop's first holding torques
         for key in ("fifo", "mlock", "affinity"):
             log.info("control loop: %s", self.rt_report[key])
         self._pump = threading.Thread(target=self._pump_loop, name=f"cspr-pump-{rid}", daemon=True)
@@ -170,6 +218,8 @@ class ControlService:
             self._session.close()
             self._session = None
         _core.svc_stop(self._svc)
+        if self._drives is not None:
+            self._drives.stop()
         log.info("control service '%s' stopped", self.robot_id)
 
     def run_forever(self) -> None:
@@ -263,6 +313,8 @@ class ControlService:
         detail = str(e["detail"])
         if e["kind"] == "fault":
             detail = ",".join(contract.names_from_bits(e["detail"], contract.STOP_REASONS)) or detail
+            if self.drive_faults:  # which drive and why, from the CAN bridge
+                detail = f"{detail}: {'; '.join(map(str, self.drive_faults[-4:]))}"[:1024]
         elif e["kind"] == "mode":
             detail = e["mode"]
         msg = contract.make_event(
@@ -371,6 +423,12 @@ class ControlService:
                 waypoints, limits = self._plan_inputs(verb, req, payload_kg)
             except SimulationInputError as exc:
                 return self._reject(verb, str(exc), request_id)
+        if verb == "reset" and self.drive_link is not None and self.drive_link.bridge.lifecycle.value == "error":
+            try:  # the drives first (CiA 402 fault reset), so that the loop's next samples are clean
+                self.drive_link.reset()
+            except RuntimeError as exc:
+                return self._reject(verb, f"drive fault reset failed: {exc}", request_id)
+            self.drive_faults.clear()
         cid = next(self._ids)
         if verb in ("load", "home"):
             self._motion_jobs[cid] = req.get("job_id")
@@ -387,6 +445,10 @@ class ControlService:
             self._pending.pop(cid, None)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
         rep = self._replies.pop(cid)
+        link = self.drive_link
+        if verb == "reset" and rep["accepted"] and link is not None and link.bridge.lifecycle.value == "configured":
+            # the drives back to operation enabled on the loop's holding torques (the walk takes a few cycles)
+            threading.Thread(target=self._enable_drives, name="cspr-drives-enable", daemon=True).start()
         if rep["accepted"]:
             log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
         else:
@@ -401,6 +463,12 @@ class ControlService:
             t=rep["t"],
             request_id=request_id,
         )
+
+    def _enable_drives(self) -> None:
+        try:
+            self.drive_link.enable()
+        except RuntimeError:
+            log.exception("drives not enabled after the reset")
 
     def _plan_inputs(self, verb: str, req: dict, payload_kg: float) -> tuple[list, dict]:
         """Waypoints in rad starting at the held pose, checked before motion, and the limits."""

@@ -168,21 +168,29 @@ class DriveLink:
         self.torque_commands = 0  # torque commands popped (not brakes)
         self.brake_commands = 0
         self.pushes = 0
+        self.incomplete_skipped = 0  # incomplete cycles not pushed
+        self.last_faults = 0  # the core's fault bits of the last sample pushed
         self.ring_full = 0
         self.bridge = bridge_factory(config, on_measurement=self._on_measurement, on_fault=self._fault)
 
     # ---- the cyclic thread's side (real-time path: no blocking) --------------------------------------------
     def _on_measurement(self, meas: Measurement) -> None:
-        self._q[:] = meas.angle_rad
-        self._qd[:] = meas.velocity_rad_s
         faults = core_fault_bits(meas.fault_bits)
         if self.bridge.lifecycle is Lifecycle.ERROR and not faults:
             faults = CORE_FAULT_COMM  # the bridge stopped the drives: never let the core command them
-        ok = _core.drive_ring_push(
-            self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults
-        )
-        self.pushes += 1
-        self.ring_full += 0 if ok else 1
+        if meas.complete or faults:
+            # an incomplete cycle holds the missing drives' previous values: not a sample of this instant, so the
+            # loop goes on extrapolating the last complete one (the bridge stops after missing_tpdo_limit of them)
+            self._q[:] = meas.angle_rad
+            self._qd[:] = meas.velocity_rad_s
+            ok = _core.drive_ring_push(
+                self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults
+            )
+            self.last_faults = faults
+            self.pushes += 1
+            self.ring_full += 0 if ok else 1
+        else:
+            self.incomplete_skipped += 1
         # give the control loop one tick (and a bit) to compute on this sample, so the RPDOs of this cycle carry
         # the torque of this cycle's measurement (else a whole CAN period more of delay)
         time.sleep(self.command_wait_s)
@@ -220,6 +228,13 @@ class DriveLink:
         """Fault reset through the CiA 402 states (ERROR -> CONFIGURED); no-op unless the bridge is in ERROR."""
         if self.bridge.lifecycle is Lifecycle.ERROR:
             self.bridge.reset_fault(timeout_s)
+            # the core must not read a sample taken before the reset (with its fault bits) after its own reset
+            n0 = self.pushes
+            deadline = time.monotonic() + (5.0 if timeout_s is None else timeout_s)
+            while not (self.pushes > n0 + 1 and self.last_faults == 0):
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"no clean drive sample after the fault reset (fault bits {self.last_faults})")
+                time.sleep(0.002)
 
     def stop(self) -> None:
         self.bridge.stop()
@@ -232,6 +247,7 @@ class DriveLink:
                 "max_stale_ticks": self.max_stale_ticks,
                 "torque_commands": self.torque_commands,
                 "brake_commands": self.brake_commands,
+                "incomplete_cycles_skipped": self.incomplete_skipped,
             }
         )
         return fig
