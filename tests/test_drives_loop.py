@@ -206,8 +206,9 @@ def run_can_timing(
     for c in range(m):
         shafts.hold(c, False)
     ring = _core.drive_ring_new(m, 1000)
+    ticks = round(sim.config.rate_hz / cycle_hz)
     if first_order_hold:
-        _core.drive_ring_set_extrapolation(ring, 1.0 / sim.config.rate_hz)
+        _core.drive_ring_set_extrapolation(ring, 1.0 / sim.config.rate_hz, 2 * ticks)
     sim.attach_drives(ring)
     period = 1.0 / cycle_hz
     ticks = round(sim.config.rate_hz / cycle_hz)

@@ -218,3 +218,27 @@ def test_td_still_works():
     )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["status"] == "ok"
+
+
+def test_simulate_through_simulated_can(tmp_path):
+    """`cspr simulate --drives simulated-can`: the same short motion in real time through the CAN bridge and the
+    simulated drives (CoGiRo's [drives]: 2 buses x 4 drives); summary.json adds the CAN figures."""
+    wp = waypoints_file(tmp_path, [[0, 0, 2, 0, 0, 0], [0.05, 0.0, 2.05, 0, 0, 0]])
+    out = tmp_path / "can"
+    # eased like tests/test_drives_loop.py for a loaded 2-core machine: 250 Hz, 100 incomplete cycles (0.4 s)
+    p = simulate(
+        *("--waypoints", str(wp), "--out", str(out), "--no-plots", "--drives", "simulated-can"),
+        *("--can-hz", "250", "--can-missing-limit", "100"),
+        timeout=120,
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    can = summary.get("can", {})
+    print(f"\nsimulate --drives simulated-can: exit {p.returncode}, stop reasons {summary['stop_reasons']}, CAN {can}")
+    assert summary["drives"] == "simulated-can"
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert summary["stop_reasons"] == [] and summary["finished"]
+    assert can["cycle_hz"] == 250.0 and can["cycles"] > 500 and can["complete_cycles_pct"] > 50.0
+    assert set(can) >= {"complete_cycles_pct", "missing_tpdos", "late_tpdos", "bus_load_pct", "cycle_thread_cpu_us"}
+    assert can["bus_load_pct"] == {"can0": 33.9, "can1": 33.9}
+    assert summary["final_position_error_mm"] < 5.0  # the plant's platform where the motion ends
+    assert can["torque_commands"] > 100  # the loop's torques reached the drives

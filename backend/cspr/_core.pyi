@@ -326,9 +326,10 @@ def drive_ring_pop(ring: DriveRing, torque_out: Buffer, /) -> Literal[-1, 0, 1]:
     """The newest command: -1 none since the last pop, 0 torques written to torque_out [N m], 1 brake."""
 
 def drive_ring_info(ring: DriveRing, /) -> DriveRingInfo: ...
-def drive_ring_set_extrapolation(ring: DriveRing, dt_s: float, /) -> None:
-    """Between samples read gives q + qd * (control ticks since the sample) * dt_s [s] (0: the sample as it is);
-    before the loop runs. CoreError unless dt_s >= 0."""
+def drive_ring_set_extrapolation(ring: DriveRing, dt_s: float, max_ticks: int, /) -> None:
+    """Between samples read gives q + qd * min(control ticks since the sample, max_ticks) * dt_s [s] (dt_s 0: the
+    sample as it is); before the loop runs. CoreError unless dt_s >= 0 and max_ticks >= 0."""
+
 def sim_attach_drives(sim: SimHandle, ring: DriveRing, /) -> None:
     """The simulation's control step on external drives through ring instead of its plant; once, before running."""
 

@@ -286,22 +286,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except ValueError as exc:  # pydantic's ValidationError
         raise CliInputError(f"motion limits: {_pydantic_message(exc)}") from None
     sim = Simulator(robot, waypoints, payload_kg=args.payload, gains=gains, limits=limits, mismatch=mismatch)
+    args.realtime = args.realtime or args.drives == "simulated-can"  # the CAN bridge and drives run in real time
     mode = "real time" if args.realtime else "offline"
     log.info(
         "simulating %s on %s: %d waypoints, motion %.2f s, %s", label, robot.name, len(waypoints), sim.duration_s, mode
     )
 
     # --- run ---
+    can = _simulated_can(args, robot, sim, waypoints) if args.drives == "simulated-can" else None
     if args.realtime:
         wall_s = sim.duration_s + 1.0 + 2 * sim.config.stop_time_s  # motion + Simulator.run's hold_s + margins
         log.info("real-time run at %g Hz: this takes about %.1f s of wall time", sim.config.rate_hz, wall_s)
-        result = sim.run(
-            log_every=args.log_every,
-            realtime=True,
-            fifo_priority=args.fifo_priority,
-            cpu=args.cpu,
-            lock_memory=args.mlock,
-        )
+        try:
+            result = sim.run(
+                log_every=args.log_every,
+                realtime=True,
+                fifo_priority=args.fifo_priority,
+                cpu=args.cpu,
+                lock_memory=args.mlock,
+            )
+        finally:
+            figures = can.figures() if can is not None else None  # before stop: it closes the buses
+            if can is not None:
+                can.stop()
+        if can is not None:
+            pose = can.shafts.pose
+            result.summary["drives"] = "simulated-can"
+            result.summary["can"] = figures
+            # the drives measure no pose: the log's pose errors are 0; the plant's truth at the end instead
+            result.summary["final_position_error_mm"] = float(1e3 * np.linalg.norm(pose[:3] - waypoints[-1][:3]))
+            log.info("CAN: %s", figures)
     else:
         from tqdm.contrib.logging import logging_redirect_tqdm
 
@@ -398,6 +412,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 2
 
 
+def _simulated_can(args: argparse.Namespace, robot: Robot, sim: object, waypoints: np.ndarray) -> object:
+    """Simulated CAN drives (the C plant as their shafts) in the simulation's place of its plant, booted and
+    enabled on the loop's holding torques (the loop runs 1 s at rest meanwhile)."""
+    import threading
+
+    from cspr.drives.config import load_drives_config
+    from cspr.drives.link import SimulatedCan
+
+    cfg = load_drives_config(robot.source_path)
+    eased = {k: v for k, v in (("cycle_hz", args.can_hz), ("missing_tpdo_limit", args.can_missing_limit)) if v}
+    if eased:  # software buses on a loaded machine: see docs/drives.md
+        cfg = type(cfg).model_validate({**cfg.model_dump(), **eased, "heartbeat_timeout_ms": 1000})
+    can = SimulatedCan(cfg, sim.plant_model, waypoints[0].tolist(), sim.config.rate_hz)
+    sim.attach_drives(can.ring)
+    can.start()
+    hold = threading.Thread(target=sim.hold_realtime, args=(1.0,), name="cspr-sim-hold")
+    hold.start()
+    try:
+        can.link.enable()
+    except RuntimeError:
+        hold.join()
+        can.stop()
+        raise
+    hold.join()
+    log.info("simulated CAN drives enabled: %s", can.link.bridge.drive_states())
+    return can
+
+
 def cmd_core(args: argparse.Namespace) -> int:
     """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
     from cspr.bus.contract import SchemaMismatchError
@@ -418,6 +460,7 @@ def cmd_core(args: argparse.Namespace) -> int:
             cpu=args.cpu,
             lock_memory=args.mlock,
             mismatch=Mismatch.parse(args.mismatch),
+            drives=args.drives,
         )
         service = ControlService(robot, bus, opts)
     except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
@@ -654,6 +697,21 @@ def _add_simulate_parser(sub: Any) -> None:
     sim.add_argument("--cpu", type=int, default=-1, metavar="K", help="pin the real-time thread to CPU K (-1: no)")
     sim.add_argument("--mlock", action="store_true", help="lock the process's memory (mlockall) with --realtime")
     sim.add_argument("--no-plots", action="store_true", help="write summary.json and log.csv only")
+    sim.add_argument(
+        "--drives",
+        choices=["simulated", "simulated-can"],
+        default="simulated",
+        help="simulated: the in-C plant; simulated-can: simulated CiA 402 drives on virtual CAN buses moved by the "
+        "plant, through the CAN bridge (implies --realtime; summary.json adds the CAN figures)",
+    )
+    sim.add_argument("--can-hz", type=float, default=None, metavar="HZ", help="CAN cycle [Hz] (default: [drives])")
+    sim.add_argument(
+        "--can-missing-limit",
+        type=int,
+        default=None,
+        metavar="N",
+        help="incomplete CAN cycles in a row that stop the robot (default: [drives]; more on a loaded machine)",
+    )
     sim.set_defaults(func=cmd_simulate)
 
     core = sub.add_parser(
@@ -692,6 +750,13 @@ def _add_simulate_parser(sub: Any) -> None:
     core.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU (-1: no affinity)")
     core.add_argument("--mlock", action="store_true", help="lock the process memory (mlockall)")
     core.add_argument("--mismatch", default=None, help="simulated robot vs model, e.g. mass=1.1,friction=1.2")
+    core.add_argument(
+        "--drives",
+        choices=["simulated", "simulated-can", "can"],
+        default="simulated",
+        help="simulated: the in-C plant; simulated-can: simulated CiA 402 drives on virtual CAN buses moved by the "
+        "plant; can: the robot file's [drives] buses (SocketCAN; not tested without hardware)",
+    )
     core.set_defaults(func=cmd_core)
 
     bus = sub.add_parser("bus", help="talk to control services: robots, state, cmd, watch")

@@ -324,6 +324,14 @@ class Simulator:
         before ``run``. The log's pose columns then hold no measured pose (the drives measure none)."""
         _core.sim_attach_drives(self._sim, ring)
 
+    def hold_realtime(self, seconds: float) -> None:
+        """Run the real-time loop at rest for ``seconds`` [s] before ``run`` (the motion not started): external
+        drives are enabled meanwhile on the loop's holding torques."""
+        rate = self.config.rate_hz
+        n = max(1, math.ceil(seconds * rate))
+        log = np.zeros((2, _core.SIM_SAMPLE_DOUBLES))
+        _core.rt_run(self._sim, rate, n, 0, -1, 0, n + 1, log, np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+
     # --- validation before motion -------------------------------------------------------------------------
     def check_motion(self) -> None:
         """Reject an unreachable or statically infeasible motion before it starts (see :func:`check_motion`)."""

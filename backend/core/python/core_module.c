@@ -409,7 +409,7 @@ static PyMethodDef methods[] = {
      "drive_ring_pop(ring, torque_out) -> -1 none, 0 torques, 1 brake; GIL released"},
     {"drive_ring_info", cspr_py_drive_ring_info, METH_O, "drive_ring_info(ring) -> dict"},
     {"drive_ring_set_extrapolation", cspr_py_drive_ring_set_extrapolation, METH_VARARGS,
-     "drive_ring_set_extrapolation(ring, dt_s): q + qd * ticks since the sample * dt_s between samples (0: hold)"},
+     "drive_ring_set_extrapolation(ring, dt_s, max_ticks): q + qd * min(ticks since the sample, max_ticks) * dt_s"},
     {"plant_new", cspr_py_plant_new, METH_VARARGS, "plant_new(model, x0, n_substeps) -> plant (static equilibrium)"},
     {"plant_step", cspr_py_plant_step, METH_VARARGS,
      "plant_step(plant, torque, span_s, max_dt_s, brake, q_out, qd_out, tension_out, pose_out) -> steps; GIL "

@@ -126,16 +126,17 @@ PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap)
                          (long long)atomic_load(&d->stale_ticks_shared));
 }
 
-/* drive_ring_set_extrapolation(ring, dt_s) -> None: first-order hold between samples (0: zero-order hold) */
+/* drive_ring_set_extrapolation(ring, dt_s, max_ticks) -> None: first-order hold between samples (0: zero-order) */
 PyObject *cspr_py_drive_ring_set_extrapolation(PyObject *self, PyObject *args)
 {
     (void)self;
     PyObject *cap;
     double dt;
-    if (!PyArg_ParseTuple(args, "Od", &cap, &dt)) return NULL;
+    int max_ticks;
+    if (!PyArg_ParseTuple(args, "Odi", &cap, &dt, &max_ticks)) return NULL;
     cspr_drive_io_ring *d = cspr_py_ring_of(cap);
     if (!d) return NULL;
-    const cspr_status st = cspr_drive_io_ring_set_extrapolation(d, dt);
-    if (st != CSPR_OK) return cspr_py_raise_status(st, "drive_ring_set_extrapolation: dt_s >= 0");
+    const cspr_status st = cspr_drive_io_ring_set_extrapolation(d, dt, max_ticks);
+    if (st != CSPR_OK) return cspr_py_raise_status(st, "drive_ring_set_extrapolation: dt_s >= 0, max_ticks >= 0");
     Py_RETURN_NONE;
 }

@@ -16,10 +16,11 @@ cspr_status cspr_drive_io_ring_init(cspr_drive_io_ring *d, int m, int max_stale_
     return CSPR_OK;
 }
 
-cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt)
+cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt, int max_ticks)
 {
-    if (!d || !(dt >= 0.0) || !isfinite(dt)) return CSPR_INVALID_INPUT;
+    if (!d || !(dt >= 0.0) || !isfinite(dt) || max_ticks < 0) return CSPR_INVALID_INPUT;
     d->extrapolate_dt = dt;
+    d->extrapolate_max_ticks = max_ticks;
     return CSPR_OK;
 }
 
@@ -43,9 +44,9 @@ static cspr_status ring_read(void *ctx, cspr_drive_measurement *out)
     }
     memcpy(out->q, d->latest.q, sizeof(double) * (size_t)m);
     if (d->extrapolate_dt > 0.0) {
-        /* ticks since the sample: 0 on its tick (until the write), then stale_run + 1; bounded by the stale limit */
+        /* ticks since the sample: 0 on its tick (until the write), then stale_run + 1; bounded */
         int64_t k = d->fresh ? 0 : d->stale_run + 1;
-        if (k > d->max_stale_ticks + 1) k = d->max_stale_ticks + 1;
+        if (k > d->extrapolate_max_ticks) k = d->extrapolate_max_ticks;
         const double h = (double)k * d->extrapolate_dt;
         for (int i = 0; i < m; ++i) out->q[i] += d->latest.qd[i] * h;
     }

@@ -156,13 +156,14 @@ static void test_ring_latest_and_stale(void)
     free(d);
 }
 
-/* First-order hold between samples: q + qd k dt, k ticks since the sample, bounded by the stale limit. */
+/* First-order hold between samples: q + qd k dt, k ticks since the sample, at most 4 here. */
 static void test_ring_extrapolation(void)
 {
     cspr_drive_io_ring *d = malloc(sizeof *d);
     cspr_drive_io_ring_init(d, 8, 3);
-    CHECK(cspr_drive_io_ring_set_extrapolation(d, -1e-3) == CSPR_INVALID_INPUT, "negative dt refused");
-    CHECK(cspr_drive_io_ring_set_extrapolation(d, 5e-4) == CSPR_OK, "dt 0.5 ms");
+    CHECK(cspr_drive_io_ring_set_extrapolation(d, -1e-3, 4) == CSPR_INVALID_INPUT, "negative dt refused");
+    CHECK(cspr_drive_io_ring_set_extrapolation(d, 5e-4, -1) == CSPR_INVALID_INPUT, "negative bound refused");
+    CHECK(cspr_drive_io_ring_set_extrapolation(d, 5e-4, 4) == CSPR_OK, "dt 0.5 ms, at most 4 ticks");
     const cspr_drive_io io = cspr_drive_io_ring_io(d);
     const cspr_drive_sample s = sample(1, 10.0); /* q_i = 10 + i [rad], qd_i = 0.1 i [rad/s] */
     cspr_drive_ring_push_measurement(d, &s);

@@ -155,7 +155,9 @@ class DriveLink:
         # sample costs the 2 kHz loop ten times its tracking (Table I: 3.1 mm peak instead of 0.3 mm, docs/drives.md)
         self.first_order_hold = first_order_hold
         if first_order_hold:
-            _core.drive_ring_set_extrapolation(self.ring, 1.0 / control_rate_hz)
+            # over at most 2 CAN periods: a loop catching up after a stall runs its ticks closer than 1 / rate
+            per_cycle = math.ceil(control_rate_hz / config.cycle_hz)
+            _core.drive_ring_set_extrapolation(self.ring, 1.0 / control_rate_hz, 2 * per_cycle)
         #: wait between pushing a sample and popping the command [s]: 1.2 control ticks, at most a quarter of the
         #: CAN period left after the TPDO window
         self.command_wait_s = min(1.2 / control_rate_hz, 0.25 * (1.0 - config.tpdo_window) / config.cycle_hz)

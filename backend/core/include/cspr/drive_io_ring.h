@@ -40,6 +40,7 @@ typedef struct {
     cspr_drive_sample latest;
     int have_sample, fresh;             /* a sample ever; a new one since the last write */
     double extrapolate_dt;              /* > 0: read extrapolates q by qd x (ticks since the sample) x this [s] */
+    int extrapolate_max_ticks;          /* ... over at most this many ticks */
     int64_t stale_run;
     cspr_drive_report rep;
     _Atomic int64_t stale_ticks_shared; /* mirror of rep.stale_ticks for the bridge / Python side */
@@ -51,9 +52,10 @@ cspr_drive_io cspr_drive_io_ring_io(cspr_drive_io_ring *d);
 
 /* Between samples (a bus slower than the control loop), read gives by default the newest sample as it is (zero-order
  * hold). With dt > 0 [s, the control period] it gives q + qd * k * dt instead, k the control ticks since the sample
- * arrived (at most max_stale_ticks + 1): the first-order hold that keeps the tracking of a 2 kHz loop on a 500 Hz
- * bus (docs/drives.md). CSPR_INVALID_INPUT unless dt >= 0 and finite. Before the loop runs. */
-cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt);
+ * arrived, at most max_ticks (a late sample is not extrapolated further: a loop catching up after a stall runs its
+ * ticks closer than dt): the first-order hold that keeps the tracking of a 2 kHz loop on a 500 Hz bus
+ * (docs/drives.md). CSPR_INVALID_INPUT unless dt >= 0 and finite and max_ticks >= 0. Before the loop runs. */
+cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt, int max_ticks);
 
 /* Bridge side. push: 1 queued, 0 ring full (dropped, counted by the ring). pop: 1 and the newest command (older
  * ones skipped), 0 if none since the last pop. */
