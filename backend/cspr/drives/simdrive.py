@@ -48,7 +48,8 @@ class ShaftModel(Protocol):
 
     def sample(self, cable: int, torque_Nm: float, t_s: float) -> tuple[float, float]:
         """The shaft of ``cable`` at time ``t_s`` [s, monotonic]: (motor angle [rad], velocity [rad/s]); the drive
-        applies ``torque_Nm`` [N m] (motor side, positive pays out cable) from now to the next call."""
+        applies ``torque_Nm`` [N m] (motor side; positive winds cable in, the core's convention) from now to the
+        next call."""
         ...
 
 
