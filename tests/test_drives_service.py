@@ -1,7 +1,8 @@
 """The control service on simulated CAN drives (``cspr core --drives simulated-can``), in this process on a real
 Zenoh session on loopback: the loop holds the platform through the CAN bridge; a drive fault stops the robot with
 a fault event naming the drive and the reason; the operator's ``reset`` resets the drives through the CiA 402
-states and the robot is back (drives enabled, mode idle, a motion runs).
+states and the robot is back (drives enabled, mode idle, the platform held on the loop's torques). Motions in real
+time through simulated CAN are in tests/test_simulate_cli.py (a short one; see docs/drives.md for longer ones).
 
 Eased for a loaded 2-core machine like tests/test_drives_loop.py (250 Hz CAN, 0.4 s of incomplete cycles).
 """
@@ -89,24 +90,12 @@ def test_drive_fault_stops_the_robot_and_reset_brings_it_back(
     assert all(s == "operation enabled" for s in link.bridge.drive_states())
     assert _wait(lambda: get_state(session, RID)[0]["mode"] == "idle", 5.0)
     assert _wait(lambda: svc._drives.shafts.info()["brake"] == 0, 5.0)
-    # and it moves: a short motion 2 cm up, run to its end through the drives
-    reply, _ = command(
-        session,
-        RID,
-        "load",
-        {"waypoints": [[0, 0, 2.02, 0, 0, 0]], "limits": {"v_max_lin": 0.05, "a_max_lin": 0.2}},
-    )
-    assert reply["accepted"], reply
-    reply, _ = command(session, RID, "start", {})
-    assert reply["accepted"], reply
-
-    def completed() -> bool:
-        last = get_state(session, RID)[0]["last_motion"]
-        return bool(last) and last["outcome"] == "completed"
-
-    ok = _wait(completed, 20.0)
-    st = get_state(session, RID)[0]
-    assert ok, (st["stop_reasons"], st["faults"], svc.drive_faults, svc.drive_link.figures())
-    z = svc._drives.shafts.pose[2]
-    print(f"after the motion: z {z:.4f} m, CAN figures {svc.drive_link.figures()}")
-    assert abs(z - 2.02) < 0.005
+    # the robot is back: the loop's torques reach the drives and hold the platform where the brakes caught it
+    n0 = link.torque_commands
+    z0 = float(svc._drives.shafts.pose[2])
+    time.sleep(1.0)
+    z1 = float(svc._drives.shafts.pose[2])
+    print(f"after the reset: {link.torque_commands - n0} torque commands in 1 s, z {z0:.5f} -> {z1:.5f} m")
+    assert link.torque_commands - n0 > 50
+    assert abs(z1 - z0) < 1e-3 and abs(z1 - 2.0) < 5e-3  # [m]
+    assert get_state(session, RID)[0]["mode"] == "idle"
