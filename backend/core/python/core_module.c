@@ -2,12 +2,15 @@
  * float64 / int32 / int64, sizes checked here); the Pythonic API, shapes and errors are in the cspr Python package. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <limits.h>
+#include <stddef.h>
 #include <string.h>
 
 #include "cspr/kinematics.h"
 #include "cspr/sim.h"
 #include "cspr/tension_distribution.h"
 #include "linalg_qr.h"
+#include "td_internal.h"
 #include "monotonic_clock.h"
 
 typedef struct {
@@ -143,18 +146,40 @@ static int warm_from(PyObject *obj, buf_t *b, cspr_td_warm_start **ws)
     return 0;
 }
 
+/* The argument count of a METH_FASTCALL entry point. */
+static int fast_args(Py_ssize_t nargs, Py_ssize_t want, const char *fname)
+{
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "%s() takes exactly %zd arguments (%zd given)", fname, want, nargs);
+        return -1;
+    }
+    return 0;
+}
+
+static int arg_int(PyObject *o, int *out, const char *name)
+{
+    long v = PyLong_AsLong(o);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    if (v < INT_MIN || v > INT_MAX) {
+        PyErr_Format(PyExc_OverflowError, "%s out of range", name);
+        return -1;
+    }
+    *out = (int)v;
+    return 0;
+}
+
 /* td_solve(W, f, t_min, t_max, m, method, warm, tensions_out, tp_out, N_out, vertices_out, lines_out)
- *   -> (status, n_vertices, cx, cy, area, margin_lambda, margin_tension, iterations, warm_started, compute_ns) */
-static PyObject *py_td_solve(PyObject *self, PyObject *args)
+ *   -> (status, n_vertices, cx, cy, area, margin_lambda, margin_tension, iterations, warm_started, compute_ns)
+ * compute_ns: the C call timed here (two CLOCK_MONOTONIC reads). */
+static PyObject *py_td_solve(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    PyObject *oW, *of, *olo, *ohi, *owarm, *oT, *otp, *oN, *oV, *oLn;
+    if (fast_args(nargs, 12, "td_solve") < 0) return NULL;
     int m, method;
-    if (!PyArg_ParseTuple(args, "OOOOiiOOOOOO", &oW, &of, &olo, &ohi, &m, &method, &owarm, &oT, &otp, &oN, &oV, &oLn))
-        return NULL;
+    if (arg_int(args[4], &m, "m") < 0 || arg_int(args[5], &method, "method") < 0) return NULL;
     if (check_m(m) < 0) return NULL;
     buf_t bufs[10];
-    PyObject *objs[10] = {oW, of, olo, ohi, oT, otp, oN, oV, oLn, owarm};
+    PyObject *objs[10] = {args[0], args[1], args[2], args[3], args[7], args[8], args[9], args[10], args[11], args[6]};
     const Py_ssize_t sizes[9] = {6 * m, 6, m, m, m, m, 2 * m, 2 * CSPR_MAX_VERTICES, 2 * CSPR_MAX_VERTICES};
     const char fmts[9] = {'d', 'd', 'd', 'd', 'd', 'd', 'd', 'd', 'i'};
     const char *names[9] = {"W", "f", "t_min", "t_max", "tensions_out", "tp_out", "N_out", "vertices_out", "lines_out"};
@@ -162,18 +187,23 @@ static PyObject *py_td_solve(PyObject *self, PyObject *args)
     for (; n_held < 9; ++n_held)
         if (buf_get(objs[n_held], &bufs[n_held], sizes[n_held], fmts[n_held], n_held >= 4, names[n_held]) < 0) goto fail;
     cspr_td_warm_start *ws;
-    if (warm_from(owarm, &bufs[9], &ws) < 0) goto fail;
+    if (warm_from(objs[9], &bufs[9], &ws) < 0) goto fail;
     n_held = 10;
     cspr_td_result r;
     Py_BEGIN_ALLOW_THREADS;
+    const int64_t t0 = cspr_monotonic_ns();
     cspr_td_solve(bufs[0].view.buf, bufs[1].view.buf, bufs[2].view.buf, bufs[3].view.buf, m, (cspr_td_method)method,
                   ws, &r);
+    r.compute_ns = cspr_monotonic_ns() - t0;
     Py_END_ALLOW_THREADS;
+    const int nv = r.n_vertices;
     memcpy(bufs[4].view.buf, r.tensions, (size_t)m * sizeof(double));
     memcpy(bufs[5].view.buf, r.t_p, (size_t)m * sizeof(double));
     memcpy(bufs[6].view.buf, r.N, (size_t)(2 * m) * sizeof(double));
-    memcpy(bufs[7].view.buf, r.vertices, sizeof r.vertices);
-    memcpy(bufs[8].view.buf, r.vertex_lines, sizeof r.vertex_lines);
+    memset(bufs[7].view.buf, 0, sizeof r.vertices);
+    memset(bufs[8].view.buf, 0, sizeof r.vertex_lines);
+    memcpy(bufs[7].view.buf, r.vertices, (size_t)(2 * nv) * sizeof(double));
+    memcpy(bufs[8].view.buf, r.vertex_lines, (size_t)(2 * nv) * sizeof(int));
     for (int i = 0; i < n_held; ++i) buf_release(&bufs[i]);
     return Py_BuildValue("iidddddiiL", r.status, r.n_vertices, r.centroid[0], r.centroid[1], r.area, r.margin_lambda,
                          r.margin_tension, r.iterations, r.warm_started, (long long)r.compute_ns);
@@ -182,23 +212,127 @@ fail:
     return NULL;
 }
 
-/* td_solve_batch(W, f, t_min, t_max, m, K, method, warm, T_out, status_out, ns_out) -> None
- * Problems are solved in order with the GIL released; the warm start carries from one problem to the next. */
-static PyObject *py_td_solve_batch(PyObject *self, PyObject *args)
+/* The fast path's buffer check: a C-contiguous float64 buffer of exactly this shape (ndim 1 or 2; d1 < 0: any
+ * second dimension), else 0 with no
+ * Python error set (the caller then takes the slow path, which explains what is wrong). */
+static int fast_doubles(PyObject *obj, Py_buffer *v, int ndim, Py_ssize_t d0, Py_ssize_t d1)
+{
+    if (PyObject_GetBuffer(obj, v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    const char *fm = v->format;
+    int ok = fm && (fm[0] == 'd' || ((fm[0] == '<' || fm[0] == '=' || fm[0] == '@') && fm[1] == 'd')) &&
+             v->itemsize == (Py_ssize_t)sizeof(double) && v->ndim == ndim && v->shape && v->shape[0] == d0 &&
+             (ndim == 1 || d1 < 0 || v->shape[1] == d1);
+    if (ok) ok = (fm[0] == 'd') ? fm[1] == '\0' : fm[2] == '\0';
+    if (!ok) PyBuffer_Release(v);
+    return ok;
+}
+
+/* A bound: an exact Python float or int (every cable the same), or m float64 values. 1 ok, 0 not for the fast path,
+ * -1 a Python error. */
+static int fast_bound(PyObject *obj, int m, double *tmp, Py_buffer *v, int *held, const double **out)
+{
+    *held = 0;
+    if (PyFloat_CheckExact(obj) || PyLong_CheckExact(obj)) {
+        const double x = PyFloat_AsDouble(obj);
+        if (x == -1.0 && PyErr_Occurred()) {
+            PyErr_Clear();
+            return 0; /* an int too large for a double: the slow path says so */
+        }
+        for (int k = 0; k < m; ++k) tmp[k] = x;
+        *out = tmp;
+        return 1;
+    }
+    if (!fast_doubles(obj, v, 1, m, 0)) return 0;
+    *held = 1;
+    *out = v->buf;
+    return 1;
+}
+
+/* td_solve_fast(W, f, t_min, t_max, method, warm) -> bytes | None
+ * The fast path of cspr.distribute: W a C-contiguous float64 (6, m) buffer (m in [6, 16]), f (6,), bounds Python
+ * scalars or (m,) float64, method an int code, warm None or a writable buffer of WARM_START_SIZE bytes. Returns the
+ * raw cspr_td_result (TD_RESULT_LAYOUT gives the field offsets; compute_ns timed here), or None when an argument is
+ * not of these exact kinds (the caller validates and converts, then calls again). */
+static PyObject *py_td_solve_fast(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    PyObject *oW, *of, *olo, *ohi, *owarm, *oT, *oS, *oNs;
-    int m, method;
-    Py_ssize_t K;
-    if (!PyArg_ParseTuple(args, "OOOOiniOOOO", &oW, &of, &olo, &ohi, &m, &K, &method, &owarm, &oT, &oS, &oNs))
+    if (nargs != 6) {
+        PyErr_Format(PyExc_TypeError, "td_solve_fast() takes exactly 6 arguments (%zd given)", nargs);
         return NULL;
+    }
+    if (!PyLong_CheckExact(args[4])) Py_RETURN_NONE;
+    const long method = PyLong_AsLong(args[4]);
+    if (method < 0 || method >= CSPR_TD_METHOD_COUNT) Py_RETURN_NONE;
+    Py_buffer vW, vf, vlo, vhi, vws;
+    if (!fast_doubles(args[0], &vW, 2, CSPR_DOF, -1)) Py_RETURN_NONE;
+    const Py_ssize_t m_cols = vW.shape[1];
+    PyObject *ret = Py_None;
+    if (m_cols < CSPR_DOF || m_cols > CSPR_MAX_CABLES) goto release_W;
+    const int m = (int)m_cols;
+    int hlo = 0, hhi = 0, hws = 0;
+    double lo_tmp[CSPR_MAX_CABLES], hi_tmp[CSPR_MAX_CABLES];
+    const double *lo = NULL, *hi = NULL;
+    cspr_td_warm_start *ws = NULL;
+    if (!fast_doubles(args[1], &vf, 1, CSPR_DOF, 0)) goto release_W;
+    if (fast_bound(args[2], m, lo_tmp, &vlo, &hlo, &lo) != 1) goto release_f;
+    if (fast_bound(args[3], m, hi_tmp, &vhi, &hhi, &hi) != 1) goto release_lo;
+    if (args[5] != Py_None) {
+        if (!PyByteArray_CheckExact(args[5]) || PyByteArray_GET_SIZE(args[5]) != (Py_ssize_t)sizeof(cspr_td_warm_start))
+            goto release_hi;
+        if (PyObject_GetBuffer(args[5], &vws, PyBUF_SIMPLE | PyBUF_WRITABLE) < 0) {
+            PyErr_Clear();
+            goto release_hi;
+        }
+        hws = 1;
+        ws = vws.buf;
+        if (ws->n_pairs < 0 || ws->n_pairs > CSPR_MAX_VERTICES) ws->n_pairs = 0;
+    }
+    /* solve straight into the bytes object that carries the result to Python (no copy) */
+    ret = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)sizeof(cspr_td_result));
+    if (ret) {
+        cspr_td_result *r = (cspr_td_result *)(void *)PyBytes_AS_STRING(ret);
+        const int64_t t0 = cspr_monotonic_ns();
+        cspr_td_solve(vW.buf, vf.buf, lo, hi, m, (cspr_td_method)method, ws, r);
+        r->compute_ns = cspr_monotonic_ns() - t0;
+        /* entries past n_vertices are not written by the core: zero them so the bytes are deterministic */
+        const int nv = r->n_vertices < 0 ? 0 : r->n_vertices;
+        memset(r->vertices + 2 * nv, 0, sizeof r->vertices - (size_t)(2 * nv) * sizeof(double));
+        memset(r->vertex_lines + 2 * nv, 0, sizeof r->vertex_lines - (size_t)(2 * nv) * sizeof(int));
+    }
+    if (hws) PyBuffer_Release(&vws);
+release_hi:
+    if (hhi) PyBuffer_Release(&vhi);
+release_lo:
+    if (hlo) PyBuffer_Release(&vlo);
+release_f:
+    PyBuffer_Release(&vf);
+release_W:
+    PyBuffer_Release(&vW);
+    if (ret == Py_None) Py_RETURN_NONE;
+    return ret;
+}
+
+/* td_solve_batch(W, f, t_min, t_max, m, K, method, warm, T_out, status_out, ns_out) -> None
+ * Problems are solved in order with the GIL released; the warm start carries from one problem to the next.
+ * ns_out[k]: the time from the end of problem k - 1 to the end of problem k (one clock read per problem). */
+static PyObject *py_td_solve_batch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (fast_args(nargs, 11, "td_solve_batch") < 0) return NULL;
+    int m, method;
+    if (arg_int(args[4], &m, "m") < 0 || arg_int(args[6], &method, "method") < 0) return NULL;
+    const Py_ssize_t K = PyLong_AsSsize_t(args[5]);
+    if (K == -1 && PyErr_Occurred()) return NULL;
     if (check_m(m) < 0) return NULL;
     if (K < 0) {
         PyErr_SetString(PyExc_ValueError, "K must be >= 0");
         return NULL;
     }
     buf_t bufs[8];
-    PyObject *objs[8] = {oW, of, olo, ohi, oT, oS, oNs, owarm};
+    PyObject *objs[8] = {args[0], args[1], args[2], args[3], args[8], args[9], args[10], args[7]};
     const Py_ssize_t sizes[7] = {K * 6 * m, K * 6, m, m, K * m, K, K};
     const char fmts[7] = {'d', 'd', 'd', 'd', 'd', 'i', 'q'};
     const char *names[7] = {"W", "f", "t_min", "t_max", "T_out", "status_out", "ns_out"};
@@ -206,7 +340,7 @@ static PyObject *py_td_solve_batch(PyObject *self, PyObject *args)
     for (; n_held < 7; ++n_held)
         if (buf_get(objs[n_held], &bufs[n_held], sizes[n_held], fmts[n_held], n_held >= 4, names[n_held]) < 0) goto fail;
     cspr_td_warm_start *ws;
-    if (warm_from(owarm, &bufs[7], &ws) < 0) goto fail;
+    if (warm_from(objs[7], &bufs[7], &ws) < 0) goto fail;
     n_held = 8;
     {
         const double *W = bufs[0].view.buf, *f = bufs[1].view.buf, *lo = bufs[2].view.buf, *hi = bufs[3].view.buf;
@@ -215,11 +349,14 @@ static PyObject *py_td_solve_batch(PyObject *self, PyObject *args)
         long long *NS = bufs[6].view.buf;
         Py_BEGIN_ALLOW_THREADS;
         cspr_td_result r;
+        int64_t t_prev = cspr_monotonic_ns();
         for (Py_ssize_t k = 0; k < K; ++k) {
             cspr_td_solve(W + k * 6 * m, f + k * 6, lo, hi, m, (cspr_td_method)method, ws, &r);
             memcpy(T + k * m, r.tensions, (size_t)m * sizeof(double));
             S[k] = r.status;
-            NS[k] = r.compute_ns;
+            const int64_t t_now = cspr_monotonic_ns();
+            NS[k] = t_now - t_prev;
+            t_prev = t_now;
         }
         Py_END_ALLOW_THREADS;
     }
@@ -230,26 +367,32 @@ fail:
     return NULL;
 }
 
-/* bench(stage, W, f, t_min, t_max, a, b, poses, m, K, passes, ns_out): per pass, the mean time of one call over
- * the K problems in [ns], timed around the whole pass (the clock is read twice a pass, not per call).
- * stage: 0 wrench matrix, 1 nullspace (QR + t_p + N), 2 centroid cold, 3 centroid warm (trajectory order),
- *        4 enumeration, 5 closed form. */
-static PyObject *py_bench(PyObject *self, PyObject *args)
+#define BENCH_STAGES 8
+
+/* bench(stage, W, f, t_min, t_max, a, b, poses, m, K, passes, ns_out) -> None
+ * Per call: ns_out (passes * K) receives each call's own time [ns], the clock read just before and just after it
+ * (the pair's own cost is what stage 7 measures: subtract its minimum). Passes run back to back over the K problems
+ * (trajectory order for the warm start, reset at the start of each pass).
+ * stage: 0 wrench matrix, 1 nullspace (QR + t_p + N), 2 centroid cold, 3 centroid warm, 4 enumeration (the core's),
+ *        5 closed form, 6 textbook enumeration (every crossing against every bound, hull, centroid), 7 empty. */
+static PyObject *py_bench(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    PyObject *oW, *of, *olo, *ohi, *oa, *ob, *op, *ons;
+    if (fast_args(nargs, 12, "bench") < 0) return NULL;
     int stage, m, passes;
-    Py_ssize_t K;
-    if (!PyArg_ParseTuple(args, "iOOOOOOOiniO", &stage, &oW, &of, &olo, &ohi, &oa, &ob, &op, &m, &K, &passes, &ons))
+    if (arg_int(args[0], &stage, "stage") < 0 || arg_int(args[8], &m, "m") < 0 ||
+        arg_int(args[10], &passes, "passes") < 0)
         return NULL;
+    const Py_ssize_t K = PyLong_AsSsize_t(args[9]);
+    if (K == -1 && PyErr_Occurred()) return NULL;
     if (check_m(m) < 0) return NULL;
-    if (K < 1 || passes < 1 || stage < 0 || stage > 5) {
-        PyErr_SetString(PyExc_ValueError, "bench: K >= 1, passes >= 1, stage in [0, 5]");
+    if (K < 1 || passes < 1 || stage < 0 || stage >= BENCH_STAGES) {
+        PyErr_SetString(PyExc_ValueError, "bench: K >= 1, passes >= 1, stage in [0, 7]");
         return NULL;
     }
     buf_t bufs[8];
-    PyObject *objs[8] = {oW, of, olo, ohi, oa, ob, op, ons};
-    const Py_ssize_t sizes[8] = {K * 6 * m, K * 6, m, m, 3 * m, 3 * m, K * 6, passes};
+    PyObject *objs[8] = {args[1], args[2], args[3], args[4], args[5], args[6], args[7], args[11]};
+    const Py_ssize_t sizes[8] = {K * 6 * m, K * 6, m, m, 3 * m, 3 * m, K * 6, passes * K};
     const char *names[8] = {"W", "f", "t_min", "t_max", "a", "b", "poses", "ns_out"};
     int n_held = 0;
     for (; n_held < 8; ++n_held)
@@ -265,19 +408,23 @@ static PyObject *py_bench(PyObject *self, PyObject *args)
         double Wtmp[6 * CSPR_MAX_CABLES], L[CSPR_MAX_CABLES], tp[CSPR_MAX_CABLES], N[CSPR_MAX_CABLES * CSPR_MAX_NULL];
         for (int p = 0; p < passes; ++p) {
             memset(&ws, 0, sizeof ws);
-            const int64_t t0 = cspr_monotonic_ns();
             for (Py_ssize_t k = 0; k < K; ++k) {
+                const double *Wk = W + k * 6 * m, *fk = f + 6 * k;
+                const int64_t t0 = cspr_monotonic_ns();
                 switch (stage) {
-                case 0: cspr_wrench_matrix(a, b, m, poses + 6 * k, Wtmp, L); sink += Wtmp[0]; break;
-                case 1: cspr_td_nullspace(W + k * 6 * m, f + 6 * k, m, tp, N); sink += N[0]; break;
-                case 2: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CENTROID, NULL, &r); break;
-                case 3: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CENTROID, &ws, &r); break;
-                case 4: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_ENUMERATION, NULL, &r); break;
-                default: cspr_td_solve(W + k * 6 * m, f + 6 * k, lo, hi, m, CSPR_TD_CLOSED_FORM, NULL, &r); break;
+                case 0: cspr_wrench_matrix(a, b, m, poses + 6 * k, Wtmp, L); break;
+                case 1: cspr_td_nullspace(Wk, fk, m, tp, N); break;
+                case 2: cspr_td_solve(Wk, fk, lo, hi, m, CSPR_TD_CENTROID, NULL, &r); break;
+                case 3: cspr_td_solve(Wk, fk, lo, hi, m, CSPR_TD_CENTROID, &ws, &r); break;
+                case 4: cspr_td_solve(Wk, fk, lo, hi, m, CSPR_TD_ENUMERATION, NULL, &r); break;
+                case 5: cspr_td_solve(Wk, fk, lo, hi, m, CSPR_TD_CLOSED_FORM, NULL, &r); break;
+                case 6: cspr_td_solve_textbook(Wk, fk, lo, hi, m, &r); break;
+                default: break;
                 }
-                if (stage >= 2) sink += r.tensions[0];
+                const int64_t t1 = cspr_monotonic_ns();
+                out[(Py_ssize_t)p * K + k] = (double)(t1 - t0);
+                sink += (stage == 0) ? Wtmp[0] : (stage == 1) ? N[0] : (stage >= 2 && stage <= 6) ? r.tensions[0] : 0.0;
             }
-            out[p] = (double)(cspr_monotonic_ns() - t0) / (double)K;
         }
         Py_END_ALLOW_THREADS;
         (void)sink;
@@ -375,12 +522,17 @@ static PyMethodDef methods[] = {
     {"rt_run", cspr_py_rt_run, METH_VARARGS, "rt_run(sim, rate_hz, n, fifo_priority, cpu, lock, log_every, ...)"},
     {"wrench_matrix", py_wrench_matrix, METH_VARARGS, "wrench_matrix(a, b, pose, W_out, L_out) -> status"},
     {"static_wrench", py_static_wrench, METH_VARARGS, "static_wrench(mass, com, pose, gravity, f_out) -> status"},
-    {"td_solve", py_td_solve, METH_VARARGS, "td_solve(...) -> tuple; see cspr.tension_distribution"},
-    {"td_solve_batch", py_td_solve_batch, METH_VARARGS, "td_solve_batch(...) -> None; GIL released"},
+    {"td_solve", (PyCFunction)(void (*)(void))py_td_solve, METH_FASTCALL,
+     "td_solve(...) -> tuple; see cspr.tension_distribution"},
+    {"td_solve_fast", (PyCFunction)(void (*)(void))py_td_solve_fast, METH_FASTCALL,
+     "td_solve_fast(W, f, t_min, t_max, method, warm) -> bytes (raw cspr_td_result) | None (not the fast kinds)"},
+    {"td_solve_batch", (PyCFunction)(void (*)(void))py_td_solve_batch, METH_FASTCALL,
+     "td_solve_batch(...) -> None; GIL released"},
     {"workspace_grid", cspr_py_workspace_grid, METH_VARARGS,
      "workspace_grid(a, b, m, mass, com, gravity, t_min, t_max, z, rpy, x_min, x_max, nx, y_min, y_max, ny, "
      "feasible_out, margin_out|None) -> (status, compute_ns); GIL released"},
-    {"bench", py_bench, METH_VARARGS, "bench(stage, ...) -> None; per-pass mean ns per call into ns_out"},
+    {"bench", (PyCFunction)(void (*)(void))py_bench, METH_FASTCALL,
+     "bench(stage, ...) -> None; each call's own time [ns] into ns_out (passes * K)"},
     {"svc_new", cspr_py_svc_new, METH_VARARGS, "svc_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, x0, home, rt, every)"},
     {"svc_start", cspr_py_svc_start, METH_O, "svc_start(svc) -> report dict"},
     {"svc_stop", cspr_py_svc_stop, METH_O, "svc_stop(svc)"},
@@ -422,6 +574,27 @@ static int exec_module(PyObject *mod)
     if (PyModule_AddIntConstant(mod, "MAX_CABLES", CSPR_MAX_CABLES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "MAX_VERTICES", CSPR_MAX_VERTICES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "WARM_START_SIZE", (long)sizeof(cspr_td_warm_start)) < 0) return -1;
+    if (PyModule_AddIntConstant(mod, "TD_RESULT_SIZE", (long)sizeof(cspr_td_result)) < 0) return -1;
+    {
+        /* byte offsets of cspr_td_result's fields, for decoding td_solve_fast's bytes (native byte order) */
+        PyObject *layout = Py_BuildValue(
+            "{s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n,s:n}", "status",
+            (Py_ssize_t)offsetof(cspr_td_result, status), "m", (Py_ssize_t)offsetof(cspr_td_result, m), "tensions",
+            (Py_ssize_t)offsetof(cspr_td_result, tensions), "t_p", (Py_ssize_t)offsetof(cspr_td_result, t_p), "N",
+            (Py_ssize_t)offsetof(cspr_td_result, N), "n_vertices", (Py_ssize_t)offsetof(cspr_td_result, n_vertices),
+            "vertices", (Py_ssize_t)offsetof(cspr_td_result, vertices), "vertex_lines",
+            (Py_ssize_t)offsetof(cspr_td_result, vertex_lines), "centroid",
+            (Py_ssize_t)offsetof(cspr_td_result, centroid), "area", (Py_ssize_t)offsetof(cspr_td_result, area),
+            "margin_lambda", (Py_ssize_t)offsetof(cspr_td_result, margin_lambda), "margin_tension",
+            (Py_ssize_t)offsetof(cspr_td_result, margin_tension), "iterations",
+            (Py_ssize_t)offsetof(cspr_td_result, iterations), "warm_started",
+            (Py_ssize_t)offsetof(cspr_td_result, warm_started), "compute_ns",
+            (Py_ssize_t)offsetof(cspr_td_result, compute_ns), "size", (Py_ssize_t)sizeof(cspr_td_result));
+        if (!layout) return -1;
+        const int rc = PyModule_AddObjectRef(mod, "TD_RESULT_LAYOUT", layout);
+        Py_DECREF(layout);
+        if (rc < 0) return -1;
+    }
     if (PyModule_AddIntConstant(mod, "STATUS_COUNT", CSPR_STATUS_COUNT) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "SIM_SAMPLE_DOUBLES", CSPR_SIM_SAMPLE_DOUBLES) < 0) return -1;
     if (PyModule_AddIntConstant(mod, "MAX_WAYPOINTS", CSPR_MAX_WAYPOINTS) < 0) return -1;

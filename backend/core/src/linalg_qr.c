@@ -118,6 +118,58 @@ void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
     }
 }
 
+/* The three vectors [y ; 0], e_6, e_7 through Q together: each sees exactly the operations apply_q_m would do on
+ * it alone (so the results are bit-identical to pinv_apply + nullspace), but the reflector is loaded once and the
+ * three independent dot products overlap in the pipeline. m = 8 only. */
+static inline __attribute__((always_inline)) void apply_q3_m8(const cspr_qr_wt *qr, double x[3][CSPR_DOF + 2])
+{
+    enum { M = CSPR_DOF + 2 };
+    _Pragma("GCC unroll 6")
+    for (int j = CSPR_DOF - 1; j >= 0; --j) {
+        const double *v = qr->v[j];
+        double d0 = 0.0, d1 = 0.0, d2 = 0.0;
+        _Pragma("GCC unroll 8")
+        for (int i = j; i < M; ++i) {
+            d0 += v[i] * x[0][i];
+            d1 += v[i] * x[1][i];
+            d2 += v[i] * x[2][i];
+        }
+        d0 *= qr->beta[j];
+        d1 *= qr->beta[j];
+        d2 *= qr->beta[j];
+        _Pragma("GCC unroll 8")
+        for (int i = j; i < M; ++i) {
+            x[0][i] -= d0 * v[i];
+            x[1][i] -= d1 * v[i];
+            x[2][i] -= d2 * v[i];
+        }
+    }
+}
+
+void cspr_qr_wt_pinv_nullspace(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t, double *N)
+{
+    const int m = qr->m;
+    if (m != CSPR_DOF + 2) {
+        cspr_qr_wt_pinv_apply(qr, g, t);
+        cspr_qr_wt_nullspace(qr, N);
+        return;
+    }
+    double x[3][CSPR_DOF + 2] = {{0.0}};
+    for (int j = 0; j < CSPR_DOF; ++j) {
+        double s = g[j];
+        for (int k = 0; k < j; ++k) s -= qr->R[k][j] * x[0][k];
+        x[0][j] = s / qr->R[j][j];
+    }
+    x[1][CSPR_DOF] = 1.0;
+    x[2][CSPR_DOF + 1] = 1.0;
+    apply_q3_m8(qr, x);
+    for (int i = 0; i < CSPR_DOF + 2; ++i) {
+        t[i] = x[0][i];
+        N[2 * i] = x[1][i];
+        N[2 * i + 1] = x[2][i];
+    }
+}
+
 void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N)
 {
     const int m = qr->m, r = m - CSPR_DOF;

@@ -24,4 +24,7 @@ void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
 /* Orthonormal basis of null(W): the last m - 6 columns of Q, written m x (m - 6) row-major. */
 void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N);
 
+/* Both at once: t = W+ g and N, bit-identical to pinv_apply then nullspace, faster for m = 8. */
+void cspr_qr_wt_pinv_nullspace(const cspr_qr_wt *qr, const double g[CSPR_DOF], double *t, double *N);
+
 #endif

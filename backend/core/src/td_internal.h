@@ -9,4 +9,9 @@
 cspr_status cspr_td_solve_factored(const cspr_qr_wt *qr, const double *f, const double *t_min, const double *t_max,
                                    cspr_td_warm_start *ws, cspr_td_result *out);
 
+/* Benchmark baseline (td_textbook.c): a textbook vertex enumeration, every crossing against every bound, convex hull,
+ * centroid. m = 8. Fills tensions, t_p, N, vertices, n_vertices, centroid, area, status; no input checks. */
+cspr_status cspr_td_solve_textbook(const double *W, const double *f, const double *t_min, const double *t_max, int m,
+                                   cspr_td_result *out);
+
 #endif

@@ -105,6 +105,23 @@ double td_polygon_centroid(const double *vertices, int q, double tol, double cen
         cx += (xa + xb) * cross;
         cy += (ya + yb) * cross;
     }
+    /* The area test below needs the diameter only when it could fail: the bounding box's diagonal is at least the
+     * diameter, so a polygon passing with it passes with the diameter too (the same decision, no O(q^2) loop). */
+    if (q >= 3) {
+        double xlo = vertices[0], xhi = xlo, ylo = vertices[1], yhi = ylo;
+        for (int p = 1; p < q; ++p) {
+            xlo = cspr_dmin(xlo, vertices[2 * p]);
+            xhi = cspr_dmax(xhi, vertices[2 * p]);
+            ylo = cspr_dmin(ylo, vertices[2 * p + 1]);
+            yhi = cspr_dmax(yhi, vertices[2 * p + 1]);
+        }
+        const double dx = xhi - xlo, dy = yhi - ylo;
+        if (0.5 * area2 > tol * sqrt(dx * dx + dy * dy)) {
+            centroid[0] = x0 + cx / (3.0 * area2);
+            centroid[1] = y0 + cy / (3.0 * area2);
+            return 0.5 * area2;
+        }
+    }
     /* diameter: the farthest pair of vertices (q <= 32) */
     double d2max = 0.0;
     int ia = 0, ib = 0;
