@@ -71,10 +71,15 @@ static int search_first_vertex(const td_polygon *P, double v[2], int pair[2], in
 
 cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, cspr_td_result *out)
 {
-    const int m = P->m;
+    /* m = 8 (degree of redundancy 2) is the only case the walk serves: a constant trip count lets the compiler unroll
+     * the ratio test */
+    if (P->m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
+    const int m = CSPR_DOF + 2;
     double v0[2];
     int pair[2] = {-1, -1};
     int found = 0, tested = 0;
+    double slack[CSPR_MAX_HALFPLANES];
+    uint32_t act_v0 = 0u;
     out->warm_started = 0;
     out->n_vertices = 0;
 
@@ -90,7 +95,8 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
             if (p < 0 || q < 0 || p >= 2 * m || q >= 2 * m) continue;
             if (!(P->valid & BIT(p)) || !(P->valid & BIT(q))) continue;
             ++tested;
-            if (td_intersect(P, p, q, v0) && td_feasible(P, v0)) {
+            /* the slacks of the candidate decide its feasibility and, if it is kept, start the walk */
+            if (td_intersect(P, p, q, v0) && td_slacks_feasible(P, v0, slack, &act_v0)) {
                 pair[0] = p;
                 pair[1] = q;
                 found = 1;
@@ -98,13 +104,15 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
             }
         }
     }
-    if (!found) found = search_first_vertex(P, v0, pair, &tested);
+    if (!found) {
+        found = search_first_vertex(P, v0, pair, &tested);
+        if (found) act_v0 = td_slacks(P, v0, slack);
+    }
     out->iterations = 0;
     if (!found) return CSPR_INFEASIBLE;
 
     /* slacks of every half-plane at the current vertex: give the active set and feed the ratio test */
-    double slack[CSPR_MAX_HALFPLANES];
-    const uint32_t act0 = td_slacks(P, v0, slack) | BIT(pair[0]) | BIT(pair[1]);
+    const uint32_t act0 = act_v0 | BIT(pair[0]) | BIT(pair[1]);
     uint32_t act = act0;
     double v[2] = {v0[0], v0[1]};
     int q = 0;
@@ -133,8 +141,10 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
         double alpha = INFINITY;
         int l = -1;
         const int hc = h >> 1;
+        /* absent half-planes have a null normal: s = 0, skipped as parallel below, with no test of P->valid */
+        _Pragma("GCC unroll 8")
         for (int k = 0; k < m; ++k) {
-            if (k == hc || !(P->valid & BIT(2 * k))) continue;
+            if (k == hc) continue;
             const double s = P->ax[2 * k] * d[0] + P->ay[2 * k] * d[1];
             int j;
             double rate;

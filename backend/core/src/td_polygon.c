@@ -71,15 +71,33 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     return act;
 }
 
-uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
+/* The loops run over all CSPR_MAX_HALFPLANES entries when m = 8 would leave a remainder: fixed trip counts let the
+ * compiler unroll them (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
+static inline __attribute__((always_inline)) uint32_t slacks_n(const td_polygon *P, const double v[2], double slack[],
+                                                               const int H)
 {
     uint32_t act = 0u;
-    const int H = 2 * P->m;
+    const double tol = P->tol, v0 = v[0], v1 = v[1];
+    _Pragma("GCC unroll 16")
     for (int h = 0; h < H; ++h) {
-        slack[h] = P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]);
-        act |= (uint32_t)(slack[h] <= P->tol) << h;
+        slack[h] = P->c[h] - (P->ax[h] * v0 + P->ay[h] * v1);
+        act |= (uint32_t)(slack[h] <= tol) << h;
     }
     return act;
+}
+
+uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
+{
+    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, 2 * (CSPR_DOF + 2)) : slacks_n(P, v, slack, 2 * P->m);
+}
+
+int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], uint32_t *act)
+{
+    *act = td_slacks(P, v, slack);
+    const int H = 2 * P->m;
+    int ok = 1;
+    for (int h = 0; h < H; ++h) ok &= !(slack[h] < -P->tol);
+    return ok;
 }
 
 double td_min_slack(const td_polygon *P, const double v[2])

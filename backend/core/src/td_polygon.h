@@ -52,6 +52,9 @@ uint32_t td_active_set(const td_polygon *P, const double v[2]);
 /* The same, also writing every half-plane's slack c_h - a_h . v into slack[] (+inf for absent ones). */
 uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[]);
 
+/* Both: the slacks and active set at v, and 1 if v is feasible (the same test as td_feasible). */
+int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], uint32_t *act);
+
 /* Smallest slack of v over all half-planes: its distance to the nearest edge line when v is inside [N]. */
 double td_min_slack(const td_polygon *P, const double v[2]);
 

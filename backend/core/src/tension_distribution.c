@@ -20,11 +20,13 @@ const char *cspr_td_method_name(int method)
 /* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
 #define MAX_INPUT_MAGNITUDE 1e12
 
+/* Every |x_i| <= MAX_INPUT_MAGNITUDE, NaN and inf excluded (a NaN compares false): branch-free, so the scan of W's
+ * 48 entries costs about one instruction each. */
 static int values_ok(const double *x, int n)
 {
-    for (int i = 0; i < n; ++i)
-        if (!isfinite(x[i]) || fabs(x[i]) > MAX_INPUT_MAGNITUDE) return 0;
-    return 1;
+    int ok = 1;
+    for (int i = 0; i < n; ++i) ok &= fabs(x[i]) <= MAX_INPUT_MAGNITUDE;
+    return ok;
 }
 
 cspr_status cspr_td_nullspace(const double *W, const double *f, int m, double *t_p, double *N)
@@ -89,10 +91,10 @@ static cspr_status finish_polygon(const td_polygon *P, const double *t_min, cons
 
 static int bounds_ok(const double *t_min, const double *t_max, int m)
 {
-    if (!values_ok(t_min, m) || !values_ok(t_max, m)) return 0;
+    int ok = 1;
     for (int k = 0; k < m; ++k)
-        if (!(t_min[k] < t_max[k])) return 0;
-    return 1;
+        ok &= (fabs(t_min[k]) <= MAX_INPUT_MAGNITUDE) & (fabs(t_max[k]) <= MAX_INPUT_MAGNITUDE) & (t_min[k] < t_max[k]);
+    return ok;
 }
 
 /* Everything after the factorisation of W^T. W is needed only by the closed form (NULL otherwise allowed). */
