@@ -14,6 +14,8 @@ MAX_CABLES: Final[int]  # 16
 MAX_VERTICES: Final[int]  # 2 * MAX_CABLES
 MAX_WAYPOINTS: Final[int]  # 64 waypoints of a job + the held pose
 WARM_START_SIZE: Final[int]  # bytes of a TD warm-start buffer
+TD_RESULT_SIZE: Final[int]  # bytes of a cspr_td_result (what td_solve_fast returns)
+TD_RESULT_LAYOUT: Final[dict[str, int]]  # byte offset of each cspr_td_result field, and "size"
 STATUS_COUNT: Final[int]
 SIM_SAMPLE_DOUBLES: Final[int]  # float64 values per logged simulation sample
 
@@ -174,6 +176,13 @@ def td_solve(
 ) -> tuple[int, int, float, float, float, float, float, int, int, int]:
     """-> (status, n_vertices, cx, cy, area, margin_lambda, margin_tension, iterations, warm_started, compute_ns)"""
 
+def td_solve_fast(
+    W: Buffer, f: Buffer, t_min: Buffer | float, t_max: Buffer | float, method: int, warm: bytearray | None, /
+) -> bytes | None:
+    """The fast path of cspr.distribute: W C-contiguous float64 (6, m), f (6,), bounds Python float/int or (m,)
+    float64, warm None or a bytearray of WARM_START_SIZE. -> the raw cspr_td_result (offsets in TD_RESULT_LAYOUT,
+    compute_ns timed by the binding), or None when an argument is not of these exact kinds (nothing raised)."""
+
 def td_solve_batch(
     W: Buffer,
     f: Buffer,
@@ -225,7 +234,10 @@ def bench(
     passes: int,
     ns_out: Buffer,
     /,
-) -> None: ...
+) -> None:
+    """Each call's own time [ns] into ns_out (passes * K, float64), the clock read around every call. stage: 0 wrench
+    matrix, 1 nullspace, 2 centroid cold, 3 centroid warm, 4 enumeration, 5 closed form, 6 textbook enumeration,
+    7 nothing (the clock pair's own cost)."""
 
 # --- offline / real-time simulation --------------------------------------------------------------------------
 def sim_new(

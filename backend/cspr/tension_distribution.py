@@ -16,6 +16,7 @@ Wrong shapes or dtypes raise :class:`ValueError`; everything the core can judge 
 from __future__ import annotations
 
 import enum
+import struct
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -31,6 +32,7 @@ METHODS: tuple[str, ...] = tuple(_core.names()["td_methods"])
 _METHODS: dict[str, int] = {name: code for code, name in enumerate(METHODS)}
 assert set(get_args(Method)) == set(METHODS), f"Method {get_args(Method)} != the C core's methods {METHODS}"
 DOF = 6
+assert METHODS[2] == "closed_form"
 
 
 class TDStatus(enum.IntEnum):
@@ -75,23 +77,145 @@ class CoreError(CoreStatusError):
         return TDStatus(self.code)
 
 
-@dataclass(frozen=True)
-class TDResult:
-    """One tension distribution. Lambda-plane quantities are in the basis ``N`` returned here."""
+_LAYOUT: dict[str, int] = _core.TD_RESULT_LAYOUT
+_I32 = struct.Struct("=i")
+_I64 = struct.Struct("=q")
+_F64 = struct.Struct("=d")
+_OFF_STATUS, _OFF_M, _OFF_TENSIONS = _LAYOUT["status"], _LAYOUT["m"], _LAYOUT["tensions"]
+_CLOSED_FORM = 2  # cspr_td_method's code of "closed_form" (checked against METHODS below)
 
-    status_code: int
-    tensions: np.ndarray | None  # (m,) [N]; None unless ok/degenerate
-    t_p: np.ndarray  # (m,) particular solution W⁺ f [N]
-    N: np.ndarray  # (m, 2) orthonormal nullspace basis (zeros for closed_form)
-    vertices: np.ndarray  # (k, 2) feasible polygon, counter-clockwise [N]
-    vertex_lines: np.ndarray  # (k, 2) half-plane ids: 2i = "t_i <= t_max", 2i+1 = "t_i >= t_min"
-    centroid: np.ndarray | None  # (2,) λ_c [N]
-    area: float  # polygon area [N²]
-    margin_lambda: float  # distance of λ_c to the nearest edge line [N]
-    margin_tension: float  # min over cables of the distance of t to its bounds [N]
-    iterations: int  # walk steps (centroid) or crossings tested (enumeration)
-    warm_started: bool  # first vertex taken from the previous call's vertices
-    compute_ns: int  # wall time of the C call [ns]
+
+class TDResult:
+    """One tension distribution. Lambda-plane quantities are in the basis ``N`` returned here.
+
+    Read-only (properties). The C core writes its result struct straight into this object's bytes; each field is
+    decoded on first access (a call that only needs the tensions does not pay for the polygon). Arrays are writable
+    copies, the same object on every access.
+
+    Fields: ``status_code`` (int), ``tensions`` ((m,) [N], None unless ok/degenerate), ``t_p`` ((m,) W⁺ f [N]),
+    ``N`` ((m, 2) orthonormal nullspace basis, zeros for closed_form), ``vertices`` ((k, 2) feasible polygon,
+    counter-clockwise [N]), ``vertex_lines`` ((k, 2) half-plane ids: 2i = "t_i <= t_max", 2i+1 = "t_i >= t_min"),
+    ``centroid`` ((2,) λ_c [N] or None), ``area`` [N²], ``margin_lambda`` (distance of λ_c to the nearest edge line
+    [N]), ``margin_tension`` (min over cables of the distance of t to its bounds [N]), ``iterations`` (walk steps or
+    crossings tested), ``warm_started`` (first vertex from the previous call's vertices), ``compute_ns`` (the C
+    call's wall time [ns]).
+    """
+
+    __slots__ = ("_cache", "_code", "_raw")
+
+    def __init__(self, raw: bytes, method_code: int) -> None:
+        # the hot path of every call: two slot stores, nothing else (fields are properties without setters)
+        self._raw = raw
+        self._code = method_code
+        self._cache: dict[str, object] | None = None
+
+    def _f64(self, field: str, count: int, shape: tuple[int, ...]) -> np.ndarray:
+        arr = np.frombuffer(self._raw, dtype=np.float64, count=count, offset=_LAYOUT[field]).reshape(shape)
+        return arr.copy()
+
+    def _cached(self, name: str, build) -> object:  # noqa: ANN001 - a zero-argument callable
+        cache = self._cache
+        if cache is None:
+            cache = self._cache = {}
+        try:
+            return cache[name]
+        except KeyError:
+            value = cache[name] = build()
+            return value
+
+    @property
+    def status_code(self) -> int:
+        """The C core's status (cspr_status)."""
+        return _I32.unpack_from(self._raw, _LAYOUT["status"])[0]
+
+    @property
+    def m(self) -> int:
+        """Number of cables."""
+        return _I32.unpack_from(self._raw, _LAYOUT["m"])[0]
+
+    @property
+    def n_vertices(self) -> int:
+        """Number of polygon vertices found (0 if none)."""
+        return _I32.unpack_from(self._raw, _LAYOUT["n_vertices"])[0]
+
+    @property
+    def tensions(self) -> np.ndarray | None:
+        """(m,) tensions [N]; None unless the status is ok or degenerate."""
+        raw = self._raw
+        if _I32.unpack_from(raw, _OFF_STATUS)[0] not in (0, 1):
+            return None
+        cache = self._cache
+        if cache is not None and "tensions" in cache:
+            return cache["tensions"]  # type: ignore[return-value]
+        t = np.frombuffer(raw, dtype=np.float64, count=_I32.unpack_from(raw, _OFF_M)[0], offset=_OFF_TENSIONS).copy()
+        if cache is None:
+            cache = self._cache = {}
+        cache["tensions"] = t
+        return t
+
+    @property
+    def t_p(self) -> np.ndarray:
+        """(m,) particular solution W⁺ f [N]."""
+        return self._cached("t_p", lambda: self._f64("t_p", self.m, (self.m,)))  # type: ignore[return-value]
+
+    @property
+    def N(self) -> np.ndarray:
+        """(m, 2) orthonormal nullspace basis (zeros for closed_form)."""
+        return self._cached("N", lambda: self._f64("N", 2 * self.m, (self.m, 2)))  # type: ignore[return-value]
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(k, 2) feasible polygon, counter-clockwise [N]."""
+        nv = self.n_vertices
+        return self._cached("vertices", lambda: self._f64("vertices", 2 * nv, (nv, 2)))  # type: ignore[return-value]
+
+    @property
+    def vertex_lines(self) -> np.ndarray:
+        """(k, 2) half-plane ids crossing at each vertex: 2i = "t_i <= t_max", 2i+1 = "t_i >= t_min"."""
+        nv = self.n_vertices
+
+        def build() -> np.ndarray:
+            off = _LAYOUT["vertex_lines"]
+            return np.frombuffer(self._raw, dtype=np.int32, count=2 * nv, offset=off).reshape(nv, 2).copy()
+
+        return self._cached("vertex_lines", build)  # type: ignore[return-value]
+
+    @property
+    def centroid(self) -> np.ndarray | None:
+        """(2,) λ_c [N]; None on failure and for closed_form."""
+        if not (self.ok and self._code != _CLOSED_FORM and self.n_vertices > 0):
+            return None
+        return self._cached("centroid", lambda: self._f64("centroid", 2, (2,)))  # type: ignore[return-value]
+
+    @property
+    def area(self) -> float:
+        """Polygon area in the lambda plane [N²]."""
+        return _F64.unpack_from(self._raw, _LAYOUT["area"])[0]
+
+    @property
+    def margin_lambda(self) -> float:
+        """Distance of λ_c to the nearest polygon edge line [N]."""
+        return _F64.unpack_from(self._raw, _LAYOUT["margin_lambda"])[0]
+
+    @property
+    def margin_tension(self) -> float:
+        """Min over cables of min(t - t_min, t_max - t) [N]."""
+        return _F64.unpack_from(self._raw, _LAYOUT["margin_tension"])[0]
+
+    @property
+    def iterations(self) -> int:
+        """Walk steps (centroid) or crossings tested (enumeration)."""
+        return _I32.unpack_from(self._raw, _LAYOUT["iterations"])[0]
+
+    @property
+    def warm_started(self) -> bool:
+        """True when the first vertex came from the previous call's vertices."""
+        return bool(_I32.unpack_from(self._raw, _LAYOUT["warm_started"])[0])
+
+    @property
+    def compute_ns(self) -> int:
+        """Wall time of the C call [ns] (timed by the binding)."""
+        return _I64.unpack_from(self._raw, _LAYOUT["compute_ns"])[0]
 
     @property
     def status(self) -> str:
@@ -106,13 +230,19 @@ class TDResult:
     @property
     def ok(self) -> bool:
         """True when ``tensions`` is admissible (status ok or degenerate)."""
-        return TDStatus(self.status_code).is_success
+        return self.status_code in (0, 1)  # TDStatus.OK, TDStatus.DEGENERATE (a plain int test: hot path)
 
     def raise_for_status(self) -> TDResult:
         """Return self if ok, else raise :class:`CoreError`."""
         if not self.ok:
             raise CoreError(self.status_code, "tension distribution")
         return self
+
+    def __repr__(self) -> str:
+        return (
+            f"TDResult(status={self.status!r}, method={METHODS[self._code]!r}, tensions={self.tensions!r}, "
+            f"n_vertices={self.n_vertices}, area={self.area!r}, compute_ns={self.compute_ns})"
+        )
 
 
 @dataclass(frozen=True)
@@ -137,7 +267,7 @@ def _real_array(name: str, value: npt.ArrayLike) -> np.ndarray:
         raise ValueError(f"{name}: cannot be read as a numeric array ({exc})") from exc
     if arr.dtype == np.bool_ or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype}")
-    return np.array(arr, dtype=np.float64, order="C")  # (ascontiguousarray would turn 0-d into 1-d)
+    return np.asarray(arr, dtype=np.float64, order="C")  # (ascontiguousarray would turn 0-d into 1-d); no copy if ready
 
 
 def _method_code(method: str) -> int:
@@ -179,33 +309,19 @@ def new_warm_start() -> bytearray:
 
 
 def _solve(
-    W: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, m: int, code: int, warm: bytearray | None
+    W: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, code: int, warm: bytearray | memoryview | None
 ) -> TDResult:
-    tensions = np.zeros(m)
-    t_p = np.zeros(m)
-    N = np.zeros((m, 2))
-    vertices = np.zeros((_core.MAX_VERTICES, 2))
-    lines = np.zeros((_core.MAX_VERTICES, 2), dtype=np.int32)
-    status, nv, cx, cy, area, margin_l, margin_t, iterations, warm_started, ns = _core.td_solve(
-        W, f, lo, hi, m, code, warm, tensions, t_p, N, vertices, lines
-    )
-    success = TDStatus(status).is_success
-    has_polygon = code != _METHODS["closed_form"] and nv > 0
-    return TDResult(
-        status_code=status,
-        tensions=tensions if success else None,
-        t_p=t_p,
-        N=N,
-        vertices=vertices[:nv].copy(),
-        vertex_lines=lines[:nv].copy(),
-        centroid=np.array([cx, cy]) if (success and has_polygon) else None,
-        area=area,
-        margin_lambda=margin_l,
-        margin_tension=margin_t,
-        iterations=iterations,
-        warm_started=bool(warm_started),
-        compute_ns=ns,
-    )
+    """The C call on validated, converted inputs. A warm start that is not a bytearray (any writable buffer of the
+    right size is accepted) goes through a bytearray copy."""
+    if warm is None or type(warm) is bytearray:
+        raw = _core.td_solve_fast(W, f, lo, hi, code, warm)
+    else:
+        tmp = bytearray(warm)
+        raw = _core.td_solve_fast(W, f, lo, hi, code, tmp)
+        memoryview(warm).cast("B")[:] = tmp
+    if raw is None:  # cannot happen on converted inputs; a bug if it does
+        raise RuntimeError("tension distribution: the core refused converted inputs")
+    return TDResult(raw, code)
 
 
 def distribute(
@@ -224,12 +340,22 @@ def distribute(
         t_min, t_max: tension bounds [N], scalars or (m,).
         method: "centroid" (default), "enumeration" or "closed_form".
         warm_start: memory from :func:`new_warm_start`, updated on success (None: cold start).
+
+    Fast path (about 1-2 µs): W and f C-contiguous float64 arrays of shapes (6, m) and (6,), bounds Python floats or
+    ints or (m,) float64 arrays, warm_start None or a bytearray; the binding checks these in C. Anything else is
+    validated and converted here first, with the errors below.
     """
+    if type(method) is str:
+        code = _METHODS.get(method)
+        if code is not None:
+            raw = _core.td_solve_fast(W, f, t_min, t_max, code, warm_start)
+            if raw is not None:
+                return TDResult(raw, code)
     Wa, fa, m = _check_problem(W, f)
     lo, hi = _bounds(t_min, t_max, m)
     if warm_start is not None and len(warm_start) != _core.WARM_START_SIZE:
         raise ValueError("warm_start: use cspr.tension_distribution.new_warm_start()")
-    return _solve(Wa, fa, lo, hi, m, _method_code(method), warm_start)
+    return _solve(Wa, fa, lo, hi, _method_code(method), warm_start)
 
 
 def distribute_batch(
@@ -272,6 +398,8 @@ class TensionDistributor:
 
     >>> td = TensionDistributor(t_min=100.0, t_max=5000.0)
     >>> # for each tick: result = td.solve(W, f)
+
+    Bounds are converted once (per number of cables); on ready float64 arrays a call costs about 1 µs of Python.
     """
 
     def __init__(self, t_min: npt.ArrayLike, t_max: npt.ArrayLike, method: Method = "centroid") -> None:
@@ -279,7 +407,10 @@ class TensionDistributor:
         self.method = method
         self._t_min_raw = t_min
         self._t_max_raw = t_max
-        self._bounds: tuple[int, np.ndarray, np.ndarray] | None = None
+        # bounds as the fast path takes them: exact Python scalars as they are, others once converted for m cables
+        scalar = (float, int)
+        self._lo: object = t_min if type(t_min) in scalar else None
+        self._hi: object = t_max if type(t_max) in scalar else None
         self._warm = new_warm_start()
 
     def reset(self) -> None:
@@ -288,9 +419,12 @@ class TensionDistributor:
 
     def solve(self, W: npt.ArrayLike, f: npt.ArrayLike) -> TDResult:
         """Solve one problem, warm-started from the previous successful call."""
+        if self._lo is not None and self._hi is not None:
+            raw = _core.td_solve_fast(W, f, self._lo, self._hi, self._code, self._warm)
+            if raw is not None:
+                return TDResult(raw, self._code)
         Wa, fa, m = _check_problem(W, f)
-        if self._bounds is None or self._bounds[0] != m:
-            lo, hi = _bounds(self._t_min_raw, self._t_max_raw, m)
-            self._bounds = (m, lo, hi)
-        _, lo, hi = self._bounds
-        return _solve(Wa, fa, lo, hi, m, self._code, self._warm)
+        lo, hi = _bounds(self._t_min_raw, self._t_max_raw, m)
+        if type(self._t_min_raw) not in (float, int) or type(self._t_max_raw) not in (float, int):
+            self._lo, self._hi = lo, hi
+        return _solve(Wa, fa, lo, hi, self._code, self._warm)
