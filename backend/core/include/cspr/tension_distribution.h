@@ -9,8 +9,9 @@
  *   CSPR_TD_CLOSED_FORM  Pott's closed form t = t_m + W+ (f - W t_m), t_m = (t_min + t_max) / 2. Any m >= 6;
  *                        CSPR_BOUNDS_VIOLATED when its solution leaves the box.
  *
- * All calls are real-time safe: no allocation, no I/O, no locks; bounded loops. Each call reports its own compute
- * time (CLOCK_MONOTONIC, a vDSO read, no syscall on Linux).
+ * All calls are real-time safe: no allocation, no I/O, no locks, no clock reads; bounded loops. The core does not
+ * time itself (two clock reads were ~60 ns of a ~600 ns call): compute_ns is 0 from the core and filled by callers
+ * that time the call (the Python binding does).
  */
 #ifndef CSPR_TENSION_DISTRIBUTION_H
 #define CSPR_TENSION_DISTRIBUTION_H
@@ -42,7 +43,8 @@ typedef struct {
     double t_p[CSPR_MAX_CABLES];           /* particular solution W+ f [N] */
     double N[CSPR_MAX_CABLES * 2];         /* orthonormal nullspace basis, m x 2 row-major (centroid/enumeration) */
     int n_vertices;                        /* vertices of the feasible polygon (0 if none) */
-    double vertices[CSPR_MAX_VERTICES * 2];/* lambda coordinates [N], counter-clockwise, row-major q x 2 */
+    double vertices[CSPR_MAX_VERTICES * 2];/* lambda coordinates [N], counter-clockwise, row-major q x 2; entries
+                                            * past n_vertices are unspecified (not cleared, for speed) */
     int vertex_lines[CSPR_MAX_VERTICES * 2];/* the two half-plane ids that cross at each vertex */
     double centroid[2];                    /* lambda_c [N] */
     double area;                           /* polygon area in the lambda plane [N^2] */
@@ -50,7 +52,7 @@ typedef struct {
     double margin_tension;                 /* min over cables of min(t - t_min, t_max - t) [N] */
     int iterations;                        /* walk steps (centroid) or pairs tested (enumeration) */
     int warm_started;                      /* 1 if the first vertex came from the warm start */
-    int64_t compute_ns;                    /* wall time of this call [ns] */
+    int64_t compute_ns;                    /* wall time of this call [ns] if the caller timed it, else 0 */
 } cspr_td_result;
 
 /* Solve one problem. W: 6 x m row-major; f: 6; t_min, t_max: m each (per-cable bounds [N]).
