@@ -19,8 +19,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import cspr  # noqa: E402
-from cspr.simulation import TABLE1_WAYPOINTS_DEG  # noqa: E402
 import td_reference as ref  # noqa: E402
+from cspr.simulation import TABLE1_WAYPOINTS_DEG  # noqa: E402
 
 SEED = 20130506
 N_PROBLEMS = 10_000
