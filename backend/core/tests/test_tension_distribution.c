@@ -14,6 +14,7 @@
 #include "test_support.h"
 #include "cspr/kinematics.h"
 #include "cspr/tension_distribution.h"
+#include "td_internal.h"
 
 
 static const double MASS = 91.058, COM[3] = {-0.034, -0.013, 0.264}, G[3] = {0.0, 0.0, -9.81};
@@ -140,6 +141,14 @@ static void test_random_cogiro(int count)
                 for (int k = 0; k < 8; ++k)
                     CHECK(fabs(rc.tensions[k] - re.tensions[k]) < 1e-6 * 5000.0, "pose %d t%d", i, k);
             for (int k = 0; k < 8; ++k) CHECK(fabs(rc.tensions[k] - rw.tensions[k]) < 1e-7 * 5000.0, "warm t%d", k);
+            /* the benchmark's textbook enumeration (hull of every feasible crossing) finds the same centroid */
+            cspr_td_result rt;
+            const cspr_status st = cspr_td_solve_textbook(W, f, lo, hi, 8, &rt);
+            if (rc.area > 1.0) {
+                CHECK(st == CSPR_OK, "pose %d: textbook %s", i, cspr_status_name(st));
+                for (int k = 0; k < 8; ++k)
+                    CHECK(fabs(rc.tensions[k] - rt.tensions[k]) < 1e-6 * 5000.0, "pose %d textbook t%d", i, k);
+            }
         } else {
             ++n_inf;
             CHECK(sc == CSPR_INFEASIBLE, "pose %d: %s", i, cspr_status_name(sc));
