@@ -32,12 +32,15 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
             P->c[2 * k] = P->c[2 * k + 1] = INFINITY;
             continue;
         }
-        P->ax[2 * k] = nx / r;
-        P->ay[2 * k] = ny / r;
+        /* (-x) / r is exactly -(x / r) in IEEE arithmetic: the min half-plane reuses the max one's quotients
+         * (4 divisions a cable instead of 6, the same bits) */
+        const double ax = nx / r, ay = ny / r;
+        P->ax[2 * k] = ax;
+        P->ay[2 * k] = ay;
         P->c[2 * k] = hi / r;
-        P->ax[2 * k + 1] = -nx / r;
-        P->ay[2 * k + 1] = -ny / r;
-        P->c[2 * k + 1] = -lo / r;
+        P->ax[2 * k + 1] = -ax;
+        P->ay[2 * k + 1] = -ay;
+        P->c[2 * k + 1] = -(lo / r);
         P->valid |= (3u << (2 * k));
     }
     return CSPR_OK;
