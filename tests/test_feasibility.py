@@ -207,11 +207,13 @@ def test_one_exception_family_carries_code_name_and_message(robot: Robot) -> Non
         cspr_td_infeasible(robot)
     assert caught.value.code == TDStatus.INFEASIBLE
 
-    class FakeCoreError(Exception):  # the binding's exception carries code, name and message as attributes
-        code, name, message = 8, "degenerate_geometry", "the geometry is degenerate"
-
-    mapped = CoreStatusError.from_core(FakeCoreError("ignored text"), "kinematics")
-    assert (mapped.code, mapped.name, mapped.message) == (8, "degenerate_geometry", "the geometry is degenerate")
+    # the binding's own exception is one of the family too, with code, name and message as attributes
+    assert issubclass(_core.CoreError, CsprError) and issubclass(_core.CoreError, ValueError)
+    with pytest.raises(CsprError) as raised:
+        _core.check_status(8, "kinematics")
+    assert isinstance(raised.value, _core.CoreError)
+    mapped = CoreStatusError.from_core(raised.value, "kinematics")
+    assert (mapped.code, mapped.name, mapped.message) == (8, _core.status_name(8), _core.status_message(8))
 
 
 def cspr_td_infeasible(robot: Robot) -> None:

@@ -11,6 +11,8 @@ from typing import Any, Final, Literal, TypedDict, final
 
 from typing_extensions import Buffer
 
+from cspr.errors import CsprError
+
 MAX_CABLES: Final[int]  # 16
 MAX_VERTICES: Final[int]  # 2 * MAX_CABLES
 MAX_WAYPOINTS: Final[int]  # 64 waypoints of a job + the held pose
@@ -20,8 +22,9 @@ TD_RESULT_LAYOUT: Final[dict[str, int]]  # byte offset of each cspr_td_result fi
 STATUS_COUNT: Final[int]
 SIM_SAMPLE_DOUBLES: Final[int]  # float64 values per logged simulation sample
 
-class CoreError(ValueError):
-    """A C core status that is not a success: ``code`` (int), ``name`` ("infeasible", ...), ``message``."""
+class CoreError(CsprError, ValueError):
+    """A C core status that is not a success: ``code`` (int), ``name`` ("infeasible", ...), ``message``; one of the
+    package's exception family (:class:`cspr.errors.CsprError`)."""
 
     code: int
     name: str

@@ -478,8 +478,12 @@ class ControlService:
                 self._motion_paths.popitem(last=False)
         done = threading.Event()
         self._pending[cid] = done
-        with self._send_lock:
-            ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
+        try:
+            with self._send_lock:
+                ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
+        except _core.CoreError as exc:  # the core could not plan the motion (a status, read as data)
+            self._pending.pop(cid, None)
+            return self._reject(verb, f"the core refused the motion: {exc.name}: {exc.message}", request_id)
         if not ok:
             self._pending.pop(cid, None)
             return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)

@@ -4,6 +4,8 @@ Every exception the package raises on purpose derives from :class:`CsprError`, s
 with one ``except``. The older names keep their builtin bases (``ValueError``/``RuntimeError``), so code that
 caught those keeps working:
 
+- ``cspr._core.CoreError`` (``ValueError``): what the C binding itself raises for a core status (``code``,
+  ``name``, ``message``); :meth:`CoreStatusError.from_core` maps it when a caller wants the Python class.
 - :class:`CoreStatusError` (``RuntimeError``): a status of the C core, with ``code``, ``name`` and ``message``
   from the core's table (``status.c``). :class:`cspr.tension_distribution.CoreError` (TD, workspace grid) and
   :class:`cspr.robot.KinematicsError` (also a ``ValueError``) are its subclasses.

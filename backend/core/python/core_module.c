@@ -583,11 +583,24 @@ static PyMethodDef methods[] = {
 static int exec_module(PyObject *mod)
 {
     if (!cspr_py_CoreError) {
+        /* One exception family for the package: the binding's error derives from cspr.errors.CsprError (the base
+         * of every exception cspr raises on purpose) and from ValueError (the inputs did not allow a result).
+         * cspr.errors imports nothing at load time, so importing it here during the package's own import is safe. */
+        PyObject *errors = PyImport_ImportModule("cspr.errors");
+        if (!errors) return -1;
+        PyObject *base = PyObject_GetAttrString(errors, "CsprError");
+        Py_DECREF(errors);
+        if (!base) return -1;
+        PyObject *bases = PyTuple_Pack(2, base, PyExc_ValueError);
+        Py_DECREF(base);
+        if (!bases) return -1;
         cspr_py_CoreError = PyErr_NewExceptionWithDoc(
             "cspr._core.CoreError",
-            "A status of the C core that is not a success. A ValueError (the inputs did not allow a result), with "
-            ".code (int), .name ('infeasible', ...) and .message (the status table's sentence).",
-            PyExc_ValueError, NULL);
+            "A status of the C core that is not a success: a cspr.errors.CsprError and a ValueError (the inputs "
+            "did not allow a result), with .code (int), .name ('infeasible', ...) and .message (the status "
+            "table's sentence).",
+            bases, NULL);
+        Py_DECREF(bases);
         if (!cspr_py_CoreError) return -1;
     }
     if (PyModule_AddObjectRef(mod, "CoreError", cspr_py_CoreError) < 0) return -1;
