@@ -1221,8 +1221,11 @@ static void test_rt_overrun_skips(void)
         if (s.start_ns[k] - s.start_ns[k - 1] < 200000) ++burst;
     CHECK(burst <= 2, "%d ticks back to back after the stall", burst);
     /* the ticks stay on the original grid of 1 ms deadlines (start - first start close to a whole ms) */
+    /* tick 6 starts on a deadline of the grid (a whole number of ms after tick 0, give or take both ticks' wake-up
+     * latency), the first free one after the stall ends at 5 + 10.5 ms: about 16 ms, not 15.5 (right after it) */
     const double after = (double)(s.start_ns[6] - s.start_ns[0]) / 1e6;
-    CHECK(after >= 16.0, "tick 6 started %.2f ms after tick 0 (the next free deadline after 5 + 10.5 ms)", after);
+    CHECK(after > 15.4 && fabs(after - round(after)) < 0.35,
+          "tick 6 started %.2f ms after tick 0 (the next free deadline after 5 + 10.5 ms: about 16)", after);
 }
 
 int main(int argc, char **argv)
