@@ -209,11 +209,13 @@ def test_one_exception_family_carries_code_name_and_message(robot: Robot) -> Non
         cspr_td_infeasible(robot)
     assert caught.value.code == TDStatus.INFEASIBLE
 
-    class FakeCoreError(Exception):  # the binding's exception carries code, name and message as attributes
-        code, name, message = 8, "degenerate_geometry", "the geometry is degenerate"
-
-    mapped = CoreStatusError.from_core(FakeCoreError("ignored text"), "kinematics")
-    assert (mapped.code, mapped.name, mapped.message) == (8, "degenerate_geometry", "the geometry is degenerate")
+    # the binding's own exception is one of the family too, with code, name and message as attributes
+    assert issubclass(_core.CoreError, CsprError) and issubclass(_core.CoreError, ValueError)
+    with pytest.raises(CsprError) as raised:
+        _core.check_status(8, "kinematics")
+    assert isinstance(raised.value, _core.CoreError)
+    mapped = CoreStatusError.from_core(raised.value, "kinematics")
+    assert (mapped.code, mapped.name, mapped.message) == (8, _core.status_name(8), _core.status_message(8))
 
 
 def cspr_td_infeasible(robot: Robot) -> None:
@@ -397,8 +399,9 @@ def test_dynamic_check_tells_rest_from_motion_and_names_what_failed(rated: Robot
     assert j is not None and out.kind(j) == "pose_limit"
     pv = out.verdict(rated, j)
     assert pv.axis == 2 and pv.value is not None and pv.value < rated.pose_min[2] and pv.bounds == (0.0, 5.0)
-    with pytest.raises(ValueError, match="invalid input"):
+    with pytest.raises(CoreError) as err:
         check_segments_dynamic(rated, [a], [b], [-1.0], LIMITS)
+    assert err.value.name == "invalid_input" and "path check" in str(err.value)
 
 
 def test_dynamic_check_leaves_a_full_turn_angle_free(rated: Robot) -> None:

@@ -32,12 +32,16 @@ SUMMARY_KEYS = {
 }
 POSE = ["x[m]", "y[m]", "z[m]", "rx[rad]", "ry[rad]", "rz[rad]"]
 WRENCH = ["fx[N]", "fy[N]", "fz[N]", "mx[Nm]", "my[Nm]", "mz[Nm]"]
+RATE = ["x[m/s]", "y[m/s]", "z[m/s]", "rx[rad/s]", "ry[rad/s]", "rz[rad/s]"]
+ACC = ["x[m/s^2]", "y[m/s^2]", "z[m/s^2]", "rx[rad/s^2]", "ry[rad/s^2]", "rz[rad/s^2]"]
 M = 8
 EXPECTED_HEADER = [
     "t[s]",
     "sigma[s]",
     "phase",
     *[f"x_d_{c}" for c in POSE],
+    *[f"xd_d_{c}" for c in RATE],
+    *[f"xdd_d_{c}" for c in ACC],
     *[f"x_{c}" for c in POSE],
     *[f"x_eval_{c}" for c in POSE],
     *[f"f_{c}" for c in WRENCH],
@@ -45,6 +49,8 @@ EXPECTED_HEADER = [
     *[f"t_cmd_{i}[N]" for i in range(1, M + 1)],
     *[f"t_sim_{i}[N]" for i in range(1, M + 1)],
     *[f"torque_{i}[Nm]" for i in range(1, M + 1)],
+    *[f"q_d_{i}[rad]" for i in range(1, M + 1)],
+    *[f"q_meas_{i}[rad]" for i in range(1, M + 1)],
     "td_status",
     "faults",
     "margin_lambda[N]",
@@ -120,6 +126,16 @@ def test_short_motion_log_csv(short_run):
     assert np.all(np.diff(data[:, header.index("t[s]")]) > 0)
     t_cmd = data[:, [header.index(f"t_cmd_{i}[N]") for i in range(1, M + 1)]]
     assert np.all(t_cmd >= 100.0 - 1e-9) and np.all(t_cmd <= 5000.0 + 1e-9)
+    # the sidecar: columns, tension bounds and the control period, for a referee without the robot's config
+    side = json.loads((out / "log.csv.json").read_text())
+    assert side["columns"] == header and side["m"] == M
+    assert side["t_min_N"] == [100.0] * M and side["t_max_N"] == [5000.0] * M and side["dt_s"] == 5e-4
+    # the desired velocity is the derivative of the desired pose (logged every log_every ticks)
+    t = data[:, header.index("t[s]")]
+    z_d = data[:, header.index("x_d_z[m]")]
+    zd_d = data[:, header.index("xd_d_z[m/s]")]
+    mid = 0.5 * (zd_d[1:] + zd_d[:-1])
+    np.testing.assert_allclose(np.diff(z_d) / np.diff(t), mid, atol=2e-3)
     # the desired pose reaches the last waypoint (angles in radians)
     x_d_end = data[-1, [header.index(f"x_d_{c}") for c in POSE]]
     assert x_d_end == pytest.approx([0.3, 0.2, 2.2, 0, 0, math.radians(5)], abs=1e-6)
@@ -218,3 +234,28 @@ def test_td_still_works():
     )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["status"] == "ok"
+
+
+def test_simulate_through_simulated_can(tmp_path):
+    """`cspr simulate --drives simulated-can`: the loop in real time through the CAN bridge and the simulated
+    drives (CoGiRo's [drives]: 2 buses x 4 drives), holding one pose (real-time motions through simulated CAN fail
+    on a heavily loaded machine: docs/drives.md); summary.json adds the CAN figures."""
+    wp = waypoints_file(tmp_path, [[0, 0, 2, 0, 0, 0]])
+    out = tmp_path / "can"
+    # eased like tests/test_drives_loop.py for a loaded 2-core machine: 250 Hz, 100 incomplete cycles (0.4 s)
+    p = simulate(
+        *("--waypoints", str(wp), "--out", str(out), "--no-plots", "--drives", "simulated-can"),
+        *("--can-hz", "250", "--can-missing-limit", "100"),
+        timeout=120,
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    can = summary.get("can", {})
+    print(f"\nsimulate --drives simulated-can: exit {p.returncode}, stop reasons {summary['stop_reasons']}, CAN {can}")
+    assert summary["drives"] == "simulated-can"
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert summary["stop_reasons"] == [] and summary["finished"]
+    assert can["cycle_hz"] == 250.0 and can["cycles"] > 500 and can["complete_cycles_pct"] > 50.0
+    assert set(can) >= {"complete_cycles_pct", "missing_tpdos", "late_tpdos", "bus_load_pct", "cycle_thread_cpu_us"}
+    assert can["bus_load_pct"] == {"can0": 33.9, "can1": 33.9}
+    assert summary["final_position_error_mm"] < 5.0  # the plant's platform where the motion ends
+    assert can["torque_commands"] > 100  # the loop's torques reached the drives

@@ -6,19 +6,25 @@ written in place. Units: m, rad, N, N m, kg, s unless a name says otherwise. Sta
 ``cspr_status`` table (``names()["statuses"]``); :class:`CoreError` carries one when the binding raises.
 """
 
+from collections.abc import Sequence
 from typing import Any, Final, Literal, TypedDict, final
 
 from typing_extensions import Buffer
+
+from cspr.errors import CsprError
 
 MAX_CABLES: Final[int]  # 16
 MAX_VERTICES: Final[int]  # 2 * MAX_CABLES
 MAX_WAYPOINTS: Final[int]  # 64 waypoints of a job + the held pose
 WARM_START_SIZE: Final[int]  # bytes of a TD warm-start buffer
+TD_RESULT_SIZE: Final[int]  # bytes of a cspr_td_result (what td_solve_fast returns)
+TD_RESULT_LAYOUT: Final[dict[str, int]]  # byte offset of each cspr_td_result field, and "size"
 STATUS_COUNT: Final[int]
 SIM_SAMPLE_DOUBLES: Final[int]  # float64 values per logged simulation sample
 
-class CoreError(ValueError):
-    """A C core status that is not a success: ``code`` (int), ``name`` ("infeasible", ...), ``message``."""
+class CoreError(CsprError, ValueError):
+    """A C core status that is not a success: ``code`` (int), ``name`` ("infeasible", ...), ``message``; one of the
+    package's exception family (:class:`cspr.errors.CsprError`)."""
 
     code: int
     name: str
@@ -35,6 +41,10 @@ class ServiceHandle:
 @final
 class DriveRing:
     """Opaque: the rings to external drives (``drive_ring_new``)."""
+
+@final
+class PlantHandle:
+    """Opaque: a simulated plant on its own (``plant_new``), the shafts of simulated CAN drives."""
 
 _Pose = list[float] | tuple[float, ...]  # 6 values [m, rad]
 _Waypoints = list[list[float]] | list[tuple[float, ...]]
@@ -109,6 +119,7 @@ class Event(TypedDict):
     mode: str
     detail: int
     motion_id: int
+    wall_time: float  # when the loop emitted it [s since the Unix epoch]
 
 class Telemetry(TypedDict):
     t: float
@@ -140,6 +151,13 @@ class Telemetry(TypedDict):
     overruns: int
     tp: list[float]  # the TD's particular solution t_p [N] (m)
     nullspace: list[float]  # its nullspace basis N, m x 2 row-major: t = t_p + N lambda
+    wall_time: float  # when the loop sampled it [s since the Unix epoch]
+
+class PlantInfo(TypedDict):
+    m: int
+    slack_events: int  # integration substeps with a slack cable since init
+    slack_mask: int  # bit i: cable i slack at the last substep
+    brake: int  # 1: the brakes held the motor angles in the last step
 
 class DriveRingInfo(TypedDict):
     m: int
@@ -173,6 +191,13 @@ def td_solve(
     /,
 ) -> tuple[int, int, float, float, float, float, float, int, int, int]:
     """-> (status, n_vertices, cx, cy, area, margin_lambda, margin_tension, iterations, warm_started, compute_ns)"""
+
+def td_solve_fast(
+    W: Buffer, f: Buffer, t_min: Buffer | float, t_max: Buffer | float, method: int, warm: bytearray | None, /
+) -> bytes | None:
+    """The fast path of cspr.distribute: W C-contiguous float64 (6, m), f (6,), bounds Python float/int or (m,)
+    float64, warm None or a bytearray of WARM_START_SIZE. -> the raw cspr_td_result (offsets in TD_RESULT_LAYOUT,
+    compute_ns timed by the binding), or None when an argument is not of these exact kinds (nothing raised)."""
 
 def td_solve_batch(
     W: Buffer,
@@ -245,7 +270,10 @@ def bench(
     passes: int,
     ns_out: Buffer,
     /,
-) -> None: ...
+) -> None:
+    """Each call's own time [ns] into ns_out (passes * K, float64), the clock read around every call. stage: 0 wrench
+    matrix, 1 nullspace, 2 centroid cold, 3 centroid warm, 4 enumeration, 5 closed form, 6 textbook enumeration,
+    7 nothing (the clock pair's own cost)."""
 
 # --- offline / real-time simulation --------------------------------------------------------------------------
 def sim_new(
@@ -312,6 +340,13 @@ def svc_poll_events(svc: ServiceHandle, /) -> list[Event]: ...
 def svc_poll_telemetry(svc: ServiceHandle, max_n: int, /) -> list[Telemetry]: ...
 def svc_info(svc: ServiceHandle, /) -> SvcInfo: ...
 def svc_held_pose(svc: ServiceHandle, /) -> list[float]: ...
+def svc_wake_seq(svc: ServiceHandle, /) -> int:
+    """The loop's wake-up sequence now: read it before draining the rings, then svc_wait on it."""
+
+def svc_wait(svc: ServiceHandle, seen: int, timeout_s: float, /) -> int:
+    """Block (GIL released) until the loop pushes a reply, an event or telemetry after ``seen`` (at once if it
+    already did), svc_stop, or ``timeout_s`` [s]; the sequence now (== seen: timed out)."""
+
 def svc_names() -> SvcNames: ...
 def svc_attach_drives(svc: ServiceHandle, ring: DriveRing, /) -> None:
     """External drives instead of the simulated plant; once, before svc_start (CoreError otherwise)."""
@@ -336,3 +371,31 @@ def drive_ring_pop(ring: DriveRing, torque_out: Buffer, /) -> Literal[-1, 0, 1]:
     """The newest command: -1 none since the last pop, 0 torques written to torque_out [N m], 1 brake."""
 
 def drive_ring_info(ring: DriveRing, /) -> DriveRingInfo: ...
+def drive_ring_set_extrapolation(ring: DriveRing, dt_s: float, max_ticks: int, /) -> None:
+    """Between samples read gives q + qd * min(control ticks since the sample, max_ticks) * dt_s [s] (dt_s 0: the
+    sample as it is); before the loop runs. CoreError unless dt_s >= 0 and max_ticks >= 0."""
+
+def sim_attach_drives(sim: SimHandle, ring: DriveRing, /) -> None:
+    """The simulation's control step on external drives through ring instead of its plant; once, before running."""
+
+# --- the plant on its own (simulated drives' shafts) --------------------------------------------------------
+def plant_new(model: dict, x0: Sequence[float], n_substeps: int, /) -> PlantHandle:
+    """The plant of ``sim_new``'s plant_model at rest at x0 [m, rad], cables at the static (centroid TD) tensions."""
+
+def plant_step(
+    plant: PlantHandle,
+    torque: Buffer,
+    span_s: float,
+    max_dt_s: float,
+    brake: int,
+    q_out: Buffer,
+    qd_out: Buffer,
+    tension_out: Buffer,
+    pose_out: Buffer,
+    /,
+) -> int:
+    """Advance span_s [s] with motor torques [N m] held (steps of at most max_dt_s; brake 1 holds the motors);
+    writes encoder angles [rad], speeds [rad/s], tensions [N] (m float64 each) and the pose [m, rad] (6). Returns
+    the steps taken. GIL released, no allocation."""
+
+def plant_info(plant: PlantHandle, /) -> PlantInfo: ...

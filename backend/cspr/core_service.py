@@ -3,8 +3,9 @@
 The C loop thread (``cspr/robot_service.h``) owns the controller, the simulated plant and the mode state machine;
 this module only moves data between its lock-free rings and the bus:
 
-- a pump thread drains telemetry (published on ``cspr/<id>/telemetry`` at the loop's telemetry rate, 200 Hz by
-  default), events (``cspr/<id>/events``) and command replies;
+- a pump thread, woken by the loop whenever it pushes something (``svc_wait``: a futex, no polling), drains
+  command replies, events (``cspr/<id>/events``) and telemetry (published on ``cspr/<id>/telemetry`` at the loop's
+  telemetry rate, 200 Hz by default, ``--telemetry-hz`` up to the loop rate);
 - queryables ``cspr/<id>/cmd/<verb>`` validate a request against the bus contract, check a motion before it is
   loaded (pose and cable limits, admissible tensions with the payload), hand it to the loop and answer with the
   loop's own decision (accepted, or rejected with the reason and the current mode);
@@ -25,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 
 from cspr import _core
 from cspr.bus import contract
@@ -49,6 +51,10 @@ TD_STATUS = dict(enumerate(contract.STATUSES))
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
+#: How long a command waits for the pump to hand its reply over before draining the reply ring itself [s].
+REPLY_PUMP_GRACE_S = 0.01
+#: Longest sleep of the pump with nothing pushed [s]: only bounds how late it sees stop(); data wakes it at once.
+PUMP_IDLE_WAIT_S = 0.2
 MOTION_JOBS_KEPT = 256
 # Modes with a current motion (loaded, running, paused or stopping): the state carries its planned path.
 MOTION_MODES = frozenset({"ready", "running", "paused", "stopping"})
@@ -70,6 +76,14 @@ class ServiceOptions:
     limits: MotionLimits = field(default_factory=MotionLimits)
     mismatch: Mismatch = field(default_factory=Mismatch)
     sim: SimConfig = field(default_factory=SimConfig)
+    #: the winches: "simulated" (the in-C plant), "simulated-can" (simulated CiA 402 drives on python-can virtual
+    #: buses moved by the C plant, through the CAN bridge) or "can" (the robot file's [drives] buses: SocketCAN)
+    drives: str = "simulated"
+    #: the [drives] table (default: the robot file's); only for "simulated-can" and "can"
+    drives_config: object | None = None
+
+
+DRIVES_CHOICES = ("simulated", "simulated-can", "can")
 
 
 class ControlService:
@@ -107,12 +121,15 @@ class ControlService:
         if status != 0:
             raise SimulationInputError(f"control service initialisation failed: {_core.status_message(status)}")
         self._svc = handle
+        self._drives = self._make_drives(x0)
         # the C core's verb codes: VERBS is its table in enum order, from 1 (0 is no command)
         self._verb_code = {name: i + 1 for i, name in enumerate(contract.VERBS)}
         self._ids = itertools.count(1)
         self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
         self._pending: dict[int, threading.Event] = {}
         self._replies: dict[int, dict] = {}
+        # the reply ring has one consumer at a time: the pump, or a waiting command whose pump is held up
+        self._reply_lock = threading.Lock()
         # job id of each motion (load/home command id), for telemetry and events; bounded: a motion is long gone
         # after MOTION_JOBS_KEPT later loads
         self._motion_jobs: OrderedDict[int, str | None] = OrderedDict()
@@ -130,19 +147,66 @@ class ControlService:
         self._pump: threading.Thread | None = None
         self.rt_report: dict = {}
 
+    def _make_drives(self, x0: np.ndarray) -> object | None:
+        """The CAN drives in the loop's place of the plant (cspr.drives.link), or None for the in-C plant."""
+        kind = self.opt.drives
+        if kind not in DRIVES_CHOICES:
+            raise ValueError(f"drives: {kind!r} is not one of {', '.join(DRIVES_CHOICES)}")
+        self.drive_faults: list = []  # DriveFault of the bridge, newest last (named in the fault events)
+        if kind == "simulated":
+            return None
+        from cspr.drives.config import load_drives_config
+        from cspr.drives.link import DriveLink, SimulatedCan
+
+        cfg = self.opt.drives_config or load_drives_config(self.robot.source_path)
+        if kind == "simulated-can":
+            drives: object = SimulatedCan(
+                cfg,
+                self.plant_model,
+                x0.tolist(),
+                self.opt.rate_hz,
+                prefix=f"cspr-{self.robot_id}",
+                n_substeps=self.opt.sim.n_substeps,
+                on_fault=self.drive_faults.append,
+            )
+            ring = drives.ring
+        else:
+            drives = DriveLink(cfg, self.opt.rate_hz, on_fault=self.drive_faults.append)
+            ring = drives.ring
+        _core.svc_attach_drives(self._svc, ring)
+        return drives
+
+    @property
+    def drive_link(self) -> object | None:
+        """The DriveLink of CAN drives (None with the in-C plant)."""
+        d = self._drives
+        return None if d is None else getattr(d, "link", d)
+
     # --- lifecycle --------------------------------------------------------------------------------------------
     def start(self) -> None:
         """Open the bus, declare everything, start the loop thread and the pump."""
         self._session = open_session(self.bus)
         s = self._session
         rid = self.robot_id
-        self._pub_tel = s.declare_publisher(contract.key_telemetry(rid), encoding=contract.ENCODING)
-        self._pub_ev = s.declare_publisher(contract.key_events(rid), encoding=contract.ENCODING)
+        # BLOCK, not Zenoh's default DROP for puts: after a stall of the host, the burst of records the pump then
+        # publishes can fill Zenoh's transmit queue, and DROP loses them silently (seq gaps seen at 500 Hz on a
+        # loaded machine). Blocked, the pump lets the loop's ring buffer them (256 records), and a real overflow is
+        # counted there (loop.telemetry_dropped) instead of vanishing.
+        self._pub_tel = s.declare_publisher(
+            contract.key_telemetry(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._pub_ev = s.declare_publisher(
+            contract.key_events(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._entities += [self._pub_tel, self._pub_ev]
         # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
         self._entities.append(s.declare_queryable(contract.key_cmd_all(rid), self._on_command))
         self._entities.append(s.declare_queryable(contract.key_state(rid), self._on_state))
+        if self._drives is not None:
+            self._drives.start()  # CONFIGURED: samples flow into the ring before the loop reads it
         self.rt_report = _core.svc_start(self._svc)
+        if self.drive_link is not None:
+            self.drive_link.enable()  # on the loop's first holding torques
         for key in ("fifo", "mlock", "affinity"):
             log.info("control loop: %s", self.rt_report[key])
         self._pump = threading.Thread(target=self._pump_loop, name=f"cspr-pump-{rid}", daemon=True)
@@ -176,6 +240,8 @@ class ControlService:
             self._session.close()
             self._session = None
         _core.svc_stop(self._svc)
+        if self._drives is not None:
+            self._drives.stop()
         log.info("control service '%s' stopped", self.robot_id)
 
     def run_forever(self) -> None:
@@ -197,24 +263,36 @@ class ControlService:
 
     # --- the pump: rings -> bus ---------------------------------------------------------------------------------
     def _pump_loop(self) -> None:
-        period = 1.0 / max(self.opt.telemetry_hz, 50.0) / 2.0
+        """Rings -> bus, woken by the loop: it blocks in svc_wait (GIL released) until the loop pushes a reply, an
+        event or telemetry, then drains all three. Read the sequence before draining: a push during the drain moves
+        it and the next wait returns at once, so nothing waits for a later push."""
+        seen = _core.svc_wake_seq(self._svc)
         while not self._stop.is_set():
             try:
-                for rep in _core.svc_poll_replies(self._svc):
-                    ev = self._pending.pop(rep["id"], None)
-                    self._replies[rep["id"]] = rep
-                    if ev is not None:
-                        ev.set()
-                for e in _core.svc_poll_events(self._svc):
-                    self._publish_event(e)
-                records = _core.svc_poll_telemetry(self._svc, 256)
-                if records:
-                    info = _core.svc_info(self._svc)
-                    for rec in records:
-                        self._publish_telemetry(rec, info)
+                self._drain()
             except Exception:  # the bus must not kill the loop's outlet
                 log.exception("pump error")
-            time.sleep(period)
+            seen = _core.svc_wait(self._svc, seen, PUMP_IDLE_WAIT_S)
+
+    def _drain(self) -> None:
+        """Replies first (a command's caller is waiting on its event), then events, then telemetry."""
+        self._hand_over_replies()
+        for e in _core.svc_poll_events(self._svc):
+            self._publish_event(e)
+        records = _core.svc_poll_telemetry(self._svc, 256)
+        if records:
+            info = _core.svc_info(self._svc)
+            for rec in records:
+                self._publish_telemetry(rec, info)
+
+    def _hand_over_replies(self) -> None:
+        """Drain the loop's replies and set the event of each waiting command."""
+        with self._reply_lock:
+            for rep in _core.svc_poll_replies(self._svc):
+                self._replies[rep["id"]] = rep
+                ev = self._pending.pop(rep["id"], None)
+                if ev is not None:
+                    ev.set()
 
     def _telemetry_message(self, r: dict, info: dict) -> dict:
         """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
@@ -256,6 +334,7 @@ class ControlService:
             jitter_us_max=r["jitter_us_max"],
             overruns=r["overruns"],
             telemetry_dropped=info["telemetry_dropped"],
+            wall_time=r["wall_time"],  # when the loop sampled it, not when the pump published it
         )
 
     def _publish_telemetry(self, rec: dict, info: dict) -> None:
@@ -269,6 +348,8 @@ class ControlService:
         detail = str(e["detail"])
         if e["kind"] == "fault":
             detail = ",".join(contract.names_from_bits(e["detail"], contract.STOP_REASONS)) or detail
+            if self.drive_faults:  # which drive and why, from the CAN bridge
+                detail = f"{detail}: {'; '.join(map(str, self.drive_faults[-4:]))}"[:1024]
         elif e["kind"] == "mode":
             detail = e["mode"]
         msg = contract.make_event(
@@ -280,6 +361,7 @@ class ControlService:
             detail=detail,
             job_id=self._motion_jobs.get(e["motion_id"]),
             motion_id=e["motion_id"],
+            wall_time=e["wall_time"],  # when the loop emitted it (an e-stop's: when the loop braked)
         )
         self._seq_ev += 1
         self._pub_ev.put(contract.encode(msg))
@@ -380,6 +462,12 @@ class ControlService:
                 waypoints, limits = self._plan_inputs(verb, req, payload_kg)
             except SimulationInputError as exc:
                 return self._reject(verb, str(exc), request_id)
+        if verb == "reset" and self.drive_link is not None and self.drive_link.bridge.lifecycle.value == "error":
+            try:  # the drives first (CiA 402 fault reset), so that the loop's next samples are clean
+                self.drive_link.reset()
+            except RuntimeError as exc:
+                return self._reject(verb, f"drive fault reset failed: {exc}", request_id)
+            self.drive_faults.clear()
         cid = next(self._ids)
         if verb in ("load", "home"):
             self._motion_jobs[cid] = req.get("job_id")
@@ -390,17 +478,29 @@ class ControlService:
                 self._motion_paths.popitem(last=False)
         done = threading.Event()
         self._pending[cid] = done
-        with self._send_lock:
-            ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
+        try:
+            with self._send_lock:
+                ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
+        except _core.CoreError as exc:  # the core could not plan the motion (a status, read as data)
+            self._pending.pop(cid, None)
+            return self._reject(verb, f"the core refused the motion: {exc.name}: {exc.message}", request_id)
         if not ok:
             self._pending.pop(cid, None)
             return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)
+        # the pump sets the event as soon as the loop has answered (it is woken by the loop); should the pump be held
+        # up in a publish blocked by a slow consumer, the command drains the reply ring itself after a while
+        if not done.wait(REPLY_PUMP_GRACE_S):
+            self._hand_over_replies()
         if not done.wait(REPLY_TIMEOUT_S):
             self._pending.pop(cid, None)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
         rep = self._replies.pop(cid)
         if rep["accepted"] and verb in ("load", "home"):
             self._loaded_motion = cid
+        link = self.drive_link
+        if verb == "reset" and rep["accepted"] and link is not None and link.bridge.lifecycle.value == "configured":
+            # the drives back to operation enabled on the loop's holding torques (the walk takes a few cycles)
+            threading.Thread(target=self._enable_drives, name="cspr-drives-enable", daemon=True).start()
         if rep["accepted"]:
             log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
         else:
@@ -415,6 +515,12 @@ class ControlService:
             t=rep["t"],
             request_id=request_id,
         )
+
+    def _enable_drives(self) -> None:
+        try:
+            self.drive_link.enable()
+        except RuntimeError:
+            log.exception("drives not enabled after the reset")
 
     def _plan_inputs(self, verb: str, req: dict, payload_kg: float) -> tuple[list, dict]:
         """Waypoints in rad starting at the held pose, checked before motion, and the limits."""

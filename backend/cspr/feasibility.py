@@ -42,7 +42,7 @@ import numpy.typing as npt
 
 from cspr import _core
 from cspr.robot import KinematicsError, Robot
-from cspr.tension_distribution import TDStatus, distribute, distribute_batch
+from cspr.tension_distribution import CoreError, TDStatus, distribute, distribute_batch
 
 __all__ = [
     "AXES",
@@ -481,7 +481,9 @@ def check_segments_dynamic(
     [rad/s^2], dwell_s [s]): pose and cable-length limits, tensions at rest and in motion, in one C call.
 
     Raises:
-        ValueError: shapes, a negative payload, limits or steps the core refuses, m != 8 (the centroid TD).
+        ValueError: starts, ends and payloads of different lengths.
+        CoreError: the core refuses the inputs (a negative payload, limits or steps out of range: invalid_input;
+            m != 8, the centroid TD: unsupported).
     """
     A = np.ascontiguousarray(starts, dtype=np.float64).reshape(-1, 6)
     B = np.ascontiguousarray(ends, dtype=np.float64).reshape(-1, 6)
@@ -499,12 +501,13 @@ def check_segments_dynamic(
     common = (model, A, B, kg, S, lim, lo, hi, lmin, lmax, float(step_m), float(step_rad), int(min_samples))
     st, n, _ = _core.path_check(*common, None, None)
     if st != 0:
-        raise ValueError(f"check_segments_dynamic: {_core.status_message(st)} (status {st})")
+        raise CoreError(st, "path check")
     ints = np.empty((7, n), dtype=np.int32)
     dbl = np.empty(n * (29 + 2 * m))
     st, n2, ns = _core.path_check(*common, ints, dbl)
-    if st != 0 or n2 != n:
-        raise ValueError(f"check_segments_dynamic: {_core.status_message(st)} (status {st})")
+    if st != 0:
+        raise CoreError(st, "path check")
+    assert n2 == n  # the same inputs count the same samples
 
     def block(start: int, width: int) -> np.ndarray:
         return dbl[start * n : (start + width) * n].reshape(n, width) if width > 1 else dbl[start * n : (start + 1) * n]

@@ -32,12 +32,15 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
             P->c[2 * k] = P->c[2 * k + 1] = INFINITY;
             continue;
         }
-        P->ax[2 * k] = nx / r;
-        P->ay[2 * k] = ny / r;
+        /* (-x) / r is exactly -(x / r) in IEEE arithmetic: the min half-plane reuses the max one's quotients
+         * (4 divisions a cable instead of 6, the same bits) */
+        const double ax = nx / r, ay = ny / r;
+        P->ax[2 * k] = ax;
+        P->ay[2 * k] = ay;
         P->c[2 * k] = hi / r;
-        P->ax[2 * k + 1] = -nx / r;
-        P->ay[2 * k + 1] = -ny / r;
-        P->c[2 * k + 1] = -lo / r;
+        P->ax[2 * k + 1] = -ax;
+        P->ay[2 * k + 1] = -ay;
+        P->c[2 * k + 1] = -(lo / r);
         P->valid |= (3u << (2 * k));
     }
     return CSPR_OK;
@@ -71,15 +74,33 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     return act;
 }
 
-uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
+/* The loops run over all CSPR_MAX_HALFPLANES entries when m = 8 would leave a remainder: fixed trip counts let the
+ * compiler unroll them (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
+static inline __attribute__((always_inline)) uint32_t slacks_n(const td_polygon *P, const double v[2], double slack[],
+                                                               const int H)
 {
     uint32_t act = 0u;
-    const int H = 2 * P->m;
+    const double tol = P->tol, v0 = v[0], v1 = v[1];
+    _Pragma("GCC unroll 16")
     for (int h = 0; h < H; ++h) {
-        slack[h] = P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]);
-        act |= (uint32_t)(slack[h] <= P->tol) << h;
+        slack[h] = P->c[h] - (P->ax[h] * v0 + P->ay[h] * v1);
+        act |= (uint32_t)(slack[h] <= tol) << h;
     }
     return act;
+}
+
+uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
+{
+    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, 2 * (CSPR_DOF + 2)) : slacks_n(P, v, slack, 2 * P->m);
+}
+
+int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], uint32_t *act)
+{
+    *act = td_slacks(P, v, slack);
+    const int H = 2 * P->m;
+    int ok = 1;
+    for (int h = 0; h < H; ++h) ok &= !(slack[h] < -P->tol);
+    return ok;
 }
 
 double td_min_slack(const td_polygon *P, const double v[2])
@@ -104,6 +125,23 @@ double td_polygon_centroid(const double *vertices, int q, double tol, double cen
         area2 += cross;
         cx += (xa + xb) * cross;
         cy += (ya + yb) * cross;
+    }
+    /* The area test below needs the diameter only when it could fail: the bounding box's diagonal is at least the
+     * diameter, so a polygon passing with it passes with the diameter too (the same decision, no O(q^2) loop). */
+    if (q >= 3) {
+        double xlo = vertices[0], xhi = xlo, ylo = vertices[1], yhi = ylo;
+        for (int p = 1; p < q; ++p) {
+            xlo = cspr_dmin(xlo, vertices[2 * p]);
+            xhi = cspr_dmax(xhi, vertices[2 * p]);
+            ylo = cspr_dmin(ylo, vertices[2 * p + 1]);
+            yhi = cspr_dmax(yhi, vertices[2 * p + 1]);
+        }
+        const double dx = xhi - xlo, dy = yhi - ylo;
+        if (0.5 * area2 > tol * sqrt(dx * dx + dy * dy)) {
+            centroid[0] = x0 + cx / (3.0 * area2);
+            centroid[1] = y0 + cy / (3.0 * area2);
+            return 0.5 * area2;
+        }
     }
     /* diameter: the farthest pair of vertices (q <= 32) */
     double d2max = 0.0;

@@ -48,7 +48,8 @@ class ShaftModel(Protocol):
 
     def sample(self, cable: int, torque_Nm: float, t_s: float) -> tuple[float, float]:
         """The shaft of ``cable`` at time ``t_s`` [s, monotonic]: (motor angle [rad], velocity [rad/s]); the drive
-        applies ``torque_Nm`` [N m] (motor side, positive pays out cable) from now to the next call."""
+        applies ``torque_Nm`` [N m] (motor side; positive winds cable in, the core's convention) from now to the
+        next call."""
         ...
 
 
@@ -283,6 +284,9 @@ class SimulatedDrive:
                 units = max(-limit, min(limit, units))
             self._torque_units = max(-32768, min(32767, units))
             torque = self._torque_units * sc.nm_per_unit
+            hold = getattr(self.shafts, "hold", None)  # a shaft model with brakes (PlantShafts)
+            if hold is not None:
+                hold(self.cable, self.state is not State.OPERATION_ENABLED)
             self._position, self._velocity = self.shafts.sample(self.cable, torque, t_s)
             if self.mute_tpdo:
                 return
