@@ -1,5 +1,6 @@
-# cspr plant install: PostgreSQL, a Zenoh router, the control service of one robot and two job-service instances
-# sharing the database (one dispatches under the dispatch lease, both serve the API). See deploy/README.md.
+# cspr plant install: PostgreSQL, a Zenoh router, the control service of one robot, two job-service instances
+# sharing the database (one dispatches under the dispatch lease, both serve the API and the operator console at /,
+# built into the image by deploy/Dockerfile's Node stage) and the live 3D view. See deploy/README.md.
 #
 #   echo "CSPR_DB_PASSWORD=$(openssl rand -hex 16)" > .env
 #   docker compose up -d
@@ -91,13 +92,50 @@ services:
     ports:
       - "127.0.0.1:8001:8000"
 
-  # One-shot tools: `docker compose run --rm cspr-token`, `docker compose run --rm cspr-td-check`.
+  # The live 3D view (viser, read-only): http://127.0.0.1:8080/. It links to the console of cspr-api.
+  cspr-viz:
+    <<: *cspr-image
+    command: ["viz", "--host", "0.0.0.0", "--port", "8080", "--mode", "client", "--connect", "tcp/zenoh:7447"]
+    environment:
+      CSPR_VIZ_ROBOT_IDS: cogiro-1
+      CSPR_VIZ_ROBOT_MODEL: cogiro
+      CSPR_VIZ_CONSOLE_URL: http://127.0.0.1:8000/
+      CSPR_LOG_LEVEL: INFO
+    ports:
+      - "127.0.0.1:8080:8080"
+    depends_on:
+      - zenoh
+      - cspr-api
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/', timeout=2)"]
+      interval: 10s
+      timeout: 3s
+      retries: 5
+    restart: unless-stopped
+
+  # One-shot tools: `docker compose run --rm cspr-token`, `docker compose run --rm cspr-td-check`,
+  # `docker compose run --rm cspr-backup` (a dump of the job database into the
+  # volume cspr-backups; copy it off the host: docs/operations.md).
   cspr-token:
     <<: *cspr-image
     profiles: ["tools"]
     command: ["token", "create", "--role", "operator", "--name", "compose"]
     environment:
       CSPR_DATABASE_URL: postgresql+psycopg://cspr:${CSPR_DB_PASSWORD:?set CSPR_DB_PASSWORD in .env}@postgres:5432/cspr
+    depends_on:
+      postgres:
+        condition: service_healthy
+    restart: "no"
+
+  cspr-backup:
+    <<: *cspr-image
+    profiles: ["tools"]
+    entrypoint: ["python", "-m", "cspr.ops.backup"]
+    command: ["dump", "--dir", "/backups", "--keep", "14"]
+    environment:
+      CSPR_DATABASE_URL: postgresql+psycopg://cspr:${CSPR_DB_PASSWORD:?set CSPR_DB_PASSWORD in .env}@postgres:5432/cspr
+    volumes:
+      - cspr-backups:/backups
     depends_on:
       postgres:
         condition: service_healthy
@@ -113,3 +151,4 @@ services:
 
 volumes:
   cspr-pgdata:
+  cspr-backups:

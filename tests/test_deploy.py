@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 from cspr.cli import build_parser
+from cspr.ops.backup import build_parser as backup_parser
 from cspr.settings import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -46,7 +47,7 @@ def test_the_rules_can_fail(tmp_path):
 
 def test_services_of_a_plant(compose):
     services = compose["services"]
-    assert {"postgres", "zenoh", "cspr-core", "cspr-api", "cspr-api-2"} <= set(services)
+    assert {"postgres", "zenoh", "cspr-core", "cspr-api", "cspr-api-2", "cspr-viz", "cspr-backup"} <= set(services)
     for name, svc in services.items():
         deps = svc.get("depends_on", [])
         for dep in deps if isinstance(deps, list) else deps.keys():
@@ -56,9 +57,29 @@ def test_services_of_a_plant(compose):
 def test_commands_parse_with_the_cli(compose):
     parser = build_parser()
     for name, svc in compose["services"].items():
-        if svc.get("image", "").startswith("cspr/"):
-            args = parser.parse_args(svc["command"])  # SystemExit (a failure) on an unknown option
-            assert callable(args.func), name
+        if not svc.get("image", "").startswith("cspr/"):
+            continue
+        if svc.get("entrypoint") == ["python", "-m", "cspr.ops.backup"]:
+            assert backup_parser().parse_args(svc["command"]).cmd == "dump", name
+            continue
+        assert "entrypoint" not in svc, f"{name}: an entrypoint this test does not know"
+        args = parser.parse_args(svc["command"])  # SystemExit (a failure) on an unknown option
+        assert callable(args.func), name
+
+
+def test_dockerfile_builds_the_console_and_serves_it():
+    text = (ROOT / "deploy" / "Dockerfile").read_text()
+    stages = re.findall(r"^FROM (\S+)(?: AS (\w+))?", text, re.M)
+    assert stages[0] == ("node:20.20.2-bookworm-slim", "console"), stages  # pinned, the Node the Makefile uses
+    assert "RUN npm ci" in text and "RUN npm run build" in text
+    assert "COPY --from=console /console/dist ./frontend/dist" in text
+    assert "CSPR_API_CONSOLE_DIR=/opt/cspr/frontend/dist" in text
+    assert "CSPR_API_CONSOLE_DIR".lower().removeprefix("cspr_") in Settings.model_fields
+    for src in re.findall(r"^COPY (?!--from)(.+) \S+$", text, re.M):
+        for path in src.split():
+            assert (ROOT / path).exists(), f"Dockerfile copies missing {path}"
+    pkg = (ROOT / "frontend" / "package.json").read_text()
+    assert '"build"' in pkg
 
 
 def test_environment_names_real_settings(compose):

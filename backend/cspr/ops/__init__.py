@@ -1,0 +1,1 @@
+"""Operations tools of a plant install (backups of the job database)."""
