@@ -12,7 +12,7 @@ CORE_HDR := $(wildcard $(CORE)/include/cspr/*.h $(CORE)/src/*.h)
 CFLAGS_COMMON := -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -I$(CORE)/include -I$(CORE)/src
 BUILD := build/c
 
-.PHONY: all venv build run test screenshots test-c test-c-asan test-py test-console console chromium system-deps bench lint clean
+.PHONY: all venv build run test soak screenshots test-c test-c-asan test-py test-console console chromium system-deps bench lint clean
 
 all: build
 
@@ -100,6 +100,13 @@ test: test-c test-c-asan test-console test-py
 # Refresh the screenshots the docs show (docs/img/console-*.png, viewer*.png) from the browser tests.
 screenshots: build system-deps console chromium
 	CSPR_TEST_DOC_SCREENSHOTS=1 $(PY) -m pytest -q tests/browser tests/test_viz_browser.py
+
+# `make soak`: the fault-injection soak (docs/operations.md): SOAK_S seconds of faults (default 180), then a bounded
+# drain; its last line is the JSON result, also written to out/soak.json. Loopback only; stops by itself.
+SOAK_S ?= 180
+SOAK_SEED ?= 1
+soak: build system-deps
+	$(PY) -m cspr.soak --seconds $(SOAK_S) --seed $(SOAK_SEED) --out out/soak.json
 
 lint: build
 	$(VENV)/bin/ruff check backend tests bench

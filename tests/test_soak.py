@@ -1,0 +1,57 @@
+"""The fault-injection soak, short (about a minute of faults): ``python -m cspr.soak`` as `make soak` runs it.
+
+Two `cspr core`, two `cspr api` on one PostgreSQL database, one router; every fault kind is injected at least once
+(the first cycle of the schedule is a shuffle of all kinds). Nothing may be lost or run twice, no commanded tension
+may leave [t_min, t_max], no request may get a 5xx, every e-stop sent to a reachable robot must be honoured.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from cspr.soak.run import FAULT_KINDS
+
+SOAK_S = 50.0
+DRAIN_S = 90.0
+
+
+def test_short_soak_loses_nothing(postgres, tmp_path):
+    url = postgres.create_database("soak")
+    out = tmp_path / "soak.json"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cspr.soak",
+            "--seconds",
+            str(SOAK_S),
+            "--drain",
+            str(DRAIN_S),
+            "--seed",
+            "7",
+            "--database-url",
+            url,
+            "--out",
+            str(out),
+            "--max-requests",
+            "20000",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=SOAK_S + DRAIN_S + 240,
+    )
+    assert p.returncode == 0, p.stderr[-4000:]
+    last = p.stdout.strip().splitlines()[-1]
+    r = json.loads(last)
+    assert json.loads(out.read_text()) == r
+    print("\nsoak:", last)
+    for key in ("lost", "run_twice", "motions_loaded_twice", "tension_out_of_bounds", "api_5xx", "unfinished"):
+        assert r[key] == 0, (key, r)
+    assert r["submitted"] >= 5 and r["succeeded"] >= 3, r
+    assert r["submitted"] == r["succeeded"] + r["failed"] + r["interrupted"] + r["cancelled"], r
+    assert set(FAULT_KINDS) - {"estop"} <= set(r["faults"]), r["faults"]
+    assert r["estops_honoured"] == r["estops_sent"], r
+    assert r["tension_samples"] > 1000, r
+    assert r["longest_undispatched_s"] < 60, r
