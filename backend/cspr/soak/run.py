@@ -679,6 +679,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the work folder (logs) after the run")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request otherwise
     workdir = Path(tempfile.mkdtemp(prefix="cspr-soak-"))
     soak = Soak(args.seconds, args.seed, workdir, args.database_url, args.max_requests)
     try:
