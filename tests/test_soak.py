@@ -13,7 +13,7 @@ import sys
 
 from cspr.soak.run import FAULT_KINDS
 
-SOAK_S = 50.0
+SOAK_S = 55.0
 DRAIN_S = 90.0
 
 
@@ -37,6 +37,9 @@ def test_short_soak_loses_nothing(postgres, tmp_path):
             str(out),
             "--max-requests",
             "20000",
+            "--gap",
+            "1.5",
+            "4",
         ],
         capture_output=True,
         text=True,
@@ -54,4 +57,6 @@ def test_short_soak_loses_nothing(postgres, tmp_path):
     assert set(FAULT_KINDS) - {"estop"} <= set(r["faults"]), r["faults"]
     assert r["estops_honoured"] == r["estops_sent"], r
     assert r["tension_samples"] > 1000, r
-    assert r["longest_undispatched_s"] < 60, r
+    assert r["lease_polls"] > 100 and r["lease_poll_errors"] == 0, r
+    # a killed dispatcher is replaced at once on the same host (its lease holder is a dead local process)
+    assert r["longest_undispatched_s"] < 30, r

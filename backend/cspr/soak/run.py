@@ -227,8 +227,17 @@ class LinkProxy:
 
 
 class Soak:
-    def __init__(self, seconds: float, seed: int, workdir: Path, database_url: str | None, max_requests: int) -> None:
+    def __init__(
+        self,
+        seconds: float,
+        seed: int,
+        workdir: Path,
+        database_url: str | None,
+        max_requests: int,
+        gap_s: tuple[float, float] = (3.0, 8.0),
+    ) -> None:
         self.seconds, self.rng, self.workdir = seconds, random.Random(seed), workdir
+        self.gap_s = gap_s
         self.seed = seed
         self.database_url = database_url
         self.max_requests = max_requests
@@ -252,6 +261,8 @@ class Soak:
         self.undispatched_since: dict[str, float | None] = dict.fromkeys(ROBOTS)
         self.longest_undispatched = 0.0
         self.link_cut = threading.Event()
+        self.lease_polls = 0
+        self.lease_poll_errors = 0
         self.down: set[str] = set()  # processes currently killed by the soak
 
     # --- set-up ---------------------------------------------------------------------------------------------------
@@ -449,15 +460,18 @@ class Soak:
             try:
                 with self.db.read_session() as s:
                     rows = {q.robot_id: q for q in s.query(QueueState).all()}
-            except Exception:
+            except Exception as exc:  # the database is not one of the processes the soak kills: say so
+                self.lease_poll_errors += 1
+                log.warning("lease poll failed: %s", exc)
                 rows = None
             if rows is not None:
+                self.lease_polls += 1
                 for rid in ROBOTS:
                     q = rows.get(rid)
                     until = q.lease_until if q else None
                     if until is not None and until.tzinfo is None:
                         until = until.replace(tzinfo=dt.UTC)
-                    ok = bool(q and q.leader and until and until > now and q.leader.split(":")[1] in pids)
+                    ok = bool(q and q.leader and until and until > now and q.leader.split(":")[-2] in pids)
                     since = self.undispatched_since[rid]
                     if ok:
                         self.undispatched_since[rid] = None
@@ -471,7 +485,7 @@ class Soak:
         end = time.monotonic() + self.seconds
         plan: list[str] = []
         while time.monotonic() < end and not self.stop_all.is_set():
-            if self.stop_faults.wait(self.rng.uniform(3.0, 8.0)) or time.monotonic() >= end:
+            if self.stop_faults.wait(self.rng.uniform(*self.gap_s)) or time.monotonic() >= end:
                 break
             # every kind once in a seeded shuffled order (a one-minute run sees them all), then at random
             if not plan:
@@ -644,6 +658,8 @@ class Soak:
             "api_unreachable": self.api_unreachable,
             "api_requests": self.requests,
             "longest_undispatched_s": round(self.longest_undispatched, 2),
+            "lease_polls": self.lease_polls,
+            "lease_poll_errors": self.lease_poll_errors,
             "faults": dict(sorted((k, v) for k, v in self.faults.items() if v)),
             "examples": {"api_5xx": self.api_5xx_examples, "tension": self.tension_oob_examples},
         }
@@ -675,13 +691,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--max-requests", type=int, default=200_000, help="bound on the HTTP requests of the run")
     ap.add_argument("--database-url", default=None, help="an existing database (default: a throw-away PostgreSQL)")
+    ap.add_argument(
+        "--gap", type=float, nargs=2, default=(3.0, 8.0), metavar=("MIN", "MAX"), help="quiet time between faults [s]"
+    )
     ap.add_argument("--out", type=Path, default=Path("out/soak.json"))
     ap.add_argument("--keep", action="store_true", help="keep the work folder (logs) after the run")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request otherwise
     workdir = Path(tempfile.mkdtemp(prefix="cspr-soak-"))
-    soak = Soak(args.seconds, args.seed, workdir, args.database_url, args.max_requests)
+    soak = Soak(args.seconds, args.seed, workdir, args.database_url, args.max_requests, tuple(args.gap))
     try:
         soak.start()
         result = soak.run(args.drain)
