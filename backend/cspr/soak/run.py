@@ -149,7 +149,8 @@ class Postgres:
                 stderr=subprocess.STDOUT,
             )
         end = time.monotonic() + 30
-        while subprocess.run([str(self.bin / "pg_isready"), "-h", "127.0.0.1", "-p", str(self.port)]).returncode:
+        ready = [str(self.bin / "pg_isready"), "-h", "127.0.0.1", "-p", str(self.port)]
+        while subprocess.run(ready, capture_output=True).returncode:
             if time.monotonic() > end or self.p.poll() is not None:
                 raise RuntimeError("postgres did not start (see its log in the soak's folder)")
             time.sleep(0.1)
