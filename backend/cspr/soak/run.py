@@ -262,6 +262,7 @@ class Soak:
         self.undispatched_since: dict[str, float | None] = dict.fromkeys(ROBOTS)
         self.longest_undispatched = 0.0
         self.link_cut = threading.Event()
+        self.estop_active: set[str] = set()  # robots an e-stop fault holds stopped right now (no operator reset)
         self.lease_polls = 0
         self.lease_poll_errors = 0
         self.down: set[str] = set()  # processes currently killed by the soak
@@ -426,7 +427,7 @@ class Soak:
                     continue
                 try:
                     mode = self.bus.state(rid, timeout=1.0)["mode"]
-                    if mode in ("faulted", "estopped") and time.monotonic() - self.estopped_seen.get(rid, 0) > 0.5:
+                    if mode in ("faulted", "estopped") and rid not in self.estop_active:
                         self.bus.command(rid, "reset", timeout=2.0)
                 except (TimeoutError, KeyError, Exception):  # the robot or the router may be down right now
                     pass
@@ -558,6 +559,7 @@ class Soak:
             self.faults["estop"] -= 1
             return
         sent_at = time.monotonic()
+        self.estop_active.add(rid)
         self.estops_sent += 1
         try:
             reply = self.bus.command(rid, "estop", timeout=2.0)
@@ -571,6 +573,7 @@ class Soak:
         time.sleep(self.rng.uniform(0.5, 1.5))
         with contextlib.suppress(Exception):
             self.bus.command(rid, "reset", timeout=2.0)
+        self.estop_active.discard(rid)  # if that reset got lost, the operator loop resets the robot
 
     # --- the run --------------------------------------------------------------------------------------------------
     def run(self, drain_s: float) -> dict:
