@@ -60,3 +60,65 @@ def test_short_soak_loses_nothing(postgres, tmp_path):
     assert r["lease_polls"] > 100 and r["lease_poll_errors"] == 0, r
     # a killed dispatcher is replaced at once on the same host (its lease holder is a dead local process)
     assert r["longest_undispatched_s"] < 30, r
+
+
+def _job(*states: str) -> dict:
+    return {"state": states[-1], "transitions": [{"to_state": s} for s in states]}
+
+
+def test_the_counts_can_fail(tmp_path):
+    """The soak's own accounting on made-up histories and telemetry: each zero key can become non-zero."""
+    from cspr.soak.run import Soak
+
+    s = Soak(1.0, 0, tmp_path, "sqlite://", 10)
+    jobs = {
+        "ok": _job("queued", "dispatched", "running", "succeeded"),
+        "requeued": _job(
+            "queued", "dispatched", "running", "interrupted", "queued", "dispatched", "running", "succeeded"
+        ),
+        "twice": _job("queued", "dispatched", "running", "running", "succeeded"),
+        "stuck": _job("queued", "dispatched"),
+        "gone": None,
+    }
+    s.requeues["requeued"] = 1
+    for key in ("ok.0", "requeued.0", "requeued.0", "twice.1", "twice.1"):
+        s._on_event({"kind": "mode", "mode": "ready", "job_id": key})
+    tel = {
+        "mode": "running",
+        "tensions": {"commanded": [100.0, 5000.0], "t_min": [100.0, 100.0], "t_max": [5000.0] * 2},
+    }
+    s._on_telemetry("soak-1", tel)
+    s._on_telemetry("soak-1", {**tel, "tensions": {**tel["tensions"], "commanded": [99.9, 200.0]}})
+    r = s.summary(jobs, 1.0)
+    assert (r["lost"], r["unfinished"], r["run_twice"], r["motions_loaded_twice"]) == (1, 1, 1, 1), r
+    assert (r["tension_samples"], r["tension_out_of_bounds"]) == (2, 1), r
+    assert r["submitted"] == 5 and r["succeeded"] == 3
+
+
+def test_link_proxy_cuts_and_restores():
+    import socket
+
+    from cspr.soak.run import LinkProxy
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    proxy = LinkProxy(srv.getsockname()[1])
+    proxy.restore()
+    c = socket.create_connection(("127.0.0.1", proxy.port), timeout=5)
+    peer, _ = srv.accept()
+    c.sendall(b"ping")
+    assert peer.recv(4) == b"ping"
+    proxy.cut()
+    assert c.recv(4) == b""  # the link is gone
+    try:
+        socket.create_connection(("127.0.0.1", proxy.port), timeout=2).close()
+        refused = False
+    except OSError:
+        refused = True
+    assert refused
+    proxy.restore()
+    socket.create_connection(("127.0.0.1", proxy.port), timeout=5).close()
+    proxy.cut()
+    for sock in (c, peer, srv):
+        sock.close()
