@@ -71,6 +71,15 @@ def test_leg_completed_while_the_service_was_down_is_followed():
             time.sleep(0.02)
         apis[0].stop(signal.SIGKILL)  # a crash: the lease is not released
         t_kill = time.monotonic()
+        # the leg completes at the robot while no job service is up (on a loaded machine the restart below could
+        # otherwise come back before it ends, and follow it live instead)
+        end = time.monotonic() + 60
+        while True:
+            last = bus.state(ROBOT, timeout=1.0).get("last_motion") or {}
+            if last.get("job_id") == f"{jid}.1" and last.get("outcome") == "completed":
+                break
+            assert time.monotonic() < end, last
+            time.sleep(0.02)
         apis[1].start()
         apis[1].wait_healthy(url.rsplit("/api", 1)[0], timeout=60)
         end = time.monotonic() + 60

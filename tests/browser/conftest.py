@@ -33,7 +33,9 @@ CHROMIUM_ARGS = [
 playwright_api = pytest.importorskip("playwright.sync_api")
 
 
-@pytest.fixture(scope="session")
+# One Playwright (sync API) per module, closed with it: a second sync_playwright() started while one is alive
+# fails ("Sync API inside the asyncio loop"), and the 3D view's browser test starts its own.
+@pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: make test installs Debian's chromium (apt-get install chromium)")
