@@ -64,36 +64,8 @@ static void test_ring(void)
     CHECK(ok, "two-thread order preserved over %d records", a.n);
 }
 
-
-static void cogiro(cspr_robot_model *md)
-{
-    memset(md, 0, sizeof *md);
-    md->m = 8;
-    memcpy(md->a, COGIRO_A, sizeof COGIRO_A);
-    memcpy(md->b, COGIRO_B, sizeof COGIRO_B);
-    md->mass = 91.058;
-    const double com[3] = {-0.034, -0.013, 0.264};
-    const double I[9] = {36.598, -0.453, 3.012, -0.453, 35.982, -1.539, 3.012, -1.539, 25.439};
-    memcpy(md->com, com, sizeof com);
-    memcpy(md->inertia_com, I, sizeof I);
-    md->gravity[2] = -9.81;
-    const double home[6] = {0, 0, 2, 0, 0, 0};
-    double L[8];
-    cspr_cable_lengths(&md->a[0][0], &md->b[0][0], 8, home, L);
-    for (int i = 0; i < 8; ++i) {
-        md->t_min[i] = 100.0;
-        md->t_max[i] = 5000.0;
-        md->r[i] = 0.022508;
-        md->l0[i] = L[i];
-        md->motor_inertia[i] = 0.03;
-        md->viscous[i] = 0.05;
-        md->dry[i] = 1.5;
-        md->torque_max[i] = 120.0;
-    }
-    md->cable_EA = 8.2051e5;
-    md->cable_damping_ratio = 0.05;
-    md->encoder_counts_per_rev = 1048576;
-}
+/* the loop tests' CoGiRo model (test_support.h) */
+static void cogiro(cspr_robot_model *md) { test_cogiro_model(md); }
 
 static cspr_robot_service *make_service(void)
 {
