@@ -26,20 +26,6 @@ cspr_drive_io_ring *cspr_py_ring_of(PyObject *cap);
 
 static void plant_free(PyObject *cap) { free(PyCapsule_GetPointer(cap, PLANT_CAPSULE)); }
 
-static int six_doubles(PyObject *o, double out[6], const char *name)
-{
-    PyObject *seq = PySequence_Fast(o, "expected 6 numbers");
-    if (!seq) return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != 6) {
-        Py_DECREF(seq);
-        PyErr_Format(PyExc_ValueError, "%s: expected 6 numbers", name);
-        return -1;
-    }
-    for (int j = 0; j < 6; ++j) out[j] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, j));
-    Py_DECREF(seq);
-    return PyErr_Occurred() ? -1 : 0;
-}
-
 /* plant_new(model, x0, n_substeps) -> capsule: the plant at rest at x0 [m, rad] in static equilibrium */
 PyObject *cspr_py_plant_new(PyObject *self, PyObject *args)
 {
@@ -49,7 +35,7 @@ PyObject *cspr_py_plant_new(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "OOi", &omodel, &ox0, &n_sub)) return NULL;
     cspr_robot_model md;
     double x0[6];
-    if (cspr_py_parse_model(omodel, &md) < 0 || six_doubles(ox0, x0, "x0") < 0) return NULL;
+    if (cspr_py_parse_model(omodel, &md) < 0 || cspr_py_parse_pose(ox0, x0, "x0") < 0) return NULL;
     double W[6 * CSPR_MAX_CABLES], f[6];
     cspr_status st = cspr_wrench_matrix(&md.a[0][0], &md.b[0][0], md.m, x0, W, NULL);
     if (st == CSPR_OK) st = cspr_static_wrench(md.mass, md.com, x0, md.gravity, f);

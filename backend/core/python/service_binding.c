@@ -46,20 +46,6 @@ PyObject *cspr_py_svc_attach_drives(PyObject *self, PyObject *args)
 
 static cspr_robot_service *svc_of(PyObject *cap) { return PyCapsule_GetPointer(cap, SVC_CAPSULE); }
 
-static int six(PyObject *o, double out[6], const char *name)
-{
-    PyObject *seq = PySequence_Fast(o, "expected 6 numbers");
-    if (!seq) return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != 6) {
-        Py_DECREF(seq);
-        PyErr_Format(PyExc_ValueError, "%s: expected 6 numbers", name);
-        return -1;
-    }
-    for (int j = 0; j < 6; ++j) out[j] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, j));
-    Py_DECREF(seq);
-    return PyErr_Occurred() ? -1 : 0;
-}
-
 /* svc_new(ctrl_model, ctrl_cfg, plant_model, sim_cfg, x0, home, rt, telemetry_every) -> (status, capsule|None) */
 PyObject *cspr_py_svc_new(PyObject *self, PyObject *args)
 {
@@ -72,7 +58,7 @@ PyObject *cspr_py_svc_new(PyObject *self, PyObject *args)
     cspr_sim_config sc;
     double x0[6], home[6], v;
     if (cspr_py_parse_model(ocm, &cm) < 0 || cspr_py_parse_ctrl(occ, &cc) < 0 || cspr_py_parse_model(opm, &pm) < 0 ||
-        cspr_py_parse_sim_config(osc, &sc) < 0 || six(ox0, x0, "x0") < 0 || six(ohome, home, "home") < 0)
+        cspr_py_parse_sim_config(osc, &sc) < 0 || cspr_py_parse_pose(ox0, x0, "x0") < 0 || cspr_py_parse_pose(ohome, home, "home") < 0)
         return NULL;
     if (!PyDict_Check(ort)) {
         PyErr_SetString(PyExc_TypeError, "rt: expected a dict");

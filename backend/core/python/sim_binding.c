@@ -102,6 +102,20 @@ int cspr_py_parse_ctrl(PyObject *d, cspr_controller_config *c)
     return 0;
 }
 
+int cspr_py_parse_pose(PyObject *o, double out[6], const char *name)
+{
+    PyObject *seq = PySequence_Fast(o, "expected 6 numbers");
+    if (!seq) return -1;
+    if (PySequence_Fast_GET_SIZE(seq) != 6) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "%s: expected 6 numbers", name);
+        return -1;
+    }
+    for (int j = 0; j < 6; ++j) out[j] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, j));
+    Py_DECREF(seq);
+    return PyErr_Occurred() ? -1 : 0;
+}
+
 int cspr_py_parse_waypoints(PyObject *owp, double wp[][6])
 {
     PyObject *seq = PySequence_Fast(owp, "waypoints: expected a sequence of poses");
