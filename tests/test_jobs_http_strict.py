@@ -69,6 +69,8 @@ def assert_422_naming(r: httpx.Response, field: str) -> None:
         ("payload_kg", " 7e1 "),
         ("payload_kg", "30"),
         ("speed_m_s", True),
+        ("speed_m_s", 5e-324),  # a subnormal speed: no motion, and its duration overflows (schemathesis found a 500)
+        ("speed_m_s", 0.0009),
         ("dwell_s", "0.5"),
         ("priority", "3"),
         ("priority", True),

@@ -66,7 +66,8 @@ class JobCreate(_In):
     approach_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="approach above pick/place [m]")
     lift_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="lift above the pick pose [m]")
     retreat_height_m: float = Field(default=0.3, ge=0.0, le=2.0, description="retreat above the place pose [m]")
-    speed_m_s: float = Field(default=0.3, gt=0.0, le=5.0, description="linear speed limit [m/s]")
+    # at least 1 mm/s: a slower speed is no motion, and a subnormal one overflows the path's duration
+    speed_m_s: float = Field(default=0.3, ge=0.001, le=5.0, description="linear speed limit [m/s], 0.001 to 5")
     dwell_s: float = Field(default=0.5, ge=0.0, le=10.0, description="pause to grip and release [s]")
     priority: int = Field(default=0, ge=-100, le=100, description="higher first; equal priorities by age")
 

@@ -574,7 +574,7 @@ export interface components {
             retreat_height_m: number;
             /**
              * Speed M S
-             * @description linear speed limit [m/s]
+             * @description linear speed limit [m/s], 0.001 to 5
              * @default 0.3
              */
             speed_m_s: number;
