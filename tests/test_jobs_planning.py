@@ -318,3 +318,19 @@ def test_profile_reports_the_margins_in_motion_at_the_planned_times(robot):
     assert any(abs(p.dynamic_margin_N - p.margin_N) > 1.0 for s in prof.segments for p in s.samples)
     assert prof.weakest_dynamic is not None
     assert prof.weakest_dynamic.margin_N == min(p.dynamic_margin_N for s in prof.segments for p in s.samples)
+
+
+def test_values_the_core_cannot_time_are_a_refusal_not_a_server_error():
+    # below the API's own bounds (speed >= 0.001 m/s): a subnormal speed overflows the path's duration in C
+    job = JobCreate.model_validate(
+        {
+            "client_ref": "tiny",
+            "pick": {"x": 0.5, "y": 0.2, "z": 1.5},
+            "place": {"x": -0.5, "y": 0, "z": 1.5},
+            "payload_kg": 0,
+        }
+    ).model_copy(update={"speed_m_s": 5e-324})
+    with pytest.raises(JobRejectedError) as err:
+        plan_job(planning_robot("cogiro"), job)
+    (item,) = err.value.errors
+    assert item.error_type == "kinematics" and "invalid_input" in item.error_description

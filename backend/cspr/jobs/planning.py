@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cspr.errors import CsprError
+from cspr.errors import CoreStatusError, CsprError
 from cspr.feasibility import (
     AXES,
     DEFAULT_STEP_RAD,
@@ -320,15 +320,27 @@ def job_limits(job: JobCreate, base: MotionLimits | None = None) -> dict[str, fl
 
 
 def _run_check(robot: Robot, segments: list[Segment], limits: Mapping[str, float], step_m: float) -> DynamicPathCheck:
-    return check_segments_dynamic(
-        robot,
-        [seg.start for seg in segments],
-        [seg.end for seg in segments],
-        [seg.payload_kg for seg in segments],
-        limits,
-        step_m,
-        ANGLE_STEP_RAD,
-    )
+    try:
+        return check_segments_dynamic(
+            robot,
+            [seg.start for seg in segments],
+            [seg.end for seg in segments],
+            [seg.payload_kg for seg in segments],
+            limits,
+            step_m,
+            ANGLE_STEP_RAD,
+        )
+    except CoreStatusError as exc:  # values the core cannot time or sample: a refusal, never a server error
+        raise JobRejectedError(
+            [
+                ErrorItem(
+                    error_type="kinematics",
+                    error_description=f"the path check refused the job's values: {exc.name}: {exc.message}",
+                    error_references=_refs(core_status=exc.code, speed_m_s=limits.get("v_max_lin")),
+                    hint="use speeds, heights and poses within the documented ranges (see the capability endpoint)",
+                )
+            ]
+        ) from None
 
 
 def dynamic_speed_limit(
