@@ -82,7 +82,8 @@ def test_drive_fault_stops_the_robot_and_reset_brings_it_back(
     assert _wait(lambda: get_state(session, RID)[0]["mode"] == "faulted", 10.0)
     state, _ = get_state(session, RID)
     print(f"state when faulted: stop_reasons {state['stop_reasons']} faults {state['faults']}")
-    assert svc._drives.shafts.info()["brake"] == 1  # brakes closed
+    # brakes closed: the shafts brake at the next CAN cycle after the drive leaves operation enabled
+    assert _wait(lambda: svc._drives.shafts.info()["brake"] == 1, 5.0), svc._drives.shafts.info()
     # the operator's reset: CiA 402 fault reset, the loop back to idle, the drives enabled again
     reply, _ = command(session, RID, "reset", {}, timeout=15.0)
     assert reply["accepted"], reply
