@@ -146,7 +146,7 @@ run: build console
 	@echo "3D view:         http://127.0.0.1:$(CSPR_VIZ_PORT)/ (viser; if the port is busy it takes the next one: see its 'cspr viewer:' line)"
 	@echo "Ctrl-C stops all three."
 	@$(VENV)/bin/cspr core --robot cogiro --robot-id cogiro-1 --listen tcp/127.0.0.1:$(CSPR_PORT) & C=$$!; \
-	  CSPR_API_ZENOH_CONNECT=tcp/127.0.0.1:$(CSPR_PORT) $(VENV)/bin/cspr api --port $(CSPR_API_PORT) & A=$$!; \
+	  CSPR_API_ZENOH_CONNECT=tcp/127.0.0.1:$(CSPR_PORT) CSPR_VIZ_PORT=$(CSPR_VIZ_PORT) $(VENV)/bin/cspr api --port $(CSPR_API_PORT) & A=$$!; \
 	  CSPR_API_PORT=$(CSPR_API_PORT) $(VENV)/bin/cspr viz --port $(CSPR_VIZ_PORT) --connect tcp/127.0.0.1:$(CSPR_PORT) & V=$$!; \
 	  trap '' INT; trap 'kill -TERM $$C $$A $$V 2>/dev/null' TERM; \
 	  wait $$C; wait $$A; wait $$V; true
