@@ -5,7 +5,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import uvicorn
@@ -34,3 +34,13 @@ def serve_in_thread(app: object, start_timeout_s: float = 20.0) -> Iterator[int]
     finally:
         srv.should_exit = True
         th.join(10)
+
+
+def wait_until_true(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.01) -> bool:
+    """Poll predicate until it holds or timeout_s [s] passes; its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()

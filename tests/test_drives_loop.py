@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -21,17 +21,12 @@ from cspr.drives.config import DrivesConfig, load_drives_config
 from cspr.drives.link import CORE_FAULT_COMM, CORE_FAULT_DRIVE, PlantShafts, SimulatedCan, core_fault_bits
 from cspr.robot import Robot
 from cspr.simulation import STOP_REASONS, TABLE1_WAYPOINTS_DEG, Simulator, waypoints_from_degrees
+from net_helpers import wait_until_true
 
 DRIVE_FAULT_STOP = next(bit for bit, name in STOP_REASONS.items() if name == "drive_fault")
 
 
-def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+_wait = wait_until_true  # tests/net_helpers.py
 
 
 class Loop:

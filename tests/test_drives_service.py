@@ -10,7 +10,7 @@ Eased for a loaded 2-core machine like tests/test_drives_loop.py (250 Hz CAN, 0.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import pytest
 from cspr.bus import contract
@@ -19,18 +19,13 @@ from cspr.core_service import ControlService, ServiceOptions
 from cspr.drives.bridge import Lifecycle
 from cspr.drives.config import DrivesConfig, load_drives_config
 from cspr.robot import Robot
+from net_helpers import wait_until_true
 from zenoh_procs import Collector, client, command, endpoint, free_port, get_state
 
 RID = "t-drives"
 
 
-def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
+_wait = wait_until_true  # tests/net_helpers.py
 
 
 @pytest.fixture
