@@ -72,6 +72,14 @@ class Settings(BaseSettings):
     #: Database reads of the API served at once (more wait their turn, holding no CPU): a flood of heavy reads
     #: then cannot starve the robot commands, which have their own path, of the interpreter.
     api_read_concurrency: int = Field(default=2, ge=1, le=64)
+    #: Processes that serve the heavy reads (pages of jobs, the queue; 0: the service's own threads). They hold
+    #: their own interpreter lock and garbage collector, so a read flood cannot keep the event loop, where the
+    #: robot commands are served, from running (in one process a full collection under such a flood stopped every
+    #: thread for 0.3-0.7 s).
+    api_read_processes: int = Field(default=2, ge=0, le=64)
+    #: Niceness added to the read processes (0-19): when the CPU is short, the kernel runs the job service's own
+    #: process first, so a read flood slows the reads, not an e-stop.
+    api_read_nice: int = Field(default=10, ge=0, le=19)
     #: Role granted without a token: "none" (default: every request needs a token) or "viewer" (anonymous reads).
     api_anonymous_role: str = "none"
     #: Robot ids the job service schedules for (comma-separated), and the robot model (shared/robots) they run.

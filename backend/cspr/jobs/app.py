@@ -6,6 +6,7 @@ REST API under ``/api/v1`` (OpenAPI at ``/openapi.json``, docs at ``/docs``), it
 """
 
 import contextlib
+import gc
 import logging
 import re
 from collections.abc import AsyncIterator
@@ -156,6 +157,9 @@ def create_app(
         app.state.svc = svc
         if svc.scheduler:
             svc.scheduler.start()
+        # what lives as long as the service (modules, the robot model, the capabilities: ~130 000 objects) is
+        # never traversed by the garbage collector again, which shortens each collection's stop of every thread
+        gc.freeze()
         log.info("job service up: robots %s, database %s", ", ".join(svc.robot_ids), svc.db.url)
         try:
             yield

@@ -150,6 +150,15 @@ class JobsPage(BaseModel):
     offset: int
     limit: int
 
+    def render_json(self) -> bytes:
+        """The page as JSON, the same bytes as ``model_dump_json()``, rendered a job at a time: one serializer
+        call over 500 jobs holds the interpreter lock for ~10 ms (native code does not hand it over), a job's
+        for ~20 µs, so the event loop and the robot commands' threads get it between jobs."""
+        one = JobPublic.__pydantic_serializer__.to_json
+        items = b",".join(one(item) for item in self.items)
+        tail = f',"total":{self.total},"offset":{self.offset},"limit":{self.limit}}}'.encode()
+        return b'{"items":[' + items + b"]" + tail
+
 
 class QueueStatePublic(BaseModel):
     """A robot's queue switches and its queued jobs in dispatch order."""

@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 from cspr.bus import contract
 from cspr.jobs.capability import compute_capability, planning_robot
 from cspr.jobs.db import Database, database_url
+from cspr.jobs.read_workers import ReadWorkers
 from cspr.jobs.security import RateLimiter, TokenCache
 from cspr.jobs.store import JobStore
 from cspr.settings import Settings
@@ -26,6 +27,9 @@ class Service:
         self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
         self.db = Database(database_url(settings), read_concurrency=settings.api_read_concurrency)
         self.store = JobStore(self.db)
+        # the heavy reads (pages of jobs, the queue) in their own processes: see cspr.jobs.read_workers
+        self.reads = ReadWorkers(self.store, settings.api_read_processes, settings.api_read_nice)
+        self.reads.start()
         self.tokens = TokenCache(self.db)
         self.limiter = RateLimiter(settings.api_write_rate_per_s, settings.api_write_burst)
         self.read_limiter = RateLimiter(settings.api_read_rate_per_s, settings.api_read_burst)
@@ -61,6 +65,7 @@ class Service:
 
     def close(self) -> None:
         self.command_pool.shutdown(wait=False, cancel_futures=True)
+        self.reads.close()
         if self.scheduler:
             self.scheduler.stop()
         if self.bus is not None and hasattr(self.bus, "close"):

@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 EXPORT_PAGE_JOBS = 200
 #: Largest page of a queue's ids (GET /robots/{id}/queue?limit=).
 QUEUE_PAGE_MAX = 1000
+#: The first line of ``GET /jobs/export.csv``.
+EXPORT_CSV_HEADER = "job_id,client_ref,robot_id,payload_kg,priority,from_state,to_state,at,reason\r\n"
 
 
 class InvalidTransitionError(RuntimeError):
@@ -195,50 +197,55 @@ class JobStore:
         self, state: str | None = None, robot_id: str | None = None, page: int = EXPORT_PAGE_JOBS
     ) -> Iterator[str]:
         """The job history as CSV, in chunks of ``page`` jobs' transitions (the header first): each chunk is
-        read in its own short read session, so a long export holds neither a snapshot nor the read gate for
-        long, and the answer is streamed. Jobs in creation order, a job's transitions in order; a job created
-        during the export is in it if it sorts after the chunks already sent."""
+        read in its own short read session (:meth:`export_csv_chunk`), so a long export holds neither a snapshot
+        nor the read gate for long, and the answer is streamed."""
+        yield EXPORT_CSV_HEADER
+        after: tuple | None = None
+        while True:
+            text, after = self.export_csv_chunk(state, robot_id, after, page)
+            if after is None:
+                return
+            yield text
+
+    def export_csv_chunk(
+        self, state: str | None, robot_id: str | None, after: tuple | None, page: int = EXPORT_PAGE_JOBS
+    ) -> tuple[str, tuple | None]:
+        """The CSV rows of the ``page`` jobs that sort after ``after`` ((created_at, id) of the last job sent;
+        None: from the first), and the ``after`` of the next chunk (None: no job was left). Jobs in creation
+        order, a job's transitions in order; a job created during an export is in it if it sorts after the
+        chunks already sent."""
         out = io.StringIO()
         w = csv.writer(out)
-        w.writerow(
-            ["job_id", "client_ref", "robot_id", "payload_kg", "priority", "from_state", "to_state", "at", "reason"]
-        )
-        yield out.getvalue()
-        after: tuple | None = None  # (created_at, id) of the last job sent
-        while True:
-            out.seek(0)
-            out.truncate()
-            with self.db.gated_read_session() as s:
-                q = select(Job.id, Job.created_at)
-                if state:
-                    q = q.where(Job.state == state)
-                if robot_id:
-                    q = q.where(Job.robot_id == robot_id)
-                if after is not None:
-                    q = q.where(tuple_(Job.created_at, Job.id) > tuple_(*after))
-                keys = s.execute(q.order_by(Job.created_at, Job.id).limit(page)).all()
-                if not keys:
-                    return
-                after = (keys[-1][1], keys[-1][0])
-                rows = s.execute(  # the columns of the CSV only, not the jobs' requests and plans
-                    select(
-                        Job.id,
-                        Job.client_ref,
-                        Job.robot_id,
-                        Job.payload_kg,
-                        Job.priority,
-                        JobTransition.from_state,
-                        JobTransition.to_state,
-                        JobTransition.at,
-                        JobTransition.reason,
-                    )
-                    .join(JobTransition, JobTransition.job_id == Job.id)
-                    .where(Job.id.in_([k[0] for k in keys]))
-                    .order_by(Job.created_at, Job.id, JobTransition.id)
+        with self.db.gated_read_session() as s:
+            q = select(Job.id, Job.created_at)
+            if state:
+                q = q.where(Job.state == state)
+            if robot_id:
+                q = q.where(Job.robot_id == robot_id)
+            if after is not None:
+                q = q.where(tuple_(Job.created_at, Job.id) > tuple_(*after))
+            keys = s.execute(q.order_by(Job.created_at, Job.id).limit(page)).all()
+            if not keys:
+                return "", None
+            rows = s.execute(  # the columns of the CSV only, not the jobs' requests and plans
+                select(
+                    Job.id,
+                    Job.client_ref,
+                    Job.robot_id,
+                    Job.payload_kg,
+                    Job.priority,
+                    JobTransition.from_state,
+                    JobTransition.to_state,
+                    JobTransition.at,
+                    JobTransition.reason,
                 )
-                for jid, ref, rid, kg, prio, t_from, t_to, at, reason in rows:
-                    w.writerow([jid, ref, rid, kg, prio, t_from or "", t_to, as_utc(at).isoformat(), reason])
-            yield out.getvalue()
+                .join(JobTransition, JobTransition.job_id == Job.id)
+                .where(Job.id.in_([k[0] for k in keys]))
+                .order_by(Job.created_at, Job.id, JobTransition.id)
+            )
+            for jid, ref, rid, kg, prio, t_from, t_to, at, reason in rows:
+                w.writerow([jid, ref, rid, kg, prio, t_from or "", t_to, as_utc(at).isoformat(), reason])
+        return out.getvalue(), (keys[-1][1], keys[-1][0])
 
     # --- queue operations ------------------------------------------------------------------------------------
     def _locked(self, s: Session, job_id: str) -> Job:

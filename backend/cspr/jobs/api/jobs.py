@@ -22,6 +22,7 @@ from cspr.jobs.api.deps import (
 )
 from cspr.jobs.api.errors import ApiError, err, responses
 from cspr.jobs.planning import JobRejectedError, plan_job, profile_job
+from cspr.jobs.read_workers import jobs_page_json
 from cspr.jobs.schemas import JobCreate, JobProfile, JobPublic, JobsPage, JobState
 from cspr.jobs.security import roles_doc
 from cspr.jobs.store import IdempotencyConflictError
@@ -106,7 +107,7 @@ def validate_job(body: JobCreate, _p: JobWriter, svc: Svc) -> JobProfile:
     summary="List jobs, newest first",
     description=roles_doc("read"),
 )
-def list_jobs(
+async def list_jobs(
     _p: Reader,
     svc: Svc,
     state: Annotated[JobState | None, Query()] = None,
@@ -114,10 +115,11 @@ def list_jobs(
     offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
 ) -> Response:
-    # rendered here, on the worker thread: a page of 500 jobs is megabytes of JSON that would otherwise be
-    # rendered on the event loop, where the robot commands are served
-    page = svc.store.list(state, robot_id, offset, limit)
-    return Response(page.model_dump_json(), media_type="application/json")
+    # read and rendered in a read worker process (cspr.jobs.read_workers): a page of 500 jobs is ~100 000
+    # objects and ~0.6 MB of JSON, work that here would keep the event loop, where the robot commands are
+    # served, from the interpreter lock
+    body = await svc.reads.run(jobs_page_json, state, robot_id, offset, limit)
+    return Response(body, media_type="application/json")
 
 
 @router.get(
@@ -130,16 +132,15 @@ def list_jobs(
     },
     description=roles_doc("read"),
 )
-def export_jobs(
+async def export_jobs(
     _p: Reader,
     svc: Svc,
     state: Annotated[JobState | None, Query()] = None,
     robot_id: Annotated[str | None, Query(pattern=ROBOT_ID_PATTERN)] = None,
 ) -> Response:
-    # streamed: chunks of EXPORT_PAGE_JOBS jobs, each read in its own short session (Starlette iterates a sync
-    # generator on the thread pool)
+    # streamed: chunks of EXPORT_PAGE_JOBS jobs, each read in its own short session by a read worker process
     return StreamingResponse(
-        svc.store.export_csv_chunks(state, robot_id),
+        svc.reads.export_csv(state, robot_id),
         media_type="text/csv",
         headers={"Content-Disposition": 'attachment; filename="cspr-jobs.csv"'},
     )

@@ -20,6 +20,7 @@ from cspr.jobs.api.deps import (
     known_robot,
 )
 from cspr.jobs.api.errors import ApiError, err, responses
+from cspr.jobs.read_workers import queue_page
 from cspr.jobs.schemas import JobPublic, PriorityUpdate, QueueStatePublic, QueueUpdate
 from cspr.jobs.security import roles_doc
 from cspr.jobs.store import QUEUE_PAGE_MAX, InvalidTransitionError
@@ -63,7 +64,7 @@ def front_job(job_id: JobIdPath, _p: JobWriter, svc: Svc) -> JobPublic:
     summary="A robot's queue: switches, a page of the queued jobs in dispatch order, the active job, the hold",
     description=roles_doc("read"),
 )
-def get_queue(
+async def get_queue(
     robot_id: RobotIdPath,
     _p: Reader,
     svc: Svc,
@@ -71,7 +72,7 @@ def get_queue(
     limit: Annotated[int, Query(ge=1, le=QUEUE_PAGE_MAX, description="queued ids at most")] = QUEUE_PAGE_MAX,
 ) -> QueueStatePublic:
     rid = known_robot(svc, robot_id)
-    out = svc.store.queue_state(rid, offset, limit)
+    out = await svc.reads.run(queue_page, rid, offset, limit)  # in a read worker process: see list_jobs
     if svc.scheduler is not None:
         out.dispatching_here = svc.scheduler.leads(rid)
     return out
