@@ -55,13 +55,22 @@ int td_intersect(const td_polygon *P, int p, int q, double v[2])
     return isfinite(v[0]) && isfinite(v[1]);
 }
 
-int td_feasible(const td_polygon *P, const double v[2])
+/* The two half-planes of cable k have opposite normals (a and -a, see td_polygon_build), so one dot product
+ * u = a . v serves both: slack_max = c_2k - u and slack_min = c_2k+1 + u, the same bits as c_2k+1 - ((-a) . v) since
+ * negation is exact. Half the multiplications of a loop over half-planes. */
+static inline __attribute__((always_inline)) int feasible_n(const td_polygon *P, const double v[2], const int m)
 {
-    const int H = 2 * P->m;
-    for (int h = 0; h < H; ++h) {
-        if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) < -P->tol) return 0;
+    const double v0 = v[0], v1 = v[1], ntol = -P->tol;
+    for (int k = 0; k < m; ++k) {
+        const double u = P->ax[2 * k] * v0 + P->ay[2 * k] * v1;
+        if (P->c[2 * k] - u < ntol || P->c[2 * k + 1] + u < ntol) return 0;
     }
     return 1;
+}
+
+int td_feasible(const td_polygon *P, const double v[2])
+{
+    return (P->m == CSPR_DOF + 2) ? feasible_n(P, v, CSPR_DOF + 2) : feasible_n(P, v, P->m);
 }
 
 uint32_t td_active_set(const td_polygon *P, const double v[2])
@@ -74,24 +83,27 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     return act;
 }
 
-/* The loops run over all CSPR_MAX_HALFPLANES entries when m = 8 would leave a remainder: fixed trip counts let the
- * compiler unroll them (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
+/* One dot product per cable for its two half-planes (see feasible_n); fixed trip counts for m = 8 let the compiler
+ * unroll the loop (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
 static inline __attribute__((always_inline)) uint32_t slacks_n(const td_polygon *P, const double v[2], double slack[],
-                                                               const int H)
+                                                               const int m)
 {
     uint32_t act = 0u;
     const double tol = P->tol, v0 = v[0], v1 = v[1];
-    _Pragma("GCC unroll 16")
-    for (int h = 0; h < H; ++h) {
-        slack[h] = P->c[h] - (P->ax[h] * v0 + P->ay[h] * v1);
-        act |= (uint32_t)(slack[h] <= tol) << h;
+    _Pragma("GCC unroll 8")
+    for (int k = 0; k < m; ++k) {
+        const double u = P->ax[2 * k] * v0 + P->ay[2 * k] * v1;
+        const double smax = P->c[2 * k] - u, smin = P->c[2 * k + 1] + u;
+        slack[2 * k] = smax;
+        slack[2 * k + 1] = smin;
+        act |= ((uint32_t)(smax <= tol) | ((uint32_t)(smin <= tol) << 1)) << (2 * k);
     }
     return act;
 }
 
 uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
 {
-    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, 2 * (CSPR_DOF + 2)) : slacks_n(P, v, slack, 2 * P->m);
+    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, CSPR_DOF + 2) : slacks_n(P, v, slack, P->m);
 }
 
 int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], uint32_t *act)
@@ -106,9 +118,9 @@ int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], u
 double td_min_slack(const td_polygon *P, const double v[2])
 {
     double s = INFINITY;
-    const int H = 2 * P->m;
-    for (int h = 0; h < H; ++h) {
-        s = cspr_dmin(s, P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]));
+    for (int k = 0; k < P->m; ++k) {
+        const double u = P->ax[2 * k] * v[0] + P->ay[2 * k] * v[1];
+        s = cspr_dmin(s, cspr_dmin(P->c[2 * k] - u, P->c[2 * k + 1] + u));
     }
     return s;
 }

@@ -3,6 +3,7 @@
 #include "cspr/tension_distribution.h"
 
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #include "linalg_qr.h"
@@ -20,13 +21,22 @@ const char *cspr_td_method_name(int method)
 /* Inputs larger than this in magnitude are rejected: products would overflow or lose all precision. */
 #define MAX_INPUT_MAGNITUDE 1e12
 
-/* Every |x_i| <= MAX_INPUT_MAGNITUDE, NaN and inf excluded (a NaN compares false): branch-free, so the scan of W's
- * 48 entries costs about one instruction each. */
-static int values_ok(const double *x, int n)
+/* Every |x_i| <= MAX_INPUT_MAGNITUDE, NaN and inf excluded. On the bit patterns: for a double with its sign bit
+ * cleared, IEEE order is unsigned-integer order, and NaN / inf patterns lie above every finite one, so |x| <= M
+ * (false for NaN) is exactly bits(|x|) <= bits(M). The test is then integer subtract / shift / or, with no
+ * dependency between elements but the or (the scalar compare-and-set loop cost ~9 instructions a value). */
+static inline __attribute__((always_inline)) int values_ok(const double *x, const int n)
 {
-    int ok = 1;
-    for (int i = 0; i < n; ++i) ok &= fabs(x[i]) <= MAX_INPUT_MAGNITUDE;
-    return ok;
+    const uint64_t mask = 0x7fffffffffffffffull;
+    uint64_t limit, over = 0u;
+    const double lim_d = MAX_INPUT_MAGNITUDE;
+    memcpy(&limit, &lim_d, sizeof limit);
+    for (int i = 0; i < n; ++i) {
+        uint64_t b;
+        memcpy(&b, &x[i], sizeof b);
+        over |= (limit - (b & mask)) >> 63; /* 1 when bits(|x|) > limit (both < 2^63: no wrap otherwise) */
+    }
+    return over == 0u;
 }
 
 cspr_status cspr_td_nullspace(const double *W, const double *f, int m, double *t_p, double *N)
@@ -87,6 +97,12 @@ static cspr_status finish_polygon(const td_polygon *P, const double *t_min, cons
     out->margin_tension = margin;
     out->margin_lambda = cspr_dmax(td_min_slack(P, out->centroid), 0.0);
     return st;
+}
+
+/* W's 6 m entries; a constant count for m = 8 lets the compiler vectorise the scan (two values an instruction). */
+static int wrench_ok(const double *W, int m)
+{
+    return (m == CSPR_DOF + 2) ? values_ok(W, CSPR_DOF * (CSPR_DOF + 2)) : values_ok(W, CSPR_DOF * m);
 }
 
 static int bounds_ok(const double *t_min, const double *t_max, int m)
@@ -150,7 +166,7 @@ static cspr_status solve(const double *W, const double *f, const double *t_min, 
 {
     if (!W || !f || !t_min || !t_max) return CSPR_INVALID_INPUT;
     if (m < CSPR_DOF || m > CSPR_MAX_CABLES) return CSPR_INVALID_INPUT;
-    if (!values_ok(W, CSPR_DOF * m) || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m)) return CSPR_INVALID_INPUT;
+    if (!wrench_ok(W, m) || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m)) return CSPR_INVALID_INPUT;
     if (method != CSPR_TD_CENTROID && method != CSPR_TD_ENUMERATION && method != CSPR_TD_CLOSED_FORM)
         return CSPR_INVALID_INPUT;
     if (method != CSPR_TD_CLOSED_FORM && m != CSPR_DOF + 2) return CSPR_UNSUPPORTED;
