@@ -69,6 +69,92 @@ static int search_first_vertex(const td_polygon *P, double v[2], int pair[2], in
     return 0;
 }
 
+/* L1 distance between two points [N] (the walk's closing test uses it). */
+static inline double dist1(const double a[2], const double b[2]) { return fabs(a[0] - b[0]) + fabs(a[1] - b[1]); }
+
+/* Rate at which half-plane j's slack falls moving along d: a_j . d, the same bits as the walk's ratio test. */
+static inline double rate_along(const td_polygon *P, int j, const double d[2])
+{
+    const int k2 = j & ~1;
+    const double s = P->ax[k2] * d[0] + P->ay[k2] * d[1];
+    return (j & 1) ? -s : s;
+}
+
+/* 1 when, at a vertex where exactly lines a and b are active, choose_outgoing takes b: a . rot90(a_b) < 0 (the two
+ * candidates' values are exact negatives of each other, so exactly one is negative unless the lines are parallel). */
+static inline int leaves_along(const td_polygon *P, int a, int b)
+{
+    return P->ax[a] * -P->ay[b] + P->ay[a] * P->ax[b] < -TD_EPS_DIR;
+}
+
+/* The warm start's whole polygon, confirmed instead of walked: along a trajectory the polygon's combinatorics (which
+ * lines cross at which vertex, in which order) almost never changes from one tick to the next. The walk's steps are
+ * replayed with the lines it took last time (vertex i arrives along lines[i][0] and is blocked by lines[i][1]) --
+ * the same operations on the same numbers, so the vertices are bit-identical to the walk's -- with neither the
+ * choice of outgoing edge nor the ratio test over every cable. Accepted only when the walk would certainly have
+ * made the same choices:
+ *  - at every vertex, every other half-plane is strictly satisfied (slack > tol): the active set is the vertex's two
+ *    lines, the outgoing edge is the one of the two that keeps the other satisfied, and no other line can block a
+ *    segment both of whose ends satisfy it strictly, so the ratio test's winner is the stored line;
+ *  - the step back from the last vertex lands on the first one within the walk's closing tolerance, and no earlier
+ *    vertex is that close to it (the walk would have closed there).
+ * Anything else (a vertex gone, three lines through one vertex, a sliver) is left to the walk.
+ * Returns 1 with out->vertices, vertex_lines, n_vertices filled as the walk fills them; 0 if not confirmed (out's
+ * vertices are then overwritten by the walk). */
+static int confirm_previous(const td_polygon *P, const cspr_td_warm_start *ws, cspr_td_result *out)
+{
+    enum { M = CSPR_DOF + 2 };
+    const int q = ws->n_pairs;
+    if (q < 3 || q > CSPR_MAX_VERTICES) return 0;
+    for (int i = 0; i < q; ++i) {
+        const int p = ws->pairs[i][0], r = ws->pairs[i][1];
+        if (p < 0 || r < 0 || p >= 2 * M || r >= 2 * M || !(P->valid & BIT(p)) || !(P->valid & BIT(r))) return 0;
+        /* the chain: vertex i >= 2 arrives along the line that blocked vertex i - 1; vertex 1 along one of v0's */
+        if (i >= 2 && p != ws->pairs[i - 1][1]) return 0;
+    }
+    const int p0 = ws->pairs[0][0], q0 = ws->pairs[0][1], h1 = ws->pairs[1][0];
+    if (h1 != p0 && h1 != q0) return 0;
+    const int last = ws->pairs[q - 1][1], g = (last == p0) ? q0 : p0; /* back to v0 along `last`, blocked by g */
+    if ((last != p0 && last != q0) || last == h1) return 0;
+
+    const double close_tol = 10.0 * P->tol; /* the walk's */
+    double v[2], slack[CSPR_MAX_HALFPLANES];
+    uint32_t act;
+    if (!td_intersect(P, p0, q0, v)) return 0;
+    const double v0[2] = {v[0], v[1]};
+    out->vertices[0] = v[0];
+    out->vertices[1] = v[1];
+    out->vertex_lines[0] = p0;
+    out->vertex_lines[1] = q0;
+    int arrived = (h1 == p0) ? q0 : p0; /* at v0 the walk leaves along h1, so the "other" line there is this one */
+    for (int i = 1; i <= q; ++i) {
+        act = td_slacks(P, v, slack);
+        if (act & ~(BIT(arrived) | BIT(i == 1 ? h1 : ws->pairs[i - 1][1]))) return 0; /* a third line active */
+        const int h = (i < q) ? ws->pairs[i][0] : last, l = (i < q) ? ws->pairs[i][1] : g;
+        if (!leaves_along(P, arrived, h)) return 0;
+        const double d[2] = {-P->ay[h], P->ax[h]};
+        const double rate = rate_along(P, l, d);
+        if (!(rate > TD_EPS_DIR)) return 0;
+        const double alpha = cspr_dmax(slack[l], 0.0) / rate;
+        const double vn[2] = {v[0] + alpha * d[0], v[1] + alpha * d[1]};
+        const double back = dist1(vn, v0);
+        if (i == q) {
+            if (!(back <= close_tol)) return 0; /* the walk's close */
+            break;
+        }
+        if (!(back > close_tol)) return 0; /* the walk would have closed here */
+        out->vertices[2 * i] = vn[0];
+        out->vertices[2 * i + 1] = vn[1];
+        out->vertex_lines[2 * i] = h;
+        out->vertex_lines[2 * i + 1] = l;
+        v[0] = vn[0];
+        v[1] = vn[1];
+        arrived = h;
+    }
+    out->n_vertices = q;
+    return 1;
+}
+
 cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, cspr_td_result *out)
 {
     /* m = 8 (degree of redundancy 2) is the only case the walk serves: a constant trip count lets the compiler unroll
@@ -88,6 +174,12 @@ cspr_status td_centroid_walk(const td_polygon *P, const cspr_td_warm_start *ws, 
          * Cannot happen for an orthonormal m x 2 basis (rows' squared norms sum to 2); treat as numerical. */
         return CSPR_ITERATION_LIMIT;
     }
+    if (ws && confirm_previous(P, ws, out)) {
+        out->warm_started = 1;
+        out->iterations = out->n_vertices; /* the walk's steps, replayed */
+        return CSPR_OK;
+    }
+    out->n_vertices = 0;
     if (ws) {
         const int n = ws->n_pairs < CSPR_MAX_VERTICES ? ws->n_pairs : CSPR_MAX_VERTICES;
         for (int i = 0; i < n && !found; ++i) {
