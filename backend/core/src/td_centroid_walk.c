@@ -50,12 +50,42 @@ static int choose_outgoing(const td_polygon *P, uint32_t act)
     return (best_worst <= TD_EPS_RELAXED) ? best : -1;
 }
 
-/* Full search for a first vertex: every pair of lines of different cables. */
+/* Whether line p can hold a feasible vertex: the line {a_p . x = c_p} is parametrised as x0 + s d (x0 = c_p a_p,
+ * d = rot90(a_p)) and clipped by every half-plane relaxed by `margin` [N]; 0 when the clipped interval is empty.
+ * A filter only, conservative by construction: a crossing of p that td_feasible accepts (every slack >= -tol)
+ * satisfies every relaxed half-plane with room margin - tol >> the rounding of this test (margin = 1e4 tol), so
+ * lines that this rejects hold no vertex the pair search could find, and skipping them changes no result.
+ * 2m bounds with one division each, independent of each other, against 2m - 2 crossings each with two divisions
+ * and a feasibility test for the pairs of a line that misses the polygon. */
+static int line_may_touch(const td_polygon *P, int p, double margin)
+{
+    enum { H = 2 * (CSPR_DOF + 2) };
+    const double x0 = P->c[p] * P->ax[p], y0 = P->c[p] * P->ay[p], dx = -P->ay[p], dy = P->ax[p];
+    double lo = -INFINITY, hi = INFINITY;
+    int empty = 0;
+    _Pragma("GCC unroll 16")
+    for (int j = 0; j < H; ++j) {
+        /* slack along the line: sigma - s rho >= -margin */
+        const double sigma = P->c[j] - (P->ax[j] * x0 + P->ay[j] * y0) + margin;
+        const double rho = P->ax[j] * dx + P->ay[j] * dy;
+        /* rho = 0: p itself, its own cable's other line, absent half-planes (sigma = +inf): a constant slack */
+        const double b = sigma / (rho != 0.0 ? rho : 1.0);
+        hi = (rho > 0.0) ? cspr_dmin(hi, b) : hi;
+        lo = (rho < 0.0) ? cspr_dmax(lo, b) : lo;
+        empty |= (rho == 0.0) & (sigma < 0.0);
+    }
+    return !empty && lo <= hi;
+}
+
+/* Full search for a first vertex: every pair of lines of different cables, in order, the first feasible crossing;
+ * lines that cannot touch the polygon (line_may_touch) are skipped whole. */
 static int search_first_vertex(const td_polygon *P, double v[2], int pair[2], int *tested)
 {
     const int H = 2 * P->m;
+    const double margin = 1e4 * P->tol;
     for (int p = 0; p < H; ++p) {
         if (!(P->valid & BIT(p))) continue;
+        if (H == 2 * (CSPR_DOF + 2) && !line_may_touch(P, p, margin)) continue;
         for (int q = (p | 1) + 1; q < H; ++q) { /* skip p's own cable (parallel lines) */
             if (!(P->valid & BIT(q))) continue;
             ++*tested;
