@@ -140,6 +140,7 @@ def main() -> None:
     ).summary
     realtime = {k: rt[k] for k in rt if k.startswith("rt_")}
     realtime["ticks"] = rt["steps"]
+    # the controller's own clock inside the loop, apart from the whole tick (plant step, drive I/O, logging)
     realtime["controller_tick_us_p50"] = rt["tick_us_p50"]
     realtime["controller_tick_us_p99"] = rt["tick_us_p99"]
 

@@ -453,3 +453,23 @@ def test_refused_settings(model: type, kwargs: dict) -> None:
 def test_run_honours_hold(robot: Robot) -> None:
     res = Simulator(robot, np.array([HOME])).run(hold_s=1.0)
     assert res.summary["duration_s"] == pytest.approx(1.0, abs=2 * DT)
+
+
+def test_realtime_run_reports_the_controller_apart_from_the_whole_tick(robot: Robot) -> None:
+    # 0.3 s of Table I in the C loop thread at 2 kHz: per tick, the controller's own clock (ctrl_ns) is part of the
+    # loop's whole tick (tick_ns: drive read, controller, drive write with the simulated plant's step, logging), and
+    # the plant step makes the whole tick longer than the controller alone
+    sim = Simulator(robot, waypoints_from_degrees(TABLE1_WAYPOINTS_DEG))
+    r = sim.run(realtime=True, max_s=0.3, log_every=50)
+    s = r.summary
+    n = s["steps"]
+    assert r.tick_ns is not None and len(r.tick_ns) == len(r.ctrl_ns) == n >= 500
+    assert np.all(r.ctrl_ns[:-1] > 0)  # the controller ran on every tick (no brake)
+    assert np.all(r.tick_ns[:-1] >= r.ctrl_ns[:-1])
+    assert np.median(r.tick_ns - r.ctrl_ns) > 0
+    assert s["rt_tick_us_p50"] > s["tick_us_p50"] > 0
+    assert s["rt_outside_controller_us_p50"] > 0
+    print(
+        f"\nreal-time 2 kHz: controller p50 {s['tick_us_p50']:.2f} us, whole tick p50 {s['rt_tick_us_p50']:.2f} us, "
+        f"outside the controller p50 {s['rt_outside_controller_us_p50']:.2f} us"
+    )

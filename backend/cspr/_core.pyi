@@ -306,8 +306,10 @@ def rt_run(
     log_out: Buffer,
     period_ns_out: Buffer,
     ctrl_ns_out: Buffer,
+    tick_ns_out: Buffer,
     /,
-) -> RtRunReport: ...
+) -> RtRunReport:
+    """ctrl_ns_out: the controller's own time per tick [ns]; tick_ns_out: the whole tick in the loop [ns]."""
 
 # --- the control service loop --------------------------------------------------------------------------------
 def svc_new(

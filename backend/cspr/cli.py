@@ -400,6 +400,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"real-time loop: {s['rt_overruns']} overruns, period p50 {s['rt_period_us_p50']:.1f} us, jitter p50 "
             f"{s['rt_jitter_us_p50']:.1f} us, p99 {s['rt_jitter_us_p99']:.1f} us, max {s['rt_jitter_us_max']:.1f} us"
         )
+        if "rt_tick_us_p50" in s:
+            print(
+                f"  whole tick in the loop (controller, plant, drive I/O, logging): p50 {s['rt_tick_us_p50']:.2f} us, "
+                f"p99 {s['rt_tick_us_p99']:.2f} us; outside the controller "
+                f"p50 {s['rt_outside_controller_us_p50']:.2f} us"
+            )
         for key in ("rt_fifo", "rt_mlock", "rt_affinity"):
             print(f"  {s[key]}")
     print("files: " + ", ".join(str(f) for f in files))

@@ -259,6 +259,8 @@ class SimulationResult:
     summary: dict
     period_ns: np.ndarray | None = None
     rt_report: dict = field(default_factory=dict)
+    #: with realtime=True: the whole of each tick in the loop [ns] (ctrl_ns is the controller's own part of it)
+    tick_ns: np.ndarray | None = None
 
 
 def _layout(m: int) -> list[tuple[str, int, int]]:
@@ -344,7 +346,8 @@ class Simulator:
         rate = self.config.rate_hz
         n = max(1, math.ceil(seconds * rate))
         log = np.zeros((2, _core.SIM_SAMPLE_DOUBLES))
-        _core.rt_run(self._sim, rate, n, 0, -1, 0, n + 1, log, np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+        ns = np.zeros((3, n), dtype=np.int64)
+        _core.rt_run(self._sim, rate, n, 0, -1, 0, n + 1, log, ns[0], ns[1], ns[2])
 
     # --- validation before motion -------------------------------------------------------------------------
     def check_motion(self) -> None:
@@ -394,11 +397,12 @@ class Simulator:
 
         t0 = time.perf_counter()
         report: dict = {}
-        period = None
+        period = tick_ns = None
         if realtime:
             period = np.zeros(n_total, dtype=np.int64)
+            tick_ns = np.zeros(n_total, dtype=np.int64)  # the whole tick: controller, plant, drive I/O, logging
             report = _core.rt_run(
-                self._sim, rate, n_total, fifo_priority, cpu, int(lock_memory), log_every, buf, period, ctrl_ns
+                self._sim, rate, n_total, fifo_priority, cpu, int(lock_memory), log_every, buf, period, ctrl_ns, tick_ns
             )
             ran, logged = report["ticks"], report["logged"]
             for key in ("fifo", "mlock", "affinity"):
@@ -419,8 +423,23 @@ class Simulator:
         wall = time.perf_counter() - t0
         ctrl_ns = ctrl_ns[:ran]
         columns = self._columns(buf[:logged])
-        summary = self._summary(columns, ctrl_ns, ran, wall, report, period[:ran] if period is not None else None)
-        return SimulationResult(columns, ctrl_ns, summary, period[:ran] if period is not None else None, report)
+        summary = self._summary(
+            columns,
+            ctrl_ns,
+            ran,
+            wall,
+            report,
+            period[:ran] if period is not None else None,
+            tick_ns[:ran] if tick_ns is not None else None,
+        )
+        return SimulationResult(
+            columns,
+            ctrl_ns,
+            summary,
+            period[:ran] if period is not None else None,
+            report,
+            tick_ns[:ran] if tick_ns is not None else None,
+        )
 
     def _columns(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         cols: dict[str, np.ndarray] = {}
@@ -430,7 +449,14 @@ class Simulator:
         return cols
 
     def _summary(
-        self, c: dict, ctrl_ns: np.ndarray, ticks: int, wall: float, report: dict, period: np.ndarray | None
+        self,
+        c: dict,
+        ctrl_ns: np.ndarray,
+        ticks: int,
+        wall: float,
+        report: dict,
+        period: np.ndarray | None,
+        tick_ns: np.ndarray | None = None,
     ) -> dict:
         st = self.state()
         k = st["stats"]  # every-tick figures, computed in C (the logged rows are a decimated view)
@@ -493,6 +519,17 @@ class Simulator:
                     "rt_fifo": report.get("fifo", ""),
                     "rt_mlock": report.get("mlock", ""),
                     "rt_affinity": report.get("affinity", ""),
+                }
+            )
+        if tick_ns is not None and len(tick_ns):
+            # the loop's whole tick beside the controller's own time (tick_us_*): what the plant step, the drive I/O,
+            # the supervisor and the logging add, per tick [us]
+            summary.update(
+                {
+                    "rt_tick_us_p50": float(np.percentile(tick_ns, 50) / 1e3),
+                    "rt_tick_us_p99": float(np.percentile(tick_ns, 99) / 1e3),
+                    "rt_tick_us_max": float(tick_ns.max() / 1e3),
+                    "rt_outside_controller_us_p50": float(np.percentile(tick_ns - ctrl_ns, 50) / 1e3),
                 }
             )
         return summary

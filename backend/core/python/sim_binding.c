@@ -322,20 +322,23 @@ PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs)
     return list;
 }
 
-/* rt_run(cap, rate_hz, n_ticks, fifo_priority, cpu, lock_memory, log_every, log_out, period_ns_out, ctrl_ns_out)
- *   -> dict of loop statistics and messages */
+/* rt_run(cap, rate_hz, n_ticks, fifo_priority, cpu, lock_memory, log_every, log_out, period_ns_out, ctrl_ns_out,
+ *        tick_ns_out) -> dict of loop statistics and messages
+ * ctrl_ns_out: the controller's own time per tick [ns]; tick_ns_out: the whole tick in the loop (controller, plant,
+ * drive I/O, supervisor, logging) [ns]. */
 PyObject *cspr_py_rt_run(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *cap, *olog, *oper, *octl;
+    PyObject *cap, *olog, *oper, *octl, *otick;
     double rate;
     long long n;
     int prio, cpu, lock, every;
-    if (!PyArg_ParseTuple(args, "OdLiiiiOOO", &cap, &rate, &n, &prio, &cpu, &lock, &every, &olog, &oper, &octl))
+    if (!PyArg_ParseTuple(args, "OdLiiiiOOOO", &cap, &rate, &n, &prio, &cpu, &lock, &every, &olog, &oper, &octl,
+                          &otick))
         return NULL;
     cspr_sim *s = sim_of(cap);
     if (!s) return NULL;
-    Py_buffer lb, pb, cb;
+    Py_buffer lb, pb, cb, tb;
     if (PyObject_GetBuffer(olog, &lb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
     if (PyObject_GetBuffer(oper, &pb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
         PyBuffer_Release(&lb);
@@ -346,10 +349,18 @@ PyObject *cspr_py_rt_run(PyObject *self, PyObject *args)
         PyBuffer_Release(&pb);
         return NULL;
     }
-    if (n < 1 || every < 1 || pb.len < (Py_ssize_t)(n * 8) || cb.len < (Py_ssize_t)(n * 8)) {
+    if (PyObject_GetBuffer(otick, &tb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) {
         PyBuffer_Release(&lb);
         PyBuffer_Release(&pb);
         PyBuffer_Release(&cb);
+        return NULL;
+    }
+    if (n < 1 || every < 1 || pb.len < (Py_ssize_t)(n * 8) || cb.len < (Py_ssize_t)(n * 8) ||
+        tb.len < (Py_ssize_t)(n * 8)) {
+        PyBuffer_Release(&lb);
+        PyBuffer_Release(&pb);
+        PyBuffer_Release(&cb);
+        PyBuffer_Release(&tb);
         PyErr_SetString(PyExc_ValueError, "rt_run: n >= 1, log_every >= 1, timing buffers of n int64");
         return NULL;
     }
@@ -358,11 +369,12 @@ PyObject *cspr_py_rt_run(PyObject *self, PyObject *args)
     const int64_t cap_rows = lb.len / (Py_ssize_t)(sizeof(double) * CSPR_SIM_SAMPLE_DOUBLES);
     cspr_status st;
     Py_BEGIN_ALLOW_THREADS;
-    st = cspr_rt_run_sim(s, &rc, n, every, lb.buf, cap_rows, pb.buf, cb.buf, &rep);
+    st = cspr_rt_run_sim(s, &rc, n, every, lb.buf, cap_rows, pb.buf, tb.buf, cb.buf, &rep);
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&lb);
     PyBuffer_Release(&pb);
     PyBuffer_Release(&cb);
+    PyBuffer_Release(&tb);
     return Py_BuildValue("{s:i,s:L,s:L,s:L,s:L,s:s,s:s,s:s,s:i,s:i,s:i}", "status", (int)st, "ticks",
                          (long long)rep.ticks, "overruns", (long long)rep.overruns, "skipped",
                          (long long)rep.skipped, "logged", (long long)rep.logged,

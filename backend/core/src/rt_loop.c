@@ -144,7 +144,7 @@ typedef struct {
     int log_every;
     double *log;
     int64_t log_capacity, logged;
-    int64_t *period_ns, *compute_ns;
+    int64_t *period_ns, *compute_ns, *ctrl_ns;
     cspr_sim_sample smp;
 } sim_run;
 
@@ -153,9 +153,12 @@ static int sim_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_comput
     sim_run *a = ctx;
     a->period_ns[k] = period_ns;
     if (k > 0) a->compute_ns[k - 1] = prev_compute_ns;
-    /* read -> step -> write: the drive I/O calls inside cspr_sim_step */
-    cspr_sim_step(a->sim, &a->smp);
-    if (a->log && (k % a->log_every) == 0 && a->logged < a->log_capacity) {
+    /* read -> step -> write: the drive I/O calls inside cspr_sim_step; the sample (1.2 kB cleared and filled) only
+     * on the ticks that log it */
+    const int want = a->log && (k % a->log_every) == 0 && a->logged < a->log_capacity;
+    cspr_sim_step(a->sim, want ? &a->smp : NULL);
+    if (a->ctrl_ns) a->ctrl_ns[k] = a->sim->last_ctrl_ns; /* the controller's own time, measured inside the tick */
+    if (want) {
         memcpy(a->log + a->logged * CSPR_SIM_SAMPLE_DOUBLES, &a->smp, sizeof a->smp);
         ++a->logged;
     }
@@ -163,7 +166,8 @@ static int sim_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_comput
 }
 
 cspr_status cspr_rt_run_sim(cspr_sim *sim, const cspr_rt_config *cfg, int64_t n, int log_every, double *log,
-                            int64_t log_capacity, int64_t *period_ns, int64_t *compute_ns, cspr_rt_report *rep)
+                            int64_t log_capacity, int64_t *period_ns, int64_t *compute_ns, int64_t *ctrl_ns,
+                            cspr_rt_report *rep)
 {
     if (!sim || !cfg || !rep || !period_ns || !compute_ns || n < 1 || log_every < 1) return CSPR_INVALID_INPUT;
     sim_run a;
@@ -175,6 +179,7 @@ cspr_status cspr_rt_run_sim(cspr_sim *sim, const cspr_rt_config *cfg, int64_t n,
     a.log_capacity = log_capacity;
     a.period_ns = period_ns;
     a.compute_ns = compute_ns;
+    a.ctrl_ns = ctrl_ns;
     cspr_rt_loop loop;
     memset(&loop, 0, sizeof loop);
     const cspr_status st = cspr_rt_loop_start(&loop, cfg, sim_tick, &a);

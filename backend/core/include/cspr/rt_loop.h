@@ -62,9 +62,12 @@ void cspr_rt_loop_stop(cspr_rt_loop *loop);
 void cspr_rt_loop_join(cspr_rt_loop *loop);
 
 /* Run the simulation for n ticks in the real-time loop (blocking until done). period_ns[k]: time between the
- * starts of ticks k-1 and k [ns] (0 for k = 0); compute_ns[k]: time spent in tick k [ns]. Samples every
- * log_every ticks into log (log_capacity rows). */
+ * starts of ticks k-1 and k [ns] (0 for k = 0); compute_ns[k]: the whole of tick k [ns] (drive read, controller,
+ * supervisor, drive write -- the simulated plant's step --, logging); ctrl_ns[k] (may be NULL): the controller's own
+ * part of it, the controller's clock (cspr_controller_output.compute_ns). Samples every log_every ticks into log
+ * (log_capacity rows); the sample is only built on those ticks. */
 cspr_status cspr_rt_run_sim(cspr_sim *sim, const cspr_rt_config *cfg, int64_t n, int log_every, double *log,
-                            int64_t log_capacity, int64_t *period_ns, int64_t *compute_ns, cspr_rt_report *report);
+                            int64_t log_capacity, int64_t *period_ns, int64_t *compute_ns, int64_t *ctrl_ns,
+                            cspr_rt_report *report);
 
 #endif
