@@ -5,17 +5,22 @@
 
 #include <math.h>
 
+/* Two doubles in one vector register (GCC / Clang vector extension: SSE2 on x86-64, NEON on arm64). */
+typedef double td_v2 __attribute__((vector_size(16)));
+
 cspr_status td_polygon_build(const double *t_p, const double *N, const double *t_min, const double *t_max, int m,
                              td_polygon *P)
 {
     P->m = m;
     P->valid = 0u;
-    double scale = 0.0;
+    /* three independent running maxima instead of one chain of 3m (max is exact: the same value) */
+    double s_lo = 0.0, s_hi = 0.0, s_p = 0.0;
     for (int k = 0; k < m; ++k) {
-        scale = cspr_dmax(scale, fabs(t_min[k]));
-        scale = cspr_dmax(scale, fabs(t_max[k]));
-        scale = cspr_dmax(scale, fabs(t_p[k]));
+        s_lo = cspr_dmax(s_lo, fabs(t_min[k]));
+        s_hi = cspr_dmax(s_hi, fabs(t_max[k]));
+        s_p = cspr_dmax(s_p, fabs(t_p[k]));
     }
+    double scale = cspr_dmax(cspr_dmax(s_lo, s_hi), s_p);
     P->scale = (scale > 0.0) ? scale : 1.0; /* relative tolerances: the problem's own magnitude, no unit floor */
     scale = P->scale;
     P->tol = TD_TOL_FEASIBLE * scale;
@@ -33,14 +38,16 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
             continue;
         }
         /* (-x) / r is exactly -(x / r) in IEEE arithmetic: the min half-plane reuses the max one's quotients
-         * (4 divisions a cable instead of 6, the same bits) */
-        const double ax = nx / r, ay = ny / r;
-        P->ax[2 * k] = ax;
-        P->ay[2 * k] = ay;
-        P->c[2 * k] = hi / r;
-        P->ax[2 * k + 1] = -ax;
-        P->ay[2 * k + 1] = -ay;
-        P->c[2 * k + 1] = -(lo / r);
+         * (4 divisions a cable instead of 6, the same bits), and the four go two by two through the divider
+         * (a 2-lane vector division is the same correctly rounded IEEE division per lane) */
+        const td_v2 rr = {r, r};
+        const td_v2 a = (td_v2){nx, ny} / rr, cc = (td_v2){hi, lo} / rr;
+        P->ax[2 * k] = a[0];
+        P->ay[2 * k] = a[1];
+        P->c[2 * k] = cc[0];
+        P->ax[2 * k + 1] = -a[0];
+        P->ay[2 * k + 1] = -a[1];
+        P->c[2 * k + 1] = -cc[1];
         P->valid |= (3u << (2 * k));
     }
     return CSPR_OK;
