@@ -98,17 +98,22 @@ void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], doubl
     for (int i = 0; i < m; ++i) t[i] = y[i];
 }
 
-void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
+/* x = (W^T)+ y for a given m; inlined with m = 8 so that the reflector loops unroll (the same operations in the
+ * same order: bit-identical to the generic loop). */
+static inline __attribute__((always_inline)) void lstsq_m(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF],
+                                                          const int m)
 {
     /* W^T = Q [R ; 0]: x = R^-1 (Q^T y)_{0..5}; Q^T = H_5 ... H_0, so apply H_0 first */
-    const int m = qr->m;
     double z[CSPR_MAX_CABLES];
     for (int i = 0; i < m; ++i) z[i] = y[i];
+    _Pragma("GCC unroll 6")
     for (int j = 0; j < CSPR_DOF; ++j) {
         const double *v = qr->v[j];
         double d = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) d += v[i] * z[i];
         d *= qr->beta[j];
+        _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) z[i] -= d * v[i];
     }
     for (int j = CSPR_DOF - 1; j >= 0; --j) {
@@ -116,6 +121,14 @@ void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
         for (int k = j + 1; k < CSPR_DOF; ++k) s -= qr->R[j][k] * x[k];
         x[j] = s / qr->R[j][j];
     }
+}
+
+void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
+{
+    if (qr->m == CSPR_DOF + 2)
+        lstsq_m(qr, y, x, CSPR_DOF + 2);
+    else
+        lstsq_m(qr, y, x, qr->m);
 }
 
 /* The three vectors [y ; 0], e_6, e_7 through Q together: each sees exactly the operations apply_q_m would do on
