@@ -2,7 +2,8 @@
 
 - the full controller tick (IK, W, QR, J+, PID, inverse dynamics, centroid TD, winch feedforward) in C, from the
   core's own per-tick clock, over the paper's Table I sequence;
-- Table I with all physics simulated (plant at 2 substeps per tick): simulated seconds per wall second;
+- Table I with all physics simulated (plant at 1 substep per tick): simulated seconds per wall second, over the
+  whole run and from its fastest one-second chunk (minimum-of-chunks, what the code does without preemption);
 - the real-time loop at 2 kHz on absolute deadlines for a few seconds: overruns and period jitter;
 - the robustness table (docs/control.md): Table I nominal, payloads 0 / 150 / 300 kg, mass +-10 %, friction
   +-20 %, cable stiffness +-30 %, each with and without the dry-friction feedforward: peak and rms tracking error
@@ -122,6 +123,9 @@ def main() -> None:
         "wall_s": s["wall_s"],
         "realtime_factor_best": s["realtime_factor"],
         "realtime_factor_all": [r.summary["realtime_factor"] for r in runs],
+        # minimum-of-chunks (the fastest one-simulated-second chunk of any run): the code's speed, not the load's
+        "realtime_factor_best_chunk": max(r.summary["realtime_factor_best_chunk"] for r in runs),
+        "tick_us_best_chunk": 1e6 * s["dt_s"] / max(r.summary["realtime_factor_best_chunk"] for r in runs),
         "controller_tick_us_p50": float(np.percentile(ctrl, 50)),
         "controller_tick_us_p99": float(np.percentile(ctrl, 99)),
         "controller_tick_us_max": float(ctrl.max()),

@@ -473,3 +473,11 @@ def test_realtime_run_reports_the_controller_apart_from_the_whole_tick(robot: Ro
         f"\nreal-time 2 kHz: controller p50 {s['tick_us_p50']:.2f} us, whole tick p50 {s['rt_tick_us_p50']:.2f} us, "
         f"outside the controller p50 {s['rt_outside_controller_us_p50']:.2f} us"
     )
+
+
+def test_offline_run_reports_its_fastest_chunk(robot: Robot) -> None:
+    # minimum-of-chunks: the fastest whole one-simulated-second chunk is at least as fast as the run on average
+    s = Simulator(robot, waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)).run(log_every=50, max_s=3.0).summary
+    assert s["realtime_factor_best_chunk"] >= s["realtime_factor"] > 0
+    short = Simulator(robot, waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)).run(log_every=50, max_s=0.5).summary
+    assert "realtime_factor_best_chunk" not in short  # no whole chunk ran

@@ -380,7 +380,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(
         f"simulated {s['duration_s']:.2f} s (motion {s['motion_duration_s']:.2f} s), {s['steps']} steps at "
-        f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time)"
+        f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time"
+        + (f"; fastest 1 s chunk {s['realtime_factor_best_chunk']:.0f}x)" if "realtime_factor_best_chunk" in s else ")")
     )
     print(f"TD failures: {s['td_failures']} (PID dropped on {s['pid_dropped_samples']} logged ticks)")
     print(

@@ -398,6 +398,7 @@ class Simulator:
         t0 = time.perf_counter()
         report: dict = {}
         period = tick_ns = None
+        best_chunk_s = math.inf  # wall time per tick of the fastest whole chunk [s] (offline)
         if realtime:
             period = np.zeros(n_total, dtype=np.int64)
             tick_ns = np.zeros(n_total, dtype=np.int64)  # the whole tick: controller, plant, drive I/O, logging
@@ -413,7 +414,11 @@ class Simulator:
             while ran < n_total:
                 n = min(chunk, n_total - ran)
                 view = buf[logged:]
+                c0 = time.perf_counter()
                 k, lg = _core.sim_run(self._sim, n, hold_ticks, log_every, view, ctrl_ns[ran:])
+                # a whole chunk (a few ms of wall time): the least preempted one gives the machine's speed
+                if k == chunk:
+                    best_chunk_s = min(best_chunk_s, (time.perf_counter() - c0) / k)
                 ran += k
                 logged += lg
                 if progress:
@@ -431,6 +436,7 @@ class Simulator:
             report,
             period[:ran] if period is not None else None,
             tick_ns[:ran] if tick_ns is not None else None,
+            best_chunk_s,
         )
         return SimulationResult(
             columns,
@@ -457,6 +463,7 @@ class Simulator:
         report: dict,
         period: np.ndarray | None,
         tick_ns: np.ndarray | None = None,
+        best_chunk_s: float = math.inf,
     ) -> dict:
         st = self.state()
         k = st["stats"]  # every-tick figures, computed in C (the logged rows are a decimated view)
@@ -473,6 +480,9 @@ class Simulator:
             "steps": int(ticks),
             "wall_s": float(wall),
             "realtime_factor": float(st["t"] / wall) if wall > 0 else float("inf"),
+            # offline: the same from the fastest one-simulated-second chunk (minimum-of-chunks: the run's speed
+            # without the preemptions of a shared machine); absent when the run was shorter than one chunk
+            **({"realtime_factor_best_chunk": float(dt / best_chunk_s)} if math.isfinite(best_chunk_s) else {}),
             "td_failures": int(st["td_failures"]),
             "min_tension_N": float(t_cmd.min()),
             "max_tension_N": float(t_cmd.max()),
