@@ -14,6 +14,9 @@
 #include "minmax.h"
 #include "td_polygon.h"
 
+/* Two doubles in one vector register (GCC / Clang vector extension: SSE2 on x86-64, NEON on arm64). */
+typedef double td_v2 __attribute__((vector_size(16)));
+
 #define BIT(h) (1u << (h))
 
 /* Direction of travel along half-plane h's line with the polygon on the left: rot90(a_h). */
@@ -55,24 +58,29 @@ static int choose_outgoing(const td_polygon *P, uint32_t act)
  * A filter only, conservative by construction: a crossing of p that td_feasible accepts (every slack >= -tol)
  * satisfies every relaxed half-plane with room margin - tol >> the rounding of this test (margin = 1e4 tol), so
  * lines that this rejects hold no vertex the pair search could find, and skipping them changes no result.
- * 2m bounds with one division each, independent of each other, against 2m - 2 crossings each with two divisions
+ * 2m bounds, two per division slot, independent of each other, against 2m - 2 crossings each with two divisions
  * and a feasibility test for the pairs of a line that misses the polygon. */
 static int line_may_touch(const td_polygon *P, int p, double margin)
 {
-    enum { H = 2 * (CSPR_DOF + 2) };
+    enum { M = CSPR_DOF + 2 };
     const double x0 = P->c[p] * P->ax[p], y0 = P->c[p] * P->ay[p], dx = -P->ay[p], dy = P->ax[p];
     double lo = -INFINITY, hi = INFINITY;
     int empty = 0;
-    _Pragma("GCC unroll 16")
-    for (int j = 0; j < H; ++j) {
-        /* slack along the line: sigma - s rho >= -margin */
-        const double sigma = P->c[j] - (P->ax[j] * x0 + P->ay[j] * y0) + margin;
-        const double rho = P->ax[j] * dx + P->ay[j] * dy;
-        /* rho = 0: p itself, its own cable's other line, absent half-planes (sigma = +inf): a constant slack */
-        const double b = sigma / (rho != 0.0 ? rho : 1.0);
-        hi = (rho > 0.0) ? cspr_dmin(hi, b) : hi;
-        lo = (rho < 0.0) ? cspr_dmax(lo, b) : lo;
-        empty |= (rho == 0.0) & (sigma < 0.0);
+    /* A cable's two half-planes have opposite normals: u = a_2k . x0 and rho = a_2k . d serve both, and their two
+     * bounds go through the divider together (a 2-lane vector division) */
+    _Pragma("GCC unroll 8")
+    for (int k = 0; k < M; ++k) {
+        const double u = P->ax[2 * k] * x0 + P->ay[2 * k] * y0;
+        const double rho = P->ax[2 * k] * dx + P->ay[2 * k] * dy;
+        /* slack along the line, sigma - s rho >= -margin, for the max side (rho) and the min side (-rho) */
+        const double smax = P->c[2 * k] - u + margin, smin = P->c[2 * k + 1] + u + margin;
+        /* rho = 0: p itself, its own cable's other line, absent half-planes (slack +inf): a constant slack */
+        const double den = (rho != 0.0) ? rho : 1.0;
+        const td_v2 b = (td_v2){smax, smin} / (td_v2){den, -den};
+        /* rho > 0: the max side bounds s above, the min side below; rho < 0 the other way round */
+        hi = (rho > 0.0) ? cspr_dmin(hi, b[0]) : (rho < 0.0) ? cspr_dmin(hi, b[1]) : hi;
+        lo = (rho > 0.0) ? cspr_dmax(lo, b[1]) : (rho < 0.0) ? cspr_dmax(lo, b[0]) : lo;
+        empty |= (rho == 0.0) & ((smax < 0.0) | (smin < 0.0));
     }
     return !empty && lo <= hi;
 }
