@@ -11,20 +11,33 @@ static inline __attribute__((always_inline)) cspr_status factor_impl(const doubl
     qr->m = m;
     /* A = W^T stored by columns: A[j][i] = W[j][i] (column j of W^T is row j of W). */
     double A[CSPR_DOF][CSPR_MAX_CABLES];
-    double norm2 = 0.0;
-    for (int j = 0; j < CSPR_DOF; ++j)
+    /* ||W||_F^2 as six row sums added pairwise: one chain of 6 m dependent additions sat in front of the first
+     * rank test. (It only sets the rank tolerance; the factors themselves do not depend on its rounding.) */
+    double rows[CSPR_DOF];
+    _Pragma("GCC unroll 6")
+    for (int j = 0; j < CSPR_DOF; ++j) {
+        double r = 0.0;
+        _Pragma("GCC unroll 16")
         for (int i = 0; i < m; ++i) {
             A[j][i] = W[j * m + i];
-            norm2 += A[j][i] * A[j][i];
+            r += A[j][i] * A[j][i];
         }
+        rows[j] = r;
+    }
+    const double norm2 = ((rows[0] + rows[1]) + (rows[2] + rows[3])) + (rows[4] + rows[5]);
     const double tol = RANK_TOL * sqrt(norm2);
     if (!(norm2 > 0.0)) return CSPR_RANK_DEFICIENT;
 
     _Pragma("GCC unroll 6")
     for (int j = 0; j < CSPR_DOF; ++j) {
+        /* column 0 is untouched yet: its squared norm is rows[0], the same sum in the same order */
         double s = 0.0;
-        _Pragma("GCC unroll 16")
-        for (int i = j; i < m; ++i) s += A[j][i] * A[j][i];
+        if (j == 0) {
+            s = rows[0];
+        } else {
+            _Pragma("GCC unroll 16")
+            for (int i = j; i < m; ++i) s += A[j][i] * A[j][i];
+        }
         const double xnorm = sqrt(s);
         double *v = qr->v[j];
         if (!(xnorm > tol)) return CSPR_RANK_DEFICIENT;
