@@ -134,8 +134,10 @@ static inline int leaves_along(const td_polygon *P, int a, int b)
  *  - at every vertex, every other half-plane is strictly satisfied (slack > tol): the active set is the vertex's two
  *    lines, the outgoing edge is the one of the two that keeps the other satisfied, and no other line can block a
  *    segment both of whose ends satisfy it strictly, so the ratio test's winner is the stored line;
- *  - the step back from the last vertex lands on the first one within the walk's closing tolerance, and no earlier
- *    vertex is that close to it (the walk would have closed there).
+ *  - the step back from the last vertex lands on the first one within the walk's closing tolerance, every other
+ *    half-plane's slack at the first vertex exceeds tol by more than that tolerance (so it stays strictly satisfied
+ *    where the step lands), and no earlier vertex is that close to it (the walk would have closed there); no stored
+ *    blocking line is one already active where its step starts.
  * Anything else (a vertex gone, three lines through one vertex, a sliver) is left to the walk.
  * Returns 1 with out->vertices, vertex_lines, n_vertices filled as the walk fills them; 0 if not confirmed (out's
  * vertices are then overwritten by the walk). */
@@ -168,8 +170,19 @@ static int confirm_previous(const td_polygon *P, const cspr_td_warm_start *ws, c
     for (int i = 1; i <= q; ++i) {
         act = td_slacks(P, v, slack);
         if (act & ~(BIT(arrived) | BIT(i == 1 ? h1 : ws->pairs[i - 1][1]))) return 0; /* a third line active */
+        if (i == 1) {
+            /* the last step lands within close_tol (L1) of v0, where a line's slack differs from v0's by at most
+             * that (unit normals): every line but v0's two must keep a slack above tol there, so that none blocks
+             * the last edge before g does */
+            uint32_t near = 0u;
+            const double keep = P->tol + close_tol;
+            _Pragma("GCC unroll 16")
+            for (int j = 0; j < 2 * M; ++j) near |= (uint32_t)(slack[j] <= keep) << j;
+            if (near & ~(BIT(p0) | BIT(q0))) return 0;
+        }
         const int h = (i < q) ? ws->pairs[i][0] : last, l = (i < q) ? ws->pairs[i][1] : g;
-        if (!leaves_along(P, arrived, h)) return 0;
+        /* the walk leaves along h (the rule of choose_outgoing) and never takes a line active here as blocking */
+        if (l == arrived || !leaves_along(P, arrived, h)) return 0;
         const double d[2] = {-P->ay[h], P->ax[h]};
         const double rate = rate_along(P, l, d);
         if (!(rate > TD_EPS_DIR)) return 0;
