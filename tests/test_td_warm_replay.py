@@ -58,3 +58,42 @@ def test_replayed_walk_is_bit_identical_to_the_walk() -> None:
     # not vacuous: nearly every tick compared, and the polygon's lines did change along the way (walked, not replayed)
     assert compared > 7500
     assert changed > 0
+
+
+def _warm_bytes(pairs: list[tuple[int, int]]) -> bytearray:
+    buf = new_warm_start()
+    struct.pack_into("<i", buf, 0, len(pairs))
+    for i, (p, q) in enumerate(pairs):
+        struct.pack_into("<2i", buf, 4 + 8 * i, p, q)
+    return buf
+
+
+def test_a_tampered_warm_start_never_changes_the_polygon() -> None:
+    # a warm start is caller-owned bytes: whatever it holds, the replay may only accept what the walk would find.
+    # Each mutation of a correct warm start (the chain twice round, reversed, rotated, a vertex dropped, a pair's
+    # lines swapped, a foreign line) must give the cold solve's polygon: the same status, tensions to 1e-9 N
+    robot = cspr.Robot.load("cogiro")
+    rng = np.random.default_rng(7)
+    tried = 0
+    for pose in trajectory(8000)[::40]:
+        W, f = robot.wrench_matrix(pose), robot.static_wrench(pose)
+        cold = cspr.distribute(W, f, 100.0, 5000.0)
+        if cold.status != "ok":
+            continue
+        pairs = [tuple(int(x) for x in row) for row in cold.vertex_lines]
+        q = len(pairs)
+        mutations = [
+            pairs + pairs if 2 * q <= 16 else pairs,
+            pairs[::-1],
+            pairs[1:] + pairs[:1],
+            pairs[:-1],
+            [(pairs[0][1], pairs[0][0]), *pairs[1:]],
+            [*pairs[:1], (pairs[1][0], int(rng.integers(0, 16))), *pairs[2:]],
+        ]
+        for m in mutations:
+            r = cspr.distribute(W, f, 100.0, 5000.0, warm_start=_warm_bytes(m))
+            assert r.status == cold.status
+            assert np.max(np.abs(r.tensions - cold.tensions)) <= 1e-9
+            assert r.n_vertices == cold.n_vertices
+            tried += 1
+    assert tried > 1000
