@@ -380,7 +380,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(
         f"simulated {s['duration_s']:.2f} s (motion {s['motion_duration_s']:.2f} s), {s['steps']} steps at "
-        f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time)"
+        f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time"
+        + (f"; fastest 1 s chunk {s['realtime_factor_best_chunk']:.0f}x)" if "realtime_factor_best_chunk" in s else ")")
     )
     print(f"TD failures: {s['td_failures']} (PID dropped on {s['pid_dropped_samples']} logged ticks)")
     print(
@@ -400,6 +401,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"real-time loop: {s['rt_overruns']} overruns, period p50 {s['rt_period_us_p50']:.1f} us, jitter p50 "
             f"{s['rt_jitter_us_p50']:.1f} us, p99 {s['rt_jitter_us_p99']:.1f} us, max {s['rt_jitter_us_max']:.1f} us"
         )
+        if "rt_tick_us_p50" in s:
+            print(
+                f"  whole tick in the loop (controller, plant, drive I/O, logging): p50 {s['rt_tick_us_p50']:.2f} us, "
+                f"p99 {s['rt_tick_us_p99']:.2f} us; outside the controller "
+                f"p50 {s['rt_outside_controller_us_p50']:.2f} us"
+            )
         for key in ("rt_fifo", "rt_mlock", "rt_affinity"):
             print(f"  {s[key]}")
     print("files: " + ", ".join(str(f) for f in files))

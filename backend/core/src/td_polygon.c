@@ -5,17 +5,22 @@
 
 #include <math.h>
 
+/* Two doubles in one vector register (GCC / Clang vector extension: SSE2 on x86-64, NEON on arm64). */
+typedef double td_v2 __attribute__((vector_size(16)));
+
 cspr_status td_polygon_build(const double *t_p, const double *N, const double *t_min, const double *t_max, int m,
                              td_polygon *P)
 {
     P->m = m;
     P->valid = 0u;
-    double scale = 0.0;
+    /* three independent running maxima instead of one chain of 3m (max is exact: the same value) */
+    double s_lo = 0.0, s_hi = 0.0, s_p = 0.0;
     for (int k = 0; k < m; ++k) {
-        scale = cspr_dmax(scale, fabs(t_min[k]));
-        scale = cspr_dmax(scale, fabs(t_max[k]));
-        scale = cspr_dmax(scale, fabs(t_p[k]));
+        s_lo = cspr_dmax(s_lo, fabs(t_min[k]));
+        s_hi = cspr_dmax(s_hi, fabs(t_max[k]));
+        s_p = cspr_dmax(s_p, fabs(t_p[k]));
     }
+    double scale = cspr_dmax(cspr_dmax(s_lo, s_hi), s_p);
     P->scale = (scale > 0.0) ? scale : 1.0; /* relative tolerances: the problem's own magnitude, no unit floor */
     scale = P->scale;
     P->tol = TD_TOL_FEASIBLE * scale;
@@ -33,14 +38,16 @@ cspr_status td_polygon_build(const double *t_p, const double *N, const double *t
             continue;
         }
         /* (-x) / r is exactly -(x / r) in IEEE arithmetic: the min half-plane reuses the max one's quotients
-         * (4 divisions a cable instead of 6, the same bits) */
-        const double ax = nx / r, ay = ny / r;
-        P->ax[2 * k] = ax;
-        P->ay[2 * k] = ay;
-        P->c[2 * k] = hi / r;
-        P->ax[2 * k + 1] = -ax;
-        P->ay[2 * k + 1] = -ay;
-        P->c[2 * k + 1] = -(lo / r);
+         * (4 divisions a cable instead of 6, the same bits), and the four go two by two through the divider
+         * (a 2-lane vector division is the same correctly rounded IEEE division per lane) */
+        const td_v2 rr = {r, r};
+        const td_v2 a = (td_v2){nx, ny} / rr, cc = (td_v2){hi, lo} / rr;
+        P->ax[2 * k] = a[0];
+        P->ay[2 * k] = a[1];
+        P->c[2 * k] = cc[0];
+        P->ax[2 * k + 1] = -a[0];
+        P->ay[2 * k + 1] = -a[1];
+        P->c[2 * k + 1] = -cc[1];
         P->valid |= (3u << (2 * k));
     }
     return CSPR_OK;
@@ -55,13 +62,22 @@ int td_intersect(const td_polygon *P, int p, int q, double v[2])
     return isfinite(v[0]) && isfinite(v[1]);
 }
 
-int td_feasible(const td_polygon *P, const double v[2])
+/* The two half-planes of cable k have opposite normals (a and -a, see td_polygon_build), so one dot product
+ * u = a . v serves both: slack_max = c_2k - u and slack_min = c_2k+1 + u, the same bits as c_2k+1 - ((-a) . v) since
+ * negation is exact. Half the multiplications of a loop over half-planes. */
+static inline __attribute__((always_inline)) int feasible_n(const td_polygon *P, const double v[2], const int m)
 {
-    const int H = 2 * P->m;
-    for (int h = 0; h < H; ++h) {
-        if (P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]) < -P->tol) return 0;
+    const double v0 = v[0], v1 = v[1], ntol = -P->tol;
+    for (int k = 0; k < m; ++k) {
+        const double u = P->ax[2 * k] * v0 + P->ay[2 * k] * v1;
+        if (P->c[2 * k] - u < ntol || P->c[2 * k + 1] + u < ntol) return 0;
     }
     return 1;
+}
+
+int td_feasible(const td_polygon *P, const double v[2])
+{
+    return (P->m == CSPR_DOF + 2) ? feasible_n(P, v, CSPR_DOF + 2) : feasible_n(P, v, P->m);
 }
 
 uint32_t td_active_set(const td_polygon *P, const double v[2])
@@ -74,24 +90,27 @@ uint32_t td_active_set(const td_polygon *P, const double v[2])
     return act;
 }
 
-/* The loops run over all CSPR_MAX_HALFPLANES entries when m = 8 would leave a remainder: fixed trip counts let the
- * compiler unroll them (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
+/* One dot product per cable for its two half-planes (see feasible_n); fixed trip counts for m = 8 let the compiler
+ * unroll the loop (absent half-planes have a null normal and c = +inf: slack +inf, never active). */
 static inline __attribute__((always_inline)) uint32_t slacks_n(const td_polygon *P, const double v[2], double slack[],
-                                                               const int H)
+                                                               const int m)
 {
     uint32_t act = 0u;
     const double tol = P->tol, v0 = v[0], v1 = v[1];
-    _Pragma("GCC unroll 16")
-    for (int h = 0; h < H; ++h) {
-        slack[h] = P->c[h] - (P->ax[h] * v0 + P->ay[h] * v1);
-        act |= (uint32_t)(slack[h] <= tol) << h;
+    _Pragma("GCC unroll 8")
+    for (int k = 0; k < m; ++k) {
+        const double u = P->ax[2 * k] * v0 + P->ay[2 * k] * v1;
+        const double smax = P->c[2 * k] - u, smin = P->c[2 * k + 1] + u;
+        slack[2 * k] = smax;
+        slack[2 * k + 1] = smin;
+        act |= ((uint32_t)(smax <= tol) | ((uint32_t)(smin <= tol) << 1)) << (2 * k);
     }
     return act;
 }
 
 uint32_t td_slacks(const td_polygon *P, const double v[2], double slack[])
 {
-    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, 2 * (CSPR_DOF + 2)) : slacks_n(P, v, slack, 2 * P->m);
+    return (P->m == CSPR_DOF + 2) ? slacks_n(P, v, slack, CSPR_DOF + 2) : slacks_n(P, v, slack, P->m);
 }
 
 int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], uint32_t *act)
@@ -106,9 +125,9 @@ int td_slacks_feasible(const td_polygon *P, const double v[2], double slack[], u
 double td_min_slack(const td_polygon *P, const double v[2])
 {
     double s = INFINITY;
-    const int H = 2 * P->m;
-    for (int h = 0; h < H; ++h) {
-        s = cspr_dmin(s, P->c[h] - (P->ax[h] * v[0] + P->ay[h] * v[1]));
+    for (int k = 0; k < P->m; ++k) {
+        const double u = P->ax[2 * k] * v[0] + P->ay[2 * k] * v[1];
+        s = cspr_dmin(s, cspr_dmin(P->c[2 * k] - u, P->c[2 * k + 1] + u));
     }
     return s;
 }
