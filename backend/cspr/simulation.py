@@ -98,6 +98,9 @@ class ControllerGains(_Strict):
     dry_friction_ff: bool = True
     elasticity_ff: bool = True
     stretch_cutoff_hz: float = Field(default=20.0, gt=0.0, le=1000.0)  # low-pass of the tension for the stretch
+    # [-] the PID remainder the TD cannot balance goes to the motors (W+ of it, outside the TD) up to this fraction
+    # of each winch's dry friction torque; 0 drops it (the correction is only scaled)
+    motor_side_limit: float = Field(default=1.0, ge=0.0, le=10.0)
 
     _kp = field_validator("kp")(classmethod(lambda cls, v: _six("kp", 0.0, 1e8)(v)))
     _ki = field_validator("ki")(classmethod(lambda cls, v: _six("ki", 0.0, 1e9)(v)))
@@ -313,6 +316,7 @@ class Simulator:
             "elasticity_ff": int(g.elasticity_ff),
             "stretch_cutoff_hz": g.stretch_cutoff_hz,
             "friction_error_gain": g.friction_error_gain,
+            "motor_side_limit": g.motor_side_limit,
         }
         c = self.config
         sim_cfg = {

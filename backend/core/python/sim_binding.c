@@ -97,7 +97,8 @@ int cspr_py_parse_ctrl(PyObject *d, cspr_controller_config *c)
         dict_int(d, "viscous_ff", &c->viscous_ff) < 0 || dict_int(d, "dry_friction_ff", &c->dry_friction_ff) < 0 ||
         dict_int(d, "elasticity_ff", &c->elasticity_ff) < 0 ||
         cspr_py_dict_double(d, "stretch_cutoff_hz", &c->stretch_cutoff_hz) < 0 ||
-        cspr_py_dict_double(d, "friction_error_gain", &c->friction_error_gain) < 0)
+        cspr_py_dict_double(d, "friction_error_gain", &c->friction_error_gain) < 0 ||
+        cspr_py_dict_double(d, "motor_side_limit", &c->motor_side_limit) < 0)
         return -1;
     return 0;
 }

@@ -45,6 +45,7 @@ void cspr_controller_default_config(cspr_controller_config *cfg)
     cfg->friction_epsilon = 0.02;
     cfg->stretch_cutoff_hz = 20.0;
     cfg->friction_error_gain = 5.0;
+    cfg->motor_side_limit = 1.0;
     cfg->inertia_ff = cfg->viscous_ff = cfg->dry_friction_ff = cfg->elasticity_ff = 1;
 }
 
@@ -69,7 +70,8 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
         return CSPR_INVALID_INPUT;
     if (!(cfg->derivative_cutoff_hz > 0.0) || !isfinite(cfg->derivative_cutoff_hz) || !(cfg->friction_epsilon > 0.0) ||
         !isfinite(cfg->friction_epsilon) || !(cfg->stretch_cutoff_hz > 0.0) || !isfinite(cfg->stretch_cutoff_hz) ||
-        !(cfg->friction_error_gain >= 0.0) || !isfinite(cfg->friction_error_gain))
+        !(cfg->friction_error_gain >= 0.0) || !isfinite(cfg->friction_error_gain) || !(cfg->motor_side_limit >= 0.0) ||
+        !(cfg->motor_side_limit <= 10.0))
         return CSPR_INVALID_INPUT;
     memset(c, 0, sizeof *c);
     c->model = *model;
@@ -163,13 +165,14 @@ cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const doub
     return CSPR_OK;
 }
 
-/* Motor torques for tensions t plus the winch feedforward (21), clamped to the motor limits. */
+/* Motor torques for tensions t plus the winch feedforward (21) and the motor-side correction, clamped to the motor
+ * limits. */
 static int torques(const cspr_controller *c, const double *t, const cspr_controller_output *o, double *torque)
 {
     const cspr_robot_model *md = &c->model;
     int clamped = 0;
     for (int i = 0; i < md->m; ++i) {
-        double g = cspr_tx_torque(md, i, t[i]);
+        double g = cspr_tx_torque(md, i, t[i]) + o->motor_side[i];
         if (c->cfg.inertia_ff) g += md->motor_inertia[i] * o->qdd_d[i];
         if (c->cfg.viscous_ff) g += md->viscous[i] * o->qd_d[i];
         if (c->cfg.dry_friction_ff)
@@ -181,9 +184,32 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
     return clamped;
 }
 
+/* The motor-side share of the PID remainder: tau_i = r_i (W+ (share f_pid))_i, scaled by beta in [0, 1] so that
+ * |tau_i| <= motor_side_limit F_s,i for every motor; returns beta (0 when off). */
+static double motor_side(const cspr_controller *c, const cspr_qr_wt *qr, const double f_pid[6], double share,
+                         double tau[])
+{
+    const cspr_robot_model *md = &c->model;
+    const int m = md->m;
+    memset(tau, 0, sizeof(double) * (size_t)m);
+    if (!(c->cfg.motor_side_limit > 0.0) || !(share > 0.0)) return 0.0;
+    double g[6], dt_rem[CSPR_MAX_CABLES];
+    for (int j = 0; j < 6; ++j) g[j] = share * f_pid[j];
+    cspr_qr_wt_pinv_apply(qr, g, dt_rem); /* minimum-norm tension change with that wrench [N] */
+    double beta = 1.0;
+    for (int i = 0; i < m; ++i) {
+        tau[i] = cspr_tx_torque(md, i, dt_rem[i]);
+        const double lim = c->cfg.motor_side_limit * md->dry[i];
+        if (fabs(tau[i]) * beta > lim) beta = lim / fabs(tau[i]);
+    }
+    for (int i = 0; i < m; ++i) tau[i] *= beta;
+    return beta;
+}
+
 static void hold_last(const cspr_controller *c, cspr_controller_output *out)
 {
     for (int i = 0; i < c->model.m; ++i) out->tensions[i] = c->t_last[i];
+    memset(out->motor_side, 0, sizeof out->motor_side);
     /* no polygon this tick: no particular solution / nullspace to draw either */
     memset(out->tp, 0, sizeof out->tp);
     memset(out->nullspace, 0, sizeof out->nullspace);
@@ -203,6 +229,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     memset(out->qd_d, 0, sizeof out->qd_d);
     memset(out->qdd_d, 0, sizeof out->qdd_d);
     memset(out->dq, 0, sizeof out->dq);
+    memset(out->motor_side, 0, sizeof out->motor_side);
+    out->motor_side_scale = 0.0;
     for (int i = 0; i < 6; ++i) {
         if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
             out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
@@ -325,6 +353,10 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
                 else hi = mid;
             }
             out->pid_scale = lo;
+            /* alpha = 0 is a failure (the supervisor stops): no motor-side share then, the PID is dropped */
+            const double beta = lo > 0.0 ? motor_side(c, &qr, f_pid, 1.0 - lo, out->motor_side) : 0.0;
+            out->motor_side_scale = beta;
+            if (beta == 1.0 && lo > 0.0) integrate = in->integrate; /* the whole correction applied: no wind-up */
             for (int j = 0; j < 6; ++j) {
                 out->f[j] = out->f_ff[j] + lo * f_pid[j];
                 /* alpha = 0: the integrator's wind-up is what is infeasible: bleed it */

@@ -887,6 +887,15 @@ static void test_controller_init(void)
     bad = cfg;
     bad.friction_error_gain = 0.0;
     CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_OK, "friction error gain 0");
+    const double bad_share[4] = {-1e-9, 10.5, NAN, INFINITY}; /* motor_side_limit: [0, 10] x F_s */
+    for (int k = 0; k < 4; ++k) {
+        bad = cfg;
+        bad.motor_side_limit = bad_share[k];
+        CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_INVALID_INPUT, "motor-side limit %g", bad_share[k]);
+    }
+    bad = cfg;
+    bad.motor_side_limit = 0.0;
+    CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_OK, "motor-side limit 0 (off)");
     /* bad models */
     cspr_robot_model bm = md;
     bm.m = 5;
@@ -1094,11 +1103,17 @@ static void test_controller_random(int count)
             /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible */
             ++n_scaled;
             if (cspr_status_is_success(out.td_status) || !(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
+            if (!(out.motor_side_scale > 0.0 && out.motor_side_scale <= 1.0)) ++bad_policy;
         } else {
             ++n_ok;
             if (!cspr_status_is_success(out.td_status)) ++bad_policy;
             if (out.faults & (CSPR_CTRL_FAULT_PID_DROPPED | CSPR_CTRL_FAULT_TD_HOLD)) ++bad_policy;
         }
+        /* the motor-side share only with a scaled PID, and never above the winch's dry friction */
+        for (int i = 0; i < 8; ++i)
+            if (fabs(out.motor_side[i]) > md.dry[i] + 1e-12 ||
+                (out.motor_side[i] != 0.0 && !(out.faults & CSPR_CTRL_FAULT_PID_SCALED)))
+                ++bad_policy;
         if (!(out.faults & CSPR_CTRL_FAULT_TD_HOLD)) {
             /* W(x_d) t = f */
             double W[48];
@@ -1170,6 +1185,43 @@ static void test_controller_policy(void)
             }
         }
         CHECK(scaled_ok && scale_seen > 0.0 && scale_seen < 1.0, "PID scaled by %g without a TD failure", scale_seen);
+        /* the remainder (1 - alpha) f_PID at the motors: W (tau / r) = beta (1 - alpha) f_PID, |tau_i| <= F_s,i,
+         * and it is in the torque (torque - r t - tau is the winch feedforward alone, the same without the share) */
+        const double alpha = out.pid_scale, beta = out.motor_side_scale;
+        double W[48], res = 0.0, sc = 1.0, worst_tau = 0.0;
+        cspr_wrench_matrix(&ms.a[0][0], &ms.b[0][0], 8, in.x_d, W, NULL);
+        for (int j = 0; j < 6; ++j) {
+            double acc = 0.0;
+            for (int i = 0; i < 8; ++i) acc += W[j * 8 + i] * out.motor_side[i] / ms.r[i];
+            const double f_pid = (out.f[j] - out.f_ff[j]) / alpha;
+            res = fmax(res, fabs(acc - beta * (1.0 - alpha) * f_pid));
+            sc = fmax(sc, fabs(f_pid));
+        }
+        for (int i = 0; i < 8; ++i) worst_tau = fmax(worst_tau, fabs(out.motor_side[i]) - ms.dry[i]);
+        CHECK(beta > 0.0 && beta <= 1.0 && res / sc < 1e-9 && worst_tau <= 1e-12,
+              "motor-side share: beta %g, wrench residual %.3g, |tau| - F_s up to %.3g N m", beta, res / sc, worst_tau);
+        const cspr_controller_output with = out;
+        cspr_controller_config off = cs.cfg;
+        off.motor_side_limit = 0.0;
+        CHECK(cspr_controller_init(&cs, &ms, &off) == CSPR_OK, "init without the motor-side share");
+        cspr_controller_reset(&cs, ts);
+        cspr_controller_step(&cs, &in, &out);
+        cspr_controller_input same = in;
+        for (int i = 0; i < 8; ++i) same.q_meas[i] = with.q_d[i] - with.dq[i]; /* the scaled tick's measurement */
+        cspr_controller_reset(&cs, ts);
+        cspr_controller_step(&cs, &same, &out);
+        double worst_ff = 0.0, any = 0.0;
+        for (int i = 0; i < 8; ++i) {
+            any = fmax(any, fabs(out.motor_side[i]));
+            const double ff_with = with.torque[i] - ms.r[i] * with.tensions[i] - with.motor_side[i];
+            const double ff_without = out.torque[i] - ms.r[i] * out.tensions[i];
+            worst_ff = fmax(worst_ff, fabs(ff_with - ff_without));
+        }
+        CHECK(any == 0.0 && out.motor_side_scale == 0.0 && (out.faults & CSPR_CTRL_FAULT_PID_SCALED) &&
+                  worst_ff < 1e-9,
+              "motor_side_limit 0: no share (max %g N m), winch feedforward differs by %.3g N m", any, worst_ff);
+        printf("failure policy: PID scaled to %.4f, %.3f of the remainder at the motors (max %.3f N m of F_s %.1f N m)\n",
+               alpha, beta, worst_tau + ms.dry[0], ms.dry[0]);
     }
     cspr_controller_input acc = in;
     acc.xdd_d[2] = -50.0; /* 5 g downwards: the cables would have to push */

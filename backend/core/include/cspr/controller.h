@@ -11,7 +11,13 @@
  * in order, within the tick; the integrator is frozen):
  *   1. the largest fraction alpha in [1/256, 1) of the PID wrench with which f_ff + alpha f_PID is feasible (halvings,
  *      then two bisection steps): flag CSPR_CTRL_FAULT_PID_SCALED, a saturation, not a failure (the motion goes on,
- *      counted);
+ *      counted). The remainder (1 - alpha) f_PID is a correction the cable tensions cannot carry; its minimum-norm
+ *      motor torques R W+ (1 - alpha) f_PID are added to the torques outside the TD, scaled down (beta) so that no
+ *      motor gets more than motor_side_limit x its dry friction F_s,i. Why: what the PID corrects there is mostly a
+ *      motor-side torque (winch dry friction without its feedforward: an unwinding cable then carries F_s / r more
+ *      than its commanded tension, which the TD, bounding the commanded tension, cannot give); the cables' tensions
+ *      stay the TD's, W t = f_ff + alpha f_PID with t in [t_min, t_max]. The integrator keeps integrating only when
+ *      the whole remainder was applied (beta = 1);
  *   2. else (alpha = 0) the feedforward wrench's tensions, and the integrator bled by 1 % per tick: flags
  *      CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
  *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
@@ -52,6 +58,9 @@ typedef struct {
     int dry_friction_ff;          /* 1: F_s sgn_eps(qd_d) (the paper's key term) */
     int elasticity_ff;            /* 1: wind the cable stretch t_ff / k of the feedforward tensions into q_d */
     double stretch_cutoff_hz;     /* low-pass on the tensions used for the stretch [Hz] */
+    double motor_side_limit;      /* [-] the part of the PID wrench the TD cannot balance goes to the motors, W+ of it
+                                   * as torque outside the TD, up to this fraction of each winch's dry friction F_s,i
+                                   * (0: off, the correction is only scaled) */
 } cspr_controller_config;
 
 typedef struct {
@@ -87,6 +96,9 @@ typedef struct {
     double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
     int td_status;                        /* status of the first TD call */
     double pid_scale;                     /* fraction of the PID wrench in f (1; < 1 under the failure policy) */
+    double motor_side[CSPR_MAX_CABLES];   /* torque of the PID remainder applied outside the TD [N m] (0 unless
+                                           * pid_scale < 1 and motor_side_limit > 0); included in torque */
+    double motor_side_scale;              /* fraction of the remainder (1 - pid_scale) f_PID applied there [-] */
     int faults;                           /* CSPR_CTRL_FAULT_* bits of this tick */
     int n_vertices;                       /* feasible polygon, in the TD's lambda plane */
     double vertices[CSPR_MAX_VERTICES * 2];
