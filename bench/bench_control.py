@@ -63,6 +63,8 @@ def robustness_row(case: tuple[str, float, dict[str, float], bool]) -> dict:
         "td_failures": s["td_failures"],
         "pid_scaled_ticks": s["pid_scaled_ticks"],
         "slack_ticks": s["slack_ticks"],
+        "motor_side_ticks": s["motor_side_ticks"],
+        "min_simulated_tension_N": s["min_simulated_tension_N"],
         "finished": s["finished"],
         "stop_reasons": s["stop_reasons"],
     }
@@ -78,15 +80,15 @@ def print_robustness(rows: list[dict]) -> None:
     print("Robustness, Table I (every-tick figures):")
     print(
         "| case | dry-friction ff | peak / rms error [mm] | min margin to t_min [N] | max step per tick [N] "
-        "| TD failures | PID saturated ticks | slack ticks | end |"
+        "| min simulated tension [N] | TD failures | PID saturated / motor-side ticks | slack ticks | end |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         end = "finished" if r["finished"] and not r["stop_reasons"] else "stopped: " + ", ".join(r["stop_reasons"])
         print(
             f"| {r['case']} | {'on' if r['dry_friction_ff'] else 'off'} | {r['peak_mm']:.2f} / {r['rms_mm']:.2f} "
-            f"| {r['min_margin_to_t_min_N']:.1f} | {r['max_tension_step_N']:.2f} | {r['td_failures']} "
-            f"| {r['pid_scaled_ticks']} | {r['slack_ticks']} | {end} |"
+            f"| {r['min_margin_to_t_min_N']:.1f} | {r['max_tension_step_N']:.2f} | {r['min_simulated_tension_N']:.0f} "
+            f"| {r['td_failures']} | {r['pid_scaled_ticks']} / {r['motor_side_ticks']} | {r['slack_ticks']} | {end} |"
         )
 
 

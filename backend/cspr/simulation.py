@@ -465,6 +465,7 @@ class Simulator:
             "slack_ticks": int(k["slack_ticks"]),
             "pid_scaled_ticks": int(k["pid_scaled_ticks"]),
             "governor_ticks": int(k["governor_ticks"]),
+            "motor_side_ticks": int(k["motor_side_ticks"]),
             "dt_s": dt,
             "t_min_N": t_min.tolist(),
             "t_max_N": list(self.ctrl_model["t_max"]),

@@ -291,7 +291,7 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
     cspr_drive_report rep;
     s->io.report(s->io.ctx, &rep);
     const cspr_sim_stats *k = &s->stats;
-    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L,s:{s:L,s:L,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:L,s:L,s:L}}",
+    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L,s:{s:L,s:L,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:L,s:L,s:L,s:L}}",
                          "t", s->t, "sigma", s->sigma, "phase", s->phase, "stop_reasons", s->sup.stop_reasons,
                          "td_failures", (long long)s->sup.td_failures, "torque_limit_ticks",
                          (long long)s->sup.torque_limit_ticks, "slack_events", (int)rep.slack_events, "finished",
@@ -301,7 +301,8 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
                          "err_ori_max", k->err_ori_max, "max_tension_step", k->max_tension_step, "min_margin_tmin",
                          k->min_margin_tmin, "min_margin_tmax", k->min_margin_tmax, "min_sim_tension",
                          k->min_sim_tension, "slack_ticks", (long long)k->slack_ticks, "pid_scaled_ticks",
-                         (long long)k->pid_scaled_ticks, "governor_ticks", (long long)k->governor_ticks);
+                         (long long)k->pid_scaled_ticks, "governor_ticks", (long long)k->governor_ticks,
+                         "motor_side_ticks", (long long)k->motor_side_ticks);
 }
 
 PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs)

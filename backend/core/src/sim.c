@@ -267,6 +267,7 @@ static void update_stats(cspr_sim *s, const cspr_drive_measurement *ms, const do
         for (int i = 0; i < md->m; ++i) st->min_sim_tension = cspr_dmin(st->min_sim_tension, ms->tension[i]);
     if (ms->slack_mask) ++st->slack_ticks;
     if (out->faults & CSPR_CTRL_FAULT_PID_SCALED) ++st->pid_scaled_ticks;
+    if (out->motor_side_scale > 0.0) ++st->motor_side_ticks;
     if (!ran) {
         s->have_t_prev = 0; /* brakes: the next controller tick starts a new sequence of steps */
         return;

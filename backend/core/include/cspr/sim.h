@@ -48,6 +48,7 @@ typedef struct {
     int64_t slack_ticks;          /* ticks with at least one slack cable */
     int64_t pid_scaled_ticks;     /* ticks whose PID wrench was scaled down to stay feasible */
     int64_t governor_ticks;       /* ticks on which the tracking governor slowed the path */
+    int64_t motor_side_ticks;     /* ticks with part of the PID remainder applied at the motors (motor_side_scale > 0) */
 } cspr_sim_stats;
 
 typedef struct {
