@@ -7,8 +7,9 @@ trajectory, controller, plant and supervisor:
   (the static wrench bias estimated from the measured tensions at the start);
 - seeded random rotated waypoint sequences (tilts up to +-10 deg, several heights): no growing oscillation (the
   3-20 Hz band of the simulated tensions) and tracking within limits;
-- without dry-friction feedforward: a defined end (finished, or a controlled stop with its reason), never a silent
-  hold and never a tension out of bounds.
+- without dry-friction feedforward: Table I finishes, worse tracked, with W t = f and t in [t_min, t_max] (the PID
+  remainder the TD cannot balance applied at the motors); without that share, a controlled stop with its reason,
+  never a silent hold and never a tension out of bounds.
 
 Measured figures are printed (``pytest -s``). Kept short: a few simulated minutes in total.
 """
@@ -23,6 +24,7 @@ from cspr import _core
 from cspr.robot import Robot
 from cspr.simulation import (
     FAULT_PID_SCALED,
+    FAULT_TD_FAILED,
     FAULT_TD_HOLD,
     TABLE1_WAYPOINTS_DEG,
     ControllerGains,
@@ -157,27 +159,58 @@ def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> Non
     assert ptp[-1] < 5.0  # and at rest it is gone
 
 
-def test_without_dry_friction_feedforward_ends_defined(robot: Robot) -> None:
-    """Issue #11 item 2: without dry-friction feedforward the PID saturates (scaled, not dropped) and the motion
-    either finishes or ends in a controlled stop with its reason; the tensions stay in bounds; no tick holds the
-    last tensions silently."""
+def test_without_dry_friction_feedforward_finishes(robot: Robot) -> None:
+    """Issue #11 item 2: without dry-friction feedforward Table I finishes, worse tracked (the paper's observation,
+    Sec. IV-B), not failed. Every logged tick's commanded tensions balance the TD's wrench (W(x_d) t = f) within
+    [t_min, t_max]; the part of the correction the cables cannot carry went to the motors (within F_s each), no
+    cable went slack. Bounds: peak < 15 mm, rms < 2.5 mm (measured 10.6 / 1.64 mm), and at least 10x the peak with
+    the feedforward (0.24 mm)."""
     wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
     res = Simulator(robot, wp, gains=ControllerGains(dry_friction_ff=False)).run(log_every=20)
+    s, c = res.summary, res.columns
+    with_ff = Simulator(robot, wp).run(log_every=200).summary
+    faults = c["faults"].astype(int)
+    print(
+        f"\nTable I without dry-friction feedforward: peak {s['tracking_error_max_mm']:.2f} mm, rms "
+        f"{s['tracking_error_rms_mm']:.2f} mm (with it {with_ff['tracking_error_max_mm']:.2f} / "
+        f"{with_ff['tracking_error_rms_mm']:.2f} mm); PID saturated {s['pid_scaled_ticks']} ticks, motor-side share "
+        f"{s['motor_side_ticks']} ticks, min simulated tension {s['min_simulated_tension_N']:.0f} N, max step "
+        f"{s['max_tension_step_N']:.1f} N/tick"
+    )
+    assert s["finished"] and s["stop_reasons"] == [] and s["td_failures"] == 0
+    assert s["tracking_error_max_mm"] < 15.0 and s["tracking_error_rms_mm"] < 2.5
+    assert s["tracking_error_max_mm"] > 10.0 * with_ff["tracking_error_max_mm"]
+    assert s["min_margin_to_t_min_N"] >= 0.0 and s["min_margin_to_t_max_N"] >= 0.0
+    assert s["slack_ticks"] == 0 and s["min_simulated_tension_N"] > 0.0
+    assert not np.any(faults & (FAULT_TD_HOLD | FAULT_TD_FAILED))
+    # the saturated ticks are the ones that used the motor-side share: without it the same run does not finish
+    assert s["pid_scaled_ticks"] > 0 and s["motor_side_ticks"] == s["pid_scaled_ticks"]
+    t_cmd, f = c["t_cmd"], c["f"]
+    assert np.all(t_cmd >= robot.t_min - 1e-9) and np.all(t_cmd <= robot.t_max + 1e-9)
+    worst = 0.0
+    for k in range(0, len(t_cmd), 5):
+        W = robot.wrench_matrix(c["x_d"][k])
+        worst = max(worst, float(np.abs(W @ t_cmd[k] - f[k]).max() / max(1.0, np.abs(f[k]).max())))
+    assert worst < 1e-9, f"W t != f: relative residual {worst:.3g}"
+
+
+def test_without_dry_friction_feedforward_nor_motor_side_share_stops_defined(robot: Robot) -> None:
+    """The cause, shown: with the remainder dropped instead (motor_side_limit 0, the policy before), the unwinding
+    winches stick at Table I's corner and the motion ends in a controlled stop on tracking_error: a defined end
+    (the path at rest, the correction saturated rather than dropped, tensions in bounds), never a silent hold."""
+    wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
+    gains = ControllerGains(dry_friction_ff=False, motor_side_limit=0.0)
+    res = Simulator(robot, wp, gains=gains).run(log_every=20)
     s = res.summary
     faults = res.columns["faults"].astype(int)
     print(
-        f"\nTable I without dry-friction feedforward: peak {s['tracking_error_max_mm']:.1f} mm, rms "
-        f"{s['tracking_error_rms_mm']:.1f} mm, PID saturated {s['pid_scaled_ticks']} ticks, TD failures "
-        f"{s['td_failures']}, stop reasons {s['stop_reasons']}, finished {s['finished']}"
+        f"\nwithout the feedforward nor the motor-side share: peak {s['tracking_error_max_mm']:.1f} mm, stop reasons "
+        f"{s['stop_reasons']}, finished {s['finished']}"
     )
+    assert not s["finished"] and s["stop_reasons"] == ["tracking_error"] and s["motor_side_ticks"] == 0
     assert s["min_tension_N"] >= robot.t_min.min() - 1e-9 and s["max_tension_N"] <= robot.t_max.max() + 1e-9
     assert s["min_margin_to_t_min_N"] >= 0.0 and s["slack_ticks"] == 0
     assert not np.any(faults & FAULT_TD_HOLD)  # never the silent hold of old
-    if s["finished"] and s["stop_reasons"] == []:
-        return
-    # a controlled stop with its reason, the path at rest at the end, and no divergence: the error stays near the
-    # supervisor's 50 mm trip (the governor slowed the path first), the correction saturated rather than dropped
-    assert set(s["stop_reasons"]) <= {"tracking_error", "td_failure"} and s["stop_reasons"]
     assert res.columns["phase"][-1] == 0 and not res.columns["xd_d"][-1].any()
     assert s["governor_ticks"] > 0 and s["pid_scaled_ticks"] > 0 and np.any(faults & FAULT_PID_SCALED)
     assert s["tracking_error_max_mm"] < 80.0
