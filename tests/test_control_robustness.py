@@ -136,6 +136,17 @@ def _random_rotated(seed: int, n: int = 4) -> np.ndarray:
 BAND = butter(4, [3.0, 20.0], btype="band", fs=1.0 / DT, output="sos")
 
 
+def _band_ptp(robot: Robot, columns: dict[str, np.ndarray]) -> np.ndarray:
+    """Largest peak-to-peak [N] over the cables of the 3-20 Hz band of the simulated tensions (every tick), per
+    second of the run (the first and the last second left out: the zero-phase filter's edges)."""
+    band = sosfiltfilt(BAND, columns["t_sim"][:, : robot.m], axis=0)
+    sec = int(1.0 / DT)
+    return np.array([np.ptp(band[k : k + sec], axis=0).max() for k in range(sec, len(band) - sec, sec)])
+
+
+OSC_LIMIT_N = 25.0  # 3-20 Hz tension amplitude p-p per second; the growing oscillation of the issue reached 54 N
+
+
 @pytest.mark.parametrize("seed", [11, 12])
 def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> None:
     """Issue #11 item 3: seeded random rotated waypoints (tilts up to +-10 deg, heights 1.8 / 2.2 / 2.6 m). Fails on
@@ -145,9 +156,7 @@ def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> Non
     sim = Simulator(robot, wp)
     res = sim.run(log_every=1, hold_s=0.5)
     c, s = res.columns, res.summary
-    band = sosfiltfilt(BAND, c["t_sim"][:, : robot.m], axis=0)
-    sec = int(1.0 / DT)
-    ptp = np.array([np.ptp(band[k : k + sec], axis=0).max() for k in range(sec, len(band) - sec, sec)])
+    ptp = _band_ptp(robot, c)
     print(
         f"\nrandom rotated waypoints (seed {seed}): peak {s['tracking_error_max_mm']:.3f} mm, rms "
         f"{s['tracking_error_rms_mm']:.3f} mm, orientation {s['orientation_error_max_deg']:.3f} deg; 3-20 Hz "
@@ -155,8 +164,26 @@ def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> Non
     )
     assert s["td_failures"] == 0 and s["finished"] and s["stop_reasons"] == []
     assert s["tracking_error_max_mm"] < 1.0 and s["orientation_error_max_deg"] < 0.05
-    assert ptp.max() < 25.0  # the growing oscillation of the issue reached 54 N p-p
+    assert ptp.max() < OSC_LIMIT_N
     assert ptp[-1] < 5.0  # and at rest it is gone
+
+
+def test_oscillation_check_fails_with_a_bad_gain(robot: Robot) -> None:
+    """The check above can fail: the same seeded motion (seed 11) with Kp, Ki, Kd all x10 (20 dB, just under the
+    linearised loop's least margin at rest, 21.3 dB: in motion, with Coulomb friction and the TD's bounds, the
+    margin is smaller) grows a 6 Hz oscillation far above the limit (measured 613 N p-p; 8.5 N with the defaults)."""
+    g = ControllerGains()
+    bad = ControllerGains(kp=[10 * v for v in g.kp], ki=[10 * v for v in g.ki], kd=[10 * v for v in g.kd])
+    res = Simulator(robot, _random_rotated(11), gains=bad).run(log_every=1, hold_s=0.5)
+    ptp = _band_ptp(robot, res.columns)
+    k = int(np.argmax(ptp)) + 1  # that second of the run (the first is left out)
+    sec = int(1.0 / DT)
+    seg = res.columns["t_sim"][k * sec : (k + 1) * sec, : robot.m]
+    cable = int(np.argmax(np.ptp(seg, axis=0)))
+    spectrum = np.abs(np.fft.rfft(seg[:, cable] - seg[:, cable].mean()))
+    f_peak = float(np.fft.rfftfreq(sec, DT)[np.argmax(spectrum)])
+    print(f"\ngains x10, seed 11: 3-20 Hz tension amplitude p-p up to {ptp.max():.0f} N at {f_peak:.1f} Hz")
+    assert ptp.max() > 4 * OSC_LIMIT_N and 3.0 <= f_peak <= 20.0
 
 
 def test_without_dry_friction_feedforward_finishes(robot: Robot) -> None:
