@@ -22,6 +22,8 @@ const char *cspr_ctrl_fault_name(int k) { return (k >= 0 && k < CSPR_CTRL_FAULT_
 #define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
 #define CSPR_PID_SCALE_DOWN 8 /* halvings of the PID fraction tried when f_ff + f_PID is infeasible (down to 1/256) */
 #define CSPR_PID_SCALE_ITER 2 /* then bisection steps between the first feasible fraction and twice it */
+#define CSPR_PID_ALPHA_RATE 0.01 /* largest change of the TD's PID fraction per tick with the motor-side share (0 to 1
+                                  * in 50 ms at 2 kHz) */
 #define CSPR_PID_BLEED 0.99   /* integrator factor per tick while even 1/256 of the PID is infeasible (time constant
                                * 50 ms at 2 kHz) */
 
@@ -78,6 +80,7 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
     c->cfg = *cfg;
     /* until cspr_controller_reset seeds them, the held tensions are the (admissible) lower bounds */
     for (int i = 0; i < model->m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = model->t_min[i];
+    c->alpha_prev = 1.0;
     return CSPR_OK;
 }
 
@@ -89,6 +92,7 @@ void cspr_controller_reset(cspr_controller *c, const double t_hold[])
     memset(&c->warm, 0, sizeof c->warm);
     memset(&c->warm_ff, 0, sizeof c->warm_ff);
     c->have_prev = 0;
+    c->alpha_prev = 1.0;
     if (t_hold)
         for (int i = 0; i < c->model.m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = t_hold[i];
 }
@@ -323,55 +327,81 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     out->td_status = st;
     out->pid_scale = 1.0;
     int integrate = in->integrate;
-    if (!cspr_status_is_success(st)) {
-        /* f_ff + f_PID is not balanceable within [t_min, t_max]. The feedforward alone first (solved afresh if this
-         * tick did not), then the largest fraction alpha of the PID wrench that is (at most 10 TD calls): the
-         * correction saturates instead of vanishing, and the integrator is frozen (anti-windup); if no fraction is
-         * feasible it is bled, so that a wind-up that made the wrench infeasible unwinds (dropping the PID and
-         * holding a wound-up integrator kept the wrench infeasible for good: 158 456 ticks of failure and a
-         * platform held 61 mm off). */
-        integrate = 0;
+    /* with the motor-side share the TD's fraction alpha need not be the largest feasible one (the remainder is
+     * applied anyway): it moves by at most CSPR_PID_ALPHA_RATE per tick, also back to 1 after a saturation, so the
+     * TD's tensions stay continuous (the largest feasible alpha sits where the polygon vanishes, and its centroid
+     * jumped by up to 27 N per tick between a vanishing and a larger polygon as the search landed) */
+    const int smooth = cfg->motor_side_limit > 0.0;
+    const int full_ok = cspr_status_is_success(st);
+    if (!full_ok || (smooth && c->alpha_prev + CSPR_PID_ALPHA_RATE < 1.0)) {
+        /* f_ff + f_PID is not balanceable within [t_min, t_max] (or alpha is returning to 1). The feedforward alone
+         * first (solved afresh if this tick did not), then a fraction alpha of the PID wrench that is: the one
+         * next to the previous tick's if feasible, else the largest (at most 10 TD calls): the correction saturates
+         * instead of vanishing, and the integrator is frozen (anti-windup) unless the motor-side share applies the
+         * rest; if no fraction is feasible it is bled, so that a wind-up that made the wrench infeasible unwinds
+         * (dropping the PID and holding a wound-up integrator kept the wrench infeasible for good: 158 456 ticks
+         * of failure and a platform held 61 mm off). */
+        if (!full_ok) integrate = 0;
         if (!have_ff) st_ff = cspr_td_solve_factored(&qr, out->f_ff, md->t_min, md->t_max, &c->warm_ff, &td_ff);
         if (cspr_status_is_success(st_ff)) {
             double lo = 0.0, hi = 1.0, f_try[6];
             cspr_td_result td_try;
-            td = td_ff;
-            st = st_ff;
-            /* geometric search first (alpha = 1/2, 1/4, ... 1/2^CSPR_PID_SCALE_DOWN): a large error keeps a small
-             * but non-zero correction, so the platform is pulled back instead of held off; then bisection */
-            for (int it = 1; it <= CSPR_PID_SCALE_DOWN && lo == 0.0; ++it) {
-                const double a = ldexp(1.0, -it);
-                for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + a * f_pid[j];
-                const cspr_status s_try = cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
-                if (cspr_status_is_success(s_try)) lo = a, hi = 2.0 * a, td = td_try, st = s_try;
+            if (smooth) {
+                const double a0 = c->alpha_prev;
+                const double cand[3] = {a0 + CSPR_PID_ALPHA_RATE, a0, a0 - CSPR_PID_ALPHA_RATE};
+                for (int k = 0; k < 3 && lo == 0.0; ++k) {
+                    if (!(cand[k] > 0.0 && cand[k] < 1.0) || (k == 1 && a0 >= 1.0)) continue;
+                    for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + cand[k] * f_pid[j];
+                    const cspr_status s_try =
+                        cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
+                    if (cspr_status_is_success(s_try)) lo = cand[k], td = td_try, st = s_try;
+                }
             }
-            for (int it = 0; it < CSPR_PID_SCALE_ITER && lo > 0.0; ++it) {
-                const double mid = 0.5 * (lo + hi);
-                for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + mid * f_pid[j];
-                const cspr_status s_try = cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
-                if (cspr_status_is_success(s_try)) lo = mid, td = td_try, st = s_try;
-                else hi = mid;
+            if (lo == 0.0 && full_ok) lo = 1.0; /* returning, the step infeasible: the full correction (td kept) */
+            if (lo == 0.0) {
+                td = td_ff;
+                st = st_ff;
+                /* geometric search (alpha = 1/2, 1/4, ... 1/2^CSPR_PID_SCALE_DOWN): a large error keeps a small but
+                 * non-zero correction, so the platform is pulled back instead of held off; then bisection */
+                for (int it = 1; it <= CSPR_PID_SCALE_DOWN && lo == 0.0; ++it) {
+                    const double a = ldexp(1.0, -it);
+                    for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + a * f_pid[j];
+                    const cspr_status s_try =
+                        cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
+                    if (cspr_status_is_success(s_try)) lo = a, hi = 2.0 * a, td = td_try, st = s_try;
+                }
+                for (int it = 0; it < CSPR_PID_SCALE_ITER && lo > 0.0; ++it) {
+                    const double mid = 0.5 * (lo + hi);
+                    for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + mid * f_pid[j];
+                    const cspr_status s_try =
+                        cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
+                    if (cspr_status_is_success(s_try)) lo = mid, td = td_try, st = s_try;
+                    else hi = mid;
+                }
             }
-            out->pid_scale = lo;
-            /* alpha = 0 is a failure (the supervisor stops): no motor-side share then, the PID is dropped */
-            const double beta = lo > 0.0 ? motor_side(c, &qr, f_pid, 1.0 - lo, out->motor_side) : 0.0;
-            out->motor_side_scale = beta;
-            if (beta == 1.0 && lo > 0.0) integrate = in->integrate; /* the whole correction applied: no wind-up */
-            for (int j = 0; j < 6; ++j) {
-                out->f[j] = out->f_ff[j] + lo * f_pid[j];
-                /* alpha = 0: the integrator's wind-up is what is infeasible: bleed it */
-                if (lo == 0.0) c->integral[j] *= CSPR_PID_BLEED;
+            if (lo < 1.0) {
+                out->pid_scale = lo;
+                /* alpha = 0 is a failure (the supervisor stops): no motor-side share then, the PID is dropped */
+                const double beta = lo > 0.0 ? motor_side(c, &qr, f_pid, 1.0 - lo, out->motor_side) : 0.0;
+                out->motor_side_scale = beta;
+                integrate = (beta == 1.0 && lo > 0.0) ? in->integrate : 0; /* all of it applied: no wind-up */
+                for (int j = 0; j < 6; ++j) {
+                    out->f[j] = out->f_ff[j] + lo * f_pid[j];
+                    /* alpha = 0: the integrator's wind-up is what is infeasible: bleed it */
+                    if (lo == 0.0) c->integral[j] *= CSPR_PID_BLEED;
+                }
+                if (lo > 0.0) {
+                    out->faults |= CSPR_CTRL_FAULT_PID_SCALED;
+                } else {
+                    out->faults |= CSPR_CTRL_FAULT_TD_FAILED | CSPR_CTRL_FAULT_PID_DROPPED;
+                }
             }
-            if (lo > 0.0) {
-                out->faults |= CSPR_CTRL_FAULT_PID_SCALED;
-            } else {
-                out->faults |= CSPR_CTRL_FAULT_TD_FAILED | CSPR_CTRL_FAULT_PID_DROPPED;
-            }
-        } else {
+        } else if (!full_ok) {
             out->faults |= CSPR_CTRL_FAULT_TD_FAILED;
             st = st_ff;
         }
     }
+    c->alpha_prev = out->pid_scale;
     if (cspr_status_is_success(st)) {
         for (int i = 0; i < m; ++i) out->tensions[i] = c->t_last[i] = td.tensions[i];
         out->n_vertices = td.n_vertices;

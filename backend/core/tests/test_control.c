@@ -1034,7 +1034,7 @@ static void test_controller_random(int count)
     int n_ok = 0, n_pid_dropped = 0, n_hold = 0, n_rejected = 0, n_invalid = 0, bad_bounds = 0, bad_policy = 0;
     int n_scaled = 0;
     int bad_torque = 0, bad_residual = 0;
-    double t_prev[8];
+    double t_prev[8], alpha_prev = 1.0;
     memcpy(t_prev, t0, sizeof t_prev);
     double worst_res = 0.0;
     for (int k = 0; k < count; ++k) {
@@ -1070,7 +1070,7 @@ static void test_controller_random(int count)
             arr[(k / 32) % 6] = (k % 3) ? NAN : -INFINITY;
         }
         in.integrate = (k % 5) != 0;
-        if (k % 3 != 0) cspr_controller_reset(&c, t_prev); /* else keep the filters and integrator running */
+        if (k % 3 != 0) cspr_controller_reset(&c, t_prev), alpha_prev = 1.0; /* else keep filters, integrator */
         cspr_controller_output out;
         memset(&out, 0, sizeof out);
         const cspr_status st = cspr_controller_step(&c, &in, &out);
@@ -1100,9 +1100,11 @@ static void test_controller_random(int count)
                 if (maxdiff(out.tensions, t_prev, 8) != 0.0) ++bad_policy;
             }
         } else if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
-            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible */
+            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible; f_ff + f_PID infeasible,
+             * or feasible again while alpha returns to 1 (at most CSPR_PID_ALPHA_RATE above the previous tick's) */
             ++n_scaled;
-            if (cspr_status_is_success(out.td_status) || !(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
+            if (!(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
+            if (cspr_status_is_success(out.td_status) && !(out.pid_scale <= alpha_prev + 0.01 + 1e-12)) ++bad_policy;
             if (!(out.motor_side_scale > 0.0 && out.motor_side_scale <= 1.0)) ++bad_policy;
         } else {
             ++n_ok;
@@ -1129,6 +1131,7 @@ static void test_controller_random(int count)
             if (r / sc > 1e-8) ++bad_residual;
         }
         memcpy(t_prev, out.tensions, sizeof t_prev);
+        alpha_prev = out.pid_scale; /* the controller's own memory of it */
     }
     CHECK(bad_bounds == 0, "%d ticks with commanded tensions outside [t_min, t_max]", bad_bounds);
     CHECK(bad_torque == 0, "%d non-finite or over-limit torques", bad_torque);
@@ -1197,7 +1200,11 @@ static void test_controller_policy(void)
             res = fmax(res, fabs(acc - beta * (1.0 - alpha) * f_pid));
             sc = fmax(sc, fabs(f_pid));
         }
-        for (int i = 0; i < 8; ++i) worst_tau = fmax(worst_tau, fabs(out.motor_side[i]) - ms.dry[i]);
+        double max_tau = 0.0;
+        for (int i = 0; i < 8; ++i) {
+            worst_tau = fmax(worst_tau, fabs(out.motor_side[i]) - ms.dry[i]);
+            max_tau = fmax(max_tau, fabs(out.motor_side[i]));
+        }
         CHECK(beta > 0.0 && beta <= 1.0 && res / sc < 1e-9 && worst_tau <= 1e-12,
               "motor-side share: beta %g, wrench residual %.3g, |tau| - F_s up to %.3g N m", beta, res / sc, worst_tau);
         const cspr_controller_output with = out;
@@ -1221,7 +1228,7 @@ static void test_controller_policy(void)
                   worst_ff < 1e-9,
               "motor_side_limit 0: no share (max %g N m), winch feedforward differs by %.3g N m", any, worst_ff);
         printf("failure policy: PID scaled to %.4f, %.3f of the remainder at the motors (max %.3f N m of F_s %.1f N m)\n",
-               alpha, beta, worst_tau + ms.dry[0], ms.dry[0]);
+               alpha, beta, max_tau, ms.dry[0]);
     }
     cspr_controller_input acc = in;
     acc.xdd_d[2] = -50.0; /* 5 g downwards: the cables would have to push */

@@ -17,7 +17,9 @@
  *      motor-side torque (winch dry friction without its feedforward: an unwinding cable then carries F_s / r more
  *      than its commanded tension, which the TD, bounding the commanded tension, cannot give); the cables' tensions
  *      stay the TD's, W t = f_ff + alpha f_PID with t in [t_min, t_max]. The integrator keeps integrating only when
- *      the whole remainder was applied (beta = 1);
+ *      the whole remainder was applied (beta = 1). With the share on, alpha moves by at most 0.01 per tick (the
+ *      previous tick's +-0.01 if feasible, else the search above), also back to 1 once f_ff + f_PID is feasible
+ *      again, so that the TD's tensions stay continuous;
  *   2. else (alpha = 0) the feedforward wrench's tensions, and the integrator bled by 1 % per tick: flags
  *      CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
  *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
@@ -36,7 +38,8 @@
 #define CSPR_CTRL_FAULT_TD_HOLD 4         /* held the last admissible tensions */
 #define CSPR_CTRL_FAULT_TORQUE_LIMIT 8    /* a motor torque was clamped to its limit */
 #define CSPR_CTRL_FAULT_KINEMATICS 16     /* IK / W failed at x_d (degenerate geometry, rank) */
-#define CSPR_CTRL_FAULT_PID_SCALED 32     /* f_ff + f_PID infeasible: used f_ff + alpha f_PID, 0 < alpha < 1 (no stop) */
+#define CSPR_CTRL_FAULT_PID_SCALED 32     /* the TD used f_ff + alpha f_PID, 0 < alpha < 1 (no stop): f_ff + f_PID
+                                           * infeasible, or alpha returning to 1 after that */
 #define CSPR_CTRL_FAULT_COUNT 6           /* number of fault bits above */
 
 /* Name of fault bit index k (bit 1 << k): "td_failed", "pid_dropped", ...; "unknown" out of range. The one table. */
@@ -75,6 +78,7 @@ typedef struct {
     double t_last[CSPR_MAX_CABLES];/* last admissible tensions [N] */
     double f_bias[6];             /* static wrench the model misses, added to f_ff [N, N m] (estimate_bias) */
     double t_stretch[CSPR_MAX_CABLES]; /* low-passed tensions for the stretch compensation [N] */
+    double alpha_prev;            /* the TD's PID fraction of the previous tick (pid_scale; 1 after init, reset) */
     int have_prev;
     int64_t tick;                 /* steps since init */
 } cspr_controller;
