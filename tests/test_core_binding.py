@@ -151,3 +151,41 @@ def test_the_service_remembers_how_the_last_motion_ended_in_svc_info_and_the_sta
         assert state["last_motion"]["id"] == 41 and state["last_motion"]["outcome"] == "completed"
     finally:
         _core.svc_stop(svc)
+
+
+def test_the_loop_counts_every_period_as_a_tick_or_a_skipped_one_in_svc_info_and_the_state() -> None:
+    """Issue #11 item 5: after an overrun the loop skips the missed deadlines (counted), it does not run them back to
+    back. Over a wall-clock interval of the running service loop, ticks + skipped_periods grows by the number of
+    periods in it (on this loaded machine overruns happen; ticks alone would fall short of the periods then), and
+    the state message carries the same counters."""
+    from cspr.bus import BusConfig
+    from cspr.core_service import ControlService
+    from cspr.robot import Robot
+
+    cs = ControlService(Robot.load("cogiro"), BusConfig())
+    svc = cs._svc
+    rate = cs.opt.rate_hz
+    assert _core.svc_start(svc)["status"] == 0
+    try:
+        assert _wait(lambda: _core.svc_info(svc)["ticks"] > 100)
+        a, t_a = _core.svc_info(svc), time.monotonic()
+        time.sleep(1.0)
+        b, t_b = _core.svc_info(svc), time.monotonic()
+        state = cs.state_message()
+    finally:
+        _core.svc_stop(svc)
+    periods = (t_b - t_a) * rate
+    counted = (b["ticks"] + b["skipped_periods"]) - (a["ticks"] + a["skipped_periods"])
+    skipped = b["skipped_periods"] - a["skipped_periods"]
+    print(
+        f"\nloop over {t_b - t_a:.3f} s: {b['ticks'] - a['ticks']} ticks, {skipped} skipped after "
+        f"{b['overruns'] - a['overruns']} overruns, {periods:.0f} periods"
+    )
+    # the reads themselves are not atomic with the loop: a few periods either way, and a stall still under way at
+    # the second read is counted only when it ends (up to 40 periods, 20 ms, allowed)
+    assert abs(counted - periods) <= 0.01 * periods + 40
+    assert b["skipped_periods"] >= b["overruns"] >= 0  # an overrun skips at least the deadline it ran over
+    contract.validate("state", state)
+    loop = state["loop"]
+    assert set(loop) == {"ticks", "overruns", "skipped_periods"}
+    assert loop["ticks"] >= b["ticks"] and loop["skipped_periods"] >= b["skipped_periods"]

@@ -405,6 +405,7 @@ class ControlService:
             # the planned path while a motion is loaded or under way (the loop's mode now, not the last telemetry's)
             motion_path_id=self._loaded_motion if mode in MOTION_MODES else 0,
             motion_waypoints=self._motion_paths.get(self._loaded_motion),
+            loop=info,  # ticks, overruns, skipped_periods (after overruns, never run back to back)
         )
 
     def _on_state(self, query: object) -> None:

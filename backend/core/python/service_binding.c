@@ -239,9 +239,12 @@ PyObject *cspr_py_svc_info(PyObject *self, PyObject *cap)
     int last_outcome;
     double last_t;
     cspr_service_last_motion(svc, &last_id, &last_outcome, &last_t);
-    return Py_BuildValue("{s:s,s:L,s:L,s:K,s:K,s:K,s:K,s:i,s:L,s:s,s:d}", "mode",
+    /* skipped_periods: deadlines the loop skipped after overruns (never run late, back to back): with ticks, every
+     * period since start (docs/control.md, Real-time loop) */
+    return Py_BuildValue("{s:s,s:L,s:L,s:L,s:K,s:K,s:K,s:K,s:i,s:L,s:s,s:d}", "mode",
                          cspr_mode_name(atomic_load(&svc->shared_mode)), "ticks", (long long)atomic_load(&svc->ticks),
-                         "overruns", (long long)atomic_load(&svc->loop.overruns), "telemetry_dropped",
+                         "overruns", (long long)atomic_load(&svc->loop.overruns), "skipped_periods",
+                         (long long)atomic_load(&svc->loop.skipped), "telemetry_dropped",
                          (unsigned long long)atomic_load(&svc->tel_ring.dropped), "events_dropped",
                          (unsigned long long)atomic_load(&svc->event_ring.dropped), "replies_dropped",
                          (unsigned long long)atomic_load(&svc->reply_ring.dropped), "commands_dropped",

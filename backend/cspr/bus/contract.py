@@ -785,12 +785,14 @@ def make_state(
     motion_path_id: int = 0,
     motion_waypoints: Sequence[Sequence[float]] | None = None,
     wall_time: float | None = None,
+    loop: Mapping[str, int] | None = None,
 ) -> dict:
     """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min).
     ``last_motion`` is the last finished motion (id, its job id, outcome one of MOTION_OUTCOMES, loop time t [s]),
     or null while none has finished (last_motion_id 0 or last_motion_outcome "", as the C core reports it).
     ``motion`` is the current motion's planned path (motion ``motion_path_id``, its ``motion_waypoints`` in rad, the
-    first row the pose it started from), or null without one."""
+    first row the pose it started from), or null without one. ``loop`` is the real-time loop's ``ticks``,
+    ``overruns`` and ``skipped_periods`` since start (``_core.svc_info``), left out when not given."""
     last_motion = None
     if last_motion_id and last_motion_outcome:
         last_motion = {
@@ -799,7 +801,7 @@ def make_state(
             "outcome": last_motion_outcome,
             "t": float(last_motion_t),
         }
-    return {
+    msg = {
         "schema": schema_name("state"),
         "robot_id": robot_id,
         "t": float(t),
@@ -824,3 +826,6 @@ def make_state(
             else None
         ),
     }
+    if loop is not None:
+        msg["loop"] = {k: int(loop[k]) for k in ("ticks", "overruns", "skipped_periods")}
+    return msg
