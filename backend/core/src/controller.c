@@ -330,7 +330,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     /* with the motor-side share the TD's fraction alpha need not be the largest feasible one (the remainder is
      * applied anyway): it moves by at most CSPR_PID_ALPHA_RATE per tick, also back to 1 after a saturation, so the
      * TD's tensions stay continuous (the largest feasible alpha sits where the polygon vanishes, and its centroid
-     * jumped by up to 27 N per tick between a vanishing and a larger polygon as the search landed) */
+     * jumped between a vanishing and a larger polygon as the search landed: Table I with friction x1.2, 7.1 N per
+     * tick, 0.6 N with the rate) */
     const int smooth = cfg->motor_side_limit > 0.0;
     const int full_ok = cspr_status_is_success(st);
     if (!full_ok || (smooth && c->alpha_prev + CSPR_PID_ALPHA_RATE < 1.0)) {
