@@ -116,6 +116,7 @@ bench: build system-deps
 	$(PY) bench/bench_td.py
 	$(PY) bench/bench_control.py
 	$(PY) bench/control_margins.py --out out/control_margins.png
+	$(PY) bench/control_oscillation.py --out out/control_oscillation.png
 	$(PY) bench/bench_messages.py
 	$(PY) bench/bench_bus.py
 	$(PY) bench/bench_jobs.py

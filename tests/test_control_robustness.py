@@ -31,6 +31,7 @@ from cspr.simulation import (
     Mismatch,
     SimConfig,
     Simulator,
+    random_rotated_waypoints,
     waypoints_from_degrees,
 )
 from scipy.signal import butter, sosfiltfilt
@@ -118,21 +119,6 @@ def test_bias_estimate_off_sags_at_start(robot: Robot) -> None:
     assert off["tracking_error_max_mm"] > 3.0 * on["tracking_error_max_mm"]
 
 
-def _random_rotated(seed: int, n: int = 4) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    rows = [(0.0, 0.0, 2.2, 0.0, 0.0, 0.0)]
-    for _ in range(n):
-        rows.append(
-            (
-                float(rng.uniform(-1.0, 1.0)),
-                float(rng.uniform(-1.0, 1.0)),
-                float(rng.choice([1.8, 2.2, 2.6])),
-                *(float(a) for a in rng.uniform(-10.0, 10.0, 3)),
-            )
-        )
-    return waypoints_from_degrees(rows)
-
-
 BAND = butter(4, [3.0, 20.0], btype="band", fs=1.0 / DT, output="sos")
 
 
@@ -152,7 +138,7 @@ def test_random_rotated_waypoints_no_oscillation(robot: Robot, seed: int) -> Non
     """Issue #11 item 3: seeded random rotated waypoints (tilts up to +-10 deg, heights 1.8 / 2.2 / 2.6 m). Fails on
     oscillation (peak-to-peak of the 3-20 Hz band of the simulated tensions, per second, and its growth towards a
     waypoint) or on tracking above the limits."""
-    wp = _random_rotated(seed)
+    wp = random_rotated_waypoints(seed)
     sim = Simulator(robot, wp)
     res = sim.run(log_every=1, hold_s=0.5)
     c, s = res.columns, res.summary
@@ -174,7 +160,7 @@ def test_oscillation_check_fails_with_a_bad_gain(robot: Robot) -> None:
     margin is smaller) grows a 6 Hz oscillation far above the limit (measured 613 N p-p; 8.5 N with the defaults)."""
     g = ControllerGains()
     bad = ControllerGains(kp=[10 * v for v in g.kp], ki=[10 * v for v in g.ki], kd=[10 * v for v in g.kd])
-    res = Simulator(robot, _random_rotated(11), gains=bad).run(log_every=1, hold_s=0.5)
+    res = Simulator(robot, random_rotated_waypoints(11), gains=bad).run(log_every=1, hold_s=0.5)
     ptp = _band_ptp(robot, res.columns)
     k = int(np.argmax(ptp)) + 1  # that second of the run (the first is left out)
     sec = int(1.0 / DT)

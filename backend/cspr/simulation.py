@@ -218,6 +218,24 @@ def waypoints_from_degrees(rows: Sequence[Sequence[float]]) -> np.ndarray:
     return out
 
 
+def random_rotated_waypoints(seed: int, n: int = 4) -> np.ndarray:
+    """A seeded random motion for the stability checks (tests and bench/control_oscillation.py): from
+    (0, 0, 2.2 m, level), n waypoints with x, y uniform in [-1, 1] m, z one of 1.8 / 2.2 / 2.6 m and the three
+    angles uniform in [-10, 10] deg; returned in m and rad, (n + 1, 6)."""
+    rng = np.random.default_rng(seed)
+    rows = [(0.0, 0.0, 2.2, 0.0, 0.0, 0.0)]
+    for _ in range(n):
+        rows.append(
+            (
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.choice([1.8, 2.2, 2.6])),
+                *(float(a) for a in rng.uniform(-10.0, 10.0, 3)),
+            )
+        )
+    return waypoints_from_degrees(rows)
+
+
 def _pose_for_humans(p: np.ndarray) -> np.ndarray:
     q = np.array(p, dtype=float)
     q[3:] = np.degrees(q[3:])
