@@ -382,7 +382,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"simulated {s['duration_s']:.2f} s (motion {s['motion_duration_s']:.2f} s), {s['steps']} steps at "
         f"{sim.config.rate_hz:g} Hz in {s['wall_s']:.2f} s wall ({s['realtime_factor']:.1f}x real time)"
     )
-    print(f"TD failures: {s['td_failures']} (PID dropped on {s['pid_dropped_samples']} logged ticks)")
+    print(
+        f"TD failures: {s['td_failures']} (PID dropped on {s['pid_dropped_samples']} logged ticks); PID saturated on "
+        f"{s['pid_scaled_ticks']} ticks, {s['motor_side_ticks']} of them with the remainder at the motors"
+    )
     print(
         f"commanded tensions: {s['min_tension_N']:.1f} .. {s['max_tension_N']:.1f} N, max step "
         f"{s['max_tension_step_N']:.3f} N per tick; simulated min {s['min_simulated_tension_N']:.1f} N"
