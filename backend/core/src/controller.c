@@ -22,6 +22,7 @@ const char *cspr_ctrl_fault_name(int k) { return (k >= 0 && k < CSPR_CTRL_FAULT_
 #define STRETCH_DECIMATION 4 /* ticks between refreshes of the feedforward tensions used for the stretch */
 #define CSPR_PID_SCALE_DOWN 8 /* halvings of the PID fraction tried when f_ff + f_PID is infeasible (down to 1/256) */
 #define CSPR_PID_SCALE_ITER 2 /* then bisection steps between the first feasible fraction and twice it */
+#define CSPR_PID_ALPHA_MARGIN 5.0 /* [N] */
 #define CSPR_PID_ALPHA_RATE 0.01 /* largest change of the TD's PID fraction per tick with the motor-side share (0 to 1
                                   * in 50 ms at 2 kHz) */
 #define CSPR_PID_BLEED 0.99   /* integrator factor per tick while even 1/256 of the PID is infeasible (time constant
@@ -355,7 +356,10 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
                     for (int j = 0; j < 6; ++j) f_try[j] = out->f_ff[j] + cand[k] * f_pid[j];
                     const cspr_status s_try =
                         cspr_td_solve_factored(&qr, f_try, md->t_min, md->t_max, &c->warm, &td_try);
-                    if (cspr_status_is_success(s_try)) lo = cand[k], td = td_try, st = s_try;
+                    /* a larger share only onto a polygon with room (its centroid CSPR_PID_ALPHA_MARGIN from the
+                     * edge): near the edge the polygon is a sliver whose centroid moves fast with alpha */
+                    if (cspr_status_is_success(s_try) && (k > 0 || td_try.margin_lambda >= CSPR_PID_ALPHA_MARGIN))
+                        lo = cand[k], td = td_try, st = s_try;
                 }
             }
             if (lo == 0.0 && full_ok) lo = 1.0; /* returning, the step infeasible: the full correction (td kept) */

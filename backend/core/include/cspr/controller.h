@@ -18,8 +18,9 @@
  *      than its commanded tension, which the TD, bounding the commanded tension, cannot give); the cables' tensions
  *      stay the TD's, W t = f_ff + alpha f_PID with t in [t_min, t_max]. The integrator keeps integrating only when
  *      the whole remainder was applied (beta = 1). With the share on, alpha moves by at most 0.01 per tick (the
- *      previous tick's +-0.01 if feasible, else the search above), also back to 1 once f_ff + f_PID is feasible
- *      again, so that the TD's tensions stay continuous;
+ *      previous tick's + 0.01 if its polygon leaves the centroid 5 N of room, else the same, else - 0.01, else the
+ *      search above), also back to 1 once f_ff + f_PID is feasible again, so that the TD's tensions stay
+ *      continuous;
  *   2. else (alpha = 0) the feedforward wrench's tensions, and the integrator bled by 1 % per tick: flags
  *      CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
  *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
