@@ -3,7 +3,8 @@
  * matrix and its time derivatives, the joint inverse kinematics (finite differences), the simulated plant (static
  * hold, conservative oscillation, slack, Coulomb stiction, encoder quantisation, bad input) and the controller
  * (configuration checks, a model it cannot run refused, bad input, tensions always admissible, the TD failure
- * policy) and the real-time loop's overrun rule (missed deadlines skipped, counted).
+ * policy, the motor-side share of a saturated correction) and the real-time loop's overrun rule (missed deadlines
+ * skipped, counted).
  * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000). */
 #include <math.h>
 #include <stdint.h>
