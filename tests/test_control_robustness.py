@@ -176,7 +176,7 @@ def test_without_dry_friction_feedforward_finishes(robot: Robot) -> None:
     """Issue #11 item 2: without dry-friction feedforward Table I finishes, worse tracked (the paper's observation,
     Sec. IV-B), not failed. Every logged tick's commanded tensions balance the TD's wrench (W(x_d) t = f) within
     [t_min, t_max]; the part of the correction the cables cannot carry went to the motors (within F_s each), no
-    cable went slack. Bounds: peak < 15 mm, rms < 2.5 mm (measured 10.6 / 1.64 mm), and at least 10x the peak with
+    cable went slack. Bounds: peak < 15 mm, rms < 2.5 mm (measured 11.2 / 1.67 mm), and at least 10x the peak with
     the feedforward (0.24 mm)."""
     wp = waypoints_from_degrees(TABLE1_WAYPOINTS_DEG)
     res = Simulator(robot, wp, gains=ControllerGains(dry_friction_ff=False)).run(log_every=20)
@@ -196,8 +196,9 @@ def test_without_dry_friction_feedforward_finishes(robot: Robot) -> None:
     assert s["min_margin_to_t_min_N"] >= 0.0 and s["min_margin_to_t_max_N"] >= 0.0
     assert s["slack_ticks"] == 0 and s["min_simulated_tension_N"] > 0.0
     assert not np.any(faults & (FAULT_TD_HOLD | FAULT_TD_FAILED))
-    # the saturated ticks are the ones that used the motor-side share: without it the same run does not finish
-    assert s["pid_scaled_ticks"] > 0 and s["motor_side_ticks"] == s["pid_scaled_ticks"]
+    # most saturated ticks used the motor-side share (the others: a winding winch near t_min, whose cable the share
+    # would have taken below t_min, blocked it); without it the same run does not finish (the test below)
+    assert 0.5 * s["pid_scaled_ticks"] < s["motor_side_ticks"] <= s["pid_scaled_ticks"]
     t_cmd, f = c["t_cmd"], c["f"]
     assert np.all(t_cmd >= robot.t_min - 1e-9) and np.all(t_cmd <= robot.t_max + 1e-9)
     worst = 0.0

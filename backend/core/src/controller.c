@@ -189,23 +189,37 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
     return clamped;
 }
 
-/* The motor-side share of the PID remainder: tau_i = r_i (W+ (share f_pid))_i, scaled by beta in [0, 1] so that
- * |tau_i| <= motor_side_limit F_s,i for every motor; returns beta (0 when off). */
+/* The motor-side share of the PID remainder: tau_i = r_i (W+ (share f_pid))_i, scaled by one beta in [0, 1] (the
+ * share's wrench keeps its direction) so that for every motor |tau_i| <= motor_side_limit F_s,i and the cable's
+ * expected tension stays in [t_min, t_max] (or no further out than without the share): the commanded tension t_cmd,i
+ * plus tau_i / r_i less the dry friction the torque does not cancel, F_s,i sgn(q'_i) without the feedforward,
+ * expected from the sign of the intended motion (the feedforward's sliding variable). So an unwinding winch may
+ * get up to F_s,i below r t_min (its friction adds that to the cable), a winding one none below r (t_min + F_s / r).
+ * Returns beta (0 when off). */
 static double motor_side(const cspr_controller *c, const cspr_qr_wt *qr, const double f_pid[6], double share,
-                         double tau[])
+                         const double t_cmd[], const cspr_controller_output *o, double tau[])
 {
     const cspr_robot_model *md = &c->model;
+    const cspr_controller_config *cfg = &c->cfg;
     const int m = md->m;
     memset(tau, 0, sizeof(double) * (size_t)m);
-    if (!(c->cfg.motor_side_limit > 0.0) || !(share > 0.0)) return 0.0;
+    if (!(cfg->motor_side_limit > 0.0) || !(share > 0.0)) return 0.0;
     double g[6], dt_rem[CSPR_MAX_CABLES];
     for (int j = 0; j < 6; ++j) g[j] = share * f_pid[j];
     cspr_qr_wt_pinv_apply(qr, g, dt_rem); /* minimum-norm tension change with that wrench [N] */
     double beta = 1.0;
     for (int i = 0; i < m; ++i) {
         tau[i] = cspr_tx_torque(md, i, dt_rem[i]);
-        const double lim = c->cfg.motor_side_limit * md->dry[i];
+        const double lim = cfg->motor_side_limit * md->dry[i];
+        const double rho =
+            cfg->dry_friction_ff
+                ? 0.0
+                : md->dry[i] * tanh((o->qd_d[i] + cfg->friction_error_gain * o->dq[i]) / cfg->friction_epsilon);
+        const double lo = cspr_dmin(0.0, cspr_tx_torque(md, i, md->t_min[i] - t_cmd[i]) + rho); /* [N m] */
+        const double hi = cspr_dmax(0.0, cspr_tx_torque(md, i, md->t_max[i] - t_cmd[i]) + rho);
         if (fabs(tau[i]) * beta > lim) beta = lim / fabs(tau[i]);
+        if (tau[i] * beta < lo) beta = lo / tau[i]; /* tau < lo <= 0 */
+        if (tau[i] * beta > hi) beta = hi / tau[i]; /* tau > hi >= 0 */
     }
     for (int i = 0; i < m; ++i) tau[i] *= beta;
     return beta;
@@ -387,7 +401,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
             if (lo < 1.0) {
                 out->pid_scale = lo;
                 /* alpha = 0 is a failure (the supervisor stops): no motor-side share then, the PID is dropped */
-                const double beta = lo > 0.0 ? motor_side(c, &qr, f_pid, 1.0 - lo, out->motor_side) : 0.0;
+                const double beta =
+                    lo > 0.0 ? motor_side(c, &qr, f_pid, 1.0 - lo, td.tensions, out, out->motor_side) : 0.0;
                 out->motor_side_scale = beta;
                 integrate = (beta == 1.0 && lo > 0.0) ? in->integrate : 0; /* all of it applied: no wind-up */
                 for (int j = 0; j < 6; ++j) {

@@ -1106,17 +1106,21 @@ static void test_controller_random(int count)
             ++n_scaled;
             if (!(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
             if (cspr_status_is_success(out.td_status) && !(out.pid_scale <= alpha_prev + 0.01 + 1e-12)) ++bad_policy;
-            if (!(out.motor_side_scale > 0.0 && out.motor_side_scale <= 1.0)) ++bad_policy;
+            if (!(out.motor_side_scale >= 0.0 && out.motor_side_scale <= 1.0)) ++bad_policy;
         } else {
             ++n_ok;
             if (!cspr_status_is_success(out.td_status)) ++bad_policy;
             if (out.faults & (CSPR_CTRL_FAULT_PID_DROPPED | CSPR_CTRL_FAULT_TD_HOLD)) ++bad_policy;
         }
-        /* the motor-side share only with a scaled PID, and never above the winch's dry friction */
-        for (int i = 0; i < 8; ++i)
+        /* the motor-side share only with a scaled PID, never above the winch's dry friction, and (with the friction
+         * feedforward, as here) never taking the cable's expected tension t + tau / r out of [t_min, t_max] */
+        for (int i = 0; i < 8; ++i) {
+            const double t_exp = out.tensions[i] + out.motor_side[i] / md.r[i];
             if (fabs(out.motor_side[i]) > md.dry[i] + 1e-12 ||
-                (out.motor_side[i] != 0.0 && !(out.faults & CSPR_CTRL_FAULT_PID_SCALED)))
+                (out.motor_side[i] != 0.0 && !(out.faults & CSPR_CTRL_FAULT_PID_SCALED)) ||
+                t_exp < md.t_min[i] - 1e-9 || t_exp > md.t_max[i] + 1e-9)
                 ++bad_policy;
+        }
         if (!(out.faults & CSPR_CTRL_FAULT_TD_HOLD)) {
             /* W(x_d) t = f */
             double W[48];
