@@ -98,6 +98,9 @@ class ControllerGains(_Strict):
     dry_friction_ff: bool = True
     elasticity_ff: bool = True
     stretch_cutoff_hz: float = Field(default=20.0, gt=0.0, le=1000.0)  # low-pass of the tension for the stretch
+    # [-] the PID remainder the TD cannot balance goes to the motors (W+ of it, outside the TD) up to this fraction
+    # of each winch's dry friction torque; 0 drops it (the correction is only scaled)
+    motor_side_limit: float = Field(default=1.0, ge=0.0, le=10.0)
 
     _kp = field_validator("kp")(classmethod(lambda cls, v: _six("kp", 0.0, 1e8)(v)))
     _ki = field_validator("ki")(classmethod(lambda cls, v: _six("ki", 0.0, 1e9)(v)))
@@ -215,6 +218,24 @@ def waypoints_from_degrees(rows: Sequence[Sequence[float]]) -> np.ndarray:
     return out
 
 
+def random_rotated_waypoints(seed: int, n: int = 4) -> np.ndarray:
+    """A seeded random motion for the stability checks (tests and bench/control_oscillation.py): from
+    (0, 0, 2.2 m, level), n waypoints with x, y uniform in [-1, 1] m, z one of 1.8 / 2.2 / 2.6 m and the three
+    angles uniform in [-10, 10] deg; returned in m and rad, (n + 1, 6)."""
+    rng = np.random.default_rng(seed)
+    rows = [(0.0, 0.0, 2.2, 0.0, 0.0, 0.0)]
+    for _ in range(n):
+        rows.append(
+            (
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.uniform(-1.0, 1.0)),
+                float(rng.choice([1.8, 2.2, 2.6])),
+                *(float(a) for a in rng.uniform(-10.0, 10.0, 3)),
+            )
+        )
+    return waypoints_from_degrees(rows)
+
+
 def _pose_for_humans(p: np.ndarray) -> np.ndarray:
     q = np.array(p, dtype=float)
     q[3:] = np.degrees(q[3:])
@@ -315,6 +336,7 @@ class Simulator:
             "elasticity_ff": int(g.elasticity_ff),
             "stretch_cutoff_hz": g.stretch_cutoff_hz,
             "friction_error_gain": g.friction_error_gain,
+            "motor_side_limit": g.motor_side_limit,
         }
         c = self.config
         sim_cfg = {
@@ -497,6 +519,7 @@ class Simulator:
             "slack_ticks": int(k["slack_ticks"]),
             "pid_scaled_ticks": int(k["pid_scaled_ticks"]),
             "governor_ticks": int(k["governor_ticks"]),
+            "motor_side_ticks": int(k["motor_side_ticks"]),
             "dt_s": dt,
             "t_min_N": t_min.tolist(),
             "t_max_N": list(self.ctrl_model["t_max"]),

@@ -97,7 +97,8 @@ int cspr_py_parse_ctrl(PyObject *d, cspr_controller_config *c)
         dict_int(d, "viscous_ff", &c->viscous_ff) < 0 || dict_int(d, "dry_friction_ff", &c->dry_friction_ff) < 0 ||
         dict_int(d, "elasticity_ff", &c->elasticity_ff) < 0 ||
         cspr_py_dict_double(d, "stretch_cutoff_hz", &c->stretch_cutoff_hz) < 0 ||
-        cspr_py_dict_double(d, "friction_error_gain", &c->friction_error_gain) < 0)
+        cspr_py_dict_double(d, "friction_error_gain", &c->friction_error_gain) < 0 ||
+        cspr_py_dict_double(d, "motor_side_limit", &c->motor_side_limit) < 0)
         return -1;
     return 0;
 }
@@ -290,7 +291,7 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
     cspr_drive_report rep;
     s->io.report(s->io.ctx, &rep);
     const cspr_sim_stats *k = &s->stats;
-    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L,s:{s:L,s:L,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:L,s:L,s:L}}",
+    return Py_BuildValue("{s:d,s:d,s:i,s:i,s:L,s:L,s:i,s:i,s:d,s:L,s:{s:L,s:L,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:L,s:L,s:L,s:L}}",
                          "t", s->t, "sigma", s->sigma, "phase", s->phase, "stop_reasons", s->sup.stop_reasons,
                          "td_failures", (long long)s->sup.td_failures, "torque_limit_ticks",
                          (long long)s->sup.torque_limit_ticks, "slack_events", (int)rep.slack_events, "finished",
@@ -300,7 +301,8 @@ PyObject *cspr_py_sim_state(PyObject *self, PyObject *arg)
                          "err_ori_max", k->err_ori_max, "max_tension_step", k->max_tension_step, "min_margin_tmin",
                          k->min_margin_tmin, "min_margin_tmax", k->min_margin_tmax, "min_sim_tension",
                          k->min_sim_tension, "slack_ticks", (long long)k->slack_ticks, "pid_scaled_ticks",
-                         (long long)k->pid_scaled_ticks, "governor_ticks", (long long)k->governor_ticks);
+                         (long long)k->pid_scaled_ticks, "governor_ticks", (long long)k->governor_ticks,
+                         "motor_side_ticks", (long long)k->motor_side_ticks);
 }
 
 PyObject *cspr_py_sim_fields(PyObject *self, PyObject *noargs)

@@ -3,7 +3,8 @@
  * matrix and its time derivatives, the joint inverse kinematics (finite differences), the simulated plant (static
  * hold, conservative oscillation, slack, Coulomb stiction, encoder quantisation, bad input) and the controller
  * (configuration checks, a model it cannot run refused, bad input, tensions always admissible, the TD failure
- * policy) and the real-time loop's overrun rule (missed deadlines skipped, counted).
+ * policy, the motor-side share of a saturated correction) and the real-time loop's overrun rule (missed deadlines
+ * skipped, counted).
  * Built plainly and with ASan + UBSan by `make test`. Usage: test_control [random_count] (default 20000). */
 #include <math.h>
 #include <stdint.h>
@@ -887,6 +888,15 @@ static void test_controller_init(void)
     bad = cfg;
     bad.friction_error_gain = 0.0;
     CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_OK, "friction error gain 0");
+    const double bad_share[4] = {-1e-9, 10.5, NAN, INFINITY}; /* motor_side_limit: [0, 10] x F_s */
+    for (int k = 0; k < 4; ++k) {
+        bad = cfg;
+        bad.motor_side_limit = bad_share[k];
+        CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_INVALID_INPUT, "motor-side limit %g", bad_share[k]);
+    }
+    bad = cfg;
+    bad.motor_side_limit = 0.0;
+    CHECK(cspr_controller_init(&c, &md, &bad) == CSPR_OK, "motor-side limit 0 (off)");
     /* bad models */
     cspr_robot_model bm = md;
     bm.m = 5;
@@ -1025,7 +1035,7 @@ static void test_controller_random(int count)
     int n_ok = 0, n_pid_dropped = 0, n_hold = 0, n_rejected = 0, n_invalid = 0, bad_bounds = 0, bad_policy = 0;
     int n_scaled = 0;
     int bad_torque = 0, bad_residual = 0;
-    double t_prev[8];
+    double t_prev[8], alpha_prev = 1.0;
     memcpy(t_prev, t0, sizeof t_prev);
     double worst_res = 0.0;
     for (int k = 0; k < count; ++k) {
@@ -1061,7 +1071,7 @@ static void test_controller_random(int count)
             arr[(k / 32) % 6] = (k % 3) ? NAN : -INFINITY;
         }
         in.integrate = (k % 5) != 0;
-        if (k % 3 != 0) cspr_controller_reset(&c, t_prev); /* else keep the filters and integrator running */
+        if (k % 3 != 0) cspr_controller_reset(&c, t_prev), alpha_prev = 1.0; /* else keep filters, integrator */
         cspr_controller_output out;
         memset(&out, 0, sizeof out);
         const cspr_status st = cspr_controller_step(&c, &in, &out);
@@ -1091,13 +1101,25 @@ static void test_controller_random(int count)
                 if (maxdiff(out.tensions, t_prev, 8) != 0.0) ++bad_policy;
             }
         } else if (out.faults & CSPR_CTRL_FAULT_PID_SCALED) {
-            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible */
+            /* saturated correction: f = f_ff + alpha f_PID with 0 < alpha < 1, admissible; f_ff + f_PID infeasible,
+             * or feasible again while alpha returns to 1 (at most CSPR_PID_ALPHA_RATE above the previous tick's) */
             ++n_scaled;
-            if (cspr_status_is_success(out.td_status) || !(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
+            if (!(out.pid_scale > 0.0 && out.pid_scale < 1.0)) ++bad_policy;
+            if (cspr_status_is_success(out.td_status) && !(out.pid_scale <= alpha_prev + 0.01 + 1e-12)) ++bad_policy;
+            if (!(out.motor_side_scale >= 0.0 && out.motor_side_scale <= 1.0)) ++bad_policy;
         } else {
             ++n_ok;
             if (!cspr_status_is_success(out.td_status)) ++bad_policy;
             if (out.faults & (CSPR_CTRL_FAULT_PID_DROPPED | CSPR_CTRL_FAULT_TD_HOLD)) ++bad_policy;
+        }
+        /* the motor-side share only with a scaled PID, never above the winch's dry friction, and (with the friction
+         * feedforward, as here) never taking the cable's expected tension t + tau / r out of [t_min, t_max] */
+        for (int i = 0; i < 8; ++i) {
+            const double t_exp = out.tensions[i] + out.motor_side[i] / md.r[i];
+            if (fabs(out.motor_side[i]) > md.dry[i] + 1e-12 ||
+                (out.motor_side[i] != 0.0 && !(out.faults & CSPR_CTRL_FAULT_PID_SCALED)) ||
+                t_exp < md.t_min[i] - 1e-9 || t_exp > md.t_max[i] + 1e-9)
+                ++bad_policy;
         }
         if (!(out.faults & CSPR_CTRL_FAULT_TD_HOLD)) {
             /* W(x_d) t = f */
@@ -1114,6 +1136,7 @@ static void test_controller_random(int count)
             if (r / sc > 1e-8) ++bad_residual;
         }
         memcpy(t_prev, out.tensions, sizeof t_prev);
+        alpha_prev = out.pid_scale; /* the controller's own memory of it */
     }
     CHECK(bad_bounds == 0, "%d ticks with commanded tensions outside [t_min, t_max]", bad_bounds);
     CHECK(bad_torque == 0, "%d non-finite or over-limit torques", bad_torque);
@@ -1170,6 +1193,47 @@ static void test_controller_policy(void)
             }
         }
         CHECK(scaled_ok && scale_seen > 0.0 && scale_seen < 1.0, "PID scaled by %g without a TD failure", scale_seen);
+        /* the remainder (1 - alpha) f_PID at the motors: W (tau / r) = beta (1 - alpha) f_PID, |tau_i| <= F_s,i,
+         * and it is in the torque (torque - r t - tau is the winch feedforward alone, the same without the share) */
+        const double alpha = out.pid_scale, beta = out.motor_side_scale;
+        double W[48], res = 0.0, sc = 1.0, worst_tau = 0.0;
+        cspr_wrench_matrix(&ms.a[0][0], &ms.b[0][0], 8, in.x_d, W, NULL);
+        for (int j = 0; j < 6; ++j) {
+            double acc = 0.0;
+            for (int i = 0; i < 8; ++i) acc += W[j * 8 + i] * out.motor_side[i] / ms.r[i];
+            const double f_pid = (out.f[j] - out.f_ff[j]) / alpha;
+            res = fmax(res, fabs(acc - beta * (1.0 - alpha) * f_pid));
+            sc = fmax(sc, fabs(f_pid));
+        }
+        double max_tau = 0.0;
+        for (int i = 0; i < 8; ++i) {
+            worst_tau = fmax(worst_tau, fabs(out.motor_side[i]) - ms.dry[i]);
+            max_tau = fmax(max_tau, fabs(out.motor_side[i]));
+        }
+        CHECK(beta > 0.0 && beta <= 1.0 && res / sc < 1e-9 && worst_tau <= 1e-12,
+              "motor-side share: beta %g, wrench residual %.3g, |tau| - F_s up to %.3g N m", beta, res / sc, worst_tau);
+        const cspr_controller_output with = out;
+        cspr_controller_config off = cs.cfg;
+        off.motor_side_limit = 0.0;
+        CHECK(cspr_controller_init(&cs, &ms, &off) == CSPR_OK, "init without the motor-side share");
+        cspr_controller_reset(&cs, ts);
+        cspr_controller_step(&cs, &in, &out);
+        cspr_controller_input same = in;
+        for (int i = 0; i < 8; ++i) same.q_meas[i] = with.q_d[i] - with.dq[i]; /* the scaled tick's measurement */
+        cspr_controller_reset(&cs, ts);
+        cspr_controller_step(&cs, &same, &out);
+        double worst_ff = 0.0, any = 0.0;
+        for (int i = 0; i < 8; ++i) {
+            any = fmax(any, fabs(out.motor_side[i]));
+            const double ff_with = with.torque[i] - ms.r[i] * with.tensions[i] - with.motor_side[i];
+            const double ff_without = out.torque[i] - ms.r[i] * out.tensions[i];
+            worst_ff = fmax(worst_ff, fabs(ff_with - ff_without));
+        }
+        CHECK(any == 0.0 && out.motor_side_scale == 0.0 && (out.faults & CSPR_CTRL_FAULT_PID_SCALED) &&
+                  worst_ff < 1e-9,
+              "motor_side_limit 0: no share (max %g N m), winch feedforward differs by %.3g N m", any, worst_ff);
+        printf("failure policy: PID scaled to %.4f, %.3f of the remainder at the motors (max %.3f N m of F_s %.1f N m)\n",
+               alpha, beta, max_tau, ms.dry[0]);
     }
     cspr_controller_input acc = in;
     acc.xdd_d[2] = -50.0; /* 5 g downwards: the cables would have to push */

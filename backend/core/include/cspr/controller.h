@@ -11,7 +11,16 @@
  * in order, within the tick; the integrator is frozen):
  *   1. the largest fraction alpha in [1/256, 1) of the PID wrench with which f_ff + alpha f_PID is feasible (halvings,
  *      then two bisection steps): flag CSPR_CTRL_FAULT_PID_SCALED, a saturation, not a failure (the motion goes on,
- *      counted);
+ *      counted). The remainder (1 - alpha) f_PID is a correction the cable tensions cannot carry; its minimum-norm
+ *      motor torques R W+ (1 - alpha) f_PID are added to the torques outside the TD, scaled down (beta) so that no
+ *      motor gets more than motor_side_limit x its dry friction F_s,i. Why: what the PID corrects there is mostly a
+ *      motor-side torque (winch dry friction without its feedforward: an unwinding cable then carries F_s / r more
+ *      than its commanded tension, which the TD, bounding the commanded tension, cannot give); the cables' tensions
+ *      stay the TD's, W t = f_ff + alpha f_PID with t in [t_min, t_max]. The integrator keeps integrating only when
+ *      the whole remainder was applied (beta = 1). With the share on, alpha moves by at most 0.01 per tick (the
+ *      previous tick's + 0.01 if its polygon leaves the centroid 5 N of room, else the same, else - 0.01, else the
+ *      search above), also back to 1 once f_ff + f_PID is feasible again, so that the TD's tensions stay
+ *      continuous;
  *   2. else (alpha = 0) the feedforward wrench's tensions, and the integrator bled by 1 % per tick: flags
  *      CSPR_CTRL_FAULT_PID_DROPPED | TD_FAILED;
  *   3. else (f_ff itself infeasible) hold the last admissible tensions: flags CSPR_CTRL_FAULT_TD_HOLD | TD_FAILED;
@@ -30,7 +39,8 @@
 #define CSPR_CTRL_FAULT_TD_HOLD 4         /* held the last admissible tensions */
 #define CSPR_CTRL_FAULT_TORQUE_LIMIT 8    /* a motor torque was clamped to its limit */
 #define CSPR_CTRL_FAULT_KINEMATICS 16     /* IK / W failed at x_d (degenerate geometry, rank) */
-#define CSPR_CTRL_FAULT_PID_SCALED 32     /* f_ff + f_PID infeasible: used f_ff + alpha f_PID, 0 < alpha < 1 (no stop) */
+#define CSPR_CTRL_FAULT_PID_SCALED 32     /* the TD used f_ff + alpha f_PID, 0 < alpha < 1 (no stop): f_ff + f_PID
+                                           * infeasible, or alpha returning to 1 after that */
 #define CSPR_CTRL_FAULT_COUNT 6           /* number of fault bits above */
 
 /* Name of fault bit index k (bit 1 << k): "td_failed", "pid_dropped", ...; "unknown" out of range. The one table. */
@@ -52,6 +62,9 @@ typedef struct {
     int dry_friction_ff;          /* 1: F_s sgn_eps(qd_d) (the paper's key term) */
     int elasticity_ff;            /* 1: wind the cable stretch t_ff / k of the feedforward tensions into q_d */
     double stretch_cutoff_hz;     /* low-pass on the tensions used for the stretch [Hz] */
+    double motor_side_limit;      /* [-] the part of the PID wrench the TD cannot balance goes to the motors, W+ of it
+                                   * as torque outside the TD, up to this fraction of each winch's dry friction F_s,i
+                                   * (0: off, the correction is only scaled) */
 } cspr_controller_config;
 
 typedef struct {
@@ -66,6 +79,7 @@ typedef struct {
     double t_last[CSPR_MAX_CABLES];/* last admissible tensions [N] */
     double f_bias[6];             /* static wrench the model misses, added to f_ff [N, N m] (estimate_bias) */
     double t_stretch[CSPR_MAX_CABLES]; /* low-passed tensions for the stretch compensation [N] */
+    double alpha_prev;            /* the TD's PID fraction of the previous tick (pid_scale; 1 after init, reset) */
     int have_prev;
     int64_t tick;                 /* steps since init */
 } cspr_controller;
@@ -87,6 +101,9 @@ typedef struct {
     double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
     int td_status;                        /* status of the first TD call */
     double pid_scale;                     /* fraction of the PID wrench in f (1; < 1 under the failure policy) */
+    double motor_side[CSPR_MAX_CABLES];   /* torque of the PID remainder applied outside the TD [N m] (0 unless
+                                           * pid_scale < 1 and motor_side_limit > 0); included in torque */
+    double motor_side_scale;              /* fraction of the remainder (1 - pid_scale) f_PID applied there [-] */
     int faults;                           /* CSPR_CTRL_FAULT_* bits of this tick */
     int n_vertices;                       /* feasible polygon, in the TD's lambda plane */
     double vertices[CSPR_MAX_VERTICES * 2];
