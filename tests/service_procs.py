@@ -14,9 +14,12 @@ import httpx
 
 
 def env(**extra: str) -> dict[str, str]:
-    """This process's environment without any CSPR_* variable, plus ``extra``."""
+    """This process's environment without any CSPR_* variable, plus ``extra``; a data dir of its own (a fresh
+    temporary folder, unless ``extra`` names one), so that no test reads another's files (a control service's motion
+    file) or writes into the repository's var/."""
     e = {k: v for k, v in os.environ.items() if not k.startswith("CSPR_")}
     e["PYTHONUNBUFFERED"] = "1"
+    e["CSPR_DATA_DIR"] = tempfile.mkdtemp(prefix="cspr-data-")
     e.update(extra)
     return e
 

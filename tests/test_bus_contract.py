@@ -182,7 +182,8 @@ def test_names_come_from_the_c_core():
         names["faults"],
         names["stop_reasons"],
     )
-    assert bus.EVENT_KINDS == (*names["event_kinds"], "command")  # "command": the control service's own kind
+    # the control service's own kinds: "command", its link to the bus, a motion lost by a restart
+    assert bus.EVENT_KINDS == (*names["event_kinds"], "command", "link_lost", "link_restored", "motion_lost")
     assert bus.TD_METHODS == names["td_methods"] == METHODS
     assert bus.STATUSES == names["statuses"] and bus.STATUSES[0] == "ok"
     # the verb codes the control service sends are the C enum's (load = 1 ... home = 8)

@@ -50,10 +50,12 @@ def service_argv(robot_id: str, port: int | None, *extra: str) -> list[str]:
     return argv + list(extra)
 
 
-def service_env() -> dict[str, str]:
-    """The environment of a control service subprocess: no inherited Zenoh settings (the CLI arguments say it all)."""
+def service_env(data_dir: str | None = None) -> dict[str, str]:
+    """The environment of a control service subprocess: no inherited Zenoh settings (the CLI arguments say it all),
+    and a data dir of its own for the motion file (``data_dir``, else a fresh temporary folder)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("CSPR_ZENOH_")}
     env["PYTHONUNBUFFERED"] = "1"
+    env["CSPR_DATA_DIR"] = data_dir or tempfile.mkdtemp(prefix="cspr-data-")
     return env
 
 
@@ -68,6 +70,7 @@ class ServiceProc:
         self._log = tempfile.NamedTemporaryFile(prefix=f"cspr-service-{robot_id}-", suffix=".log", delete=False)
         self.log_path = Path(self._log.name)
         self.started_at = 0.0
+        self.data_dir = tempfile.mkdtemp(prefix=f"cspr-data-{robot_id}-")  # kept across restarts
 
     @property
     def endpoint(self) -> str:
@@ -81,7 +84,7 @@ class ServiceProc:
             stdin=subprocess.DEVNULL,
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env=service_env(),
+            env=service_env(self.data_dir),
         )
         return self
 

@@ -461,6 +461,9 @@ def cmd_core(args: argparse.Namespace) -> int:
             lock_memory=args.mlock,
             mismatch=Mismatch.parse(args.mismatch),
             drives=args.drives,
+            data_dir=get_settings().data_dir,
+            on_link_loss=args.on_link_loss or get_settings().core_on_link_loss,
+            link_timeout_s=get_settings().core_link_timeout_s,
         )
         service = ControlService(robot, bus, opts)
     except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
@@ -756,6 +759,13 @@ def _add_simulate_parser(sub: Any) -> None:
         default="simulated",
         help="simulated: the in-C plant; simulated-can: simulated CiA 402 drives on virtual CAN buses moved by the "
         "plant; can: the robot file's [drives] buses (SocketCAN; not tested without hardware)",
+    )
+    core.add_argument(
+        "--on-link-loss",
+        choices=["finish", "stop"],
+        default=None,
+        help="when no router, peer or client has been connected for CSPR_CORE_LINK_TIMEOUT_S (2 s): finish the "
+        "motion under way and hold, or stop it (a pause on its path); default CSPR_CORE_ON_LINK_LOSS or finish",
     )
     core.set_defaults(func=cmd_core)
 

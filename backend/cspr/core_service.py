@@ -10,20 +10,29 @@ this module only moves data between its lock-free rings and the bus:
   loaded (pose and cable limits, admissible tensions with the payload), hand it to the loop and answer with the
   loop's own decision (accepted, or rejected with the reason and the current mode);
 - the queryable ``cspr/<id>/state`` answers mode, job progress, faults and the last finished motion;
-- a liveliness token ``cspr/<id>/alive`` lets services see the control service appear and vanish.
+- a liveliness token ``cspr/<id>/alive`` lets services see the control service appear and vanish;
+- a link watch (Zenoh transport events, no polling) declares the service's link to the bus lost after
+  ``link_timeout_s`` with no router and no peer or client session connected, and then lets the motion finish
+  (``on_link_loss = "finish"``) or pauses it (``"stop"``), with the events ``link_lost`` and ``link_restored``;
+- the motion file ``core-<id>.motion.json`` in the data dir names the motion under way (written when a motion is
+  loaded, removed when it ends, by the Python side, never the loop): a restarted service reports it as
+  ``lost_motion`` in its state, with the event ``motion_lost``.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 import math
+import os
 import signal
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -58,6 +67,62 @@ PUMP_IDLE_WAIT_S = 0.2
 MOTION_JOBS_KEPT = 256
 # Modes with a current motion (loaded, running, paused or stopping): the state carries its planned path.
 MOTION_MODES = frozenset({"ready", "running", "paused", "stopping"})
+#: After the link comes back, how long the link events wait before they are published [s]: a put before the other
+#: side's subscriptions have reached this session goes nowhere (docs/bus.md).
+LINK_SETTLE_S = 0.5
+
+
+def motion_file(data_dir: Path, robot_id: str) -> Path:
+    """The control service's record of its active motion in its data dir (one file per robot id)."""
+    return Path(data_dir) / f"core-{robot_id}.motion.json"
+
+
+class MotionRecord:
+    """The motion under way, kept in a small JSON file ``{"id", "job_id", "t"}`` (t: Unix time of the load [s]) so
+    that a restarted process can report the motion its predecessor lost. Written atomically (a temporary file,
+    fsync, rename, fsync of the folder), so a crash or a power loss leaves the old record or the new one, never a
+    torn one. ``path`` None: nothing is kept (in-process tests)."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+
+    def read(self) -> dict | None:
+        """The recorded motion, or None (no file; an unreadable file is logged and ignored)."""
+        if self.path is None or not self.path.exists():
+            return None
+        try:
+            rec = json.loads(self.path.read_text())
+            return {"id": int(rec["id"]), "job_id": rec.get("job_id"), "t": float(rec["t"])}
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            log.warning("motion file %s unreadable (%s): ignored", self.path, exc)
+            return None
+
+    def write(self, rec: dict | None) -> None:
+        """Record ``rec`` (None: remove the record)."""
+        if self.path is None:
+            return
+        if rec is None:
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                return
+            self._sync_dir()
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        with open(tmp, "w") as fh:
+            fh.write(json.dumps(rec))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path)
+        self._sync_dir()
+
+    def _sync_dir(self) -> None:
+        fd = os.open(self.path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 @dataclass
@@ -81,6 +146,12 @@ class ServiceOptions:
     drives: str = "simulated"
     #: the [drives] table (default: the robot file's); only for "simulated-can" and "can"
     drives_config: object | None = None
+    #: folder of the motion file (Settings.data_dir for ``cspr core``); None: no record kept
+    data_dir: Path | None = None
+    #: on a lost link: "finish" the motion under way and hold, or "stop" it (pause); Settings.core_on_link_loss
+    on_link_loss: str = "finish"
+    #: how long the link must stay down to count as lost [s]; Settings.core_link_timeout_s
+    link_timeout_s: float = 2.0
 
 
 DRIVES_CHOICES = ("simulated", "simulated-can", "can")
@@ -120,6 +191,10 @@ class ControlService:
         )
         if status != 0:
             raise SimulationInputError(f"control service initialisation failed: {_core.status_message(status)}")
+        if self.opt.on_link_loss not in contract.LINK_LOSS_POLICIES:
+            raise ValueError(f"on_link_loss: {self.opt.on_link_loss!r} is not one of finish, stop")
+        if not self.opt.link_timeout_s > 0.0:
+            raise ValueError(f"link_timeout_s must be > 0, got {self.opt.link_timeout_s}")
         self._svc = handle
         self._drives = self._make_drives(x0)
         # the C core's verb codes: VERBS is its table in enum order, from 1 (0 is no command)
@@ -146,6 +221,36 @@ class ControlService:
         self._entities: list = []
         self._pump: threading.Thread | None = None
         self.rt_report: dict = {}
+        self._ev_lock = threading.Lock()  # events come from the pump and from the link and motion threads
+        # the motion file: what the previous process had under way, then the motion under way in this one
+        self._record = MotionRecord(
+            motion_file(self.opt.data_dir, self.robot_id) if self.opt.data_dir is not None else None
+        )
+        self.lost_motion = self._record.read()
+        if self.lost_motion is not None:
+            log.warning(
+                "the previous control service of '%s' ended with motion %d (job %s, loaded at %s) under way: lost",
+                self.robot_id,
+                self.lost_motion["id"],
+                self.lost_motion["job_id"],
+                time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.lost_motion["t"])),
+            )
+        self._active: dict | None = None  # the record of the motion under way in this process
+        self._record_lock = threading.Lock()
+        self._record_wake = threading.Event()  # set by the pump when the loop pushed events (a motion may have ended)
+        self._recorder: threading.Thread | None = None
+        # the link to the bus: the sessions connected to this one (Zenoh transport events), and the declared loss
+        self._link = threading.Condition()
+        self._transports: set[str] = set()
+        self._link_ever_up = False
+        self._down_since: float | None = None  # monotonic [s]
+        self._down_wall = 0.0
+        self._loss: dict | None = None  # the declared loss not yet reported as restored
+        self._losses = 0
+        self._last_loss: dict | None = None
+        self._link_thread: threading.Thread | None = None
+        # the motion_lost event goes out once the link is up (the state reports the lost motion all along)
+        self._lost_event_due = self.lost_motion is not None
 
     def _make_drives(self, x0: np.ndarray) -> object | None:
         """The CAN drives in the loop's place of the plant (cspr.drives.link), or None for the in-C plant."""
@@ -211,8 +316,15 @@ class ControlService:
             log.info("control loop: %s", self.rt_report[key])
         self._pump = threading.Thread(target=self._pump_loop, name=f"cspr-pump-{rid}", daemon=True)
         self._pump.start()
+        self._recorder = threading.Thread(target=self._record_loop, name=f"cspr-motion-file-{rid}", daemon=True)
+        self._recorder.start()
+        # history: the sessions already connected (a client's router) come first, as PUT events
+        self._entities.append(s.info.declare_transport_events_listener(self._on_transport, history=True))
+        self._link_thread = threading.Thread(target=self._link_loop, name=f"cspr-link-{rid}", daemon=True)
+        self._link_thread.start()
         # the token last: a control service is "alive" once it answers
         self._token = s.liveliness().declare_token(contract.key_alive(rid))
+
         log.info(
             "control service '%s' up: robot %s, %g Hz loop, telemetry %g Hz, bus %s",
             rid,
@@ -225,8 +337,12 @@ class ControlService:
     def stop(self) -> None:
         """Withdraw from the bus and stop the loop thread."""
         self._stop.set()
-        if self._pump:
-            self._pump.join(timeout=2.0)
+        self._record_wake.set()
+        with self._link:
+            self._link.notify_all()
+        for th in (self._pump, self._recorder, self._link_thread):
+            if th:
+                th.join(timeout=2.0)
         if self._session is not None:
             try:
                 self._token.undeclare()
@@ -277,8 +393,11 @@ class ControlService:
     def _drain(self) -> None:
         """Replies first (a command's caller is waiting on its event), then events, then telemetry."""
         self._hand_over_replies()
-        for e in _core.svc_poll_events(self._svc):
+        events = _core.svc_poll_events(self._svc)
+        for e in events:
             self._publish_event(e)
+        if events and self._active is not None:
+            self._record_wake.set()  # a motion may have ended: the recorder looks (the file I/O is its, not ours)
         records = _core.svc_poll_telemetry(self._svc, 256)
         if records:
             info = _core.svc_info(self._svc)
@@ -352,9 +471,7 @@ class ControlService:
                 detail = f"{detail}: {'; '.join(map(str, self.drive_faults[-4:]))}"[:1024]
         elif e["kind"] == "mode":
             detail = e["mode"]
-        msg = contract.make_event(
-            robot_id=self.robot_id,
-            seq=self._seq_ev,
+        self._put_event(
             t=e["t"],
             kind=e["kind"],
             mode=e["mode"],
@@ -363,8 +480,214 @@ class ControlService:
             motion_id=e["motion_id"],
             wall_time=e["wall_time"],  # when the loop emitted it (an e-stop's: when the loop braked)
         )
-        self._seq_ev += 1
-        self._pub_ev.put(contract.encode(msg))
+
+    def _put_event(self, **fields: object) -> None:
+        with self._ev_lock:  # one seq order for the pump's events and the service's own
+            msg = contract.make_event(robot_id=self.robot_id, seq=self._seq_ev, **fields)
+            self._seq_ev += 1
+            self._pub_ev.put(contract.encode(msg))
+
+    def _loop_time(self) -> float:
+        """The loop's time now [s] (its tick count over its rate)."""
+        return _core.svc_info(self._svc)["ticks"] / self.opt.rate_hz
+
+    def _publish_service_event(
+        self,
+        kind: str,
+        detail: str,
+        *,
+        job_id: str | None = None,
+        motion_id: int = 0,
+        t: float | None = None,
+        wall_time: float | None = None,
+    ) -> None:
+        """An event of the service itself (contract._SERVICE_EVENT_KINDS), logged as well: it may reach nobody."""
+        log.warning("event %s: %s", kind, detail)
+        try:
+            self._put_event(
+                t=self._loop_time() if t is None else t,
+                kind=kind,
+                mode=self._mode(),
+                detail=detail[:1024],
+                job_id=job_id,
+                motion_id=motion_id,
+                wall_time=wall_time,
+            )
+        except Exception:  # the session may be closing
+            log.exception("could not publish the %s event", kind)
+
+    # --- the motion file ---------------------------------------------------------------------------------------
+    def _record_motion(self, rec: dict | None) -> dict | None:
+        """Make ``rec`` the motion under way and write it to the motion file; returns the previous record."""
+        with self._record_lock:
+            prev, self._active = self._active, rec
+            try:
+                self._record.write(rec)
+            except OSError:
+                log.exception("motion file %s not written", self._record.path)
+            return prev
+
+    def _record_loop(self) -> None:
+        """Clear the motion file once the recorded motion has ended (the loop's last finished motion is it, or a later
+        one). Woken by the pump when the loop pushed events; the file I/O stays off the pump."""
+        while not self._stop.is_set():
+            self._record_wake.wait()
+            self._record_wake.clear()
+            with self._record_lock:
+                rec = self._active
+                if rec is None or _core.svc_info(self._svc)["last_motion_id"] < rec["id"]:
+                    continue
+                self._active = None
+                try:
+                    self._record.write(None)
+                except OSError:
+                    log.exception("motion file %s not removed", self._record.path)
+            log.debug("motion %d ended: motion file cleared", rec["id"])
+
+    # --- the link to the bus -----------------------------------------------------------------------------------
+    def _on_transport(self, ev: object) -> None:
+        """Zenoh transport event (a session connected to this one opened, PUT, or closed, DELETE): Zenoh's thread."""
+        zid = str(ev.transport.zid)  # type: ignore[attr-defined]
+        with self._link:
+            if ev.kind == zenoh.SampleKind.PUT:  # type: ignore[attr-defined]
+                self._transports.add(zid)
+            else:
+                self._transports.discard(zid)
+            up = bool(self._transports)
+            if up:
+                self._link_ever_up = True
+                self._down_since = None
+            elif self._down_since is None:
+                self._down_since = time.monotonic()
+                self._down_wall = time.time()
+            self._link.notify_all()
+
+    def link_state(self) -> dict:
+        """The state's ``link`` object."""
+        with self._link:
+            return {
+                "on_loss": self.opt.on_link_loss,
+                "timeout_s": self.opt.link_timeout_s,
+                "up": bool(self._transports),
+                "losses": self._losses,
+                "last_loss": dict(self._last_loss) if self._last_loss else None,
+            }
+
+    def _link_loop(self) -> None:
+        """Declare the link lost once it has been down for link_timeout_s (after it was up once: a service nobody
+        has reached yet has nothing to lose), act on it, and report the loss once the link is back. Sleeps on the
+        transport events' condition until the next deadline: no polling."""
+        while True:
+            with self._link:
+                while True:
+                    if self._stop.is_set():
+                        return
+                    now = time.monotonic()
+                    if self._loss is None and self._down_since is not None and self._link_ever_up:
+                        left = self._down_since + self.opt.link_timeout_s - now
+                        if left <= 0.0:
+                            todo, down_wall = "lose", self._down_wall
+                            break
+                        self._link.wait(left)
+                    elif self._loss is not None and self._down_since is None:
+                        todo = "restore"
+                        break
+                    elif self._lost_event_due and self._transports:
+                        todo = "lost_motion"
+                        break
+                    else:
+                        self._link.wait()
+            if todo == "lose":
+                self._declare_loss(down_wall)
+            elif todo == "lost_motion":
+                if self._stop.wait(LINK_SETTLE_S):  # let the other side's subscriptions arrive
+                    return
+                self._lost_event_due = False
+                lm = self.lost_motion
+                self._publish_service_event(
+                    "motion_lost",
+                    f"the previous control service process ended with motion {lm['id']} under way (loaded at "  # type: ignore[index]
+                    f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime(lm['t']))}): it is not resumed",  # type: ignore[index]
+                    job_id=lm["job_id"],  # type: ignore[index]
+                )
+            else:
+                if self._stop.wait(LINK_SETTLE_S):  # let the other side's subscriptions arrive
+                    return
+                with self._link:
+                    if self._down_since is not None:  # down again meanwhile: the loss goes on
+                        continue
+                    loss, self._loss = self._loss, None
+                    self._last_loss["duration_s"] = time.time() - loss["wall_time"]  # type: ignore[index]
+                    last = dict(self._last_loss)  # type: ignore[arg-type]
+                self._report_loss(loss, last)
+
+    def _declare_loss(self, down_wall: float) -> None:
+        """The link is lost: pause the motion under way ("stop") or let it run ("finish")."""
+        mode = self._mode()
+        tel = self._current()
+        motion_id = int(tel["motion_id"]) if tel and mode in MOTION_MODES else 0
+        job_id = self._motion_jobs.get(motion_id) if motion_id else None
+        # moving: running, or stopping (an abort or a fault's stop, which ends at rest by itself)
+        action = "finish" if mode in ("running", "stopping") else "none"
+        if mode == "running" and self.opt.on_link_loss == "stop":
+            reply = self.command("pause")
+            if reply["accepted"]:
+                action = "paused"
+            elif self._mode() == "running":
+                action = "pause_refused"
+                log.error("link lost: the pause was refused: %s", reply["reason"])
+            # else the motion ended between the look and the pause: it finished
+        loss = {
+            "wall_time": down_wall,
+            "t": self._loop_time(),
+            "action": action,
+            "motion_id": motion_id,
+            "job_id": job_id,
+            "mode": mode,
+        }
+        with self._link:
+            self._loss = loss
+            self._losses += 1
+            self._last_loss = {
+                "wall_time": down_wall,
+                "duration_s": None,
+                "action": action,
+                "motion_id": motion_id,
+                "job_id": job_id,
+            }
+        detail = self._loss_detail(loss)
+        # nobody receives this one (no session is connected); it is logged, kept in the state's link.last_loss and
+        # published again when the link is back
+        self._publish_service_event("link_lost", detail, job_id=job_id, motion_id=motion_id)
+        loss["detail"] = detail
+
+    def _loss_detail(self, loss: dict) -> str:
+        what = {
+            "none": f"nothing was moving (mode {loss['mode']})",
+            "finish": f"motion {loss['motion_id']} runs on to its end and holds (on_link_loss finish)",
+            "paused": f"motion {loss['motion_id']} paused: a controlled stop on its path (on_link_loss stop)",
+            "pause_refused": f"motion {loss['motion_id']}: the pause was refused",
+        }[loss["action"]]
+        return f"no router, peer or client connected for {self.opt.link_timeout_s:g} s: link lost; {what}"
+
+    def _report_loss(self, loss: dict, last: dict) -> None:
+        """The link is back: the loss event again (its own loop and wall times: what happened when), then the
+        restoration."""
+        self._publish_service_event(
+            "link_lost",
+            loss["detail"],
+            job_id=loss["job_id"],
+            motion_id=loss["motion_id"],
+            t=loss["t"],
+            wall_time=loss["wall_time"],
+        )
+        self._publish_service_event(
+            "link_restored",
+            f"link back after {last['duration_s']:.1f} s down; mode {self._mode()}"
+            + (" (nothing resumes by itself: 'resume' or 'abort')" if self._mode() == "paused" else ""),
+            job_id=loss["job_id"],
+            motion_id=loss["motion_id"],
+        )
 
     # --- queryables ------------------------------------------------------------------------------------------
     def _current(self) -> dict | None:
@@ -405,6 +728,8 @@ class ControlService:
             # the planned path while a motion is loaded or under way (the loop's mode now, not the last telemetry's)
             motion_path_id=self._loaded_motion if mode in MOTION_MODES else 0,
             motion_waypoints=self._motion_paths.get(self._loaded_motion),
+            lost_motion=self.lost_motion,
+            link=self.link_state(),
         )
 
     def _on_state(self, query: object) -> None:
@@ -476,6 +801,13 @@ class ControlService:
                 self._motion_jobs.popitem(last=False)
             while len(self._motion_paths) > MOTION_JOBS_KEPT:
                 self._motion_paths.popitem(last=False)
+        # a motion is on record before the loop can move it (a home starts at once), so that a crash from here on
+        # is reported by the next process; a refusal puts the previous record back
+        prev_record = (
+            self._record_motion({"id": cid, "job_id": req.get("job_id"), "t": time.time()})
+            if verb in ("load", "home")
+            else None
+        )
         done = threading.Event()
         self._pending[cid] = done
         try:
@@ -483,20 +815,24 @@ class ControlService:
                 ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
         except _core.CoreError as exc:  # the core could not plan the motion (a status, read as data)
             self._pending.pop(cid, None)
+            self._unrecord(verb, cid, prev_record)
             return self._reject(verb, f"the core refused the motion: {exc.name}: {exc.message}", request_id)
         if not ok:
             self._pending.pop(cid, None)
+            self._unrecord(verb, cid, prev_record)
             return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)
         # the pump sets the event as soon as the loop has answered (it is woken by the loop); should the pump be held
         # up in a publish blocked by a slow consumer, the command drains the reply ring itself after a while
         if not done.wait(REPLY_PUMP_GRACE_S):
             self._hand_over_replies()
         if not done.wait(REPLY_TIMEOUT_S):
-            self._pending.pop(cid, None)
+            self._pending.pop(cid, None)  # the loop may still take it: the record stays (a false report, not a miss)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
         rep = self._replies.pop(cid)
         if rep["accepted"] and verb in ("load", "home"):
             self._loaded_motion = cid
+        elif verb in ("load", "home"):
+            self._unrecord(verb, cid, prev_record)
         link = self.drive_link
         if verb == "reset" and rep["accepted"] and link is not None and link.bridge.lifecycle.value == "configured":
             # the drives back to operation enabled on the loop's holding torques (the walk takes a few cycles)
@@ -515,6 +851,16 @@ class ControlService:
             t=rep["t"],
             request_id=request_id,
         )
+
+    def _unrecord(self, verb: str, cid: int, prev: dict | None) -> None:
+        """A load or home the loop did not take: the motion file names the motion under way before it again."""
+        with self._record_lock:
+            if self._active is None or self._active["id"] != cid:
+                return
+        if prev is not None and _core.svc_info(self._svc)["last_motion_id"] >= prev["id"]:
+            prev = None  # it ended meanwhile
+        self._record_motion(prev)
+        log.debug("%s %d not taken: motion file back to %s", verb, cid, prev)
 
     def _enable_drives(self) -> None:
         try:

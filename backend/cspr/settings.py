@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import logging
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -46,8 +47,18 @@ class Settings(BaseSettings):
     #: Multicast scouting (off: every endpoint is explicit).
     zenoh_multicast: bool = False
 
+    # --- control service (``cspr core``; backend/cspr/core_service.py, docs/operations.md) ---------------------------
+    #: What the control service does when it loses its link to the bus (no router and no peer or client session
+    #: connected for ``core_link_timeout_s``): "finish" (default) lets the current motion run to its end and hold;
+    #: "stop" pauses it (a controlled stop along the path, tensions kept in [t_min, t_max]; resumable, never by
+    #: itself).
+    core_on_link_loss: Literal["finish", "stop"] = "finish"
+    #: How long the link must stay down before it counts as lost [s] (shorter drops are ridden out).
+    core_link_timeout_s: float = Field(default=2.0, ge=0.1, le=600.0)
+
     # --- job service (``cspr api``; backend/cspr/jobs) -----------------------------------------------------------
-    #: Folder of the job service's files (the default SQLite database ``cspr-jobs.sqlite``).
+    #: Folder of the services' files: the job service's default SQLite database ``cspr-jobs.sqlite``, and the control
+    #: service's record of its active motion ``core-<robot-id>.motion.json`` (what a restart reports as lost).
     data_dir: Path = DEFAULT_DATA_DIR
     #: SQLAlchemy URL of the job database (e.g. ``postgresql+psycopg://u:p@host/cspr``); empty: SQLite in data_dir.
     database_url: str = ""
@@ -122,6 +133,11 @@ class Settings(BaseSettings):
         if level not in _LOG_LEVELS:
             raise ValueError(f"unknown log level {value!r}; expected one of {', '.join(_LOG_LEVELS)}")
         return level
+
+    @field_validator("core_on_link_loss", mode="before")
+    @classmethod
+    def _lower_on_link_loss(cls, value: object) -> object:
+        return value.strip().lower() if isinstance(value, str) else value
 
     @field_validator("api_anonymous_role")
     @classmethod

@@ -100,9 +100,16 @@ MODES: tuple[str, ...] = _NAMES["modes"]
 FAULTS: tuple[str, ...] = _NAMES["faults"]
 #: Stop reason names, in bit order (bit i of the C core's CSPR_STOP_* mask is ``STOP_REASONS[i]``).
 STOP_REASONS: tuple[str, ...] = _NAMES["stop_reasons"]
-#: Event kinds the control service adds to the C loop's own: "command" (a command was accepted) is a bus-side
-#: notice that the C loop never emits, so it is declared here and only here.
-_SERVICE_EVENT_KINDS = ("command",)
+#: Event kinds the control service adds to the C loop's own, bus-side notices that the C loop never emits, so they
+#: are declared here and only here: "command" (a command was accepted), "link_lost" / "link_restored" (the service's
+#: own link to the bus; docs/operations.md) and "motion_lost" (a restart found a motion of the previous process
+#: that never ended: the state's ``lost_motion``).
+_SERVICE_EVENT_KINDS = ("command", "link_lost", "link_restored", "motion_lost")
+#: What the control service does on a lost link (Settings.core_on_link_loss; the state's ``link.on_loss``).
+LINK_LOSS_POLICIES: tuple[str, ...] = ("finish", "stop")
+#: What it did about a declared loss (the state's ``link.last_loss.action``): nothing was moving ("none"), the
+#: motion ran on ("finish"), it was paused ("paused"), or the pause was refused ("pause_refused").
+LINK_LOSS_ACTIONS: tuple[str, ...] = ("none", "finish", "paused", "pause_refused")
 #: Values of an event's ``kind``: the C loop's kinds, then the control service's.
 EVENT_KINDS: tuple[str, ...] = (
     *_NAMES["event_kinds"],
@@ -784,13 +791,18 @@ def make_state(
     last_motion_t: float = 0.0,
     motion_path_id: int = 0,
     motion_waypoints: Sequence[Sequence[float]] | None = None,
+    lost_motion: Mapping[str, Any] | None = None,
+    link: Mapping[str, Any] | None = None,
     wall_time: float | None = None,
 ) -> dict:
     """The state snapshot (the reply of the state queryable); zenoh is ``BusConfig.describe()``, m = len(t_min).
     ``last_motion`` is the last finished motion (id, its job id, outcome one of MOTION_OUTCOMES, loop time t [s]),
     or null while none has finished (last_motion_id 0 or last_motion_outcome "", as the C core reports it).
     ``motion`` is the current motion's planned path (motion ``motion_path_id``, its ``motion_waypoints`` in rad, the
-    first row the pose it started from), or null without one."""
+    first row the pose it started from), or null without one.
+    ``lost_motion`` is ``{id, job_id, t}`` (t: Unix time it was loaded [s]) of a motion the previous process had
+    under way when it ended, read from the service's motion file at start, or None. ``link`` is the service's link
+    to the bus ``{on_loss, timeout_s, up, losses, last_loss}`` (left out when None)."""
     last_motion = None
     if last_motion_id and last_motion_outcome:
         last_motion = {
@@ -821,6 +833,33 @@ def make_state(
         "motion": (
             {"id": int(motion_path_id), "waypoints": [_floats(row) for row in motion_waypoints]}
             if motion_path_id and motion_waypoints
+            else None
+        ),
+        "lost_motion": (
+            {"id": int(lost_motion["id"]), "job_id": lost_motion.get("job_id"), "t": float(lost_motion["t"])}
+            if lost_motion
+            else None
+        ),
+        **({"link": _link_dict(link)} if link is not None else {}),
+    }
+
+
+def _link_dict(link: Mapping[str, Any]) -> dict:
+    last = link.get("last_loss")
+    return {
+        "on_loss": str(link["on_loss"]),
+        "timeout_s": float(link["timeout_s"]),
+        "up": bool(link["up"]),
+        "losses": int(link["losses"]),
+        "last_loss": (
+            {
+                "wall_time": float(last["wall_time"]),
+                "duration_s": None if last.get("duration_s") is None else float(last["duration_s"]),
+                "action": str(last["action"]),
+                "motion_id": int(last.get("motion_id") or 0),
+                "job_id": last.get("job_id"),
+            }
+            if last
             else None
         ),
     }

@@ -11,8 +11,11 @@ At startup, jobs left dispatched/running are reconciled with the robot's state: 
 job's current leg, the scheduler follows it again; if it is idle at the end of that leg (progress 1), or its last
 finished motion (the state's ``last_motion``) is that leg completed, the leg is taken as completed; a last motion
 of that leg that ended otherwise ends the job with that outcome; otherwise the job is ``interrupted`` (never
-re-run automatically: what happened while the service was down is unknown). A job that ends failed or interrupted
-holds its robot's queue until an operator acknowledges (:meth:`JobStore.acknowledge`) or requeues it.
+re-run automatically: what happened while the service was down is unknown). A job whose leg the robot's state names
+as its ``lost_motion`` (the control service restarted while the leg was under way: it reports the motion its previous
+process lost) is ``interrupted`` at once, at reconciliation and while following it, with the restart as its reason
+(no wait for the idle watchdog). A job that ends failed or interrupted holds its robot's queue until an operator
+acknowledges (:meth:`JobStore.acknowledge`) or requeues it.
 
 Several instances may share one database (PostgreSQL, or one SQLite file on one host): per robot, only the holder
 of the dispatch lease (``queue_state.leader`` / ``lease_until``, renewed every ``LEASE_RENEW_S``) dispatches and
@@ -74,6 +77,33 @@ def _last_motion(st: dict) -> dict | None:
     service started, or a control service older than the field)."""
     last = st.get("last_motion")
     return last if isinstance(last, dict) and last.get("job_id") else None
+
+
+#: Clock tolerance between the control service's host and this one [s] when matching a lost motion to the dispatch
+#: of its job (hosts are NTP-synchronised; a stale report of an earlier run is older by far more: a restart takes
+#: seconds, and so do an interruption and a requeue).
+LOST_MOTION_CLOCK_S = 1.0
+
+
+def _lost_leg(st: dict, job: Job) -> dict | None:
+    """The state's ``lost_motion {id, job_id, t}`` if it is the job's current leg of its current run: the control
+    service restarted while that leg was loaded or under way. A requeued job reuses its bus job ids, so the lost
+    motion must have been loaded after the job's last dispatch (t, Unix time [s])."""
+    lost = st.get("lost_motion")
+    if not isinstance(lost, dict) or lost.get("job_id") != bus_job_id(job.id, job.leg):
+        return None
+    dispatched = [as_utc(tr.at) for tr in job.transitions if tr.to_state == "dispatched"]
+    if not dispatched or float(lost["t"]) < max(dispatched).timestamp() - LOST_MOTION_CLOCK_S:  # type: ignore[union-attr]
+        return None
+    return lost
+
+
+def _lost_reason(robot_id: str, job: Job, lost: dict) -> str:
+    at = dt.datetime.fromtimestamp(float(lost["t"]), dt.UTC).strftime("%H:%M:%S")
+    return (
+        f"the control service of {robot_id} restarted while leg {job.leg} was under way (its motion {lost['id']}, "
+        f"loaded at {at} UTC, was lost with the process): interrupted, not re-run"
+    )
 
 
 def _holder_is_dead_here(leader: str) -> bool:
@@ -333,6 +363,8 @@ class Scheduler:
             log.info("job %s: reconciled between legs %d and %d", job.id, job.leg - 1, job.leg)
         elif (last := _last_motion(st)) is not None and last["job_id"] == bus_job_id(job.id, job.leg):
             self._reconcile_finished(track, s, job, last, mode)
+        elif (lost := _lost_leg(st, job)) is not None:
+            self._finish(s, job, "interrupted", _lost_reason(track.robot_id, job, lost))
         else:
             self._finish(
                 s,
@@ -437,6 +469,10 @@ class Scheduler:
         # watchdog: an outcome event may have been lost
         if st is not None:
             on = parse_bus_job_id(st["job"]["job_id"])
+            if on != (job.id, job.leg) and (lost := _lost_leg(st, job)) is not None:
+                # the control service restarted under the job: known at once, no need to wait for the watchdog
+                self._finish(s, job, "interrupted", _lost_reason(track.robot_id, job, lost))
+                return
             if st["mode"] == "idle" and on != (job.id, job.leg):
                 track.idle_without_job_since = track.idle_without_job_since or now
                 if now - track.idle_without_job_since > LOST_OUTCOME_S:

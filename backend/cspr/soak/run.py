@@ -286,7 +286,8 @@ class Soak:
         for rid, port in zip(ROBOTS, (self.rport, self.proxy.port), strict=True):
             argv = [py, "-m", "cspr", "core", "--robot-id", rid, "--mode", "client"]
             argv += ["--connect", f"tcp/127.0.0.1:{port}", "--telemetry-hz", "50"]
-            self.cores[rid] = Proc(f"core-{rid}", argv, child_env(), logs)
+            # its own data dir (the motion file a restart reports from), kept across its restarts
+            self.cores[rid] = Proc(f"core-{rid}", argv, child_env(CSPR_DATA_DIR=str(self.workdir / rid)), logs)
             self.cores[rid].start()
         self.ports = [free_port(), free_port()]
         self.urls = [f"http://127.0.0.1:{p}" for p in self.ports]
