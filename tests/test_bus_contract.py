@@ -99,6 +99,14 @@ _STATE_ARGS: dict = dict(
     last_motion_job_id="job-41",
     last_motion_outcome="completed",
     last_motion_t=10.5,
+    lost_motion={"id": 4, "job_id": "job-40.1", "t": 1_760_000_000.0},
+    link={
+        "on_loss": "stop",
+        "timeout_s": 2.0,
+        "up": True,
+        "losses": 1,
+        "last_loss": {"wall_time": 1_760_000_030.0, "duration_s": 4.5, "action": "paused", "motion_id": 3},
+    },
 )
 _TELEMETRY_ARGS: dict = telemetry_args()
 
@@ -297,7 +305,31 @@ def test_telemetry_and_state_of_older_producers_still_validate():
     st = state_example()
     del st["last_motion"]
     del st["motion"]
+    del st["lost_motion"]
+    del st["link"]
     bus.validate("state", st)
+    assert "link" not in bus.make_state(**{**_STATE_ARGS, "link": None})
+
+
+def test_state_lost_motion_and_link():
+    st = state_example()
+    assert st["lost_motion"] == {"id": 4, "job_id": "job-40.1", "t": 1_760_000_000.0}
+    assert st["link"]["last_loss"] == {
+        "wall_time": 1_760_000_030.0,
+        "duration_s": 4.5,
+        "action": "paused",
+        "motion_id": 3,
+        "job_id": None,
+    }
+    bus.validate("state", st)
+    for action in bus.LINK_LOSS_ACTIONS:  # the builder's names are the schema's
+        link = {**_STATE_ARGS["link"], "last_loss": {**_STATE_ARGS["link"]["last_loss"], "action": action}}
+        bus.validate("state", bus.make_state(**{**_STATE_ARGS, "link": link}))
+    still_down = {**_STATE_ARGS["link"], "up": False, "last_loss": {**_STATE_ARGS["link"]["last_loss"]}}
+    still_down["last_loss"]["duration_s"] = None
+    bus.validate("state", bus.make_state(**{**_STATE_ARGS, "lost_motion": None, "link": still_down}))
+    for kind in ("link_lost", "link_restored", "motion_lost"):
+        bus.validate("event", bus.make_event(RID, 1, 1.0, kind, "idle", "why", None, 0))
 
 
 def test_state_last_motion():
@@ -425,6 +457,11 @@ MALFORMED = [
     ("last-outcome", "state", _set("/last_motion/outcome", "exploded"), "/last_motion/outcome", "is not one of"),
     ("last-id-0", "state", _set("/last_motion/id", 0), "/last_motion/id", "minimum"),
     ("last-extra", "state", _set("/last_motion/why", "x"), "/last_motion/why", "unexpected field"),
+    ("lost-extra", "state", _set("/lost_motion/outcome", "x"), "/lost_motion/outcome", "unexpected field"),
+    ("lost-id-0", "state", _set("/lost_motion/id", 0), "/lost_motion/id", "minimum"),
+    ("link-policy", "state", _set("/link/on_loss", "panic"), "/link/on_loss", "is not one of"),
+    ("link-action", "state", _set("/link/last_loss/action", "fled"), "/link/last_loss/action", "is not one of"),
+    ("link-duration", "state", _set("/link/last_loss/duration_s", -1.0), "/link/last_loss/duration_s", "minimum"),
     ("state-verb", "state", _set("/valid_commands", ["fly"]), "/valid_commands/0", "is not one of"),
     ("event-kind", "event", _set("/kind", "party"), "/kind", "is not one of"),
     ("reply-reason", "reply", _set("/reason", "because"), "/reason", "is not ''"),
@@ -755,3 +792,20 @@ def test_open_session_errors_are_clear():
 
 def test_default_listen_is_loopback_only():
     assert all(ep.startswith("tcp/127.0.0.1:") for ep in DEFAULT_LISTEN)
+
+
+def test_settings_of_the_link_loss(clean_env):
+    """CSPR_CORE_ON_LINK_LOSS: finish (default) or stop, case-insensitive, anything else refused at start; the
+    timeout in (0.1, 600] s."""
+    assert Settings().core_on_link_loss == "finish" and Settings().core_link_timeout_s == 2.0
+    clean_env.setenv("CSPR_CORE_ON_LINK_LOSS", "Stop")
+    clean_env.setenv("CSPR_CORE_LINK_TIMEOUT_S", "0.5")
+    s = Settings()
+    assert s.core_on_link_loss == "stop" and s.core_link_timeout_s == 0.5
+    clean_env.setenv("CSPR_CORE_ON_LINK_LOSS", "abort")
+    with pytest.raises(ValueError, match="finish"):
+        Settings()
+    clean_env.setenv("CSPR_CORE_ON_LINK_LOSS", "finish")
+    clean_env.setenv("CSPR_CORE_LINK_TIMEOUT_S", "0")
+    with pytest.raises(ValueError):
+        Settings()

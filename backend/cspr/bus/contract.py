@@ -403,6 +403,25 @@ def schema_mismatches(
             _at(schemas.get("state", {}), "properties", "last_motion", "properties", "outcome", "enum"),
             MOTION_OUTCOMES,
         ),
+        (
+            "state.schema.json#/properties/link/properties/on_loss/enum",
+            _at(schemas.get("state", {}), "properties", "link", "properties", "on_loss", "enum"),
+            LINK_LOSS_POLICIES,
+        ),
+        (
+            "state.schema.json#/properties/link/properties/last_loss/properties/action/enum",
+            _at(
+                schemas.get("state", {}),
+                "properties",
+                "link",
+                "properties",
+                "last_loss",
+                "properties",
+                "action",
+                "enum",
+            ),
+            LINK_LOSS_ACTIONS,
+        ),
         ("common.schema.json#/$defs/robot_id/pattern", _at(common, "$defs", "robot_id", "pattern"), ROBOT_ID_PATTERN),
         ("common.schema.json#/$defs/payload_kg/maximum", _at(common, "$defs", "payload_kg", "maximum"), PAYLOAD_MAX_KG),
     ]
