@@ -70,6 +70,11 @@ services:
     <<: *cspr-image
     command: ["core", "--robot", "cogiro", "--robot-id", "cogiro-1", "--mode", "client", "--connect", "tcp/zenoh:7447",
               "--fifo-priority", "80", "--mlock"]
+    environment:
+      CSPR_DATA_DIR: /var/lib/cspr  # its motion file: a restart reports the motion it lost (docs/operations.md)
+      CSPR_CORE_ON_LINK_LOSS: finish  # or stop: pause the motion on its path when the router is gone for 2 s
+    volumes:
+      - cspr-core-data:/var/lib/cspr
     cap_add:
       - SYS_NICE
       - IPC_LOCK
@@ -151,4 +156,5 @@ services:
 
 volumes:
   cspr-pgdata:
+  cspr-core-data:
   cspr-backups:
