@@ -515,3 +515,35 @@ def test_control_service_restart_interrupts_its_job_at_once_naming_the_restart(c
         assert obs.out_of_bounds() == 0
     finally:
         svc.proc.stop()
+
+
+def test_job_goes_on_after_its_leg_finished_during_a_link_loss(link_finish):
+    """The robot's link is cut during a job's carry leg, longer than the leg: the leg finishes and holds (finish),
+    its completed event is lost; when the link is back the job service reads the leg's outcome from the robot's
+    state (last_motion) and goes on: the job succeeds, each leg loaded once, nothing interrupted."""
+    rig = link_finish
+    svc = Service(rig.rport)
+    svc.start()
+    try:
+        # the carry leg (lift 0.1 m, 0.7 m across, down 0.1 m at 0.5 m/s): about 3 s
+        job = small_job("ops-cut", place={"x": -0.6, "y": 0.0, "z": 1.9})
+        jid = httpx.post(f"{svc.url}/api/v1/jobs", json=job, headers=svc.h, timeout=10).json()["id"]
+        i = len(rig.obs.tel)
+        rig.obs.wait("tel", lambda m: m["mode"] == "running" and m["job_id"] == f"{jid}.1", 60, i)
+        n = len(rig.obs.events)
+        rig.proxy.cut()
+        time.sleep(8.0)  # the rest of the carry leg and its hold, unseen by anyone
+        rig.proxy.restore()
+        lost, _restored = rig.wait_restored(n)
+        assert lost["job_id"] == f"{jid}.1" and "runs on to its end" in lost["detail"], lost
+        # the leg's completed event went nowhere: the job service learns it from the state
+        assert not [e for e in rig.obs.events if e["kind"] == "completed" and e["job_id"] == f"{jid}.1"]
+        j = svc.wait_job(jid, lambda j: j["state"] in DONE, timeout=90)
+        assert j["state"] == "succeeded", (j["state"], j["reason"])
+        states = [t["to_state"] for t in j["transitions"]]
+        assert "interrupted" not in states and states.count("running") == 1, states
+        loads = rig.obs.loads(jid + ".")
+        assert len(loads) == len(set(loads)) and f"{jid}.1" in loads, loads  # each leg once (.1 before the cut)
+        assert rig.obs.out_of_bounds() == 0
+    finally:
+        svc.proc.stop()

@@ -11,11 +11,13 @@ At startup, jobs left dispatched/running are reconciled with the robot's state: 
 job's current leg, the scheduler follows it again; if it is idle at the end of that leg (progress 1), or its last
 finished motion (the state's ``last_motion``) is that leg completed, the leg is taken as completed; a last motion
 of that leg that ended otherwise ends the job with that outcome; otherwise the job is ``interrupted`` (never
-re-run automatically: what happened while the service was down is unknown). A job whose leg the robot's state names
-as its ``lost_motion`` (the control service restarted while the leg was under way: it reports the motion its previous
-process lost) is ``interrupted`` at once, at reconciliation and while following it, with the restart as its reason
-(no wait for the idle watchdog). A job that ends failed or interrupted holds its robot's queue until an operator
-acknowledges (:meth:`JobStore.acknowledge`) or requeues it.
+re-run automatically: what happened while the service was down is unknown). A job whose leg the robot's state
+names as its ``lost_motion`` (the control service restarted while the leg was under way: it reports the motion its
+previous process lost) is ``interrupted`` at once, at reconciliation and while following it, with the restart as
+its reason (no wait for the idle watchdog). While following a job, a robot seen at rest (idle, faulted,
+e-stopped) whose last finished motion is the job's leg (its outcome event was lost, e.g. while the robot's link to
+the bus was down) is taken as that event. A job that ends failed or interrupted holds its robot's queue until an
+operator acknowledges (:meth:`JobStore.acknowledge`) or requeues it.
 
 Several instances may share one database (PostgreSQL, or one SQLite file on one host): per robot, only the holder
 of the dispatch lease (``queue_state.leader`` / ``lease_until``, renewed every ``LEASE_RENEW_S``) dispatches and
@@ -375,10 +377,18 @@ class Scheduler:
             )
         track.reconciled = True
 
-    def _reconcile_finished(self, track: RobotTrack, s: object, job: Job, last: dict, mode: str) -> None:
+    def _reconcile_finished(
+        self,
+        track: RobotTrack,
+        s: object,
+        job: Job,
+        last: dict,
+        mode: str,
+        unseen: str = "while the job service was down",
+    ) -> None:
         """The robot's last finished motion (its state's ``last_motion``) is the job's current leg: it finished
-        while nobody followed it. Completed: go on from there, as if its event had been seen; ended otherwise
-        (aborted, fault, e-stop): the job ends with that outcome, which is known, not lost."""
+        while nobody followed it (``unseen`` says why). Completed: go on from there, as if its event had been seen;
+        ended otherwise (aborted, fault, e-stop): the job ends with that outcome, which is known, not lost."""
         outcome, leg = last["outcome"], job.leg
         if outcome == "completed" and job.state == "running":
             if leg + 1 >= job.legs_total:
@@ -402,7 +412,7 @@ class Scheduler:
                 f"leg {leg} was dispatched, the robot is {mode}: its outcome is unknown, not re-run",
             )
         else:
-            self._finish(s, job, "failed", f"{outcome} on leg {leg} while the job service was down (robot {mode})")
+            self._finish(s, job, "failed", f"{outcome} on leg {leg} {unseen} (robot {mode})")
 
     # --- events ----------------------------------------------------------------------------------------------
     def _on_event(self, track: RobotTrack, ev: dict, s: object) -> None:
@@ -472,6 +482,21 @@ class Scheduler:
             if on != (job.id, job.leg) and (lost := _lost_leg(st, job)) is not None:
                 # the control service restarted under the job: known at once, no need to wait for the watchdog
                 self._finish(s, job, "interrupted", _lost_reason(track.robot_id, job, lost))
+                return
+            last = _last_motion(st)
+            if (
+                st["mode"] in ("idle", "faulted", "estopped")
+                and on != (job.id, job.leg)
+                and job.state == "running"
+                and last is not None
+                and last["job_id"] == bus_job_id(job.id, job.leg)
+            ):
+                # the leg ended and its event never came (the robot's link was down: events are not replayed); the
+                # robot's last finished motion is this leg, and says how it ended
+                log.info(
+                    "job %s: leg %d ended unseen (%s); taken from the robot's state", job.id, job.leg, last["outcome"]
+                )
+                self._reconcile_finished(track, s, job, last, st["mode"], "with its event lost")
                 return
             if st["mode"] == "idle" and on != (job.id, job.leg):
                 track.idle_without_job_since = track.idle_without_job_since or now
