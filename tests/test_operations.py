@@ -343,13 +343,19 @@ class LinkRig:
         self.proxy.cut()
         self.router.stop()
 
-    def run_long(self) -> dict:
-        """Load and start the long motion (0.85 m at 0.25 m/s: about 5 s); the first running telemetry."""
+    def run_long(self, v_max: float = 0.25) -> dict:
+        """Load and start the long motion (0.88 m; at 0.25 m/s about 4 s); a running telemetry sample that is fresh
+        (sampled less than 0.2 s ago: the observer is not lagging behind the robot), early in the motion."""
         b = self.obs.bus
-        body = {"waypoints": [LONG[1]], "limits": {"v_max_lin": 0.25}, "job_id": "ops-link.0"}
+        body = {"waypoints": [LONG[1]], "limits": {"v_max_lin": v_max}, "job_id": "ops-link.0"}
         assert b.command(ROBOT, "load", body)["accepted"]
         assert b.command(ROBOT, "start")["accepted"]
-        return self.obs.wait("tel", lambda m: m["mode"] == "running" and m["progress"] > 0.05, 10)
+        m = self.obs.wait("tel", lambda m: m["mode"] == "running" and m["progress"] > 0.02, 10)
+        while time.time() - m["wall_time"] > 0.2:
+            assert m["mode"] == "running" and m["progress"] < 0.4, "the observer lags the robot by too much"
+            time.sleep(0.01)
+            m = self.obs.tel[-1]
+        return m
 
     def wait_restored(self, start: int, timeout: float = 30.0) -> tuple[dict, dict]:
         """The link events the control service publishes once its link is back: (link_lost, link_restored)."""
@@ -389,21 +395,27 @@ def test_control_service_link_lost_finish_runs_the_motion_to_its_end_and_holds(l
     rig = link_finish
     st0 = rig.obs.bus.state(ROBOT)
     assert st0["link"] == {"on_loss": "finish", "timeout_s": 1.0, "up": True, "losses": 0, "last_loss": None}
-    rig.run_long()
+    at_cut = rig.run_long()
     n = len(rig.obs.events)
     rig.proxy.cut()  # the control service's own link to the router: nobody on the bus reaches it
-    time.sleep(8.0)  # the rest of the motion (< 5 s) and the hold, unseen
+    time.sleep(6.0)  # most of the motion (4 s of loop time; more under load, the loop's clock lags), unseen
+    k = len(rig.obs.tel)
     rig.proxy.restore()
     lost, restored = rig.wait_restored(n)
-    assert "runs on to its end" in lost["detail"] and lost["motion_id"] >= 1 and lost["job_id"] == "ops-link.0"
+    assert "runs on to its end" in lost["detail"] and lost["motion_id"] == at_cut["motion_id"], lost
+    assert lost["job_id"] == "ops-link.0"
+    # it ran on while the link was down: further along when seen again (or done), never paused
+    again = rig.obs.wait("tel", lambda m: True, 10, k)
+    assert again["mode"] == "idle" or again["progress"] > at_cut["progress"] + 0.3, (at_cut["progress"], again)
+    done = rig.obs.wait("events", lambda e: e["kind"] == "completed", 30, n) if again["mode"] != "idle" else None
     st = rig.obs.bus.state(ROBOT)
-    # the motion ran to its end while the link was down, and the robot holds at its target
     assert st["mode"] == "idle" and st["last_motion"]["outcome"] == "completed", st
-    assert st["last_motion"]["id"] == lost["motion_id"]
-    assert lost["t"] < st["last_motion"]["t"] < restored["t"]  # it completed during the loss (loop times)
+    assert st["last_motion"]["id"] == lost["motion_id"] and (done is None or done["motion_id"] == lost["motion_id"])
+    assert lost["t"] + 0.5 < st["last_motion"]["t"]  # it completed well after the link went down (loop times)
+    assert not [e for e in rig.obs.events[n:] if e["kind"] == "mode" and e["mode"] == "paused"]
     assert st["faults"] == [] and st["stop_reasons"] == []  # no TD failure, no stop: tensions stayed admissible
     last = st["link"]["last_loss"]
-    assert st["link"]["losses"] == 1 and last["action"] == "finish" and 7.0 < last["duration_s"] < 30.0, last
+    assert st["link"]["losses"] == 1 and last["action"] == "finish" and 5.0 < last["duration_s"] < 30.0, last
     time.sleep(0.5)
     hold = rig.obs.tel[-1]
     assert hold["mode"] == "idle" and np.allclose(hold["pose"]["actual"][:3], LONG[1][:3], atol=5e-3), hold["pose"]
@@ -416,12 +428,12 @@ def test_control_service_link_lost_finish_runs_the_motion_to_its_end_and_holds(l
 def test_control_service_link_lost_stop_pauses_the_motion_on_its_path(link_stop):
     rig = link_stop
     assert rig.obs.bus.state(ROBOT)["link"]["on_loss"] == "stop"
-    first = rig.run_long()
+    first = rig.run_long(v_max=0.15)  # about 6 s
     time.sleep(0.5)
     n = len(rig.obs.events)
     at_cut = rig.obs.tel[-1]
     rig.proxy.cut()
-    time.sleep(5.0)  # past the 1 s timeout and the pause's ramp, short of the motion's end (about 5 s)
+    time.sleep(5.0)  # past the 1 s timeout and the pause's ramp, short of the motion's end
     rig.proxy.restore()
     lost, restored = rig.wait_restored(n)
     assert "paused" in lost["detail"] and lost["motion_id"] == at_cut["motion_id"], lost
@@ -437,7 +449,7 @@ def test_control_service_link_lost_stop_pauses_the_motion_on_its_path(link_stop)
     # it stopped on its path (a straight line from where it started to the target)
     assert _on_segment(held["pose"]["actual"], LONG[0], LONG[1]) < 5e-3, held["pose"]["actual"]
     travelled = np.linalg.norm(np.subtract(held["pose"]["actual"][:3], at_cut["pose"]["actual"][:3]))
-    assert travelled < 0.25 * (1.0 + 2.0) + 0.1  # v_max (0.25 m/s) over the timeout and the ramp, plus the lag
+    assert travelled < 0.15 * (1.0 + 2.0) + 0.1  # v_max (0.15 m/s) over the timeout and the ramp, plus the lag
     time.sleep(1.0)
     assert rig.obs.bus.state(ROBOT)["mode"] == "paused"  # still: the link coming back resumes nothing
     # an operator resumes: the motion goes on to its end
@@ -532,7 +544,7 @@ def test_job_goes_on_after_its_leg_finished_during_a_link_loss(link_finish):
         rig.obs.wait("tel", lambda m: m["mode"] == "running" and m["job_id"] == f"{jid}.1", 60, i)
         n = len(rig.obs.events)
         rig.proxy.cut()
-        time.sleep(8.0)  # the rest of the carry leg and its hold, unseen by anyone
+        time.sleep(10.0)  # the rest of the carry leg and its hold (loop time lags under load), unseen by anyone
         rig.proxy.restore()
         lost, _restored = rig.wait_restored(n)
         assert lost["job_id"] == f"{jid}.1" and "runs on to its end" in lost["detail"], lost

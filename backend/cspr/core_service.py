@@ -245,6 +245,7 @@ class ControlService:
         self._link_ever_up = False
         self._down_since: float | None = None  # monotonic [s]
         self._down_wall = 0.0
+        self._up_wall = 0.0  # Unix time the link last came back [s]
         self._loss: dict | None = None  # the declared loss not yet reported as restored
         self._losses = 0
         self._last_loss: dict | None = None
@@ -555,6 +556,8 @@ class ControlService:
                 self._transports.discard(zid)
             up = bool(self._transports)
             if up:
+                if self._down_since is not None:
+                    self._up_wall = time.time()
                 self._link_ever_up = True
                 self._down_since = None
             elif self._down_since is None:
@@ -617,7 +620,7 @@ class ControlService:
                     if self._down_since is not None:  # down again meanwhile: the loss goes on
                         continue
                     loss, self._loss = self._loss, None
-                    self._last_loss["duration_s"] = time.time() - loss["wall_time"]  # type: ignore[index]
+                    self._last_loss["duration_s"] = max(self._up_wall - loss["wall_time"], 0.0)  # type: ignore[index]
                     last = dict(self._last_loss)  # type: ignore[arg-type]
                 self._report_loss(loss, last)
 
@@ -639,7 +642,9 @@ class ControlService:
             # else the motion ended between the look and the pause: it finished
         loss = {
             "wall_time": down_wall,
-            "t": self._loop_time(),
+            # the loop time it went down [s]: from the last telemetry record, whose loop and wall times the loop
+            # stamped together
+            "t": max(tel["t"] - (tel["wall_time"] - down_wall), 0.0) if tel else self._loop_time(),
             "action": action,
             "motion_id": motion_id,
             "job_id": job_id,
@@ -655,11 +660,10 @@ class ControlService:
                 "motion_id": motion_id,
                 "job_id": job_id,
             }
-        detail = self._loss_detail(loss)
-        # nobody receives this one (no session is connected); it is logged, kept in the state's link.last_loss and
-        # published again when the link is back
-        self._publish_service_event("link_lost", detail, job_id=job_id, motion_id=motion_id)
-        loss["detail"] = detail
+        # no session is connected, so nobody could receive an event now: logged now, kept in the state's
+        # link.last_loss, and published as the event link_lost when the link is back
+        loss["detail"] = self._loss_detail(loss)
+        log.warning("link lost: %s", loss["detail"])
 
     def _loss_detail(self, loss: dict) -> str:
         what = {
@@ -671,8 +675,8 @@ class ControlService:
         return f"no router, peer or client connected for {self.opt.link_timeout_s:g} s: link lost; {what}"
 
     def _report_loss(self, loss: dict, last: dict) -> None:
-        """The link is back: the loss event again (its own loop and wall times: what happened when), then the
-        restoration."""
+        """The link is back: the loss event, stamped with the loop and wall times at which the link went down, then
+        the restoration."""
         self._publish_service_event(
             "link_lost",
             loss["detail"],
