@@ -246,6 +246,7 @@ class ControlService:
         self._down_since: float | None = None  # monotonic [s]
         self._down_wall = 0.0
         self._up_wall = 0.0  # Unix time the link last came back [s]
+        self._down_t = 0.0  # loop time the link last went down [s]
         self._loss: dict | None = None  # the declared loss not yet reported as restored
         self._losses = 0
         self._last_loss: dict | None = None
@@ -563,6 +564,7 @@ class ControlService:
             elif self._down_since is None:
                 self._down_since = time.monotonic()
                 self._down_wall = time.time()
+                self._down_t = self._loop_time()  # the loop's clock lags the wall clock under load: read it now
             self._link.notify_all()
 
     def link_state(self) -> dict:
@@ -589,7 +591,7 @@ class ControlService:
                     if self._loss is None and self._down_since is not None and self._link_ever_up:
                         left = self._down_since + self.opt.link_timeout_s - now
                         if left <= 0.0:
-                            todo, down_wall = "lose", self._down_wall
+                            todo, down_wall, down_t = "lose", self._down_wall, self._down_t
                             break
                         self._link.wait(left)
                     elif self._loss is not None and self._down_since is None:
@@ -601,7 +603,7 @@ class ControlService:
                     else:
                         self._link.wait()
             if todo == "lose":
-                self._declare_loss(down_wall)
+                self._declare_loss(down_wall, down_t)
             elif todo == "lost_motion":
                 if self._stop.wait(LINK_SETTLE_S):  # let the other side's subscriptions arrive
                     return
@@ -624,7 +626,7 @@ class ControlService:
                     last = dict(self._last_loss)  # type: ignore[arg-type]
                 self._report_loss(loss, last)
 
-    def _declare_loss(self, down_wall: float) -> None:
+    def _declare_loss(self, down_wall: float, down_t: float) -> None:
         """The link is lost: pause the motion under way ("stop") or let it run ("finish")."""
         mode = self._mode()
         tel = self._current()
@@ -642,9 +644,7 @@ class ControlService:
             # else the motion ended between the look and the pause: it finished
         loss = {
             "wall_time": down_wall,
-            # the loop time it went down [s]: from the last telemetry record, whose loop and wall times the loop
-            # stamped together
-            "t": max(tel["t"] - (tel["wall_time"] - down_wall), 0.0) if tel else self._loop_time(),
+            "t": down_t,  # the loop time it went down [s]
             "action": action,
             "motion_id": motion_id,
             "job_id": job_id,
