@@ -60,6 +60,8 @@ def test_short_soak_loses_nothing(postgres, tmp_path):
     assert r["lease_polls"] > 100 and r["lease_poll_errors"] == 0, r
     # a killed dispatcher is replaced at once on the same host (its lease holder is a dead local process)
     assert r["longest_undispatched_s"] < 30, r
+    # every job that ended interrupted has at least one interruption with its cause
+    assert sum(r["interruptions"].values()) >= r["interrupted"], r
 
 
 def _job(*states: str) -> dict:
@@ -122,3 +124,21 @@ def test_link_proxy_cuts_and_restores():
     proxy.cut()
     for sock in (c, peer, srv):
         sock.close()
+
+
+def test_interruption_causes_follow_the_scheduler_texts():
+    """The soak's causes match the scheduler's reasons (a renamed reason must fail here, not silently count as
+    "other")."""
+    from cspr.jobs.scheduler import _lost_reason
+    from cspr.soak.run import interruption_cause
+
+    class J:
+        leg = 1
+
+    lost = _lost_reason("soak-1", J(), {"id": 3, "job_id": "j.1", "t": 1_760_000_000.0})  # type: ignore[arg-type]
+    assert interruption_cause(lost) == "control_service_restart"
+    assert interruption_cause("robot idle without the job on leg 1: outcome lost") == "outcome_lost"
+    assert interruption_cause("job service restarted while the job was running (leg 1); ...") == (
+        "job_service_reconciliation"
+    )
+    assert interruption_cause("something new") == "other"

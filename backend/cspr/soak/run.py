@@ -637,6 +637,12 @@ class Soak:
             requeued = sum(1 for t in j["transitions"] if t["to_state"] == "queued") - 1
             if runs > 1 + requeued:
                 run_twice += 1
+        # why jobs were interrupted (every interruption in the histories, requeued runs included)
+        causes: Counter[str] = Counter()
+        for j in jobs.values():
+            for t in j["transitions"] if j else ():
+                if t["to_state"] == "interrupted":
+                    causes[interruption_cause(t.get("reason", ""))] += 1
         twice_motions = 0
         for key, n in self.loads.items():
             jid = key.rsplit(".", 1)[0]
@@ -666,8 +672,22 @@ class Soak:
             "lease_polls": self.lease_polls,
             "lease_poll_errors": self.lease_poll_errors,
             "faults": dict(sorted((k, v) for k, v in self.faults.items() if v)),
+            "interruptions": dict(sorted(causes.items())),
             "examples": {"api_5xx": self.api_5xx_examples, "tension": self.tension_oob_examples},
         }
+
+
+def interruption_cause(reason: str) -> str:
+    """The cause of an interruption from its reason (backend/cspr/jobs/scheduler.py's texts): the control service
+    reported the motion it lost at a restart, the idle watchdog found the outcome lost, a job service's
+    reconciliation could not follow the job, or something else."""
+    if "restarted while leg" in reason:
+        return "control_service_restart"
+    if "outcome lost" in reason:
+        return "outcome_lost"
+    if "job service restarted" in reason:
+        return "job_service_reconciliation"
+    return "other"
 
 
 def small_job(ref: str, robot_id: str, rng: random.Random) -> dict:
