@@ -454,7 +454,7 @@ def cmd_core(args: argparse.Namespace) -> int:
     """The control service of one robot on the Zenoh bus (runs until SIGINT / SIGTERM)."""
     from cspr.bus.contract import SchemaMismatchError
     from cspr.bus.zenoh_config import BusConfig, BusError
-    from cspr.core_service import ControlService, ServiceOptions, parse_endpoints
+    from cspr.core_service import SWITCH_INTERVAL_S, ControlService, ServiceOptions, parse_endpoints
     from cspr.simulation import Mismatch, SimulationInputError
 
     robot = Robot.load(args.robot)
@@ -479,6 +479,9 @@ def cmd_core(args: argparse.Namespace) -> int:
     except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
         log.error("%s", exc)
         return 1
+    # hand the interpreter over every 0.5 ms instead of 5: the threads of a command (Zenoh's, woken by the request,
+    # and the caller's, woken by the loop's reply) then wait for the pump's telemetry at most about that long
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         service.run_forever()
     except BusError as exc:

@@ -60,8 +60,11 @@ TD_STATUS = dict(enumerate(contract.STATUSES))
 #: Commands valid in each mode: the loop's own table (robot_service.c), the one source of truth.
 VALID_COMMANDS: dict[str, tuple[str, ...]] = {mode: tuple(v) for mode, v in _core.svc_names()["valid"].items()}
 REPLY_TIMEOUT_S = 1.0
-#: How long a command waits for the pump to hand its reply over before draining the reply ring itself [s].
-REPLY_PUMP_GRACE_S = 0.01
+#: Longest single wait of a command for the loop's wake-up [s] (the loop wakes its waiters at every push).
+REPLY_WAIT_SLICE_S = 0.05
+#: The control service's thread switch interval [s] (Python's default 0.005): a command's thread, woken by Zenoh
+#: or by the loop, waits at most about this long for the pump to hand over the interpreter.
+SWITCH_INTERVAL_S = 0.0005
 #: Longest sleep of the pump with nothing pushed [s]: only bounds how late it sees stop(); data wakes it at once.
 PUMP_IDLE_WAIT_S = 0.2
 MOTION_JOBS_KEPT = 256
@@ -775,14 +778,12 @@ class ControlService:
         """Validate and execute one command; returns the reply message (accepted or rejected with a reason)."""
         if verb not in contract.VERBS:
             return self._reject(verb, f"unknown command '{verb}' (valid: {', '.join(contract.VERBS)})", None)
+        if verb == "estop":
+            return self._estop(payload)
         try:
             req = contract.parse_command(self.robot_id, verb, payload)
         except contract.ContractError as exc:
-            if verb != "estop":
-                return self._reject(verb, f"malformed request: {exc}", None)
-            # an e-stop is honoured whatever came with it
-            log.warning("e-stop with a malformed request (%s): honoured", exc)
-            req = {"request_id": None}
+            return self._reject(verb, f"malformed request: {exc}", None)
         request_id = req.get("request_id")
         waypoints = None
         limits = None
@@ -815,6 +816,7 @@ class ControlService:
         )
         done = threading.Event()
         self._pending[cid] = done
+        seen = _core.svc_wake_seq(self._svc)  # before the send: the loop's wake-up for the reply is not missed
         try:
             with self._send_lock:
                 ok = _core.svc_send(self._svc, cid, self._verb_code[verb], waypoints, limits, payload_kg)
@@ -826,14 +828,9 @@ class ControlService:
             self._pending.pop(cid, None)
             self._unrecord(verb, cid, prev_record)
             return self._reject(verb, "command queue full: the control loop is not keeping up", request_id)
-        # the pump sets the event as soon as the loop has answered (it is woken by the loop); should the pump be held
-        # up in a publish blocked by a slow consumer, the command drains the reply ring itself after a while
-        if not done.wait(REPLY_PUMP_GRACE_S):
-            self._hand_over_replies()
-        if not done.wait(REPLY_TIMEOUT_S):
-            self._pending.pop(cid, None)  # the loop may still take it: the record stays (a false report, not a miss)
+        rep = self._await_reply(cid, done, seen)
+        if rep is None:  # the loop may still take it: the record stays (a false report, not a miss)
             return self._reject(verb, "no reply from the control loop within 1 s", request_id)
-        rep = self._replies.pop(cid)
         if rep["accepted"] and verb in ("load", "home"):
             self._loaded_motion = cid
         elif verb in ("load", "home"):
@@ -842,6 +839,48 @@ class ControlService:
         if verb == "reset" and rep["accepted"] and link is not None and link.bridge.lifecycle.value == "configured":
             # the drives back to operation enabled on the loop's holding torques (the walk takes a few cycles)
             threading.Thread(target=self._enable_drives, name="cspr-drives-enable", daemon=True).start()
+        return self._reply_of(verb, rep, request_id)
+
+    def _estop(self, payload: object) -> dict:
+        """The e-stop's own path: handed to the loop first, its request read afterwards (for its request_id: an
+        e-stop is honoured whatever came with it), so that the loop brakes without waiting for the validation."""
+        cid = next(self._ids)
+        done = threading.Event()
+        self._pending[cid] = done
+        seen = _core.svc_wake_seq(self._svc)
+        with self._send_lock:
+            ok = _core.svc_send(self._svc, cid, self._verb_code["estop"], None, None, 0.0)
+        try:
+            request_id = contract.parse_command(self.robot_id, "estop", payload).get("request_id")
+        except contract.ContractError as exc:
+            log.warning("e-stop with a malformed request (%s): honoured", exc)
+            request_id = None
+        if not ok:
+            self._pending.pop(cid, None)
+            return self._reject("estop", "command queue full: the control loop is not keeping up", request_id)
+        rep = self._await_reply(cid, done, seen)
+        if rep is None:
+            return self._reject("estop", "no reply from the control loop within 1 s", request_id)
+        return self._reply_of("estop", rep, request_id)
+
+    def _await_reply(self, cid: int, done: threading.Event, seen: int) -> dict | None:
+        """The loop's reply to command ``cid``, or None after REPLY_TIMEOUT_S. The caller's thread waits on the
+        loop's wake-up itself (``svc_wait``, the GIL released) and drains the replies, rather than wait for the
+        pump to be scheduled and hand it over (the pump, busy with telemetry, may also hand it over first)."""
+        deadline = time.monotonic() + REPLY_TIMEOUT_S
+        while True:
+            self._hand_over_replies()
+            if done.is_set():
+                return self._replies.pop(cid)
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                self._pending.pop(cid, None)
+                self._hand_over_replies()  # a reply that came in the meantime is not left behind
+                return self._replies.pop(cid, None)
+            seen = _core.svc_wait(self._svc, seen, min(left, REPLY_WAIT_SLICE_S))
+
+    def _reply_of(self, verb: str, rep: dict, request_id: str | None) -> dict:
+        """The reply message of the loop's reply ``rep``."""
         if rep["accepted"]:
             log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
         else:
