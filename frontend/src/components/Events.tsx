@@ -3,6 +3,9 @@ import type { Api } from "../api/client";
 import type { RobotEvent } from "../useRobot";
 import { JOB_STATE_WORDS } from "../lib/words";
 
+/** Robot events an operator must look at: a fault, a lost link, a motion lost by a control-service restart. */
+const ALARM_KINDS = new Set(["fault", "link_lost", "motion_lost"]);
+
 interface Row {
   at: number;
   source: string;
@@ -53,7 +56,7 @@ export function Events({ api, robotId, events }: { api: Api; robotId: string; ev
       mode: e.mode,
       job: e.job_id ?? "",
       detail: e.detail,
-      alarm: e.kind === "fault" || e.mode === "estopped" || e.mode === "faulted",
+      alarm: ALARM_KINDS.has(e.kind) || e.mode === "estopped" || e.mode === "faulted",
     })),
     ...jobRows,
   ].sort((a, b) => b.at - a.at);
