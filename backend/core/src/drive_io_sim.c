@@ -40,7 +40,12 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     const int m = p->model.m;
     ++d->reads;
     out->m = m;
-    cspr_plant_encoders(p, out->q);
+    if (d->cached_at != d->writes + 1) {
+        cspr_plant_encoders(p, d->cached_q);
+        cspr_plant_pose(p, d->cached_pose, d->cached_pose_rate);
+        d->cached_at = d->writes + 1;
+    }
+    memcpy(out->q, d->cached_q, sizeof(double) * (size_t)m);
     memcpy(out->qd, p->qd, sizeof(double) * (size_t)m);
     memcpy(out->tension, p->tension, sizeof(double) * (size_t)m);
     out->tension_valid = 1;
@@ -48,7 +53,8 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     out->stale = 0;
     out->seq = d->writes + 1;
     out->pose_valid = 1;
-    cspr_plant_pose(p, out->pose, out->pose_rate);
+    memcpy(out->pose, d->cached_pose, sizeof out->pose);
+    memcpy(out->pose_rate, d->cached_pose_rate, sizeof out->pose_rate);
     out->length_valid = 1;
     memcpy(out->length, p->length, sizeof(double) * (size_t)m);
     out->slack_mask = p->slack_mask;

@@ -4,11 +4,12 @@
 #include <math.h>
 
 #include "cspr/kinematics.h"
+#include "rotation.h"
 #include "vec3.h"
 
-void cspr_euler_rate_matrix(double phi, double theta, double S[9])
+/* S of eq. (19) from cos / sin of phi and theta. */
+static inline void euler_rate_matrix_cs(double cp, double sp, double ct, double st, double S[9])
 {
-    const double cp = cos(phi), sp = sin(phi), ct = cos(theta), st = sin(theta);
     S[0] = 1.0;
     S[1] = 0.0;
     S[2] = st;
@@ -20,13 +21,18 @@ void cspr_euler_rate_matrix(double phi, double theta, double S[9])
     S[8] = cp * ct;
 }
 
-void cspr_angular_velocity_acceleration(const double x[6], const double xd[6], const double xdd[6], double omega[3],
-                                        double alpha[3])
+void cspr_euler_rate_matrix(double phi, double theta, double S[9])
 {
-    const double cp = cos(x[3]), sp = sin(x[3]), ct = cos(x[4]), st = sin(x[4]);
+    euler_rate_matrix_cs(cos(phi), sin(phi), cos(theta), sin(theta), S);
+}
+
+/* omega and alpha (eqs. (19)-(20)) from cos / sin of phi and theta, evaluated once by the caller. */
+static inline void angular_velocity_acceleration_cs(double cp, double sp, double ct, double st, const double xd[6],
+                                                    const double xdd[6], double omega[3], double alpha[3])
+{
     const double pd = xd[3], td = xd[4], sd = xd[5];
     double S[9];
-    cspr_euler_rate_matrix(x[3], x[4], S);
+    euler_rate_matrix_cs(cp, sp, ct, st, S);
     mat3_vec(S, xd + 3, omega);
     /* alpha = S xdd + dS/dt xd */
     double a[3];
@@ -36,15 +42,23 @@ void cspr_angular_velocity_acceleration(const double x[6], const double xd[6], c
     for (int i = 0; i < 3; ++i) alpha[i] = a[i] + Sd_col1[i] * td + Sd_col2[i] * sd;
 }
 
+void cspr_angular_velocity_acceleration(const double x[6], const double xd[6], const double xdd[6], double omega[3],
+                                        double alpha[3])
+{
+    angular_velocity_acceleration_cs(cos(x[3]), sin(x[3]), cos(x[4]), sin(x[4]), xd, xdd, omega, alpha);
+}
+
 cspr_status cspr_inverse_dynamics(const cspr_robot_model *model, const double x[6], const double xd[6],
                                   const double xdd[6], double f[6])
 {
     for (int i = 0; i < 6; ++i)
         if (!isfinite(x[i]) || !isfinite(xd[i]) || !isfinite(xdd[i])) return CSPR_INVALID_INPUT;
     double R[9], rc[3], omega[3], alpha[3];
-    cspr_rotation_xyz(x[3], x[4], x[5], R);
+    /* the rotation and eqs. (19)-(20) share cos / sin of phi and theta: four trig evaluations instead of eight */
+    const double cp = cos(x[3]), sp = sin(x[3]), ct = cos(x[4]), st = sin(x[4]);
+    rotation_xyz_cs(cp, sp, ct, st, cos(x[5]), sin(x[5]), R);
     mat3_vec(R, model->com, rc);
-    cspr_angular_velocity_acceleration(x, xd, xdd, omega, alpha);
+    angular_velocity_acceleration_cs(cp, sp, ct, st, xd, xdd, omega, alpha);
     /* COM acceleration a_c = p'' + alpha x rc + omega x (omega x rc) [m/s^2] */
     double t1[3], t2[3], t3[3], ac[3];
     cross3(alpha, rc, t1);

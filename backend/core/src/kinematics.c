@@ -4,24 +4,15 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "rotation.h"
+
 /* Below this length [m] a cable direction is undefined. */
 #define MIN_CABLE_LENGTH_M 1e-9
 
 void cspr_rotation_xyz(double phi, double theta, double psi, double R[9])
 {
-    const double c1 = cos(phi), s1 = sin(phi);
-    const double c2 = cos(theta), s2 = sin(theta);
-    const double c3 = cos(psi), s3 = sin(psi);
     /* Rx(phi) Ry(theta) Rz(psi) */
-    R[0] = c2 * c3;
-    R[1] = -c2 * s3;
-    R[2] = s2;
-    R[3] = c1 * s3 + s1 * s2 * c3;
-    R[4] = c1 * c3 - s1 * s2 * s3;
-    R[5] = -s1 * c2;
-    R[6] = s1 * s3 - c1 * s2 * c3;
-    R[7] = s1 * c3 + c1 * s2 * s3;
-    R[8] = c1 * c2;
+    rotation_xyz_cs(cos(phi), sin(phi), cos(theta), sin(theta), cos(psi), sin(psi), R);
 }
 
 static int all_finite(const double *x, int n)

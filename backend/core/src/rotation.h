@@ -4,6 +4,21 @@
 
 #include <math.h>
 
+/* R = Rx(phi) Ry(theta) Rz(psi) from the cosines and sines of the three angles (c1 = cos phi, s1 = sin phi, ...):
+ * callers that already hold some of them (inverse dynamics) do not evaluate the trig twice. */
+static inline void rotation_xyz_cs(double c1, double s1, double c2, double s2, double c3, double s3, double R[9])
+{
+    R[0] = c2 * c3;
+    R[1] = -c2 * s3;
+    R[2] = s2;
+    R[3] = c1 * s3 + s1 * s2 * c3;
+    R[4] = c1 * c3 - s1 * s2 * s3;
+    R[5] = -s1 * c2;
+    R[6] = s1 * s3 - c1 * s2 * c3;
+    R[7] = s1 * c3 + c1 * s2 * s3;
+    R[8] = c1 * c2;
+}
+
 /* q = qx(phi) * qy(theta) * qz(psi), (w, x, y, z) */
 static inline void quat_from_euler_xyz(double phi, double theta, double psi, double q[4])
 {
