@@ -53,40 +53,50 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         P[j] = p->pc[j] - rc[j];  /* platform reference point */
         vP[j] = p->vc[j] - wrc[j]; /* its velocity: v_c + omega x (P - c) */
     }
-    double F[3] = {0.0, 0.0, 0.0}, tau[3] = {0.0, 0.0, 0.0};
+    /* The cable loop in named scalars, not 3-arrays: the same operations in the same order (bit-identical), but the
+     * compiler no longer packs half-written stack arrays into vector loads (store-forwarding stalls that cost more
+     * than the arithmetic). */
+    double F0 = 0.0, F1 = 0.0, F2 = 0.0, tau0 = 0.0, tau1 = 0.0, tau2 = 0.0;
     int slack = 0;
     const double M = md->mass;
+    const double EA = md->cable_EA, zeta2 = 2.0 * md->cable_damping_ratio;
+    const double w0 = p->omega[0], w1 = p->omega[1], w2 = p->omega[2];
+    const double pc0 = p->pc[0], pc1 = p->pc[1], pc2 = p->pc[2];
     for (int i = 0; i < m; ++i) {
-        double rb[3], s[3], d[3], w_rb[3], vs[3];
-        mat3_vec(R, md->b[i], rb);
-        cross3(p->omega, rb, w_rb);
-        for (int j = 0; j < 3; ++j) {
-            s[j] = P[j] + rb[j];
-            d[j] = md->a[i][j] - s[j];
-            vs[j] = vP[j] + w_rb[j];
-        }
-        const double L = norm3(d);
-        const double u[3] = {d[0] / L, d[1] / L, d[2] / L};
-        const double Ldot = -dot3(u, vs);
+        const double *b = md->b[i], *a = md->a[i];
+        /* R b_i, omega x R b_i, the attachment point s and the cable vector d = a_i - s [m] */
+        const double rb0 = R[0] * b[0] + R[1] * b[1] + R[2] * b[2];
+        const double rb1 = R[3] * b[0] + R[4] * b[1] + R[5] * b[2];
+        const double rb2 = R[6] * b[0] + R[7] * b[1] + R[8] * b[2];
+        const double wr0 = w1 * rb2 - w2 * rb1, wr1 = w2 * rb0 - w0 * rb2, wr2 = w0 * rb1 - w1 * rb0;
+        const double s0 = P[0] + rb0, s1 = P[1] + rb1, s2 = P[2] + rb2;
+        const double d0 = a[0] - s0, d1 = a[1] - s1, d2 = a[2] - s2;
+        const double vs0 = vP[0] + wr0, vs1 = vP[1] + wr1, vs2 = vP[2] + wr2;
+        const double L = sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+        const double u0 = d0 / L, u1 = d1 / L, u2 = d2 / L;
+        const double Ldot = -(u0 * vs0 + u1 * vs1 + u2 * vs2);
         const double lu = cspr_tx_length(md, i, p->q[i]); /* unstretched length [m] (16) */
         const double lud = cspr_tx_length_rate(md, i, p->qd[i]);
         double t = 0.0;
         if (lu > 0.0 && L > lu) {
-            const double k = md->cable_EA / lu;                                 /* [N/m] */
-            const double c = 2.0 * md->cable_damping_ratio * sqrt(k * M / m); /* [N s/m] */
-            t = cspr_dmax(k * (L - lu) + c * (Ldot - lud), 0.0);              /* unilateral: never pushes */
+            const double k = EA / lu;                                        /* [N/m] */
+            const double c = zeta2 * sqrt(k * M / m);                        /* [N s/m] */
+            t = cspr_dmax(k * (L - lu) + c * (Ldot - lud), 0.0);             /* unilateral: never pushes */
         }
         if (t == 0.0) slack |= 1 << i;
         p->tension[i] = t;
         p->length[i] = L;
-        double fi[3] = {t * u[0], t * u[1], t * u[2]}, arm[3], mo[3];
-        for (int j = 0; j < 3; ++j) {
-            F[j] += fi[j];
-            arm[j] = s[j] - p->pc[j];
-        }
-        cross3(arm, fi, mo);
-        for (int j = 0; j < 3; ++j) tau[j] += mo[j];
+        const double fi0 = t * u0, fi1 = t * u1, fi2 = t * u2;
+        F0 += fi0;
+        F1 += fi1;
+        F2 += fi2;
+        /* moment about the COM: (s - c) x f_i */
+        const double arm0 = s0 - pc0, arm1 = s1 - pc1, arm2 = s2 - pc2;
+        tau0 += arm1 * fi2 - arm2 * fi1;
+        tau1 += arm2 * fi0 - arm0 * fi2;
+        tau2 += arm0 * fi1 - arm1 * fi0;
     }
+    const double F[3] = {F0, F1, F2}, tau[3] = {tau0, tau1, tau2};
     p->slack_mask = slack;
     if (slack) ++p->slack_events;
     /* platform: semi-implicit Euler (velocities first, then positions with the new velocities) */
