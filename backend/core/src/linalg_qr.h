@@ -10,6 +10,7 @@ typedef struct {
     double v[CSPR_DOF][CSPR_MAX_CABLES]; /* Householder vectors (entries j..m-1 used for reflector j) */
     double beta[CSPR_DOF];               /* H_j = I - beta_j v_j v_j^T */
     double R[CSPR_DOF][CSPR_DOF];        /* upper triangular factor, W^T = Q [R ; 0] */
+    double r_inv[CSPR_DOF];              /* 1 / R[j][j] */
 } cspr_qr_wt;
 
 /* Factor W^T where W is 6 x m row-major (m in [6, 16]). CSPR_RANK_DEFICIENT when |R_jj| <= 1e-10 ||W||_F. */
