@@ -94,6 +94,7 @@ cspr_status cspr_sim_init(cspr_sim *s, const cspr_robot_model *ctrl_model, const
     s->ctrl_mass_target = ctrl_model->mass;
     s->io.read(s->io.ctx, &s->meas);
     s->stats.min_margin_tmin = s->stats.min_margin_tmax = s->stats.min_sim_tension = INFINITY;
+    s->ori_cos_min = 2.0;
     return CSPR_OK;
 }
 
@@ -204,6 +205,7 @@ cspr_status cspr_sim_load(cspr_sim *s, const cspr_trajectory *traj)
     s->traj = *traj;
     s->sigma = s->sigma_dot = s->sigma_ddot = 0.0;
     s->phase = CSPR_MOTION_HOLD;
+    s->next_valid = 0;
     return CSPR_OK;
 }
 
@@ -216,6 +218,7 @@ void cspr_sim_hold_here(cspr_sim *s)
     cspr_trajectory_plan(&s->traj, wp, 1, &lim);
     s->sigma = s->sigma_dot = s->sigma_ddot = 0.0;
     s->phase = CSPR_MOTION_HOLD;
+    s->next_valid = 0;
 }
 
 cspr_status cspr_sim_set_masses(cspr_sim *s, double ctrl_mass, double plant_mass)
@@ -251,7 +254,7 @@ int cspr_sim_finished(const cspr_sim *s)
 
 /* The every-tick figures (cspr_sim_stats). */
 static void update_stats(cspr_sim *s, const cspr_drive_measurement *ms, const double x_d[6],
-                         const cspr_controller_output *out, double err_pos, double err_ori, int ran)
+                         const cspr_controller_output *out, double err_pos, double ori_cos, int ran)
 {
     cspr_sim_stats *st = &s->stats;
     const cspr_robot_model *md = &s->ctrl.model;
@@ -261,7 +264,10 @@ static void update_stats(cspr_sim *s, const cspr_drive_measurement *ms, const do
         ++st->err_ticks;
         st->err_pos_max = cspr_dmax(st->err_pos_max, err_pos);
         st->err_pos_sq_sum += err_pos * err_pos;
-        st->err_ori_max = cspr_dmax(st->err_ori_max, err_ori);
+        if (ori_cos < s->ori_cos_min) {
+            s->ori_cos_min = ori_cos;
+            st->err_ori_max = cspr_dmax(st->err_ori_max, acos(ori_cos));
+        }
     }
     if (ms->tension_valid)
         for (int i = 0; i < md->m; ++i) st->min_sim_tension = cspr_dmin(st->min_sim_tension, ms->tension[i]);
@@ -291,7 +297,13 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
      * t_k with it, and the logged error is |p_d(sigma_k) - p(t_k)| (the path advances after the write) */
     cspr_controller_input in;
     double x[6], v[6], a[6];
-    cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);
+    if (s->next_valid && s->next_sigma == s->sigma) {
+        memcpy(x, s->next_x, sizeof x);
+        memcpy(v, s->next_v, sizeof v);
+        memcpy(a, s->next_a, sizeof a);
+    } else {
+        cspr_trajectory_eval(&s->traj, s->sigma, x, v, a);
+    }
     for (int j = 0; j < 6; ++j) {
         in.x_d[j] = x[j];
         in.xd_d[j] = v[j] * s->sigma_dot;
@@ -331,20 +343,21 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     /* 6. the state that command produced (t_k+1) against the desired pose of sigma_k+1: a large tracking error stops
      * the motion smoothly on the path */
     s->io.read(s->io.ctx, &s->meas);
-    double x_next[6];
-    cspr_trajectory_eval(&s->traj, s->sigma, x_next, NULL, NULL);
-    if (cspr_supervisor_check_motion(&s->sup, x_next, &s->meas)) cspr_sim_pause(s);
+    cspr_trajectory_eval(&s->traj, s->sigma, s->next_x, s->next_v, s->next_a);
+    s->next_sigma = s->sigma;
+    s->next_valid = 1;
+    if (cspr_supervisor_check_motion(&s->sup, s->next_x, &s->meas)) cspr_sim_pause(s);
     s->last_ctrl_ns = out.compute_ns;
     memcpy(s->last_tp, out.tp, sizeof s->last_tp);
     memcpy(s->last_nullspace, out.nullspace, sizeof s->last_nullspace);
     /* the same-tick error of the measurement the controller used */
-    double err_pos = 0.0, err_ori = 0.0;
+    double err_pos = 0.0, ori_cos = 1.0;
     if (meas.pose_valid) {
         const double ep[3] = {in.x_d[0] - meas.pose[0], in.x_d[1] - meas.pose[1], in.x_d[2] - meas.pose[2]};
         err_pos = sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2]);
-        err_ori = cspr_orientation_error(in.x_d + 3, meas.pose + 3);
+        ori_cos = cspr_orientation_cos(in.x_d + 3, meas.pose + 3);
     }
-    update_stats(s, &meas, in.x_d, &out, err_pos, err_ori, ran);
+    update_stats(s, &meas, in.x_d, &out, err_pos, ori_cos, ran);
     if (sample) {
         /* one row = tick k: the measurement of t_k, the desired state of sigma_k and the command computed from them
          * (applied over [t_k, t_k+1]) */
@@ -380,7 +393,7 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         sample->centroid[0] = out.centroid[0];
         sample->centroid[1] = out.centroid[1];
         sample->err_pos = err_pos;
-        sample->err_ori = err_ori;
+        sample->err_ori = meas.pose_valid ? acos(ori_cos) : 0.0; /* acos(1) = 0 exactly */
         sample->ctrl_ns = (double)out.compute_ns;
         sample->slack_mask = ms->slack_mask;
     }

@@ -65,7 +65,9 @@ int cspr_supervisor_faults(const cspr_supervisor *sv) { return sv->stop_reasons 
 
 void cspr_supervisor_clear(cspr_supervisor *sv) { sv->stop_reasons = 0; }
 
-double cspr_orientation_error(const double a[3], const double b[3])
+double cspr_orientation_error(const double a[3], const double b[3]) { return acos(cspr_orientation_cos(a, b)); }
+
+double cspr_orientation_cos(const double a[3], const double b[3])
 {
     double Ra[9], Rb[9];
     cspr_rotation_xyz(a[0], a[1], a[2], Ra);
@@ -73,6 +75,5 @@ double cspr_orientation_error(const double a[3], const double b[3])
     double tr = 0.0; /* trace(Ra^T Rb) */
     for (int i = 0; i < 9; ++i) tr += Ra[i] * Rb[i];
     double c = 0.5 * (tr - 1.0);
-    c = c > 1.0 ? 1.0 : (c < -1.0 ? -1.0 : c);
-    return acos(c);
+    return c > 1.0 ? 1.0 : (c < -1.0 ? -1.0 : c);
 }

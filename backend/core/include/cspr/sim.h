@@ -74,6 +74,13 @@ typedef struct {
     double last_err_est;          /* the controller's position error estimate |J+ dq| of the last tick [m] */
     double last_tp[CSPR_MAX_CABLES];      /* the last tick's TD particular solution t_p [N] (zeros: no polygon) */
     double last_nullspace[CSPR_MAX_CABLES * 2]; /* and its nullspace basis N, m x 2 row-major */
+    /* the desired state at the path time the last step ended on (it evaluates it for the supervisor): the next step
+     * starts from the same sigma and reuses it; cleared whenever the trajectory or sigma is replaced */
+    int next_valid;
+    double next_sigma, next_x[6], next_v[6], next_a[6];
+    /* the smallest cosine of the orientation error so far (acos is decreasing: err_ori_max = acos of it, so acos
+     * runs only on a new minimum or a logged row); above 1 until the first tick */
+    double ori_cos_min;
 } cspr_sim;
 
 /* Every field a double, so that a sample is a flat row of a log (names: cspr_sim_sample_field). */

@@ -66,4 +66,7 @@ void cspr_supervisor_clear(cspr_supervisor *sv);
 /* Rotation angle between two XYZ Euler orientations [rad] (the orientation tracking error). */
 double cspr_orientation_error(const double a[3], const double b[3]);
 
+/* Its cosine, clamped to [-1, 1]: cspr_orientation_error(a, b) == acos(cspr_orientation_cos(a, b)) exactly. */
+double cspr_orientation_cos(const double a[3], const double b[3]);
+
 #endif
