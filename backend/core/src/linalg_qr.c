@@ -50,10 +50,10 @@ static inline __attribute__((always_inline)) cspr_status factor_impl(const doubl
         _Pragma("GCC unroll 16")
         for (int i = j; i < m; ++i) v[i] = A[j][i];
         v[j] -= alpha;
-        double vv = 0.0;
-        _Pragma("GCC unroll 16")
-        for (int i = j; i < m; ++i) vv += v[i] * v[i];
-        const double beta = 2.0 / vv;
+        /* v^T v = s - 2 alpha x_j + alpha^2 = 2 (s - alpha x_j) with alpha^2 = s: beta = 2 / v^T v without a second
+         * chain of m - j dependent additions. -alpha x_j >= 0 (alpha has the sign opposite to x_j): no cancellation,
+         * a few roundings, as accurate as the sum. */
+        const double beta = 1.0 / (s - alpha * A[j][j]);
         qr->beta[j] = beta;
         /* apply H_j to the remaining columns */
         for (int k = j + 1; k < CSPR_DOF; ++k) {
