@@ -60,6 +60,10 @@ static void substep(cspr_plant *p, const double *torque, double dt)
     int slack = 0;
     const double M = md->mass;
     const double EA = md->cable_EA, zeta2 = 2.0 * md->cable_damping_ratio;
+    /* k M / m: for m a power of two (8 on CoGiRo) the division is an exact scaling, the same bits as multiplying by
+     * 1 / m; otherwise it stays a division */
+    const int m_pow2 = (m & (m - 1)) == 0;
+    const double inv_m = 1.0 / m;
     const double w0 = p->omega[0], w1 = p->omega[1], w2 = p->omega[2];
     const double pc0 = p->pc[0], pc1 = p->pc[1], pc2 = p->pc[2];
     for (int i = 0; i < m; ++i) {
@@ -80,7 +84,8 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         double t = 0.0;
         if (lu > 0.0 && L > lu) {
             const double k = EA / lu;                                        /* [N/m] */
-            const double c = zeta2 * sqrt(k * M / m);                        /* [N s/m] */
+            const double kM = k * M;
+            const double c = zeta2 * sqrt(m_pow2 ? kM * inv_m : kM / m);     /* [N s/m] */
             t = cspr_dmax(k * (L - lu) + c * (Ldot - lud), 0.0);             /* unilateral: never pushes */
         }
         if (t == 0.0) slack |= 1 << i;
@@ -156,12 +161,11 @@ void cspr_plant_pose(const cspr_plant *p, double x[6], double xd[6])
 void cspr_plant_encoders(const cspr_plant *p, double q_meas[])
 {
     const double cpr = p->model.encoder_counts_per_rev;
-    for (int i = 0; i < p->model.m; ++i) {
-        if (cpr > 0.0) {
-            const double step = 2.0 * 3.14159265358979323846 / cpr; /* [rad per count] */
-            q_meas[i] = floor(p->q[i] / step) * step;
-        } else {
-            q_meas[i] = p->q[i];
-        }
+    const int m = p->model.m;
+    if (cpr > 0.0) {
+        const double step = 2.0 * 3.14159265358979323846 / cpr; /* [rad per count], once: q_meas may alias nothing */
+        for (int i = 0; i < m; ++i) q_meas[i] = floor(p->q[i] / step) * step;
+    } else {
+        for (int i = 0; i < m; ++i) q_meas[i] = p->q[i];
     }
 }
