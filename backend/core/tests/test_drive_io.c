@@ -30,11 +30,18 @@ static void test_sim_matches_plant(void)
     for (int k = 0; k < 4000; ++k) {
         for (int i = 0; i < 8; ++i) cmd.torque[i] = 0.0225 * 450.0 + 3.0 * sin(0.01 * k + i);
         CHECK(io.read(io.ctx, &meas) == CSPR_OK, "read");
+        /* the control step reads the same state twice (after its write and at the next tick's start): the second
+         * read of an unchanged plant (served from the drives' cache) is the first, bit for bit */
+        cspr_drive_measurement again;
+        CHECK(io.read(io.ctx, &again) == CSPR_OK, "second read");
+        same &= memcmp(again.q, meas.q, 8 * sizeof again.q[0]) == 0 && memcmp(again.pose, meas.pose, sizeof again.pose) == 0;
+        same &= memcmp(again.pose_rate, meas.pose_rate, sizeof again.pose_rate) == 0 && again.seq == meas.seq;
         double enc[8], x[6], xd[6];
         cspr_plant_encoders(&direct, enc);
         cspr_plant_pose(&direct, x, xd);
         same &= memcmp(enc, meas.q, sizeof enc) == 0 && memcmp(direct.qd, meas.qd, sizeof enc) == 0;
         same &= memcmp(direct.tension, meas.tension, sizeof enc) == 0 && memcmp(x, meas.pose, sizeof x) == 0;
+        same &= memcmp(xd, meas.pose_rate, sizeof xd) == 0;
         same &= memcmp(direct.length, meas.length, sizeof enc) == 0 && meas.slack_mask == direct.slack_mask;
         CHECK(io.write(io.ctx, &cmd) == CSPR_OK, "write");
         cspr_plant_step(&direct, cmd.torque, dt);

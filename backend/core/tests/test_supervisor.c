@@ -130,9 +130,56 @@ static void test_step_reactions(void)
     free(s);
 }
 
+/* The step reuses the desired state it evaluated at the end of the previous tick, and takes acos of the orientation
+ * error only on a new smallest cosine: every logged x_d, xd_d, xdd_d is a fresh evaluation at that tick's sigma and
+ * rate, and err_ori_max is the largest per-tick error, bit for bit, also across a new trajectory. */
+static void test_step_reuse_is_exact(void)
+{
+    cspr_robot_model md;
+    test_cogiro_model(&md);
+    cspr_controller_config cc;
+    cspr_controller_default_config(&cc);
+    cspr_sim_config sc;
+    cspr_sim_default_config(&sc);
+    const double wp[2][6] = {{0, 0, 2, 0, 0, 0}, {0.3, -0.1, 2.2, 0.05, -0.03, 0.1}}; /* [m, rad] */
+    const cspr_traj_limits lim = {0.5, 0.5, 0.3, 0.3, 0.0};
+    cspr_trajectory tr;
+    cspr_trajectory_plan(&tr, wp, 2, &lim);
+    cspr_sim *s = malloc(sizeof *s);
+    CHECK(cspr_sim_init(s, &md, &cc, &md, &sc, &tr) == CSPR_OK, "sim init");
+    cspr_sim_start(s);
+    double ori_max = 0.0;
+    int exact = 1, ticks = 0;
+    for (int pass = 0; pass < 2; ++pass) {
+        for (int k = 0; k < 6000 && !cspr_sim_finished(s); ++k, ++ticks) {
+            const double sigma = s->sigma, rate = s->sigma_dot, rate_dot = s->sigma_ddot;
+            cspr_sim_sample smp;
+            cspr_sim_step(s, &smp);
+            double x[6], v[6], a[6];
+            cspr_trajectory_eval(&s->traj, sigma, x, v, a);
+            for (int j = 0; j < 6; ++j) {
+                exact &= smp.x_d[j] == x[j] && smp.xd_d[j] == v[j] * rate;
+                exact &= smp.xdd_d[j] == a[j] * rate * rate + v[j] * rate_dot;
+            }
+            exact &= smp.err_ori == cspr_orientation_error(smp.x_d + 3, smp.x + 3);
+            ori_max = fmax(ori_max, smp.err_ori);
+        }
+        /* a new trajectory back to the start: the reused state must not outlive the old one */
+        const double back[2][6] = {{0.3, -0.1, 2.2, 0.05, -0.03, 0.1}, {0, 0, 2, 0, 0, 0}};
+        cspr_trajectory_plan(&tr, back, 2, &lim);
+        CHECK(pass == 1 || cspr_sim_load(s, &tr) == CSPR_OK, "load the way back");
+        cspr_sim_start(s);
+    }
+    CHECK(exact, "%d ticks: logged desired states fresh evaluations, err_ori the supervisor's", ticks);
+    CHECK(ori_max > 1e-5 && s->stats.err_ori_max == ori_max, "err_ori_max %.17g rad is the largest tick's %.17g rad",
+          s->stats.err_ori_max, ori_max);
+    free(s);
+}
+
 int main(void)
 {
     test_each_stop_reason();
     test_step_reactions();
+    test_step_reuse_is_exact();
     return test_summary();
 }
