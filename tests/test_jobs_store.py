@@ -20,7 +20,13 @@ from cspr.jobs.models import QueueState
 from cspr.jobs.planning import plan_job
 from cspr.jobs.scheduler import Scheduler
 from cspr.jobs.schemas import JobCreate
-from cspr.jobs.store import IdempotencyConflictError, InvalidTransitionError, JobStore, transition
+from cspr.jobs.store import (
+    GroupCommitter,
+    IdempotencyConflictError,
+    InvalidTransitionError,
+    JobStore,
+    transition,
+)
 from fake_bus import FakeBus
 from sqlalchemy import inspect
 
@@ -95,6 +101,70 @@ def test_concurrent_submissions_nothing_lost_or_duplicated(db, plan):
     assert sum(created for _, created in results) == 20
     assert len({jid for jid, _ in results}) == 20
     assert store.list(state="queued", limit=500).total == 20
+
+
+def test_group_commit_resolves_each_job_of_a_batch_alone(db, plan):
+    """One transaction for a whole batch: a resubmission inside the batch gets the job created earlier in it, a
+    reused client_ref with another request conflicts (with a job stored before, and with one of the same batch),
+    and a row the database refuses fails alone while the others are stored."""
+    store = JobStore(db)
+    before = store.submit(job("b-0"), ROBOT, plan, "t")[0]
+    items = [
+        store.pending(job("b-1"), ROBOT, plan, "t"),
+        store.pending(job("b-1", priority=4), ROBOT, plan, "t"),  # the same request (priority is not identity)
+        store.pending(job("b-0", payload_kg=11), ROBOT, plan, "t"),  # conflicts with the job stored before
+        store.pending(job("b-2"), ROBOT, plan, "t"),
+        store.pending(job("b-2", payload_kg=12), ROBOT, plan, "t"),  # conflicts with b-2 of this batch
+        store.pending(job("b-3"), ROBOT, plan, "t"),
+        store.pending(job("b-0"), ROBOT, plan, "t"),  # a resubmission of the job stored before
+    ]
+    items[5].row["legs_total"] = None  # NOT NULL: the database refuses this row alone
+    GroupCommitter(db).commit_batch(items)
+    kinds = [it.outcome[0] if it.outcome else type(it.error).__name__ for it in items]
+    assert kinds == ["created", "existing", "conflict", "created", "conflict", "IntegrityError", "existing"]
+    assert items[1].outcome[1] == items[0].row["id"]
+    assert items[2].outcome[1] == before.id and items[6].outcome[1] == before.id
+    assert items[4].outcome[1] == items[3].row["id"]
+    assert all(it.batch_size == 7 for it in items)
+    # what is on disk: seen from another connection
+    other = Database(db.url, run_migrations=False)
+    page = JobStore(other).list(limit=500)
+    other.close()
+    assert sorted(j.client_ref for j in page.items) == ["b-0", "b-1", "b-2"]
+    stored = {j.client_ref: j for j in page.items}
+    assert stored["b-1"].id == items[0].row["id"] and stored["b-2"].payload_kg == 10
+    assert [t.to_state for t in stored["b-2"].transitions] == ["queued"]
+
+
+def test_group_commit_gathers_concurrent_submissions(db, plan):
+    """Concurrent submissions share transactions (a window makes the batch certain here) and every caller gets
+    its own answer after the commit: the 201s' jobs are all readable from another connection."""
+    store = JobStore(db, batch_window_s=0.3)
+    out: list = []
+    lock = threading.Lock()
+
+    def submit(i: int) -> None:
+        try:
+            res = store.submit_detailed(job(f"w-{i % 12}", payload_kg=10 + (i == 13)), ROBOT, plan, "t")
+        except IdempotencyConflictError as exc:
+            res = exc
+        with lock:
+            out.append((i, res))
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    store.close()
+    conflicts = [i for i, r in out if isinstance(r, IdempotencyConflictError)]
+    assert conflicts == [13] or conflicts == [1]  # w-1 twice with two requests: the second to arrive conflicts
+    subs = [r for _, r in out if not isinstance(r, IdempotencyConflictError)]
+    assert sum(r.created for r in subs) == 12 and len({r.job.id for r in subs}) == 12
+    assert max(r.batch_size for r in subs) > 1  # shared transactions
+    other = Database(db.url, run_migrations=False)
+    assert {JobStore(other).get(r.job.id).client_ref for r in subs} == {f"w-{k}" for k in range(12)}
+    other.close()
 
 
 def test_queue_operations_and_state_machine(db, plan):

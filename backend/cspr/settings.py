@@ -98,6 +98,11 @@ class Settings(BaseSettings):
     api_operating_box: str = "-4,4,-3,3,0.5,2"
     #: Grid points per axis of the capability's payload search.
     api_capability_grid: int = Field(default=5, ge=2, le=21)
+    #: Group commit of the submissions: the most jobs stored in one transaction, and how long the writer waits
+    #: for more after the first one arrives [ms] (0: none; it takes what is waiting, and while it commits the
+    #: next batch gathers). A 201 is always sent after the commit that holds the job.
+    api_submit_batch_max: int = Field(default=200, ge=1, le=5000)
+    api_submit_batch_window_ms: float = Field(default=0.0, ge=0.0, le=1000.0)
     #: Dispatch lease [s] of an instance over its robots when several share the database: how long a dead
     #: instance's robots wait before another instance takes them over (it renews every second).
     api_dispatch_lease_s: float = Field(default=10.0, ge=2.0, le=600.0)

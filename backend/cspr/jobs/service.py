@@ -26,7 +26,7 @@ class Service:
         self.settings = settings
         self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
         self.db = Database(database_url(settings), read_concurrency=settings.api_read_concurrency)
-        self.store = JobStore(self.db)
+        self.store = JobStore(self.db, settings.api_submit_batch_max, settings.api_submit_batch_window_ms / 1000.0)
         # the heavy reads (pages of jobs, the queue) in their own processes: see cspr.jobs.read_workers
         self.reads = ReadWorkers(self.store, settings.api_read_processes, settings.api_read_nice)
         self.reads.start()
@@ -70,6 +70,7 @@ class Service:
             self.scheduler.stop()
         if self.bus is not None and hasattr(self.bus, "close"):
             self.bus.close()
+        self.store.close()
         self.db.close()
 
 

@@ -12,12 +12,15 @@ import hashlib
 import io
 import json
 import logging
+import threading
 import time
 import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
-from sqlalchemy import func, select, tuple_
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import func, insert, select, tuple_
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
 from cspr.jobs.db import Database
@@ -112,61 +115,264 @@ def transition(s: Session, job: Job, to: str, reason: str) -> None:
         job.finished_at = now
 
 
+def _new_public(row: dict, job: JobCreate) -> JobPublic:
+    """The API's view of a job just created from ``row`` (the values inserted), without reading it back."""
+    at = as_utc(row["created_at"])
+    return JobPublic(
+        id=row["id"],
+        client_ref=row["client_ref"],
+        robot_id=row["robot_id"],
+        state="queued",
+        priority=row["priority"],
+        payload_kg=row["payload_kg"],
+        reason=row["reason"],
+        leg=0,
+        legs_total=row["legs_total"],
+        created_by=row["created_by"],
+        created_at=at,
+        updated_at=at,
+        started_at=None,
+        finished_at=None,
+        request=job,
+        segments=[PlannedSegment(**seg) for seg in row["plan"].get("segments", [])],
+        transitions=[Transition(from_state=None, to_state="queued", at=at, reason=row["reason"])],
+    )
+
+
+@dataclass
+class PendingJob:
+    """A submission waiting for the group commit: the ``jobs`` row to insert; then its outcome
+    (``("created" | "existing" | "conflict", job_id)``) or the error that failed it, and the batch it was in."""
+
+    row: dict
+    done: threading.Event = field(default_factory=threading.Event)
+    outcome: tuple[str, str] | None = None
+    error: BaseException | None = None
+    batch_size: int = 0
+    commit_ms: float = 0.0
+
+
+class Submission(NamedTuple):
+    """What :meth:`JobStore.submit_detailed` did: the job, whether it was created, and the group commit that
+    stored it (jobs in that transaction, its duration [ms] from its BEGIN to its COMMIT returning)."""
+
+    job: JobPublic
+    created: bool
+    batch_size: int
+    commit_ms: float
+
+
+class GroupCommitter:
+    """The submissions' writer thread: group commit.
+
+    A request thread hands its job over (:meth:`commit`) and waits. The writer takes every submission waiting at
+    that moment (at most ``batch_max``; after waiting ``window_s`` for more if set) and stores them in one
+    transaction, so one fsync (SQLite WAL with synchronous=FULL; PostgreSQL's WAL flush) covers them all. While it
+    commits, the next submissions gather for the next transaction: a single client gets batches of one, N
+    concurrent clients batches of up to N. Each request is released only after the COMMIT that holds its job
+    returned, so a 201 still means the job is on disk.
+
+    One bad job fails alone: the batch's client_refs are looked up in one query (a resubmission gets the existing
+    job, inside the same batch too; a different request with a used client_ref gets a conflict), the new jobs are
+    inserted under a savepoint, and if that insert fails (a concurrent instance inserted the same client_ref
+    meanwhile, on PostgreSQL) it is redone job by job, each under its own savepoint. A failed COMMIT fails every
+    job of its batch (none of them was stored).
+    """
+
+    def __init__(self, db: Database, batch_max: int = 200, window_s: float = 0.0) -> None:
+        self.db = db
+        self.batch_max = batch_max
+        self.window_s = window_s
+        self._pending: list[PendingJob] = []
+        self._cond = threading.Condition()
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="cspr-jobs-commit", daemon=True)
+        self._thread.start()
+
+    def commit(self, item: PendingJob) -> None:
+        """Queue ``item`` for the next group commit and wait until its transaction has ended."""
+        with self._cond:
+            if self._stopping:
+                raise RuntimeError("the job store is closed")
+            self._pending.append(item)
+            self._cond.notify()
+        item.done.wait()
+
+    def stop(self) -> None:
+        """Commit what is waiting, then end the thread."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify()
+        self._thread.join(30)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._pending and not self._stopping:
+                    self._cond.wait()
+                if not self._pending:
+                    return
+                if self.window_s > 0 and len(self._pending) < self.batch_max and not self._stopping:
+                    # wait for more (a window after the first arrival); woken early by nothing: a fixed delay
+                    self._cond.wait_for(lambda: len(self._pending) >= self.batch_max, timeout=self.window_s)
+                batch = self._pending[: self.batch_max]
+                del self._pending[: self.batch_max]
+            try:
+                self.commit_batch(batch)
+            except BaseException as exc:  # every waiting request must be released
+                log.exception("group commit of %d submissions failed", len(batch))
+                for it in batch:
+                    it.outcome, it.error = None, exc
+            finally:
+                for it in batch:
+                    it.done.set()
+
+    def commit_batch(self, batch: list[PendingJob]) -> None:
+        """Store ``batch`` in one transaction and set each item's outcome (on the writer thread; public for the
+        tests, which call it with a batch they choose)."""
+        t0 = time.perf_counter()
+        with self.db.session() as s:
+            refs = [it.row["client_ref"] for it in batch]
+            known = {
+                ref: (jid, digest)
+                for ref, jid, digest in s.execute(
+                    select(Job.client_ref, Job.id, Job.request_hash).where(Job.client_ref.in_(refs))
+                )
+            }
+            new: list[PendingJob] = []
+            for it in batch:
+                ref, digest = it.row["client_ref"], it.row["request_hash"]
+                if ref in known:  # stored before, or earlier in this batch
+                    jid, stored = known[ref]
+                    it.outcome = ("existing" if stored == digest else "conflict", jid)
+                else:
+                    known[ref] = (it.row["id"], digest)
+                    new.append(it)
+            if new:
+                try:
+                    with s.begin_nested():
+                        self._insert(s, new)
+                except DBAPIError:  # another instance stored one of these client_refs meanwhile, or a bad row
+                    for it in new:
+                        self._insert_one(s, it)
+                else:
+                    for it in new:
+                        it.outcome = ("created", it.row["id"])
+                failed = {it.row["id"]: it.error for it in new if it.error is not None}
+                for it in batch:  # a resubmission of a job of this batch that failed fails with it
+                    if it.outcome is not None and it.outcome[1] in failed and it.outcome[0] != "created":
+                        it.outcome, it.error = None, failed[it.outcome[1]]
+            s.commit()
+        dt_ms = (time.perf_counter() - t0) * 1e3
+        for it in batch:
+            it.batch_size, it.commit_ms = len(batch), dt_ms
+
+    @staticmethod
+    def _insert(s: Session, items: list[PendingJob]) -> None:
+        """Insert the jobs and their first transition (two executemany statements)."""
+        s.execute(insert(Job), [it.row for it in items])
+        s.execute(
+            insert(JobTransition),
+            [
+                {
+                    "job_id": it.row["id"],
+                    "from_state": None,
+                    "to_state": "queued",
+                    "at": it.row["created_at"],
+                    "reason": it.row["reason"],
+                }
+                for it in items
+            ],
+        )
+
+    def _insert_one(self, s: Session, it: PendingJob) -> None:
+        """One job under its own savepoint; a unique-index conflict resolves to the job stored under its
+        client_ref (existing or conflict), any other error fails this job alone."""
+        try:
+            with s.begin_nested():
+                self._insert(s, [it])
+            it.outcome = ("created", it.row["id"])
+        except IntegrityError as exc:
+            found = s.execute(select(Job.id, Job.request_hash).where(Job.client_ref == it.row["client_ref"])).first()
+            if found is None:
+                it.error = exc
+            else:
+                it.outcome = ("existing" if found[1] == it.row["request_hash"] else "conflict", found[0])
+        except Exception as exc:  # fails this job, not its batch
+            it.error = exc
+
+
 class JobStore:
     """The persistent queue."""
 
-    def __init__(self, db: Database) -> None:
+    def __init__(self, db: Database, batch_max: int = 200, batch_window_s: float = 0.0) -> None:
         self.db = db
+        self.batch_max = batch_max
+        self.batch_window_s = batch_window_s
+        # the writer thread of the submissions, started by the first one (a store that never takes submissions,
+        # like the scheduler's, has none)
+        self._committer: GroupCommitter | None = None
+        self._committer_lock = threading.Lock()
 
     # --- submission ------------------------------------------------------------------------------------------
     def submit(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> tuple[JobPublic, bool]:
         """Store a validated job (state queued); (job, True) if created, (existing, False) for a resubmission of
-        the same client_ref with the same request; IdempotencyConflictError if the request differs."""
-        digest = request_hash(job, robot_id)
-        existing = self._by_ref(job.client_ref, digest)
-        if existing is not None:
-            return existing, False
-        now = utcnow()
-        row = Job(
-            id="j" + uuid.uuid4().hex[:15],
-            client_ref=job.client_ref,
-            request_hash=digest,
-            robot_id=robot_id,
-            state="queued",
-            priority=job.priority,
-            order_key=time.time(),
-            payload_kg=job.payload_kg,
-            request=job.model_dump(mode="json"),
-            plan=plan.to_json(),
-            leg=0,
-            legs_total=len(plan.legs),
-            reason="accepted",
-            cancel_requested=False,
-            created_by=created_by,
-            created_at=now,
-            updated_at=now,
-        )
-        try:
-            with self.db.session() as s:
-                s.add(row)
-                s.add(JobTransition(job_id=row.id, from_state=None, to_state="queued", at=now, reason="accepted"))
-                s.commit()
-                s.refresh(row)
-                return to_public(row), True
-        except IntegrityError:
-            existing = self._by_ref(job.client_ref, digest)  # a concurrent submission of the same client_ref won
-            if existing is None:
-                raise
-            return existing, False
+        the same client_ref with the same request; IdempotencyConflictError if the request differs. Returns once
+        the transaction that holds the job is committed (see :class:`GroupCommitter`)."""
+        out = self.submit_detailed(job, robot_id, plan, created_by)
+        return out.job, out.created
 
-    def _by_ref(self, client_ref: str, digest: str) -> JobPublic | None:
-        with self.db.read_session() as s:
-            row = s.scalar(select(Job).where(Job.client_ref == client_ref))
-            if row is None:
-                return None
-            if row.request_hash != digest:
-                raise IdempotencyConflictError(row.id)
-            return to_public(row)
+    def submit_detailed(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> Submission:
+        """:meth:`submit`, with the group commit that stored it (its size and duration)."""
+        item = self.pending(job, robot_id, plan, created_by)
+        with self._committer_lock:
+            if self._committer is None:
+                self._committer = GroupCommitter(self.db, self.batch_max, self.batch_window_s)
+            committer = self._committer
+        committer.commit(item)
+        if item.error is not None:
+            raise item.error
+        assert item.outcome is not None
+        kind, job_id = item.outcome
+        if kind == "conflict":
+            raise IdempotencyConflictError(job_id)
+        if kind == "existing":
+            return Submission(self.get(job_id), False, item.batch_size, item.commit_ms)
+        return Submission(_new_public(item.row, job), True, item.batch_size, item.commit_ms)
+
+    @staticmethod
+    def pending(job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> PendingJob:
+        """The submission of a validated job as the writer stores it (its id, time and request hash set here, on
+        the request's thread)."""
+        now = utcnow()
+        return PendingJob(
+            row={
+                "id": "j" + uuid.uuid4().hex[:15],
+                "client_ref": job.client_ref,
+                "request_hash": request_hash(job, robot_id),
+                "robot_id": robot_id,
+                "state": "queued",
+                "priority": job.priority,
+                "order_key": time.time(),
+                "payload_kg": job.payload_kg,
+                "request": job.model_dump(mode="json"),
+                "plan": plan.to_json(),
+                "leg": 0,
+                "legs_total": len(plan.legs),
+                "reason": "accepted",
+                "cancel_requested": False,
+                "created_by": created_by,
+                "created_at": now,
+                "updated_at": now,
+            }
+        )
+
+    def close(self) -> None:
+        """Stop the group-commit writer thread (after the submissions waiting for it)."""
+        with self._committer_lock:
+            committer, self._committer = self._committer, None
+        if committer is not None:
+            committer.stop()
 
     # --- reading ---------------------------------------------------------------------------------------------
     def get(self, job_id: str) -> JobPublic:

@@ -51,7 +51,7 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
         raise ApiError(422, "the job is not feasible", exc.errors) from None
     dt_ms = (time.perf_counter() - t0) * 1e3
     try:
-        job, created = svc.store.submit(body, robot_id, plan, p.name)
+        job, created, batch, commit_ms = svc.store.submit_detailed(body, robot_id, plan, p.name)
     except IdempotencyConflictError as exc:
         raise ApiError(
             409,
@@ -67,7 +67,13 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
             ],
         ) from None
     log.info(
-        "job %s %s (%s, validated in %.1f ms)", job.id, "created" if created else "resubmitted", body.client_ref, dt_ms
+        "job %s %s (%s, validated in %.1f ms, committed with %d in %.1f ms)",
+        job.id,
+        "created" if created else "resubmitted",
+        body.client_ref,
+        dt_ms,
+        batch,
+        commit_ms,
     )
     if created:
         svc.wake()
