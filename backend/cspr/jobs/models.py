@@ -47,6 +47,10 @@ class Job(Base):
     __table_args__ = (
         UniqueConstraint("client_ref", name="uq_jobs_client_ref"),
         Index("ix_jobs_queue", "robot_id", "state", "priority", "order_key"),
+        # the job list, newest first, whole or filtered (migration 0004)
+        Index("ix_jobs_created", "created_at", "id"),
+        Index("ix_jobs_state_created", "state", "created_at", "id"),
+        Index("ix_jobs_robot_state_created", "robot_id", "state", "created_at", "id"),
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
