@@ -4,11 +4,16 @@ The bus carries telemetry at 200 Hz; a browser draws at most a few tens of frame
 latest telemetry message per robot and each WebSocket sends it at most ``CSPR_API_STREAM_HZ`` times per second
 (20 by default, only when a newer one arrived), plus every event as it comes. Messages are JSON text frames:
 ``{"type": "telemetry", "data": <cspr.telemetry/1>}`` and ``{"type": "event", "data": <cspr.event/1>}``.
+
+Each frame is encoded once, whatever the number of clients: an event when it arrives, a telemetry message when
+the first client sends it (most of the 200 Hz messages are never sent, so never encoded); every client sends the
+same text.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import threading
 from collections.abc import Sequence
@@ -21,6 +26,8 @@ class Hub:
 
     def __init__(self, bus: object, robot_ids: Sequence[str]) -> None:
         self._latest: dict[str, dict] = {}
+        # the latest telemetry's frame, encoded by the first client that sends it: robot -> (message, text)
+        self._frames: dict[str, tuple[dict, str]] = {}
         self._lock = threading.Lock()
         self._clients: dict[str, set[tuple[asyncio.AbstractEventLoop, asyncio.Queue]]] = {r: set() for r in robot_ids}
         for rid in robot_ids:
@@ -34,9 +41,12 @@ class Hub:
     def _on_event(self, robot_id: str, msg: dict) -> None:
         with self._lock:
             clients = list(self._clients.get(robot_id, ()))
+        if not clients:
+            return
+        text = frame("event", msg)  # once for all the clients
         for loop, q in clients:
             try:
-                loop.call_soon_threadsafe(q.put_nowait, msg)
+                loop.call_soon_threadsafe(q.put_nowait, text)
             except RuntimeError:  # loop closed
                 pass
 
@@ -44,6 +54,20 @@ class Hub:
         """The newest telemetry message of a robot."""
         with self._lock:
             return self._latest.get(robot_id)
+
+    def latest_frame(self, robot_id: str) -> tuple[object, str] | None:
+        """The newest telemetry message's ``seq`` and its frame as text (encoded once, on the first call)."""
+        with self._lock:
+            msg = self._latest.get(robot_id)
+            if msg is None:
+                return None
+            cached = self._frames.get(robot_id)
+            if cached is not None and cached[0] is msg:
+                return msg.get("seq"), cached[1]
+        text = frame("telemetry", msg)  # outside the lock: the bus thread does not wait for the encoding
+        with self._lock:
+            self._frames[robot_id] = (msg, text)
+        return msg.get("seq"), text
 
     def register(self, robot_id: str) -> tuple[asyncio.AbstractEventLoop, asyncio.Queue]:
         """A new client's event queue (call from the event loop)."""
@@ -56,6 +80,11 @@ class Hub:
         """Forget a client."""
         with self._lock:
             self._clients.get(robot_id, set()).discard(entry)
+
+
+def frame(kind: str, data: dict) -> str:
+    """A stream frame as text (the encoding Starlette's ``send_json`` uses)."""
+    return json.dumps({"type": kind, "data": data}, separators=(",", ":"), ensure_ascii=False)
 
 
 async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
@@ -84,17 +113,17 @@ async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
             getter = asyncio.ensure_future(q.get())
             done, _ = await asyncio.wait({getter, reader}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
             if getter in done:
-                await websocket.send_json({"type": "event", "data": getter.result()})  # type: ignore[attr-defined]
+                await websocket.send_text(getter.result())  # type: ignore[attr-defined]
             else:
                 getter.cancel()
             if reader.done():
                 break
             if loop.time() >= next_tel:
                 next_tel = loop.time() + period
-                tel = hub.latest(robot_id)
-                if tel is not None and tel.get("seq") != last_seq:
-                    last_seq = tel.get("seq")
-                    await websocket.send_json({"type": "telemetry", "data": tel})  # type: ignore[attr-defined]
+                tel = hub.latest_frame(robot_id)
+                if tel is not None and tel[0] != last_seq:
+                    last_seq = tel[0]
+                    await websocket.send_text(tel[1])  # type: ignore[attr-defined]
     finally:
         reader.cancel()
         hub.unregister(robot_id, entry)
