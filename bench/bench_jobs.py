@@ -243,6 +243,145 @@ def validation_only(repeats: int) -> int:
     return 0
 
 
+def seed_jobs(database_url: str, total: int) -> float:
+    """Fill the job database up to ``total`` jobs (the bench job, queued), in transactions of 500 through the
+    store's group commit (from this process, while the service runs); the seconds it took."""
+    from cspr.jobs.capability import planning_robot
+    from cspr.jobs.db import Database
+    from cspr.jobs.planning import plan_job
+    from cspr.jobs.schemas import JobCreate
+    from cspr.jobs.store import JobStore
+
+    t0 = time.monotonic()
+    db = Database(database_url, run_migrations=False)
+    try:
+        with db.read_session() as s:
+            from cspr.jobs.models import Job
+            from sqlalchemy import func, select
+
+            have = s.scalar(select(func.count()).select_from(Job)) or 0
+        plan = plan_job(planning_robot("cogiro"), JobCreate.model_validate({"client_ref": "seed", **JOB}))
+        try:
+            from cspr.jobs.store import GroupCommitter
+        except ImportError:  # a service from before the group commit (the bench's "before" runs): one by one
+            store = JobStore(db)
+            for i in range(have, total):
+                store.submit(JobCreate.model_validate({"client_ref": f"seed-{i}", **JOB}), ROBOT, plan, "bench")
+            return time.monotonic() - t0
+        committer = GroupCommitter(db)
+        try:
+            for start in range(have, total, 500):
+                batch = [
+                    JobStore.pending(JobCreate.model_validate({"client_ref": f"seed-{i}", **JOB}), ROBOT, plan, "bench")
+                    for i in range(start, min(total, start + 500))
+                ]
+                committer.commit_batch(batch)
+                assert all(it.outcome and it.outcome[0] == "created" for it in batch)
+        finally:
+            committer.stop()
+    finally:
+        db.close()
+    return time.monotonic() - t0
+
+
+def list_reads(c: httpx.Client, n: int) -> dict:
+    """``GET /api/v1/jobs`` pages on the full database: the first page (50), 500 per page, a deep page, a
+    filtered page; ``n`` requests each (at most 5 s each)."""
+    return {
+        "page_50": reads(c, "/api/v1/jobs", n),
+        "page_500": reads(c, "/api/v1/jobs?limit=500", max(10, n // 10)),
+        "page_50_offset_5000": reads(c, "/api/v1/jobs?offset=5000", n),
+        "page_50_queued_of_robot": reads(c, f"/api/v1/jobs?state=queued&robot_id={ROBOT}", n),
+    }
+
+
+async def _stream_clients(url: str, token: str, clients: int, seconds: float) -> list[dict]:
+    """``clients`` WebSocket clients of the robot's stream for ``seconds``: frames and bytes each received."""
+    import asyncio
+
+    from websockets.asyncio.client import connect
+
+    ws_url = url.replace("http://", "ws://") + f"/api/v1/robots/{ROBOT}/stream?token={token}"
+
+    async def one() -> dict:
+        n_tel = n_ev = size = 0
+        async with connect(ws_url, max_size=None) as ws:
+            end = time.monotonic() + seconds
+            t_first = None
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), timeout=left)
+                except TimeoutError:
+                    break
+                size += len(raw)
+                if t_first is None:
+                    t_first = time.monotonic()
+                if json.loads(raw)["type"] == "telemetry":
+                    n_tel += 1
+                else:
+                    n_ev += 1
+            span = end - (t_first or end)
+        return {"telemetry": n_tel, "events": n_ev, "bytes": size, "telemetry_per_s": n_tel / span if span else 0.0}
+
+    return list(await asyncio.gather(*(one() for _ in range(clients))))
+
+
+def stream_worker(argv: list[str]) -> int:
+    """``--stream-worker URL TOKEN CLIENTS SECONDS``: the stream clients in a process of their own (their
+    decoding does not take the measuring process's interpreter); prints their figures as JSON."""
+    import asyncio
+
+    url, token, clients, seconds = argv[0], argv[1], int(argv[2]), float(argv[3])
+    print(json.dumps(asyncio.run(_stream_clients(url, token, clients, seconds))), flush=True)
+    return 0
+
+
+def api_probe(url: str, headers: dict, seconds: float, tag: str) -> dict:
+    """The API under test while something else runs: one client submitting, one reading the first page of
+    jobs, for ``seconds``."""
+    lat: list[float] = []
+    codes: dict[int, int] = {}
+    lock = threading.Lock()
+    until = time.monotonic() + seconds
+    t_sub = threading.Thread(target=submit_loop, args=(url, headers, tag, until, lat, codes, lock))
+    t_sub.start()
+    read_lat: list[float] = []
+    with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+        while time.monotonic() < until:
+            t0 = time.perf_counter()
+            c.get("/api/v1/jobs").raise_for_status()
+            read_lat.append(time.perf_counter() - t0)
+    t_sub.join()
+    return {
+        "submit_jobs_per_s": codes.get(201, 0) / seconds,
+        "submit_latency_ms": percentiles_ms(lat),
+        "list_latency_ms": percentiles_ms(read_lat),
+    }
+
+
+def stream_phase(url: str, headers: dict, token: str, clients: int, seconds: float) -> dict:
+    """The API's latency without, then with ``clients`` stream clients (in a subprocess), and the stream's
+    delivered rate per client."""
+    quiet = api_probe(url, headers, seconds, "probe-quiet")
+    worker = subprocess.Popen(
+        [sys.executable, __file__, "--stream-worker", url, token, str(clients), str(seconds + 2.0)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(1.5)  # the clients connect
+    loaded = api_probe(url, headers, seconds, "probe-stream")
+    out, _ = worker.communicate(timeout=seconds + 60)
+    per_client = json.loads(out)
+    rates = [c["telemetry_per_s"] for c in per_client]
+    return {
+        "clients": clients,
+        "without_stream": quiet,
+        "with_stream": loaded,
+        "telemetry_per_s_per_client": {"min": min(rates), "mean": float(np.mean(rates)), "max": max(rates)},
+        "bytes_per_s_all_clients": sum(c["bytes"] for c in per_client) / (seconds + 0.5),
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="duration of each submission phase [s]")
@@ -250,10 +389,15 @@ def main() -> int:
     ap.add_argument("--reads", type=int, default=300, help="requests of each read kind (at most 5 s each)")
     ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
     ap.add_argument("--database", choices=("sqlite", "postgresql", "both"), default="both")
+    ap.add_argument("--list-jobs", type=int, default=10000, help="jobs stored for the list phase (0: no phase)")
+    ap.add_argument("--stream-clients", type=int, default=20, help="stream clients of the stream phase (0: none)")
+    ap.add_argument("--stream-seconds", type=float, default=5.0, help="duration of each stream phase [s]")
     ap.add_argument("--out", type=Path, default=Path("out/bench_jobs.json"))
     ap.add_argument(
         "--validation-only", type=int, metavar="N", default=0, help="only the in-process validation, N repeats"
     )
+    if sys.argv[1:2] == ["--stream-worker"]:
+        return stream_worker(sys.argv[2:])
     args = ap.parse_args()
     if args.validation_only:
         return validation_only(args.validation_only)
@@ -352,6 +496,13 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
             api.log, args.warmup, [n1, n8]
         )
         reference = in_process_validation_ms()  # the core still runs: same conditions
+        stream = stream_phase(url, h, token, args.stream_clients, args.stream_seconds) if args.stream_clients else None
+        listing = None
+        if args.list_jobs:
+            seed_s = seed_jobs(database_url or f"sqlite:///{tmp / 'cspr-jobs.sqlite'}", args.list_jobs)
+            with httpx.Client(base_url=url, headers=h, timeout=30) as c:
+                listing = {"seed_s": seed_s, **list_reads(c, args.reads)}
+                listing["total"] = c.get("/api/v1/jobs", params={"limit": 1}).json()["total"]
     finally:
         for p in reversed(procs):
             p.stop()
@@ -382,6 +533,27 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         ("GET health", lat(read["health"]["latency_ms"])),
         ("after", f"{checks['queued']} jobs queued, none dispatched, robot {checks['robot_mode_after']}"),
     ]
+    if stream:
+        for name, key in (
+            ("without stream", "without_stream"),
+            (f"with {stream['clients']} stream clients", "with_stream"),
+        ):
+            ph = stream[key]
+            rows.append((name, f"submit 1 client {ph['submit_jobs_per_s']:.1f} jobs/s, {lat(ph['submit_latency_ms'])}"))
+            rows.append(("  GET job list meanwhile", lat(ph["list_latency_ms"])))
+        r = stream["telemetry_per_s_per_client"]
+        rows.append(
+            (
+                "  stream delivered",
+                f"telemetry per client min {r['min']:.1f} mean {r['mean']:.1f} max {r['max']:.1f} /s, "
+                f"{stream['bytes_per_s_all_clients'] / 1e3:.0f} kB/s to all",
+            )
+        )
+    if listing:
+        rows.append(("list phase", f"{listing['total']} jobs stored (seeded in {listing['seed_s']:.1f} s)"))
+        for key in ("page_50", "page_500", "page_50_offset_5000", "page_50_queued_of_robot"):
+            ph = listing[key]
+            rows.append((f"  GET {ph['path']}", lat(ph["latency_ms"]) + f"  {ph['bytes'] / 1e3:.0f} kB"))
     width = max(len(k) for k, _ in rows)
     store = "SQLite WAL + synchronous=FULL" if kind == "sqlite" else "PostgreSQL 15 on 127.0.0.1 (fsync on)"
     print(f"\nJob service (uvicorn, {store}, loopback HTTP/1.1 keep-alive, queue paused):")
@@ -396,6 +568,8 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         f"submit_{args.clients}_clients": multi,
         "validation_in_process_ms": reference,
         "reads": read,
+        "stream": stream,
+        "list": listing,
         "checks": checks,
         "total_s": time.monotonic() - t_start,
     }
