@@ -113,6 +113,9 @@ class RobotTrack:
     reconciled: bool = False
     leader: bool = False
     renew_at: float = 0.0  # monotonic time of the next renewal (holder) or look at the lease (follower)
+    # the last tick found nothing but an empty queue in the way of a dispatch (switches on, no job active, the
+    # lease ours): only then can a new submission start a job before the next periodic tick
+    waiting_for_jobs: bool = True
     events: queue.Queue = field(default_factory=queue.Queue)
 
 
@@ -235,6 +238,15 @@ class Scheduler:
         """Look at the queues now (after a submission or a queue change)."""
         self._wake.set()
 
+    def wake_for_submission(self, robot_id: str) -> None:
+        """A job was queued for ``robot_id``: look now if that can start it, i.e. if the last tick found the
+        robot waiting for jobs. Otherwise (paused, held, a job active, another instance's robot, the queue not
+        empty) the new job changes nothing before the next periodic tick; a tick per submission would only
+        compete with the submissions for the database's write lock (SQLite)."""
+        track = self.robots.get(robot_id)
+        if track is None or track.waiting_for_jobs:
+            self._wake.set()
+
     # --- the loop --------------------------------------------------------------------------------------------
     def _run(self) -> None:
         try:
@@ -269,6 +281,7 @@ class Scheduler:
         return s.scalar(select(Job).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))  # type: ignore[attr-defined]
 
     def _tick(self, track: RobotTrack) -> None:
+        track.waiting_for_jobs = False  # set again below if an empty queue is all that stops a dispatch
         if not self._hold_lease(track):
             while not track.events.empty():  # another instance follows this robot
                 track.events.get_nowait()
@@ -450,6 +463,7 @@ class Scheduler:
             return
         order = self.store.queue_ids(s, track.robot_id, 0, 1)  # type: ignore[arg-type]  (the next job's id only)
         if not order:
+            track.waiting_for_jobs = True
             return
         if track.mode != "idle":  # polled once a second and set by the robot's events
             return

@@ -63,6 +63,11 @@ class Service:
         if self.scheduler:
             self.scheduler.wake()
 
+    def wake_for_submission(self, robot_id: str) -> None:
+        """A job was queued for ``robot_id``: the scheduler looks now if that can start it."""
+        if self.scheduler:
+            self.scheduler.wake_for_submission(robot_id)
+
     def close(self) -> None:
         self.command_pool.shutdown(wait=False, cancel_futures=True)
         self.reads.close()

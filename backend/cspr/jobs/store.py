@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from sqlalchemy import func, insert, select, tuple_
+from sqlalchemy import bindparam, func, insert, select, tuple_
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
@@ -139,6 +139,12 @@ def _new_public(row: dict, job: JobCreate) -> JobPublic:
     )
 
 
+# The group commit's statements, built once (their compiled form is cached by SQLAlchemy).
+_BY_REFS = select(Job.client_ref, Job.id, Job.request_hash).where(Job.client_ref.in_(bindparam("refs", expanding=True)))
+_INSERT_JOB = insert(Job.__table__)
+_INSERT_TRANSITION = insert(JobTransition.__table__)
+
+
 @dataclass
 class PendingJob:
     """A submission waiting for the group commit: the ``jobs`` row to insert; then its outcome
@@ -233,12 +239,7 @@ class GroupCommitter:
         t0 = time.perf_counter()
         with self.db.session() as s:
             refs = [it.row["client_ref"] for it in batch]
-            known = {
-                ref: (jid, digest)
-                for ref, jid, digest in s.execute(
-                    select(Job.client_ref, Job.id, Job.request_hash).where(Job.client_ref.in_(refs))
-                )
-            }
+            known = {ref: (jid, digest) for ref, jid, digest in s.execute(_BY_REFS, {"refs": refs})}
             new: list[PendingJob] = []
             for it in batch:
                 ref, digest = it.row["client_ref"], it.row["request_hash"]
@@ -269,10 +270,12 @@ class GroupCommitter:
 
     @staticmethod
     def _insert(s: Session, items: list[PendingJob]) -> None:
-        """Insert the jobs and their first transition (two executemany statements)."""
-        s.execute(insert(Job), [it.row for it in items])
-        s.execute(
-            insert(JobTransition),
+        """Insert the jobs and their first transition (two executemany statements, on the tables: the ORM's
+        bulk machinery costs more than the rows here)."""
+        conn = s.connection()
+        conn.execute(_INSERT_JOB, [it.row for it in items])
+        conn.execute(
+            _INSERT_TRANSITION,
             [
                 {
                     "job_id": it.row["id"],

@@ -76,7 +76,7 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
         commit_ms,
     )
     if created:
-        svc.wake()
+        svc.wake_for_submission(robot_id)
     else:
         response.status_code = 200
     return job
