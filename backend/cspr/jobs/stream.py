@@ -118,8 +118,11 @@ async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
                 getter.cancel()
             if reader.done():
                 break
-            if loop.time() >= next_tel:
-                next_tel = loop.time() + period
+            now = loop.time()
+            if now >= next_tel:
+                # on a fixed clock: a tick a little late does not push the next ones back (the rate stays hz on a
+                # busy event loop); one more than a period late starts the clock again (no burst to catch up)
+                next_tel = next_tel + period if now - next_tel < period else now + period
                 tel = hub.latest_frame(robot_id)
                 if tel is not None and tel[0] != last_seq:
                     last_seq = tel[0]
