@@ -486,11 +486,11 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         checks = {
             "jobs_in_database": total,
             "jobs_created": created,
-            "queued": len(queue["queued"]),
+            "queued": queue["queued_total"],
             "active": queue["active"],
             "robot_mode_after": robot["state"]["mode"] if robot["state"] else None,
         }
-        assert total == created == len(queue["queued"]) and queue["active"] is None, checks
+        assert total == created == queue["queued_total"] and queue["active"] is None, checks
         n1, n8 = single["status_codes"].get("201", 0), multi["status_codes"].get("201", 0)
         single["server_validation_ms"], multi["server_validation_ms"] = validation_times_ms(
             api.log, args.warmup, [n1, n8]

@@ -4,7 +4,19 @@ from __future__ import annotations
 
 import datetime as dt
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+    text,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 #: Job states; the terminal ones end a run (the scheduler never leaves them; an operator may requeue a failed or
@@ -51,6 +63,8 @@ class Job(Base):
         Index("ix_jobs_created", "created_at", "id"),
         Index("ix_jobs_state_created", "state", "created_at", "id"),
         Index("ix_jobs_robot_state_created", "robot_id", "state", "created_at", "id"),
+        # a robot's dispatch order (priority high first, then order_key; migration 0004)
+        Index("ix_jobs_dispatch_order", "robot_id", "state", text("priority DESC"), "order_key", "id"),
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)

@@ -44,15 +44,26 @@ class AllowedMethods:
     """ASGI middleware: ``OPTIONS`` answers 204 with the path's ``Allow``; a method the path does not serve
     answers 405 (an ErrorResponse) with that ``Allow``; a path no route serves goes on to the router (404)."""
 
+    #: Paths whose methods are remembered (matching every route costs about 0.1 ms a request; a job's own
+    #: paths are many, so the memory is forgotten whole when it is full).
+    CACHE_PATHS = 4096
+
     def __init__(self, app: ASGIApp, fastapi_app: FastAPI) -> None:
         self.app = app
         self.fastapi_app = fastapi_app
+        self._allowed: dict[str, frozenset[str]] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        allowed = allowed_methods(self.fastapi_app.router.routes, scope)
+        # the routes are fixed once the app serves, and a route's match depends on the path alone
+        allowed = self._allowed.get(scope["path"])
+        if allowed is None:
+            if len(self._allowed) >= self.CACHE_PATHS:
+                self._allowed.clear()
+            allowed = frozenset(allowed_methods(self.fastapi_app.router.routes, scope))
+            self._allowed[scope["path"]] = allowed
         method = scope["method"]
         if not allowed or (method in allowed and method != "OPTIONS"):
             await self.app(scope, receive, send)

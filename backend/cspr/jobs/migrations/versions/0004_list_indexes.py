@@ -1,6 +1,8 @@
-"""Indexes for the job list (newest first, filtered by state and robot) on a large database.
+"""Indexes for the job list (newest first, filtered by state and robot) and the dispatch order, on a large
+database.
 
-Without them ``GET /api/v1/jobs`` sorted the whole table (requests and plans included) for every page.
+Without them ``GET /api/v1/jobs`` sorted the whole table (requests and plans included) for every page, and the
+next job of a robot (priority high first, then order_key) was found by sorting all its queued jobs.
 
 Revision ID: 0004
 Revises: 0003
@@ -9,6 +11,7 @@ Create Date: 2026-12-17
 
 from __future__ import annotations
 
+import sqlalchemy as sa
 from alembic import op
 
 revision = "0004"
@@ -18,14 +21,18 @@ depends_on = None
 
 
 def upgrade() -> None:
-    """The list's order (created_at, id), alone and after each filter; the transitions' order per job."""
+    """The list's order (created_at, id), alone and after each filter; a robot's dispatch order."""
     op.create_index("ix_jobs_created", "jobs", ["created_at", "id"])
+    op.create_index(
+        "ix_jobs_dispatch_order", "jobs", ["robot_id", "state", sa.text("priority DESC"), "order_key", "id"]
+    )
     op.create_index("ix_jobs_state_created", "jobs", ["state", "created_at", "id"])
     op.create_index("ix_jobs_robot_state_created", "jobs", ["robot_id", "state", "created_at", "id"])
 
 
 def downgrade() -> None:
     """Drop them."""
+    op.drop_index("ix_jobs_dispatch_order", "jobs")
     op.drop_index("ix_jobs_robot_state_created", "jobs")
     op.drop_index("ix_jobs_state_created", "jobs")
     op.drop_index("ix_jobs_created", "jobs")
