@@ -180,9 +180,9 @@ class GroupCommitter:
 
     One bad job fails alone: the batch's client_refs are looked up in one query (a resubmission gets the existing
     job, inside the same batch too; a different request with a used client_ref gets a conflict), the new jobs are
-    inserted under a savepoint, and if that insert fails (a concurrent instance inserted the same client_ref
-    meanwhile, on PostgreSQL) it is redone job by job, each under its own savepoint. A failed COMMIT fails every
-    job of its batch (none of them was stored).
+    inserted together, and if that fails (a concurrent instance inserted the same client_ref meanwhile, on
+    PostgreSQL; a row the database refuses) the batch is stored again job by job, each under its own savepoint
+    (:meth:`commit_batch`). A failed COMMIT fails every job of its batch (none of them was stored).
     """
 
     def __init__(self, db: Database, batch_max: int = 200, window_s: float = 0.0) -> None:
@@ -235,8 +235,25 @@ class GroupCommitter:
 
     def commit_batch(self, batch: list[PendingJob]) -> None:
         """Store ``batch`` in one transaction and set each item's outcome (on the writer thread; public for the
-        tests, which call it with a batch they choose)."""
+        tests, which call it with a batch they choose).
+
+        The whole batch is inserted at once, without savepoints (each costs two round trips on PostgreSQL). If
+        that fails (a concurrent instance stored one of these client_refs meanwhile, or the database refuses a
+        row), the transaction is rolled back, nothing of it stored, and the batch is stored again in a new one,
+        job by job, each under its own savepoint: only the bad job fails."""
         t0 = time.perf_counter()
+        try:
+            self._store(batch, one_by_one=False)
+        except DBAPIError as exc:
+            log.warning("group commit of %d submissions: %s; storing them one by one", len(batch), exc.orig)
+            for it in batch:
+                it.outcome = it.error = None
+            self._store(batch, one_by_one=True)
+        dt_ms = (time.perf_counter() - t0) * 1e3
+        for it in batch:
+            it.batch_size, it.commit_ms = len(batch), dt_ms
+
+    def _store(self, batch: list[PendingJob], one_by_one: bool) -> None:
         with self.db.session() as s:
             refs = [it.row["client_ref"] for it in batch]
             known = {ref: (jid, digest) for ref, jid, digest in s.execute(_BY_REFS, {"refs": refs})}
@@ -249,24 +266,18 @@ class GroupCommitter:
                 else:
                     known[ref] = (it.row["id"], digest)
                     new.append(it)
-            if new:
-                try:
-                    with s.begin_nested():
-                        self._insert(s, new)
-                except DBAPIError:  # another instance stored one of these client_refs meanwhile, or a bad row
-                    for it in new:
-                        self._insert_one(s, it)
-                else:
-                    for it in new:
-                        it.outcome = ("created", it.row["id"])
+            if new and not one_by_one:
+                self._insert(s, new)
+                for it in new:
+                    it.outcome = ("created", it.row["id"])
+            elif new:
+                for it in new:
+                    self._insert_one(s, it)
                 failed = {it.row["id"]: it.error for it in new if it.error is not None}
                 for it in batch:  # a resubmission of a job of this batch that failed fails with it
                     if it.outcome is not None and it.outcome[1] in failed and it.outcome[0] != "created":
                         it.outcome, it.error = None, failed[it.outcome[1]]
             s.commit()
-        dt_ms = (time.perf_counter() - t0) * 1e3
-        for it in batch:
-            it.batch_size, it.commit_ms = len(batch), dt_ms
 
     @staticmethod
     def _insert(s: Session, items: list[PendingJob]) -> None:
