@@ -174,13 +174,26 @@ def reads(c: httpx.Client, path: str, n: int, max_s: float = 5.0) -> dict:
 
 def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dict]:
     """The server's own "validated in X ms" figures (one line per 201), split in phases of ``counts`` lines after
-    the first ``skip`` (the warm-up)."""
-    found = [float(v) for v in re.findall(r"validated in ([0-9.]+) ms", api_log.read_text(errors="replace"))]
+    the first ``skip`` (the warm-up); with each phase's group commits ("committed with N in Y ms": the jobs per
+    transaction, mean over the jobs, and the transaction's time from BEGIN to COMMIT returned)."""
+    text = api_log.read_text(errors="replace")
+    found = [
+        (float(v), int(n), float(c))
+        for v, n, c in re.findall(r"validated in ([0-9.]+) ms, committed with (\d+) in ([0-9.]+) ms", text)
+    ]
+    if not found:  # a service from before the group commit
+        found = [(float(v), 1, float("nan")) for v in re.findall(r"validated in ([0-9.]+) ms", text)]
     out, i = [], skip
     for n in counts:
-        ms = found[i : i + n]
+        ph = found[i : i + n]
         i += n
-        out.append(percentiles_ms([v / 1e3 for v in ms]) if ms else {"n": 0})
+        if not ph:
+            out.append({"n": 0})
+            continue
+        fig = percentiles_ms([v / 1e3 for v, _, _ in ph])
+        fig["jobs_per_commit_mean"] = float(np.mean([b for _, b, _ in ph]))
+        fig["commit_ms"] = percentiles_ms([c / 1e3 for _, _, c in ph])
+        out.append(fig)
     return out
 
 
@@ -521,7 +534,11 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         rows.append((name, f"{ph['jobs_per_s']:.1f} jobs/s over {ph['seconds']:.1f} s  ({codes})"))
         rows.append(("  latency", lat(ph["latency_ms"])))
         if ph["server_validation_ms"].get("n"):
-            rows.append(("  of which validation", lat(ph["server_validation_ms"]) + "  (the server's log)"))
+            v = ph["server_validation_ms"]
+            rows.append(("  of which validation", lat(v) + "  (the server's log)"))
+            rows.append(
+                ("  group commit", f"{v['jobs_per_commit_mean']:.1f} jobs per transaction, " + lat(v["commit_ms"]))
+            )
     rows += [
         ("validation in-process", lat(reference) + f"  ({reference['poses_checked']} poses; no HTTP, no database)"),
         ("  of which the C path check", lat(reference["path_check_ms"])),
