@@ -60,9 +60,9 @@ class Job(Base):
         UniqueConstraint("client_ref", name="uq_jobs_client_ref"),
         Index("ix_jobs_queue", "robot_id", "state", "priority", "order_key"),
         # the job list, newest first, whole or filtered (migration 0004)
-        Index("ix_jobs_created", "created_at", "id"),
-        Index("ix_jobs_state_created", "state", "created_at", "id"),
-        Index("ix_jobs_robot_state_created", "robot_id", "state", "created_at", "id"),
+        Index("ix_jobs_created", text("created_at DESC"), "id"),
+        Index("ix_jobs_state_created", "state", text("created_at DESC"), "id"),
+        Index("ix_jobs_robot_state_created", "robot_id", "state", text("created_at DESC"), "id"),
         # a robot's dispatch order (priority high first, then order_key; migration 0004)
         Index("ix_jobs_dispatch_order", "robot_id", "state", text("priority DESC"), "order_key", "id"),
     )

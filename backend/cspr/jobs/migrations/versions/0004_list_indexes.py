@@ -21,13 +21,14 @@ depends_on = None
 
 
 def upgrade() -> None:
-    """The list's order (created_at, id), alone and after each filter; a robot's dispatch order."""
-    op.create_index("ix_jobs_created", "jobs", ["created_at", "id"])
+    """The list's order (created_at DESC, id: the directions of its ORDER BY, so that PostgreSQL reads the index
+    in order instead of sorting the table), alone and after each filter; a robot's dispatch order."""
+    op.create_index("ix_jobs_created", "jobs", [sa.text("created_at DESC"), "id"])
     op.create_index(
         "ix_jobs_dispatch_order", "jobs", ["robot_id", "state", sa.text("priority DESC"), "order_key", "id"]
     )
-    op.create_index("ix_jobs_state_created", "jobs", ["state", "created_at", "id"])
-    op.create_index("ix_jobs_robot_state_created", "jobs", ["robot_id", "state", "created_at", "id"])
+    op.create_index("ix_jobs_state_created", "jobs", ["state", sa.text("created_at DESC"), "id"])
+    op.create_index("ix_jobs_robot_state_created", "jobs", ["robot_id", "state", sa.text("created_at DESC"), "id"])
 
 
 def downgrade() -> None:
