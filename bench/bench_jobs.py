@@ -2,7 +2,8 @@
 
 Starts ``python -m cspr core`` (Zenoh on a free port) and ``python -m cspr.jobs api`` (uvicorn on a free port, a
 temporary SQLite file: WAL, synchronous=FULL), creates an operator token with ``cspr token create``, pauses the
-robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive:
+robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive
+(the submitting clients with ``http.client``, the reads with httpx):
 
 - job submissions (``POST /api/v1/jobs``, each validated in full: types and ranges, then the physics of the whole
   path at rest and in motion in one C call (cspr/path_check.h), then committed to disk before the 201) with 1
@@ -28,6 +29,7 @@ Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--dat
 from __future__ import annotations
 
 import argparse
+import http.client
 import itertools
 import json
 import os
@@ -114,17 +116,26 @@ def wait_until(what: str, check, procs: list[Proc]) -> None:
 
 
 def submit_loop(url: str, headers: dict, prefix: str, until: float, lat: list, codes: dict, lock) -> None:
-    """One client: submit jobs back to back until ``until`` (monotonic)."""
+    """One client: submit jobs back to back until ``until`` (monotonic), over one keep-alive connection of the
+    standard library's ``http.client`` (about a third of httpx's CPU per request: the clients share the
+    service's 2 cores, and a client's own cost is part of each latency)."""
     mine, mine_codes = [], {}
-    with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+    host, port = url.removeprefix("http://").split(":")
+    conn = http.client.HTTPConnection(host, int(port), timeout=30)
+    head = {**headers, "Content-Type": "application/json"}
+    try:
         for i in itertools.count():
             if time.monotonic() >= until:
                 break
-            body = {"client_ref": f"{prefix}-{i}", **JOB}
+            body = json.dumps({"client_ref": f"{prefix}-{i}", **JOB})
             t0 = time.perf_counter()
-            r = c.post("/api/v1/jobs", json=body)
+            conn.request("POST", "/api/v1/jobs", body=body, headers=head)
+            r = conn.getresponse()
+            r.read()
             mine.append(time.perf_counter() - t0)
-            mine_codes[r.status_code] = mine_codes.get(r.status_code, 0) + 1
+            mine_codes[r.status] = mine_codes.get(r.status, 0) + 1
+    finally:
+        conn.close()
     with lock:
         lat.extend(mine)
         for k, v in mine_codes.items():

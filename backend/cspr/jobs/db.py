@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from cspr.settings import Settings
@@ -139,6 +139,18 @@ class Database:
             return
         with self._write_lock, self.sessions() as s:
             yield s
+
+    @contextmanager
+    def write_connection(self) -> Iterator[Connection]:
+        """A Core connection in a transaction that writes (SQLite: BEGIN IMMEDIATE, one writer of this process at
+        a time, as :meth:`session`): ``with db.write_connection() as conn: ...; conn.commit()`` (rolled back
+        if not committed)."""
+        if self._write_lock is None:
+            with self.engine.connect() as conn:
+                yield conn
+            return
+        with self._write_lock, self.engine.connect() as conn:
+            yield conn
 
     def read_session(self) -> Session:
         """A new session for reads only (use as a context manager)."""

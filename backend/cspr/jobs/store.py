@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from sqlalchemy import bindparam, func, insert, select, tuple_
+from sqlalchemy import Connection, bindparam, func, insert, select, tuple_
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
@@ -171,12 +171,13 @@ class Submission(NamedTuple):
 class GroupCommitter:
     """The submissions' writer thread: group commit.
 
-    A request thread hands its job over (:meth:`commit`) and waits. The writer takes every submission waiting at
-    that moment (at most ``batch_max``; after waiting ``window_s`` for more if set) and stores them in one
-    transaction, so one fsync (SQLite WAL with synchronous=FULL; PostgreSQL's WAL flush) covers them all. While it
-    commits, the next submissions gather for the next transaction: a single client gets batches of one, N
-    concurrent clients batches of up to N. Each request is released only after the COMMIT that holds its job
-    returned, so a 201 still means the job is on disk.
+    A request thread hands its job over (:meth:`commit`) and waits (or, finding nothing in progress, stores it
+    itself). The writer takes every submission waiting at that moment (at most ``batch_max``; after waiting
+    ``window_s`` for more if set) and stores them in one transaction, so one fsync (SQLite WAL with
+    synchronous=FULL; PostgreSQL's WAL flush) covers them all. While it commits, the next submissions gather for
+    the next transaction: a single client gets batches of one, N concurrent clients batches of up to N. Each
+    request is released only after the COMMIT that holds its job returned, so a 201 still means the job is on
+    disk.
 
     One bad job fails alone: the batch's client_refs are looked up in one query (a resubmission gets the existing
     job, inside the same batch too; a different request with a used client_ref gets a conflict), the new jobs are
@@ -190,19 +191,36 @@ class GroupCommitter:
         self.batch_max = batch_max
         self.window_s = window_s
         self._pending: list[PendingJob] = []
+        self._busy = False  # a transaction is being stored (by the writer or inline by a request)
         self._cond = threading.Condition()
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name="cspr-jobs-commit", daemon=True)
         self._thread.start()
 
     def commit(self, item: PendingJob) -> None:
-        """Queue ``item`` for the next group commit and wait until its transaction has ended."""
+        """Store ``item`` in the next group commit and wait until its transaction has ended.
+
+        A submission that finds the writer idle and nobody waiting (and no window set) commits its job itself,
+        on its own thread: a lone client does not pay two thread switches per job (each a wait for a CPU on a
+        busy machine). Otherwise it queues for the writer thread."""
         with self._cond:
             if self._stopping:
                 raise RuntimeError("the job store is closed")
-            self._pending.append(item)
-            self._cond.notify()
-        item.done.wait()
+            inline = not self._busy and not self._pending and self.window_s <= 0
+            if inline:
+                self._busy = True
+            else:
+                self._pending.append(item)
+                self._cond.notify()
+        if not inline:
+            item.done.wait()
+            return
+        try:
+            self._commit_and_release([item])
+        finally:
+            with self._cond:
+                self._busy = False
+                self._cond.notify()  # the writer takes what queued meanwhile
 
     def stop(self) -> None:
         """Commit what is waiting, then end the thread."""
@@ -214,7 +232,9 @@ class GroupCommitter:
     def _run(self) -> None:
         while True:
             with self._cond:
-                while not self._pending and not self._stopping:
+                while (not self._pending or self._busy) and not self._stopping:
+                    self._cond.wait()
+                while self._busy:  # stopping: let an inline commit end first
                     self._cond.wait()
                 if not self._pending:
                     return
@@ -223,15 +243,24 @@ class GroupCommitter:
                     self._cond.wait_for(lambda: len(self._pending) >= self.batch_max, timeout=self.window_s)
                 batch = self._pending[: self.batch_max]
                 del self._pending[: self.batch_max]
+                self._busy = True
             try:
-                self.commit_batch(batch)
-            except BaseException as exc:  # every waiting request must be released
-                log.exception("group commit of %d submissions failed", len(batch))
-                for it in batch:
-                    it.outcome, it.error = None, exc
+                self._commit_and_release(batch)
             finally:
-                for it in batch:
-                    it.done.set()
+                with self._cond:
+                    self._busy = False
+
+    def _commit_and_release(self, batch: list[PendingJob]) -> None:
+        """:meth:`commit_batch`, then release every waiting request, whatever happened."""
+        try:
+            self.commit_batch(batch)
+        except BaseException as exc:  # every waiting request must be released
+            log.exception("group commit of %d submissions failed", len(batch))
+            for it in batch:
+                it.outcome, it.error = None, exc
+        finally:
+            for it in batch:
+                it.done.set()
 
     def commit_batch(self, batch: list[PendingJob]) -> None:
         """Store ``batch`` in one transaction and set each item's outcome (on the writer thread; public for the
@@ -254,9 +283,10 @@ class GroupCommitter:
             it.batch_size, it.commit_ms = len(batch), dt_ms
 
     def _store(self, batch: list[PendingJob], one_by_one: bool) -> None:
-        with self.db.session() as s:
+        # a Core connection, not an ORM session: the session's bookkeeping cost more than the batch's statements
+        with self.db.write_connection() as conn:
             refs = [it.row["client_ref"] for it in batch]
-            known = {ref: (jid, digest) for ref, jid, digest in s.execute(_BY_REFS, {"refs": refs})}
+            known = {ref: (jid, digest) for ref, jid, digest in conn.execute(_BY_REFS, {"refs": refs})}
             new: list[PendingJob] = []
             for it in batch:
                 ref, digest = it.row["client_ref"], it.row["request_hash"]
@@ -267,23 +297,21 @@ class GroupCommitter:
                     known[ref] = (it.row["id"], digest)
                     new.append(it)
             if new and not one_by_one:
-                self._insert(s, new)
+                self._insert(conn, new)
                 for it in new:
                     it.outcome = ("created", it.row["id"])
             elif new:
                 for it in new:
-                    self._insert_one(s, it)
+                    self._insert_one(conn, it)
                 failed = {it.row["id"]: it.error for it in new if it.error is not None}
                 for it in batch:  # a resubmission of a job of this batch that failed fails with it
                     if it.outcome is not None and it.outcome[1] in failed and it.outcome[0] != "created":
                         it.outcome, it.error = None, failed[it.outcome[1]]
-            s.commit()
+            conn.commit()
 
     @staticmethod
-    def _insert(s: Session, items: list[PendingJob]) -> None:
-        """Insert the jobs and their first transition (two executemany statements, on the tables: the ORM's
-        bulk machinery costs more than the rows here)."""
-        conn = s.connection()
+    def _insert(conn: Connection, items: list[PendingJob]) -> None:
+        """Insert the jobs and their first transition (two executemany statements)."""
         conn.execute(_INSERT_JOB, [it.row for it in items])
         conn.execute(
             _INSERT_TRANSITION,
@@ -299,19 +327,19 @@ class GroupCommitter:
             ],
         )
 
-    def _insert_one(self, s: Session, it: PendingJob) -> None:
+    def _insert_one(self, conn: Connection, it: PendingJob) -> None:
         """One job under its own savepoint; a unique-index conflict resolves to the job stored under its
         client_ref (existing or conflict), any other error fails this job alone."""
         try:
-            with s.begin_nested():
-                self._insert(s, [it])
+            with conn.begin_nested():
+                self._insert(conn, [it])
             it.outcome = ("created", it.row["id"])
         except IntegrityError as exc:
-            found = s.execute(select(Job.id, Job.request_hash).where(Job.client_ref == it.row["client_ref"])).first()
+            found = conn.execute(_BY_REFS, {"refs": [it.row["client_ref"]]}).first()
             if found is None:
                 it.error = exc
             else:
-                it.outcome = ("existing" if found[1] == it.row["request_hash"] else "conflict", found[0])
+                it.outcome = ("existing" if found[2] == it.row["request_hash"] else "conflict", found[1])
         except Exception as exc:  # fails this job, not its batch
             it.error = exc
 
