@@ -107,15 +107,16 @@ async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
                 return
 
     reader = asyncio.ensure_future(read_until_closed())
+    getter: asyncio.Future | None = None  # the wait for the next event, kept across telemetry ticks
     try:
         while not reader.done():
             timeout = max(0.0, next_tel - loop.time())
-            getter = asyncio.ensure_future(q.get())
+            if getter is None:
+                getter = asyncio.ensure_future(q.get())
             done, _ = await asyncio.wait({getter, reader}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
             if getter in done:
                 await websocket.send_text(getter.result())  # type: ignore[attr-defined]
-            else:
-                getter.cancel()
+                getter = None
             if reader.done():
                 break
             now = loop.time()
@@ -129,4 +130,6 @@ async def relay(websocket: object, hub: Hub, robot_id: str, hz: float) -> None:
                     await websocket.send_text(tel[1])  # type: ignore[attr-defined]
     finally:
         reader.cancel()
+        if getter is not None:
+            getter.cancel()
         hub.unregister(robot_id, entry)
