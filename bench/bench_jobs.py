@@ -13,10 +13,16 @@ robot's queue (so every job stays queued and the robot does not move), then meas
   page of 50 with the thousands of jobs just submitted), ``--reads`` requests each; ``GET /health`` as the
   framework's floor.
 
-The write rate limit is raised for the run (CSPR_API_WRITE_RATE_PER_S, CSPR_API_WRITE_BURST): it would otherwise
-cap one token at 20 writes per second. The clients run in this process, on the same machine as the service: on a
-small machine they take CPU from it. The machine (CPU model, cores, load average before and after) is printed with
-the table; the figures are written to ``out/bench_jobs.json``.
+The write and read rate limits are raised for the run (CSPR_API_WRITE_RATE_PER_S, CSPR_API_WRITE_BURST and the
+READ ones): they would otherwise cap one token at 20 writes and 100 reads per second. The clients run in this
+process (the stream clients in a child process), on the same machine as the service: on a small machine they take
+CPU from it. The machine (CPU model, cores, load average before and after) is printed with the table; the figures
+are written to ``out/bench_jobs.json``.
+
+Phases added for issue 15, item 4: the stream (the API's latency, one client submitting and one reading the first
+page of jobs, without and then with ``--stream-clients`` WebSocket clients of the robot's stream, and the
+telemetry rate each client got) and the list (the database filled to ``--list-jobs`` jobs, then pages of 50 and
+500, a deep page and a filtered page).
 
 With ``--database postgresql`` (or ``both``, the default) the same run is made against a throw-away PostgreSQL
 server on 127.0.0.1 (tests/pg_server.py: Debian's PostgreSQL, ``make test`` installs it), one after the other.
@@ -458,6 +464,8 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         "CSPR_API_ROBOTS": ROBOT,
         "CSPR_API_WRITE_RATE_PER_S": "100000",
         "CSPR_API_WRITE_BURST": "100000",
+        "CSPR_API_READ_RATE_PER_S": "100000",  # the read limit too: it would cap the read phases at 100 /s
+        "CSPR_API_READ_BURST": "100000",
     }
     if database_url:
         api_env["CSPR_DATABASE_URL"] = database_url
