@@ -355,6 +355,7 @@ class JobStore:
         # like the scheduler's, has none)
         self._committer: GroupCommitter | None = None
         self._committer_lock = threading.Lock()
+        self._closed = False
 
     # --- submission ------------------------------------------------------------------------------------------
     def submit(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> tuple[JobPublic, bool]:
@@ -368,6 +369,8 @@ class JobStore:
         """:meth:`submit`, with the group commit that stored it (its size and duration)."""
         item = self.pending(job, robot_id, plan, created_by)
         with self._committer_lock:
+            if self._closed:
+                raise RuntimeError("the job store is closed")
             if self._committer is None:
                 self._committer = GroupCommitter(self.db, self.batch_max, self.batch_window_s)
             committer = self._committer
@@ -412,7 +415,7 @@ class JobStore:
     def close(self) -> None:
         """Stop the group-commit writer thread (after the submissions waiting for it)."""
         with self._committer_lock:
-            committer, self._committer = self._committer, None
+            committer, self._committer, self._closed = self._committer, None, True
         if committer is not None:
             committer.stop()
 
