@@ -32,6 +32,27 @@ ROBOT = "cogiro-1"
 _names = itertools.count()
 
 
+def children(pid: int) -> set[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.add(int(stat.parent.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def start_api(tmp: Path, database_url: str, window_ms: float) -> tuple[Proc, str, dict]:
     """A job service on a free port with its own token; (process, API base URL, auth header)."""
     hport = free_port()
@@ -95,6 +116,8 @@ def test_every_201_is_on_disk_after_a_kill_during_concurrent_submissions(databas
         while len(answered) < 120:  # well into the run: many transactions committed, others in flight
             assert time.monotonic() < end and all(t.is_alive() for t in threads), (len(answered), api.tail())
             time.sleep(0.01)
+        assert api.p is not None
+        workers = children(api.p.pid)  # its read worker processes (and multiprocessing's resource tracker)
         api.stop(signal.SIGKILL)
         stop.set()
         for t in threads:
@@ -102,6 +125,11 @@ def test_every_201_is_on_disk_after_a_kill_during_concurrent_submissions(databas
     finally:
         stop.set()
         api.stop()
+    # the service's read workers end with it, not waiting for reads forever
+    end = time.monotonic() + 30
+    while any(alive(w) for w in workers):
+        assert time.monotonic() < end, [w for w in workers if alive(w)]
+        time.sleep(0.2)
     log = api.log.read_text(errors="replace")
     batches = [int(n) for n in re.findall(r"committed with (\d+) in", log)]
     assert batches and max(batches) > 1, log[-3000:]  # the submissions did share transactions

@@ -19,6 +19,8 @@ import asyncio
 import logging
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -35,10 +37,29 @@ T = TypeVar("T")
 _store: JobStore | None = None
 
 
-def _start_worker(url: str, nice: int) -> None:
-    """Initialiser of a worker process: lower its priority, open its own database connection."""
+#: How often a worker checks that the service that started it is still its parent [s].
+PARENT_CHECK_S = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this worker once the service that started it is gone. A service killed with SIGKILL cannot stop its
+    pool, and the workers would wait for reads forever (each holding its ~90 MB and a database connection); the
+    kernel re-parents them, which this sees."""
+    while True:
+        if os.getppid() != parent:
+            os._exit(0)
+        time.sleep(PARENT_CHECK_S)
+
+
+def _start_worker(url: str, nice: int, parent: int) -> None:
+    """Initialiser of a worker process: lower its priority, open its own database connection, and end with the
+    service (:func:`_exit_with_parent`)."""
     global _store
     from cspr.jobs.db import Database
+
+    # the service's pid from the service: a worker still starting when the service is killed is already
+    # re-parented here
+    threading.Thread(target=_exit_with_parent, args=(parent,), name="exit-with-parent", daemon=True).start()
 
     if nice > 0:
         try:
@@ -102,7 +123,7 @@ class ReadWorkers:
             self.processes,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_start_worker,
-            initargs=(self._url, self.nice),
+            initargs=(self._url, self.nice, os.getpid()),
         )
         self._warm = [self._pool.submit(_ready) for _ in range(self.processes)]
         log.info("heavy reads in %d worker processes (nice +%d)", self.processes, self.nice)
