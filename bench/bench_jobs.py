@@ -2,7 +2,8 @@
 
 Starts ``python -m cspr core`` (Zenoh on a free port) and ``python -m cspr.jobs api`` (uvicorn on a free port, a
 temporary SQLite file: WAL, synchronous=FULL), creates an operator token with ``cspr token create``, pauses the
-robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive:
+robot's queue (so every job stays queued and the robot does not move), then measures over HTTP/1.1 keep-alive
+(the submitting clients with ``http.client``, the reads with httpx):
 
 - job submissions (``POST /api/v1/jobs``, each validated in full: types and ranges, then the physics of the whole
   path at rest and in motion in one C call (cspr/path_check.h), then committed to disk before the 201) with 1
@@ -12,10 +13,16 @@ robot's queue (so every job stays queued and the robot does not move), then meas
   page of 50 with the thousands of jobs just submitted), ``--reads`` requests each; ``GET /health`` as the
   framework's floor.
 
-The write rate limit is raised for the run (CSPR_API_WRITE_RATE_PER_S, CSPR_API_WRITE_BURST): it would otherwise
-cap one token at 20 writes per second. The clients run in this process, on the same machine as the service: on a
-small machine they take CPU from it. The machine (CPU model, cores, load average before and after) is printed with
-the table; the figures are written to ``out/bench_jobs.json``.
+The write and read rate limits are raised for the run (CSPR_API_WRITE_RATE_PER_S, CSPR_API_WRITE_BURST and the
+READ ones): they would otherwise cap one token at 20 writes and 100 reads per second. The clients run in this
+process (the stream clients in a child process), on the same machine as the service: on a small machine they take
+CPU from it. The machine (CPU model, cores, load average before and after) is printed with the table; the figures
+are written to ``out/bench_jobs.json``.
+
+Phases added for issue 15, item 4: the stream (the API's latency, one client submitting and one reading the first
+page of jobs, without and then with ``--stream-clients`` WebSocket clients of the robot's stream, and the
+telemetry rate each client got) and the list (the database filled to ``--list-jobs`` jobs, then pages of 50 and
+500, a deep page and a filtered page).
 
 With ``--database postgresql`` (or ``both``, the default) the same run is made against a throw-away PostgreSQL
 server on 127.0.0.1 (tests/pg_server.py: Debian's PostgreSQL, ``make test`` installs it), one after the other.
@@ -28,6 +35,7 @@ Usage: python bench/bench_jobs.py [--seconds S] [--clients N] [--reads N] [--dat
 from __future__ import annotations
 
 import argparse
+import http.client
 import itertools
 import json
 import os
@@ -114,17 +122,26 @@ def wait_until(what: str, check, procs: list[Proc]) -> None:
 
 
 def submit_loop(url: str, headers: dict, prefix: str, until: float, lat: list, codes: dict, lock) -> None:
-    """One client: submit jobs back to back until ``until`` (monotonic)."""
+    """One client: submit jobs back to back until ``until`` (monotonic), over one keep-alive connection of the
+    standard library's ``http.client`` (about a third of httpx's CPU per request: the clients share the
+    service's 2 cores, and a client's own cost is part of each latency)."""
     mine, mine_codes = [], {}
-    with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+    host, port = url.removeprefix("http://").split(":")
+    conn = http.client.HTTPConnection(host, int(port), timeout=30)
+    head = {**headers, "Content-Type": "application/json"}
+    try:
         for i in itertools.count():
             if time.monotonic() >= until:
                 break
-            body = {"client_ref": f"{prefix}-{i}", **JOB}
+            body = json.dumps({"client_ref": f"{prefix}-{i}", **JOB})
             t0 = time.perf_counter()
-            r = c.post("/api/v1/jobs", json=body)
+            conn.request("POST", "/api/v1/jobs", body=body, headers=head)
+            r = conn.getresponse()
+            r.read()
             mine.append(time.perf_counter() - t0)
-            mine_codes[r.status_code] = mine_codes.get(r.status_code, 0) + 1
+            mine_codes[r.status] = mine_codes.get(r.status, 0) + 1
+    finally:
+        conn.close()
     with lock:
         lat.extend(mine)
         for k, v in mine_codes.items():
@@ -174,13 +191,26 @@ def reads(c: httpx.Client, path: str, n: int, max_s: float = 5.0) -> dict:
 
 def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dict]:
     """The server's own "validated in X ms" figures (one line per 201), split in phases of ``counts`` lines after
-    the first ``skip`` (the warm-up)."""
-    found = [float(v) for v in re.findall(r"validated in ([0-9.]+) ms", api_log.read_text(errors="replace"))]
+    the first ``skip`` (the warm-up); with each phase's group commits ("committed with N in Y ms": the jobs per
+    transaction, mean over the jobs, and the transaction's time from BEGIN to COMMIT returned)."""
+    text = api_log.read_text(errors="replace")
+    found = [
+        (float(v), int(n), float(c))
+        for v, n, c in re.findall(r"validated in ([0-9.]+) ms, committed with (\d+) in ([0-9.]+) ms", text)
+    ]
+    if not found:  # a service from before the group commit
+        found = [(float(v), 1, float("nan")) for v in re.findall(r"validated in ([0-9.]+) ms", text)]
     out, i = [], skip
     for n in counts:
-        ms = found[i : i + n]
+        ph = found[i : i + n]
         i += n
-        out.append(percentiles_ms([v / 1e3 for v in ms]) if ms else {"n": 0})
+        if not ph:
+            out.append({"n": 0})
+            continue
+        fig = percentiles_ms([v / 1e3 for v, _, _ in ph])
+        fig["jobs_per_commit_mean"] = float(np.mean([b for _, b, _ in ph]))
+        fig["commit_ms"] = percentiles_ms([c / 1e3 for _, _, c in ph])
+        out.append(fig)
     return out
 
 
@@ -243,6 +273,145 @@ def validation_only(repeats: int) -> int:
     return 0
 
 
+def seed_jobs(database_url: str, total: int) -> float:
+    """Fill the job database up to ``total`` jobs (the bench job, queued), in transactions of 500 through the
+    store's group commit (from this process, while the service runs); the seconds it took."""
+    from cspr.jobs.capability import planning_robot
+    from cspr.jobs.db import Database
+    from cspr.jobs.planning import plan_job
+    from cspr.jobs.schemas import JobCreate
+    from cspr.jobs.store import JobStore
+
+    t0 = time.monotonic()
+    db = Database(database_url, run_migrations=False)
+    try:
+        with db.read_session() as s:
+            from cspr.jobs.models import Job
+            from sqlalchemy import func, select
+
+            have = s.scalar(select(func.count()).select_from(Job)) or 0
+        plan = plan_job(planning_robot("cogiro"), JobCreate.model_validate({"client_ref": "seed", **JOB}))
+        try:
+            from cspr.jobs.store import GroupCommitter
+        except ImportError:  # a service from before the group commit (the bench's "before" runs): one by one
+            store = JobStore(db)
+            for i in range(have, total):
+                store.submit(JobCreate.model_validate({"client_ref": f"seed-{i}", **JOB}), ROBOT, plan, "bench")
+            return time.monotonic() - t0
+        committer = GroupCommitter(db)
+        try:
+            for start in range(have, total, 500):
+                batch = [
+                    JobStore.pending(JobCreate.model_validate({"client_ref": f"seed-{i}", **JOB}), ROBOT, plan, "bench")
+                    for i in range(start, min(total, start + 500))
+                ]
+                committer.commit_batch(batch)
+                assert all(it.outcome and it.outcome[0] == "created" for it in batch)
+        finally:
+            committer.stop()
+    finally:
+        db.close()
+    return time.monotonic() - t0
+
+
+def list_reads(c: httpx.Client, n: int) -> dict:
+    """``GET /api/v1/jobs`` pages on the full database: the first page (50), 500 per page, a deep page, a
+    filtered page; ``n`` requests each (at most 5 s each)."""
+    return {
+        "page_50": reads(c, "/api/v1/jobs", n),
+        "page_500": reads(c, "/api/v1/jobs?limit=500", max(10, n // 10)),
+        "page_50_offset_5000": reads(c, "/api/v1/jobs?offset=5000", n),
+        "page_50_queued_of_robot": reads(c, f"/api/v1/jobs?state=queued&robot_id={ROBOT}", n),
+    }
+
+
+async def _stream_clients(url: str, token: str, clients: int, seconds: float) -> list[dict]:
+    """``clients`` WebSocket clients of the robot's stream for ``seconds``: frames and bytes each received."""
+    import asyncio
+
+    from websockets.asyncio.client import connect
+
+    ws_url = url.replace("http://", "ws://") + f"/api/v1/robots/{ROBOT}/stream?token={token}"
+
+    async def one() -> dict:
+        n_tel = n_ev = size = 0
+        async with connect(ws_url, max_size=None) as ws:
+            end = time.monotonic() + seconds
+            t_first = None
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), timeout=left)
+                except TimeoutError:
+                    break
+                size += len(raw)
+                if t_first is None:
+                    t_first = time.monotonic()
+                if json.loads(raw)["type"] == "telemetry":
+                    n_tel += 1
+                else:
+                    n_ev += 1
+            span = end - (t_first or end)
+        return {"telemetry": n_tel, "events": n_ev, "bytes": size, "telemetry_per_s": n_tel / span if span else 0.0}
+
+    return list(await asyncio.gather(*(one() for _ in range(clients))))
+
+
+def stream_worker(argv: list[str]) -> int:
+    """``--stream-worker URL TOKEN CLIENTS SECONDS``: the stream clients in a process of their own (their
+    decoding does not take the measuring process's interpreter); prints their figures as JSON."""
+    import asyncio
+
+    url, token, clients, seconds = argv[0], argv[1], int(argv[2]), float(argv[3])
+    print(json.dumps(asyncio.run(_stream_clients(url, token, clients, seconds))), flush=True)
+    return 0
+
+
+def api_probe(url: str, headers: dict, seconds: float, tag: str) -> dict:
+    """The API under test while something else runs: one client submitting, one reading the first page of
+    jobs, for ``seconds``."""
+    lat: list[float] = []
+    codes: dict[int, int] = {}
+    lock = threading.Lock()
+    until = time.monotonic() + seconds
+    t_sub = threading.Thread(target=submit_loop, args=(url, headers, tag, until, lat, codes, lock))
+    t_sub.start()
+    read_lat: list[float] = []
+    with httpx.Client(base_url=url, headers=headers, timeout=30) as c:
+        while time.monotonic() < until:
+            t0 = time.perf_counter()
+            c.get("/api/v1/jobs").raise_for_status()
+            read_lat.append(time.perf_counter() - t0)
+    t_sub.join()
+    return {
+        "submit_jobs_per_s": codes.get(201, 0) / seconds,
+        "submit_latency_ms": percentiles_ms(lat),
+        "list_latency_ms": percentiles_ms(read_lat),
+    }
+
+
+def stream_phase(url: str, headers: dict, token: str, clients: int, seconds: float) -> dict:
+    """The API's latency without, then with ``clients`` stream clients (in a subprocess), and the stream's
+    delivered rate per client."""
+    quiet = api_probe(url, headers, seconds, "probe-quiet")
+    worker = subprocess.Popen(
+        [sys.executable, __file__, "--stream-worker", url, token, str(clients), str(seconds + 2.0)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(1.5)  # the clients connect
+    loaded = api_probe(url, headers, seconds, "probe-stream")
+    out, _ = worker.communicate(timeout=seconds + 60)
+    per_client = json.loads(out)
+    rates = [c["telemetry_per_s"] for c in per_client]
+    return {
+        "clients": clients,
+        "without_stream": quiet,
+        "with_stream": loaded,
+        "telemetry_per_s_per_client": {"min": min(rates), "mean": float(np.mean(rates)), "max": max(rates)},
+        "bytes_per_s_all_clients": sum(c["bytes"] for c in per_client) / (seconds + 0.5),
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="duration of each submission phase [s]")
@@ -250,10 +419,15 @@ def main() -> int:
     ap.add_argument("--reads", type=int, default=300, help="requests of each read kind (at most 5 s each)")
     ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
     ap.add_argument("--database", choices=("sqlite", "postgresql", "both"), default="both")
+    ap.add_argument("--list-jobs", type=int, default=10000, help="jobs stored for the list phase (0: no phase)")
+    ap.add_argument("--stream-clients", type=int, default=20, help="stream clients of the stream phase (0: none)")
+    ap.add_argument("--stream-seconds", type=float, default=5.0, help="duration of each stream phase [s]")
     ap.add_argument("--out", type=Path, default=Path("out/bench_jobs.json"))
     ap.add_argument(
         "--validation-only", type=int, metavar="N", default=0, help="only the in-process validation, N repeats"
     )
+    if sys.argv[1:2] == ["--stream-worker"]:
+        return stream_worker(sys.argv[2:])
     args = ap.parse_args()
     if args.validation_only:
         return validation_only(args.validation_only)
@@ -290,6 +464,8 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         "CSPR_API_ROBOTS": ROBOT,
         "CSPR_API_WRITE_RATE_PER_S": "100000",
         "CSPR_API_WRITE_BURST": "100000",
+        "CSPR_API_READ_RATE_PER_S": "100000",  # the read limit too: it would cap the read phases at 100 /s
+        "CSPR_API_READ_BURST": "100000",
     }
     if database_url:
         api_env["CSPR_DATABASE_URL"] = database_url
@@ -342,16 +518,23 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         checks = {
             "jobs_in_database": total,
             "jobs_created": created,
-            "queued": len(queue["queued"]),
+            "queued": queue["queued_total"],
             "active": queue["active"],
             "robot_mode_after": robot["state"]["mode"] if robot["state"] else None,
         }
-        assert total == created == len(queue["queued"]) and queue["active"] is None, checks
+        assert total == created == queue["queued_total"] and queue["active"] is None, checks
         n1, n8 = single["status_codes"].get("201", 0), multi["status_codes"].get("201", 0)
         single["server_validation_ms"], multi["server_validation_ms"] = validation_times_ms(
             api.log, args.warmup, [n1, n8]
         )
         reference = in_process_validation_ms()  # the core still runs: same conditions
+        stream = stream_phase(url, h, token, args.stream_clients, args.stream_seconds) if args.stream_clients else None
+        listing = None
+        if args.list_jobs:
+            seed_s = seed_jobs(database_url or f"sqlite:///{tmp / 'cspr-jobs.sqlite'}", args.list_jobs)
+            with httpx.Client(base_url=url, headers=h, timeout=30) as c:
+                listing = {"seed_s": seed_s, **list_reads(c, args.reads)}
+                listing["total"] = c.get("/api/v1/jobs", params={"limit": 1}).json()["total"]
     finally:
         for p in reversed(procs):
             p.stop()
@@ -370,7 +553,11 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         rows.append((name, f"{ph['jobs_per_s']:.1f} jobs/s over {ph['seconds']:.1f} s  ({codes})"))
         rows.append(("  latency", lat(ph["latency_ms"])))
         if ph["server_validation_ms"].get("n"):
-            rows.append(("  of which validation", lat(ph["server_validation_ms"]) + "  (the server's log)"))
+            v = ph["server_validation_ms"]
+            rows.append(("  of which validation", lat(v) + "  (the server's log)"))
+            rows.append(
+                ("  group commit", f"{v['jobs_per_commit_mean']:.1f} jobs per transaction, " + lat(v["commit_ms"]))
+            )
     rows += [
         ("validation in-process", lat(reference) + f"  ({reference['poses_checked']} poses; no HTTP, no database)"),
         ("  of which the C path check", lat(reference["path_check_ms"])),
@@ -382,6 +569,27 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         ("GET health", lat(read["health"]["latency_ms"])),
         ("after", f"{checks['queued']} jobs queued, none dispatched, robot {checks['robot_mode_after']}"),
     ]
+    if stream:
+        for name, key in (
+            ("without stream", "without_stream"),
+            (f"with {stream['clients']} stream clients", "with_stream"),
+        ):
+            ph = stream[key]
+            rows.append((name, f"submit 1 client {ph['submit_jobs_per_s']:.1f} jobs/s, {lat(ph['submit_latency_ms'])}"))
+            rows.append(("  GET job list meanwhile", lat(ph["list_latency_ms"])))
+        r = stream["telemetry_per_s_per_client"]
+        rows.append(
+            (
+                "  stream delivered",
+                f"telemetry per client min {r['min']:.1f} mean {r['mean']:.1f} max {r['max']:.1f} /s, "
+                f"{stream['bytes_per_s_all_clients'] / 1e3:.0f} kB/s to all",
+            )
+        )
+    if listing:
+        rows.append(("list phase", f"{listing['total']} jobs stored (seeded in {listing['seed_s']:.1f} s)"))
+        for key in ("page_50", "page_500", "page_50_offset_5000", "page_50_queued_of_robot"):
+            ph = listing[key]
+            rows.append((f"  GET {ph['path']}", lat(ph["latency_ms"]) + f"  {ph['bytes'] / 1e3:.0f} kB"))
     width = max(len(k) for k, _ in rows)
     store = "SQLite WAL + synchronous=FULL" if kind == "sqlite" else "PostgreSQL 15 on 127.0.0.1 (fsync on)"
     print(f"\nJob service (uvicorn, {store}, loopback HTTP/1.1 keep-alive, queue paused):")
@@ -396,6 +604,8 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         f"submit_{args.clients}_clients": multi,
         "validation_in_process_ms": reference,
         "reads": read,
+        "stream": stream,
+        "list": listing,
         "checks": checks,
         "total_s": time.monotonic() - t_start,
     }
