@@ -164,6 +164,7 @@ class DriveRingInfo(TypedDict):
     samples_dropped: int
     commands_dropped: int
     stale_ticks: int
+    ticks: int  # control ticks the loop has run on the ring
 
 # --- names and statuses --------------------------------------------------------------------------------------
 def names() -> Names: ...
@@ -371,6 +372,9 @@ def drive_ring_pop(ring: DriveRing, torque_out: Buffer, /) -> Literal[-1, 0, 1]:
     """The newest command: -1 none since the last pop, 0 torques written to torque_out [N m], 1 brake."""
 
 def drive_ring_info(ring: DriveRing, /) -> DriveRingInfo: ...
+def drive_ring_ticks(ring: DriveRing, /) -> int:
+    """The control ticks the loop has run on ring (commands written): its clock, readable from any thread."""
+
 def drive_ring_set_extrapolation(ring: DriveRing, dt_s: float, max_ticks: int, /) -> None:
     """Between samples read gives q + qd * min(control ticks since the sample, max_ticks) * dt_s [s] (dt_s 0: the
     sample as it is); before the loop runs. CoreError unless dt_s >= 0 and max_ticks >= 0."""

@@ -512,6 +512,7 @@ PyObject *cspr_py_drive_ring_new(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args);
 PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap);
+PyObject *cspr_py_drive_ring_ticks(PyObject *self, PyObject *cap);
 PyObject *cspr_py_drive_ring_set_extrapolation(PyObject *self, PyObject *args);
 /* plant binding (plant_binding.c) */
 PyObject *cspr_py_plant_new(PyObject *self, PyObject *args);
@@ -570,6 +571,8 @@ static PyMethodDef methods[] = {
     {"drive_ring_pop", cspr_py_drive_ring_pop, METH_VARARGS,
      "drive_ring_pop(ring, torque_out) -> -1 none, 0 torques, 1 brake; GIL released"},
     {"drive_ring_info", cspr_py_drive_ring_info, METH_O, "drive_ring_info(ring) -> dict"},
+    {"drive_ring_ticks", cspr_py_drive_ring_ticks, METH_O,
+     "drive_ring_ticks(ring) -> int: control ticks the loop has run on the ring (its clock)"},
     {"drive_ring_set_extrapolation", cspr_py_drive_ring_set_extrapolation, METH_VARARGS,
      "drive_ring_set_extrapolation(ring, dt_s, max_ticks): q + qd * min(ticks since the sample, max_ticks) * dt_s"},
     {"plant_new", cspr_py_plant_new, METH_VARARGS, "plant_new(model, x0, n_substeps) -> plant (static equilibrium)"},

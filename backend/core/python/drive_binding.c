@@ -114,16 +114,26 @@ PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args)
     return PyLong_FromLong(got ? (c.brake ? 1 : 0) : -1);
 }
 
-/* drive_ring_info(ring) -> dict: m, samples_dropped, commands_dropped, stale_ticks (as the loop counted them) */
+/* drive_ring_ticks(ring) -> int: the control ticks the loop has run on this ring (its clock; any thread) */
+PyObject *cspr_py_drive_ring_ticks(PyObject *self, PyObject *cap)
+{
+    (void)self;
+    cspr_drive_io_ring *d = cspr_py_ring_of(cap);
+    if (!d) return NULL;
+    return PyLong_FromLongLong((long long)cspr_drive_ring_ticks(d));
+}
+
+/* drive_ring_info(ring) -> dict: m, samples_dropped, commands_dropped, stale_ticks (as the loop counted them), ticks */
 PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap)
 {
     (void)self;
     cspr_drive_io_ring *d = cspr_py_ring_of(cap);
     if (!d) return NULL;
-    return Py_BuildValue("{s:i,s:K,s:K,s:L}", "m", d->m, "samples_dropped",
+    return Py_BuildValue("{s:i,s:K,s:K,s:L,s:L}", "m", d->m, "samples_dropped",
                          (unsigned long long)atomic_load(&d->meas_ring.dropped), "commands_dropped",
                          (unsigned long long)atomic_load(&d->cmd_ring.dropped), "stale_ticks",
-                         (long long)atomic_load(&d->stale_ticks_shared));
+                         (long long)atomic_load(&d->stale_ticks_shared), "ticks",
+                         (long long)cspr_drive_ring_ticks(d));
 }
 
 /* drive_ring_set_extrapolation(ring, dt_s, max_ticks) -> None: first-order hold between samples (0: zero-order) */

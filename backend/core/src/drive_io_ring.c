@@ -13,6 +13,7 @@ cspr_status cspr_drive_io_ring_init(cspr_drive_io_ring *d, int m, int max_stale_
     cspr_spsc_init(&d->meas_ring, d->meas_slots, CSPR_DRIVE_RING_CAP, sizeof(cspr_drive_sample));
     cspr_spsc_init(&d->cmd_ring, d->cmd_slots, CSPR_DRIVE_RING_CAP, sizeof(cspr_drive_command));
     atomic_store(&d->stale_ticks_shared, 0);
+    atomic_store(&d->writes_shared, 0);
     return CSPR_OK;
 }
 
@@ -73,6 +74,7 @@ static cspr_status ring_write(void *ctx, const cspr_drive_command *cmd)
         atomic_store_explicit(&d->stale_ticks_shared, d->rep.stale_ticks, memory_order_relaxed);
     }
     d->fresh = 0;
+    atomic_store_explicit(&d->writes_shared, d->rep.writes, memory_order_relaxed);
     for (int i = 0; i < d->m; ++i)
         if (!isfinite(cmd->torque[i])) return CSPR_INVALID_INPUT;
     if (!cspr_spsc_push(&d->cmd_ring, cmd)) ++d->rep.commands_dropped; /* the bridge is behind: it reads the newest */
@@ -101,4 +103,9 @@ int cspr_drive_ring_pop_command(cspr_drive_io_ring *d, cspr_drive_command *out)
     int got = 0;
     while (cspr_spsc_pop(&d->cmd_ring, out)) got = 1;
     return got;
+}
+
+int64_t cspr_drive_ring_ticks(const cspr_drive_io_ring *d)
+{
+    return atomic_load_explicit(&((cspr_drive_io_ring *)d)->writes_shared, memory_order_relaxed);
 }

@@ -63,6 +63,12 @@ class PlantShafts:
         max_span_s: longest span advanced at once [s]: a stalled thread must not launch the platform; the
             physics then loses that time (counted in ``lost_s``).
         record: keep (time [s], pose) after every advance, for tracking figures.
+        clock: the simulated world's time [s]; None: the SYNC's wall time. :class:`SimulatedCan` passes the control
+            loop's clock (its ticks x period, ``_core.drive_ring_ticks``): a VM that holds the loop thread up for
+            tens of ms then holds the plant up too, as the in-C plant (stepped in the loop's write) is; on wall time
+            the plant coasted on the old torques while the loop's path stood still, and the error it found on
+            waking (speed x stall: 25 mm for 50 ms at 0.5 m/s) stopped Table I on td_failure (docs/drives.md).
+        min_sync_gap_s: SYNCs closer than this [s] (wall) are the same cycle on another bus: no second advance.
     """
 
     def __init__(
@@ -74,8 +80,12 @@ class PlantShafts:
         max_dt_s: float = 5e-4,
         max_span_s: float = 0.02,
         record: bool = False,
+        clock: Callable[[], float] | None = None,
+        min_sync_gap_s: float = 1e-4,
     ) -> None:
         self.m = int(plant_model["m"])
+        self._clock = clock
+        self.min_sync_gap_s = min_sync_gap_s
         self._plant = _core.plant_new(plant_model, list(x0), n_substeps)
         self.max_dt_s = max_dt_s
         self.max_span_s = max_span_s
@@ -86,7 +96,8 @@ class PlantShafts:
         self.pose = np.zeros(6)  # platform pose [m, rad]
         self._held = [True] * self.m  # drive not in operation enabled: its brake holds
         self._lock = threading.Lock()
-        self._t: float | None = None
+        self._t: float | None = None  # the plant's time [s] (on the clock)
+        self._t_sync = 0.0  # wall time of the SYNC that last advanced it [s]
         self.lost_s = 0.0
         self.steps = 0
         self.record = record
@@ -100,21 +111,24 @@ class PlantShafts:
 
     def sample(self, cable: int, torque_Nm: float, t_s: float) -> tuple[float, float]:
         with self._lock:
+            now = t_s if self._clock is None else self._clock()
             if self._t is None:
-                self._t = t_s
-            elif t_s - self._t >= 1e-4:  # the other bus's SYNC of the same cycle: no step [s]
-                span = t_s - self._t
+                self._t, self._t_sync = now, t_s
+            elif t_s - self._t_sync >= self.min_sync_gap_s:  # else the other bus's SYNC of the same cycle
+                self._t_sync = t_s
+                span = now - self._t
                 if span > self.max_span_s:
                     self.lost_s += span - self.max_span_s
                     span = self.max_span_s
-                brake = int(any(self._held))
-                self.steps += _core.plant_step(
-                    self._plant, self.torque, span, self.max_dt_s, brake, self.q, self.qd, self.tension, self.pose
-                )
-                self._t = t_s
-                if self.record:
-                    self.history_t.append(t_s)
-                    self.history_pose.append(self.pose.copy())
+                if span > 0.0:  # on the loop's clock: nothing passed while the loop was held up
+                    brake = int(any(self._held))
+                    self.steps += _core.plant_step(
+                        self._plant, self.torque, span, self.max_dt_s, brake, self.q, self.qd, self.tension, self.pose
+                    )
+                    self._t = now
+                    if self.record:
+                        self.history_t.append(now)
+                        self.history_pose.append(self.pose.copy())
             self.torque[cable] = torque_Nm
             return float(self.q[cable]), float(self.qd[cable])
 
@@ -271,9 +285,24 @@ class SimulatedCan:
         on_fault: Callable[[DriveFault], None] | None = None,
     ) -> None:
         self.config = config.simulated(prefix)
-        self.shafts = PlantShafts(plant_model, x0, n_substeps=n_substeps, record=record)
+        self._ring: object = None
+        self.control_rate_hz = control_rate_hz
+        self.shafts = PlantShafts(
+            plant_model,
+            x0,
+            n_substeps=n_substeps,
+            record=record,
+            clock=self.loop_time_s,
+            min_sync_gap_s=0.5 / self.config.cycle_hz,
+        )
         self.drives = SimulatedDrives(self.config, self.shafts)
         self.link = DriveLink(self.config, control_rate_hz, tensions=self.shafts.tension, on_fault=on_fault)
+        self._ring = self.link.ring
+
+    def loop_time_s(self) -> float:
+        """The control loop's clock [s]: the ticks it has run on the ring x its period (the simulated world's time:
+        it stands still while the loop is held up)."""
+        return 0.0 if self._ring is None else _core.drive_ring_ticks(self._ring) / self.control_rate_hz
 
     @property
     def ring(self) -> object:

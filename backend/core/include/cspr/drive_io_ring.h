@@ -44,6 +44,7 @@ typedef struct {
     int64_t stale_run;
     cspr_drive_report rep;
     _Atomic int64_t stale_ticks_shared; /* mirror of rep.stale_ticks for the bridge / Python side */
+    _Atomic int64_t writes_shared;      /* mirror of rep.writes: the control ticks run (the loop's clock) */
 } cspr_drive_io_ring;
 
 /* m drives (1..16); max_stale_ticks >= 0. */
@@ -61,5 +62,10 @@ cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double d
  * ones skipped), 0 if none since the last pop. */
 int cspr_drive_ring_push_measurement(cspr_drive_io_ring *d, const cspr_drive_sample *s);
 int cspr_drive_ring_pop_command(cspr_drive_io_ring *d, cspr_drive_command *out);
+
+/* Any thread: the commands the control loop has written so far, i.e. its control ticks. A simulated plant behind
+ * the ring runs on this clock (ticks x control period), so that it pauses when the loop is held up, as the
+ * in-C plant does (docs/drives.md). */
+int64_t cspr_drive_ring_ticks(const cspr_drive_io_ring *d);
 
 #endif
