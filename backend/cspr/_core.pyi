@@ -363,10 +363,12 @@ def drive_ring_push(
     qd: Buffer,
     tension: Buffer | None,
     faults: int,
+    pose: Buffer | None = None,
     /,
 ) -> bool:
-    """One measurement sample (m float64 each: motor angles [rad], speeds [rad/s], tensions [N] or None); False if
-    the ring is full (dropped). GIL released."""
+    """One measurement sample (m float64 each: motor angles [rad], speeds [rad/s], tensions [N] or None); pose: 12
+    float64, the platform's pose [m, rad] and its rate [m/s, rad/s] (a simulation's truth, for supervision and
+    logs, never for control). False if the ring is full (dropped). GIL released."""
 
 def drive_ring_pop(ring: DriveRing, torque_out: Buffer, /) -> Literal[-1, 0, 1]:
     """The newest command: -1 none since the last pop, 0 torques written to torque_out [N m], 1 brake."""

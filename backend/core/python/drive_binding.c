@@ -51,14 +51,16 @@ static int doubles_in(PyObject *o, Py_buffer *v, int m, int writable, const char
     return 0;
 }
 
-/* drive_ring_push(ring, seq, stamp_ns, q, qd, tension|None, faults) -> bool (False: ring full, sample dropped) */
+/* drive_ring_push(ring, seq, stamp_ns, q, qd, tension|None, faults[, pose]) -> bool (False: ring full, sample
+ * dropped); pose: 12 float64, the platform's pose [m, rad] then its rate [m/s, rad/s] (a simulation's truth or an
+ * external pose sensor: for supervision and logs, never for control) */
 PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *cap, *oq, *oqd, *ot;
+    PyObject *cap, *oq, *oqd, *ot, *op = Py_None;
     long long seq, stamp;
     int faults;
-    if (!PyArg_ParseTuple(args, "OLLOOOi", &cap, &seq, &stamp, &oq, &oqd, &ot, &faults)) return NULL;
+    if (!PyArg_ParseTuple(args, "OLLOOOi|O", &cap, &seq, &stamp, &oq, &oqd, &ot, &faults, &op)) return NULL;
     cspr_drive_io_ring *d = cspr_py_ring_of(cap);
     if (!d) return NULL;
     Py_buffer bq, bqd, bt;
@@ -71,6 +73,14 @@ PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
     if (have_t && doubles_in(ot, &bt, d->m, 0, "tension") < 0) {
         PyBuffer_Release(&bq);
         PyBuffer_Release(&bqd);
+        return NULL;
+    }
+    Py_buffer bp;
+    const int have_p = op != Py_None;
+    if (have_p && doubles_in(op, &bp, 12, 0, "pose") < 0) {
+        PyBuffer_Release(&bq);
+        PyBuffer_Release(&bqd);
+        if (have_t) PyBuffer_Release(&bt);
         return NULL;
     }
     cspr_drive_sample s; /* on the stack: no allocation */
@@ -86,11 +96,17 @@ PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
         memcpy(s.tension, bt.buf, sizeof(double) * (size_t)d->m);
         s.tension_valid = 1;
     }
+    if (have_p) {
+        memcpy(s.pose, bp.buf, sizeof s.pose);
+        memcpy(s.pose_rate, (const double *)bp.buf + 6, sizeof s.pose_rate);
+        s.pose_valid = 1;
+    }
     ok = cspr_drive_ring_push_measurement(d, &s);
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&bq);
     PyBuffer_Release(&bqd);
     if (have_t) PyBuffer_Release(&bt);
+    if (have_p) PyBuffer_Release(&bp);
     return PyBool_FromLong(ok);
 }
 

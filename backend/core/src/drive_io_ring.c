@@ -44,12 +44,20 @@ static cspr_status ring_read(void *ctx, cspr_drive_measurement *out)
         return CSPR_INVALID_INPUT;
     }
     memcpy(out->q, d->latest.q, sizeof(double) * (size_t)m);
+    double h = 0.0; /* [s] */
     if (d->extrapolate_dt > 0.0) {
         /* ticks since the sample: 0 on its tick (until the write), then stale_run + 1; bounded */
         int64_t k = d->fresh ? 0 : d->stale_run + 1;
         if (k > d->extrapolate_max_ticks) k = d->extrapolate_max_ticks;
-        const double h = (double)k * d->extrapolate_dt;
+        h = (double)k * d->extrapolate_dt;
         for (int i = 0; i < m; ++i) out->q[i] += d->latest.qd[i] * h;
+    }
+    if (d->latest.pose_valid) {
+        out->pose_valid = 1;
+        for (int j = 0; j < 6; ++j) {
+            out->pose[j] = d->latest.pose[j] + d->latest.pose_rate[j] * h;
+            out->pose_rate[j] = d->latest.pose_rate[j];
+        }
     }
     memcpy(out->qd, d->latest.qd, sizeof(double) * (size_t)m);
     out->tension_valid = d->latest.tension_valid;

@@ -135,6 +135,35 @@ EMCY_CODES: dict[int, str] = {
 }
 
 
+def set_fifo(native_ids: Sequence[int], priority: int, what: str) -> bool:
+    """SCHED_FIFO ``priority`` for each thread (Linux thread ids, ``threading.Thread.native_id``); False, with one
+    logged warning, if the kernel refuses it (no CAP_SYS_NICE / rtprio limit) or the platform has no SCHED_FIFO:
+    the threads then keep normal scheduling. ``priority`` 0: nothing asked, False."""
+    if priority <= 0:
+        return False
+    try:
+        for tid in native_ids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        logger.warning("%s: SCHED_FIFO %d refused (%s); normal scheduling", what, priority, exc)
+        return False
+    return True
+
+
+#: Names of the threads of the CAN path: the bridge's, python-can's notifiers (canopen's networks: the bridge's
+#: services and, simulated, the drives') and cyclic send tasks (simulated drives' heartbeats).
+CAN_THREAD_PREFIXES = ("cspr-can-", "Notifier for bus", "Cyclic send task")
+
+
+def fifo_can_threads(priority: int) -> bool:
+    """SCHED_FIFO ``priority`` for every thread of the CAN path in this process (:data:`CAN_THREAD_PREFIXES`).
+    All of them, not the bridge's alone: they share one GIL, and a bridge thread that preempts the simulated
+    drive (or canopen notifier) that must answer it, or waits for the GIL a starved normal thread holds, gains
+    nothing (bench/bench_drives.py, docs/drives.md)."""
+    ids = [t.native_id for t in threading.enumerate() if t.name.startswith(CAN_THREAD_PREFIXES) and t.native_id]
+    return set_fifo(ids, priority, "drives") if ids else False
+
+
 class DrivesStartError(RuntimeError):
     """The drives could not be brought to CONFIGURED (no boot-up, an SDO refused, a mapping read back wrong)."""
 
@@ -207,8 +236,9 @@ class DriveBridge:
         #: False only for software buses that have no bit rate (bench/bench_drives.py at 1 kHz): the check is
         #: still computed (``bus_loads``), not enforced.
         self.enforce_bus_load = enforce_bus_load
-        #: SCHED_FIFO priority (1-99) of the cyclic and receiver threads; None: normal scheduling.
-        self.rt_priority = rt_priority
+        #: SCHED_FIFO priority (1-99) of the cyclic and receiver threads; None: the config's ``rt_priority``
+        #: (0: normal scheduling).
+        self.rt_priority = rt_priority if rt_priority is not None else (config.rt_priority or None)
         self.rt_granted: bool | None = None  # whether the kernel granted it (None: not asked)
         self.on_measurement = on_measurement
         self.on_fault = on_fault
@@ -265,6 +295,8 @@ class DriveBridge:
             t = threading.Thread(target=self._cycle_loop, name="cspr-can-cycle", daemon=True)
             t.start()
             self._threads.append(t)
+            if self.rt_priority:
+                self.rt_granted = fifo_can_threads(self.rt_priority)
 
             def up() -> bool:
                 m = self._latest
@@ -549,7 +581,7 @@ class DriveBridge:
 
     def _realtime(self) -> None:
         """Ask for SCHED_FIFO for the calling thread (Linux: pid 0 is the calling thread)."""
-        if self.rt_priority is None:
+        if not self.rt_priority:
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))

@@ -165,6 +165,10 @@ class DrivesConfig(_Table):
     max_bus_load: float = Field(default=0.8, gt=0.0, le=1.0)
     boot_timeout_s: float = Field(default=2.0, gt=0.0)  # boot-up / SDO answer wait at start [s]
     enable_timeout_s: float = Field(default=1.0, gt=0.0)  # CiA 402 walk to operation enabled [s]
+    #: SCHED_FIFO priority (1-99) of the bridge's cyclic and receiver threads (and, simulated, of the drives'
+    #: threads); 0: normal scheduling. Refused (no CAP_SYS_NICE / rtprio limit): a logged warning, normal
+    #: scheduling. Under the 2 kHz loop's priority (the loop preempts the bus, never the reverse).
+    rt_priority: int = Field(default=40, ge=0, le=99)
     bus: list[BusConfig]
     pdo: PdoConfig = PdoConfig()
     scaling: ScalingConfig

@@ -94,6 +94,8 @@ class PlantShafts:
         self.qd = np.zeros(self.m)  # motor speeds [rad/s]
         self.tension = np.zeros(self.m)  # cable tensions [N]
         self.pose = np.zeros(6)  # platform pose [m, rad]
+        #: the pose [m, rad] and its rate over the last advance [m/s, rad/s], one buffer (drive_ring_push's pose)
+        self.pose_and_rate = np.zeros(12)
         self._held = [True] * self.m  # drive not in operation enabled: its brake holds
         self._lock = threading.Lock()
         self._t: float | None = None  # the plant's time [s] (on the clock)
@@ -104,6 +106,12 @@ class PlantShafts:
         self.history_t: list[float] = []
         self.history_pose: list[np.ndarray] = []
         _core.plant_step(self._plant, self.torque, 0.0, max_dt_s, 1, self.q, self.qd, self.tension, self.pose)
+        self.pose_and_rate[:6] = self.pose
+
+    @property
+    def time_s(self) -> float:
+        """The plant's time [s] on its clock (that of the last SYNC that advanced it; 0 before the first)."""
+        return 0.0 if self._t is None else self._t
 
     def hold(self, cable: int, held: bool) -> None:
         """The drive of ``cable`` is (not) in operation enabled: its holding brake is closed (open)."""
@@ -125,6 +133,9 @@ class PlantShafts:
                     self.steps += _core.plant_step(
                         self._plant, self.torque, span, self.max_dt_s, brake, self.q, self.qd, self.tension, self.pose
                     )
+                    pr = self.pose_and_rate
+                    pr[6:] = (self.pose - pr[:6]) / span
+                    pr[:6] = self.pose
                     self._t = now
                     if self.record:
                         self.history_t.append(now)
@@ -146,6 +157,13 @@ class DriveLink:
         on_fault: called with each :class:`DriveFault` (from the bridge's threads).
         first_order_hold: between samples the loop reads q + qd * (ticks since the sample) / control_rate_hz
             (else the sample as it is, a zero-order hold).
+        sample_age_s: the age of a cycle's sample when it is pushed [s]; default: ``time.monotonic()`` minus the
+            SYNC's time (real drives sample at SYNC). The sample is pushed extrapolated by it (q + qd age), so the
+            loop reads it as of the tick it arrives on: the TPDO window and the thread's latency (1.5 ms median,
+            5 ms p99 here at 250 Hz) are not a delay in the loop. Clamped to [0, one CAN period].
+        poses: a simulation's pose and pose rate (``PlantShafts.pose_and_rate``, 12 values) pushed with every
+            sample (extrapolated by the same age): the loop's tracking error and its supervisor's position check
+            then work as on the in-C plant; None: real drives measure no pose.
     """
 
     def __init__(
@@ -157,6 +175,8 @@ class DriveLink:
         on_fault: Callable[[DriveFault], None] | None = None,
         bridge_factory: Callable[..., DriveBridge] = DriveBridge,
         first_order_hold: bool = True,
+        sample_age_s: Callable[[Measurement], float] | None = None,
+        poses: np.ndarray | None = None,
     ) -> None:
         self.config = config
         self.m = config.m
@@ -176,6 +196,11 @@ class DriveLink:
         #: CAN period left after the TPDO window
         self.command_wait_s = min(1.2 / control_rate_hz, 0.25 * (1.0 - config.tpdo_window) / config.cycle_hz)
         self._tensions = tensions
+        self._poses = poses
+        self._pose_out = np.zeros(12)
+        self._sample_age_s = sample_age_s or (lambda meas: time.monotonic() - meas.time_s)
+        self._max_age_s = 1.0 / config.cycle_hz
+        self.age_max_s = 0.0  # the oldest sample pushed, before the clamp [s]
         self._on_fault = on_fault
         self._q = np.zeros(self.m)
         self._qd = np.zeros(self.m)
@@ -197,10 +222,20 @@ class DriveLink:
         if meas.complete or faults:
             # an incomplete cycle holds the missing drives' previous values: not a sample of this instant, so the
             # loop goes on extrapolating the last complete one (the bridge stops after missing_tpdo_limit of them)
-            self._q[:] = meas.angle_rad
+            # pushed as of now: the sample was taken at SYNC, the loop reads it from the tick it arrives on
+            age = self._sample_age_s(meas)
+            self.age_max_s = max(self.age_max_s, age)
+            age = min(max(age, 0.0), self._max_age_s)
             self._qd[:] = meas.velocity_rad_s
+            self._q[:] = meas.angle_rad
+            self._q += self._qd * age
+            pose = None
+            if self._poses is not None:
+                pose = self._pose_out
+                pose[:] = self._poses
+                pose[:6] += pose[6:] * age
             ok = _core.drive_ring_push(
-                self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults
+                self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults, pose
             )
             self.last_faults = faults
             self.pushes += 1
@@ -264,6 +299,7 @@ class DriveLink:
                 "torque_commands": self.torque_commands,
                 "brake_commands": self.brake_commands,
                 "incomplete_cycles_skipped": self.incomplete_skipped,
+                "sample_age_max_ms": round(1e3 * self.age_max_s, 2),
             }
         )
         return fig
@@ -296,7 +332,15 @@ class SimulatedCan:
             min_sync_gap_s=0.5 / self.config.cycle_hz,
         )
         self.drives = SimulatedDrives(self.config, self.shafts)
-        self.link = DriveLink(self.config, control_rate_hz, tensions=self.shafts.tension, on_fault=on_fault)
+        self.link = DriveLink(
+            self.config,
+            control_rate_hz,
+            tensions=self.shafts.tension,
+            on_fault=on_fault,
+            # on the loop's clock: the sample is as old as the loop's ticks since the SYNC that advanced the plant
+            sample_age_s=lambda meas: self.loop_time_s() - self.shafts.time_s,
+            poses=self.shafts.pose_and_rate,
+        )
         self._ring = self.link.ring
 
     def loop_time_s(self) -> float:

@@ -28,6 +28,9 @@ typedef struct {
     double tension[CSPR_MAX_CABLES];    /* load-cell tensions [N] if tension_valid */
     int tension_valid;
     int faults;                         /* CSPR_DRIVE_FAULT_DRIVE / _COMM as the bridge sees them */
+    /* a simulation's truth (or an external pose sensor) at the sample's instant: supervision and logs only */
+    int pose_valid;
+    double pose[6], pose_rate[6];       /* [m, rad], [m/s, rad/s] */
 } cspr_drive_sample;
 
 typedef struct {
@@ -55,7 +58,8 @@ cspr_drive_io cspr_drive_io_ring_io(cspr_drive_io_ring *d);
  * hold). With dt > 0 [s, the control period] it gives q + qd * k * dt instead, k the control ticks since the sample
  * arrived, at most max_ticks (a late sample is not extrapolated further: a loop catching up after a stall runs its
  * ticks closer than dt): the first-order hold that keeps the tracking of a 2 kHz loop on a 500 Hz bus
- * (docs/drives.md). CSPR_INVALID_INPUT unless dt >= 0 and finite and max_ticks >= 0. Before the loop runs. */
+ * (docs/drives.md). A sample with a pose is extrapolated the same way by its pose rate. CSPR_INVALID_INPUT unless
+ * dt >= 0 and finite and max_ticks >= 0. Before the loop runs. */
 cspr_status cspr_drive_io_ring_set_extrapolation(cspr_drive_io_ring *d, double dt, int max_ticks);
 
 /* Bridge side. push: 1 queued, 0 ring full (dropped, counted by the ring). pop: 1 and the newest command (older
