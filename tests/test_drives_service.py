@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 from cspr.bus import contract
 from cspr.bus.zenoh_config import BusConfig
@@ -20,7 +21,7 @@ from cspr.drives.bridge import Lifecycle
 from cspr.drives.config import DrivesConfig, load_drives_config
 from cspr.robot import Robot
 from net_helpers import wait_until_true
-from zenoh_procs import Collector, client, command, endpoint, free_port, get_state
+from zenoh_procs import Collector, ServiceProc, client, command, endpoint, free_port, get_state
 
 RID = "t-drives"
 
@@ -95,3 +96,61 @@ def test_drive_fault_stops_the_robot_and_reset_brings_it_back(
     assert link.torque_commands - n0 > 50
     assert abs(z1 - z0) < 1e-3 and abs(z1 - 2.0) < 5e-3  # [m]
     assert get_state(session, RID)[0]["mode"] == "idle"
+
+
+def test_motion_through_simulated_can_in_a_cspr_core_process() -> None:
+    """A real ``cspr core --drives simulated-can`` process runs a pick-and-place-like motion (up, across, down, 0.2
+    m/s, 1.1 m of path) through the real-time loop, the CAN bridge and the simulated drives to its end, with the
+    tracking error reported in the telemetry (the simulated plant's pose rides with the CAN samples).
+
+    Robust by design on a loaded 2-core machine, not by sleeps: the simulated plant runs on the loop's clock (a
+    stalled loop stalls the simulated world with it), the CAN threads and the loop run SCHED_FIFO (granted to
+    root here; refused elsewhere with a warning), and the bus runs at 250 Hz with 50 incomplete cycles allowed
+    (0.2 s), since the bridge, the 8 simulated drives and their threads share one GIL (docs/drives.md)."""
+    rid = "t-can-motion"
+    port = free_port()
+    proc = ServiceProc(
+        rid,
+        port,
+        extra=("--drives", "simulated-can", "--can-hz", "250", "--can-missing-limit", "50", "--fifo-priority", "60"),
+    )
+    proc.start()
+    session = client(port)
+    tel = Collector()
+    sub = None
+    try:
+        proc.wait_alive(session, timeout=90.0)
+        sub = session.declare_subscriber(contract.key_telemetry(rid), tel)
+        assert _wait(lambda: get_state(session, rid)[0]["mode"] == "idle", 20.0), proc.log()
+        path = [[0.0, 0.0, 2.3, 0.0, 0.0, 0.0], [0.4, 0.3, 2.3, 0.0, 0.0, 0.0], [0.4, 0.3, 2.0, 0.0, 0.0, 0.0]]
+        limits = {"v_max_lin": 0.2, "a_max_lin": 0.5}  # [m/s, m/s^2]: a 50 ms stall is 10 mm at full speed
+        reply, _ = command(session, rid, "load", {"waypoints": path, "limits": limits}, timeout=10.0)
+        assert reply["accepted"], reply
+        reply, _ = command(session, rid, "start", {}, timeout=10.0)
+        assert reply["accepted"], reply
+
+        def done() -> bool:
+            st = get_state(session, rid)[0]
+            return st["last_motion"] is not None and st["mode"] in ("idle", "faulted", "estopped")
+
+        assert _wait(done, 90.0), proc.log()
+        state = get_state(session, rid)[0]
+        moving = [m for m in tel.messages() if m["motion_id"] == state["last_motion"]["id"] and m["mode"] == "running"]
+        err = np.array([m["tracking_error"]["position_mm"] for m in moving])
+        final = np.array(tel.last()["pose"]["actual"][:3])
+        print(
+            f"\ncspr core --drives simulated-can: outcome {state['last_motion']['outcome']}, "
+            f"{len(moving)} telemetry samples in motion, tracking error max {err.max():.3f} mm "
+            f"rms {np.sqrt(np.mean(err**2)):.3f} mm, final pose {final.round(4).tolist()}, "
+            f"loop overruns {tel.last()['loop']['overruns']}"
+        )
+        assert state["last_motion"]["outcome"] == "completed", (state["stop_reasons"], proc.errors())
+        assert state["stop_reasons"] == [], state
+        assert len(moving) > 100 and err.max() > 0.0  # reported: the drives' samples carry the plant's pose
+        assert err.max() < 20.0  # [mm]; the supervisor's own limit is 50 mm
+        assert np.linalg.norm(final - np.array(path[-1][:3])) < 5e-3  # [m]: it got there
+    finally:
+        if sub is not None:
+            sub.undeclare()
+        session.close()
+        proc.close()

@@ -412,6 +412,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 2
 
 
+def _drives_config(args: argparse.Namespace, robot: Robot) -> object | None:
+    """The robot file's [drives] eased by --can-hz / --can-missing-limit (software buses on a loaded machine, see
+    docs/drives.md; the heartbeat timeout then 1 s), or None when neither is given."""
+    from cspr.drives.config import load_drives_config
+
+    eased = {k: v for k, v in (("cycle_hz", args.can_hz), ("missing_tpdo_limit", args.can_missing_limit)) if v}
+    if not eased:
+        return None
+    cfg = load_drives_config(robot.source_path)
+    return type(cfg).model_validate({**cfg.model_dump(), **eased, "heartbeat_timeout_ms": 1000})
+
+
 def _simulated_can(args: argparse.Namespace, robot: Robot, sim: object, waypoints: np.ndarray) -> object:
     """Simulated CAN drives (the C plant as their shafts) in the simulation's place of its plant, booted and
     enabled on the loop's holding torques (the loop runs 1 s at rest meanwhile)."""
@@ -420,10 +432,7 @@ def _simulated_can(args: argparse.Namespace, robot: Robot, sim: object, waypoint
     from cspr.drives.config import load_drives_config
     from cspr.drives.link import SimulatedCan
 
-    cfg = load_drives_config(robot.source_path)
-    eased = {k: v for k, v in (("cycle_hz", args.can_hz), ("missing_tpdo_limit", args.can_missing_limit)) if v}
-    if eased:  # software buses on a loaded machine: see docs/drives.md
-        cfg = type(cfg).model_validate({**cfg.model_dump(), **eased, "heartbeat_timeout_ms": 1000})
+    cfg = _drives_config(args, robot) or load_drives_config(robot.source_path)
     can = SimulatedCan(cfg, sim.plant_model, waypoints[0].tolist(), sim.config.rate_hz)
     sim.attach_drives(can.ring)
     can.start()
@@ -461,6 +470,7 @@ def cmd_core(args: argparse.Namespace) -> int:
             lock_memory=args.mlock,
             mismatch=Mismatch.parse(args.mismatch),
             drives=args.drives,
+            drives_config=_drives_config(args, robot) if args.drives != "simulated" else None,
         )
         service = ControlService(robot, bus, opts)
     except (SimulationInputError, ValueError, SchemaMismatchError, FileNotFoundError) as exc:
@@ -756,6 +766,14 @@ def _add_simulate_parser(sub: Any) -> None:
         default="simulated",
         help="simulated: the in-C plant; simulated-can: simulated CiA 402 drives on virtual CAN buses moved by the "
         "plant; can: the robot file's [drives] buses (SocketCAN; not tested without hardware)",
+    )
+    core.add_argument("--can-hz", type=float, default=None, metavar="HZ", help="CAN cycle [Hz] (default: [drives])")
+    core.add_argument(
+        "--can-missing-limit",
+        type=int,
+        default=None,
+        metavar="N",
+        help="incomplete CAN cycles in a row that stop the robot (default: [drives]; more on a loaded machine)",
     )
     core.set_defaults(func=cmd_core)
 

@@ -241,6 +241,7 @@ class ControlService:
             self._session = None
         _core.svc_stop(self._svc)
         if self._drives is not None:
+            log.info("drives at stop: %s", self._drives.figures())  # the CAN figures of the run (docs/drives.md)
             self._drives.stop()
         log.info("control service '%s' stopped", self.robot_id)
 

@@ -104,6 +104,8 @@ class Measurement:
     statusword: tuple[int, ...]
     fault_bits: tuple[int, ...]  # FaultReason bits per drive (0: healthy)
     complete: bool  # every TPDO of every drive arrived in this cycle (else the missing ones hold the last value)
+    #: per drive, the cycle whose TPDO carried the position it holds (= cycle when fresh; older when it was missing)
+    sample_cycle: tuple[int, ...] = ()
 
 
 @dataclasses.dataclass
@@ -194,6 +196,7 @@ class _Drive:
     position: int = 0  # [counts]
     velocity: int = 0  # [counts/s]
     torque: int = 0  # [per mille]
+    sampled_cycle: int = 0  # the cycle whose TPDO carried ``position``
     missing_in_row: int = 0
     fault_bits: int = 0
 
@@ -643,6 +646,7 @@ class DriveBridge:
                         d.state = cia402.decode_statusword(value)
                     elif name == "position_actual":
                         d.position = value
+                        d.sampled_cycle = bus.window_cycle
                     elif name == "velocity_actual":
                         d.velocity = value
                     elif name == "torque_actual":
@@ -766,6 +770,7 @@ class DriveBridge:
                 statusword=tuple(d.statusword for d in ds),
                 fault_bits=tuple(d.fault_bits for d in ds),
                 complete=complete,
+                sample_cycle=tuple(d.sampled_cycle for d in ds),
             )
             self._latest = meas
         for b, d, reason, detail in found:

@@ -210,6 +210,9 @@ class DriveLink:
         self.brake_commands = 0
         self.pushes = 0
         self.incomplete_skipped = 0  # incomplete cycles not pushed
+        self.incomplete_pushed = 0  # incomplete cycles pushed (the missing drives extrapolated)
+        self._period_s = 1.0 / config.cycle_hz
+        self._max_behind = float(max(config.missing_tpdo_limit, 1))
         self.last_faults = 0  # the core's fault bits of the last sample pushed
         self.ring_full = 0
         self.bridge = bridge_factory(config, on_measurement=self._on_measurement, on_fault=self._fault)
@@ -219,16 +222,24 @@ class DriveLink:
         faults = core_fault_bits(meas.fault_bits)
         if self.bridge.lifecycle is Lifecycle.ERROR and not faults:
             faults = CORE_FAULT_COMM  # the bridge stopped the drives: never let the core command them
-        if meas.complete or faults:
-            # an incomplete cycle holds the missing drives' previous values: not a sample of this instant, so the
-            # loop goes on extrapolating the last complete one (the bridge stops after missing_tpdo_limit of them)
-            # pushed as of now: the sample was taken at SYNC, the loop reads it from the tick it arrives on
+        # every cycle is pushed, as of now: the sample was taken at SYNC and the loop reads it from the tick it
+        # arrives on, so each drive's angle is extrapolated by its speed over the sample's age; in an incomplete
+        # cycle a drive whose TPDO is missing holds the value of an older cycle, extrapolated over that much more
+        # (the bridge stops after missing_tpdo_limit cycles of it). Skipping incomplete cycles instead starved the
+        # loop whenever one drive or another was late in turn (3 % of cycles here): the ring went stale although
+        # every drive was within the bridge's budget.
+        if meas.complete or faults or meas.sample_cycle:
             age = self._sample_age_s(meas)
             self.age_max_s = max(self.age_max_s, age)
             age = min(max(age, 0.0), self._max_age_s)
             self._qd[:] = meas.velocity_rad_s
             self._q[:] = meas.angle_rad
-            self._q += self._qd * age
+            if meas.complete or not meas.sample_cycle:
+                self._q += self._qd * age
+            else:
+                self.incomplete_pushed += 1
+                behind = meas.cycle - np.asarray(meas.sample_cycle, dtype=float)  # [cycles]
+                self._q += self._qd * (age + np.clip(behind, 0.0, self._max_behind) * self._period_s)
             pose = None
             if self._poses is not None:
                 pose = self._pose_out
@@ -241,7 +252,7 @@ class DriveLink:
             self.pushes += 1
             self.ring_full += 0 if ok else 1
         else:
-            self.incomplete_skipped += 1
+            self.incomplete_skipped += 1  # a measurement without per-drive cycles (an older bridge)
         # give the control loop one tick (and a bit) to compute on this sample, so the RPDOs of this cycle carry
         # the torque of this cycle's measurement (else a whole CAN period more of delay)
         time.sleep(self.command_wait_s)
@@ -299,6 +310,7 @@ class DriveLink:
                 "torque_commands": self.torque_commands,
                 "brake_commands": self.brake_commands,
                 "incomplete_cycles_skipped": self.incomplete_skipped,
+                "incomplete_cycles_pushed": self.incomplete_pushed,
                 "sample_age_max_ms": round(1e3 * self.age_max_s, 2),
             }
         )
