@@ -51,7 +51,9 @@ def run(base: DrivesConfig, rate: float, seconds: float, rt_priority: int | None
         cyc1, cpu1, proc1, t1 = bridge.cycle, bridge.cycle_cpu_s, time.process_time(), time.perf_counter()
         c1 = bridge.counters()
         n = cyc1 - cyc0
-        delta = {key: sum(c1[b][key] - c0[b][key] for b in c1) for key in next(iter(c1.values()))}
+        ints = [k for k, v in next(iter(c1.values())).items() if isinstance(v, int)]
+        delta = {key: sum(c1[b][key] - c0[b][key] for b in c1) for key in ints}
+        runs = [sum(c1[b]["missing_runs"][i] - c0[b]["missing_runs"][i] for b in c1) for i in range(10)]
         nb = len(c1)
         return {
             "rate_hz": rate,
@@ -61,6 +63,10 @@ def run(base: DrivesConfig, rate: float, seconds: float, rt_priority: int | None
             "complete_pct": round(100.0 * delta["complete_cycles"] / max(1, delta["cycles"]), 2),
             "missing_tpdos": delta["missing_tpdos"],
             "late_tpdos": delta["late_tpdos"],
+            # the completeness distribution: how many runs of a drive's incomplete cycles reached 1, 2, 3 ... in a
+            # row (the drive stops the robot at missing_tpdo_limit, CoGiRo's default 3)
+            "missing_runs_reaching": {str(i + 1): n for i, n in enumerate(runs) if n},
+            "max_missing_run": max(c1[b]["max_missing_run"] for b in c1),
             "overruns": delta["overruns"] // nb,
             "cycle_thread_cpu_us": round(1e6 * (cpu1 - cpu0) / max(1, n), 1),
             "process_cpu_us_per_cycle": round(1e6 * (proc1 - proc0) / max(1, n), 1),
@@ -123,7 +129,13 @@ def main() -> int:
     ap.add_argument("--rates", default="250,500,1000", help="cycle rates [Hz], comma-separated")
     ap.add_argument("--layout", choices=("cogiro", "one"), default="cogiro")
     ap.add_argument("--out", type=Path, default=Path("out/bench_drives.json"))
-    ap.add_argument("--fifo", type=int, default=None, metavar="PRIO", help="SCHED_FIFO priority of the bridge threads")
+    ap.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="SCHED_FIFO priority of the CAN threads (default: [drives] rt_priority; 0: normal scheduling)",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     base = load_drives_config(Robot.load("cogiro").source_path)

@@ -121,6 +121,9 @@ class BusCounters:
     error_frames: int = 0
     send_errors: int = 0
     overruns: int = 0  # cycles started later than one period after their deadline
+    #: runs of incomplete cycles of a drive: [L - 1] counts the runs that reached L cycles in a row (L = 1..10)
+    missing_runs: list[int] = dataclasses.field(default_factory=lambda: [0] * 10)
+    max_missing_run: int = 0  # the longest run of incomplete cycles of one drive [cycles]
 
 
 #: EMCY error codes (CiA 301 / CiA 402) named in an operator's words; others get canopen's generic description.
@@ -452,7 +455,9 @@ class DriveBridge:
         """The CAN figures of a run (for a summary): cycle rate, cycles, complete cycles, missing / late TPDOs,
         malformed / unexpected frames, bus errors, worst-case bus load per bus [%], CPU per cycle [us]."""
         per_bus = self.counters()
-        total = {k: sum(c[k] for c in per_bus.values()) for k in dataclasses.asdict(BusCounters())}
+        ints = [k for k, v in dataclasses.asdict(BusCounters()).items() if isinstance(v, int)]
+        total = {k: sum(c[k] for c in per_bus.values()) for k in ints}
+        runs = [sum(c["missing_runs"][i] for c in per_bus.values()) for i in range(len(BusCounters().missing_runs))]
         cycles = max(1, self.cycle)
         return {
             "cycle_hz": self.config.cycle_hz,
@@ -464,6 +469,8 @@ class DriveBridge:
             "unexpected_frames": total["unexpected_frames"],
             "bus_errors": total["error_frames"] + total["send_errors"],
             "overruns": max((c["overruns"] for c in per_bus.values()), default=0),
+            "max_missing_run": max((c["max_missing_run"] for c in per_bus.values()), default=0),
+            "missing_runs_reaching": {str(i + 1): n for i, n in enumerate(runs)},  # runs of L incomplete cycles
             "bus_load_pct": {ld.bus: round(100.0 * ld.load, 1) for ld in self.bus_loads},
             "cycle_thread_cpu_us": round(1e6 * self.cycle_cpu_s / cycles, 1),
             "faults": [str(f) for f in self.faults],
@@ -724,6 +731,9 @@ class DriveBridge:
                         bus_complete = False
                         c.missing_tpdos += missing
                         d.missing_in_row += 1
+                        if d.missing_in_row <= len(c.missing_runs):
+                            c.missing_runs[d.missing_in_row - 1] += 1
+                        c.max_missing_run = max(c.max_missing_run, d.missing_in_row)
                         if d.missing_in_row >= limit and not d.fault_bits & FaultReason.TPDO_MISSING:
                             found.append(
                                 (

@@ -157,8 +157,9 @@ class DrivesConfig(_Table):
     cycle_hz: float = Field(default=500.0, gt=0.0, le=8000.0)  # SYNC rate [Hz]
     #: Share of the cycle after SYNC in which every TPDO must have arrived [-]; the RPDOs go out after it.
     tpdo_window: float = Field(default=0.6, gt=0.05, lt=0.95)
-    #: Missing TPDO cycles in a row (any drive) that stop the bridge [-]; each one is counted anyway.
-    missing_tpdo_limit: int = Field(default=3, ge=1)
+    #: Missing TPDO cycles in a row (any drive) that stop the bridge [-]; each one is counted anyway. 10 (20 ms at
+    #: 500 Hz): runs of up to 5 were measured at 500 Hz under SCHED_FIFO on a loaded VM (docs/drives.md).
+    missing_tpdo_limit: int = Field(default=10, ge=1)
     heartbeat_producer_ms: int = Field(default=100, ge=1, le=65535)  # drive heartbeat period (0x1017) [ms]
     heartbeat_timeout_ms: int = Field(default=350, ge=1)  # no heartbeat for this long: drive lost [ms]
     #: Largest worst-case bus load accepted at start [-] (headroom for SDO, EMCY, heartbeats, retransmissions).
