@@ -256,3 +256,32 @@ def test_table1_with_the_can_timing_tracks_like_the_direct_simulation() -> None:
     assert direct.summary["finished"] and st_ref["finished"]
     assert peak < 1.5 * d_peak + 0.05 and rms < 1.5 * d_rms + 0.05  # [mm]
     assert err0.max() > 3.0 * peak  # the hold matters: without it the 500 Hz sample costs several times more
+
+
+def test_ring_carries_the_loops_clock_and_a_pose() -> None:
+    """The ring's tick counter is the loop's clock (the simulated plant runs on it), and a pose pushed with a sample
+    reaches the loop extrapolated by its rate between samples, like the angles (its tracking error and position
+    check then work on simulated CAN)."""
+    robot = Robot.load("cogiro")
+    home = waypoints_from_degrees([(0, 0, 2, 0, 0, 0)])
+    sim = Simulator(robot, home)
+    m = robot.m
+    plant = _core.plant_new(sim.plant_model, home[0].tolist(), 1)
+    q, qd, t, pose = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(6)
+    _core.plant_step(plant, np.zeros(m), 0.0, 5e-4, 1, q, qd, t, pose)
+    ring = _core.drive_ring_new(m, 100)
+    _core.drive_ring_set_extrapolation(ring, 5e-4, 8)
+    sim.attach_drives(ring)
+    assert _core.drive_ring_ticks(ring) == 0
+    pose_and_rate = np.concatenate([pose, [0.0, 0.0, 0.1, 0.0, 0.0, 0.0]])  # rising at 0.1 m/s
+    assert _core.drive_ring_push(ring, 1, 0, q, qd, t, 0, pose_and_rate)
+    rows = np.zeros((4, _core.SIM_SAMPLE_DOUBLES))
+    sim.start()
+    assert _core.sim_run(sim._sim, 4, 10, 1, rows, None)[0] == 4  # a one-pose motion: held at rest
+    assert _core.drive_ring_ticks(ring) == 4 and _core.drive_ring_info(ring)["ticks"] == 4
+    x_col = next(off for name, off, _ in _core.sim_fields() if name == "x")
+    z = rows[:, x_col + 2]
+    # tick 0 reads the sample as pushed, then 1, 2, 3 ticks of 0.5 ms at 0.1 m/s later [m]
+    assert np.allclose(z - pose[2], 0.1 * 5e-4 * np.arange(4), atol=1e-12), z - pose[2]
+    with pytest.raises(ValueError):
+        _core.drive_ring_push(ring, 2, 0, q, qd, t, 0, np.zeros(6))  # pose and rate: 12 values
