@@ -51,14 +51,16 @@ static int doubles_in(PyObject *o, Py_buffer *v, int m, int writable, const char
     return 0;
 }
 
-/* drive_ring_push(ring, seq, stamp_ns, q, qd, tension|None, faults) -> bool (False: ring full, sample dropped) */
+/* drive_ring_push(ring, seq, stamp_ns, q, qd, tension|None, faults[, pose]) -> bool (False: ring full, sample
+ * dropped); pose: 12 float64, the platform's pose [m, rad] then its rate [m/s, rad/s] (a simulation's truth or an
+ * external pose sensor: for supervision and logs, never for control) */
 PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *cap, *oq, *oqd, *ot;
+    PyObject *cap, *oq, *oqd, *ot, *op = Py_None;
     long long seq, stamp;
     int faults;
-    if (!PyArg_ParseTuple(args, "OLLOOOi", &cap, &seq, &stamp, &oq, &oqd, &ot, &faults)) return NULL;
+    if (!PyArg_ParseTuple(args, "OLLOOOi|O", &cap, &seq, &stamp, &oq, &oqd, &ot, &faults, &op)) return NULL;
     cspr_drive_io_ring *d = cspr_py_ring_of(cap);
     if (!d) return NULL;
     Py_buffer bq, bqd, bt;
@@ -71,6 +73,14 @@ PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
     if (have_t && doubles_in(ot, &bt, d->m, 0, "tension") < 0) {
         PyBuffer_Release(&bq);
         PyBuffer_Release(&bqd);
+        return NULL;
+    }
+    Py_buffer bp;
+    const int have_p = op != Py_None;
+    if (have_p && doubles_in(op, &bp, 12, 0, "pose") < 0) {
+        PyBuffer_Release(&bq);
+        PyBuffer_Release(&bqd);
+        if (have_t) PyBuffer_Release(&bt);
         return NULL;
     }
     cspr_drive_sample s; /* on the stack: no allocation */
@@ -86,11 +96,17 @@ PyObject *cspr_py_drive_ring_push(PyObject *self, PyObject *args)
         memcpy(s.tension, bt.buf, sizeof(double) * (size_t)d->m);
         s.tension_valid = 1;
     }
+    if (have_p) {
+        memcpy(s.pose, bp.buf, sizeof s.pose);
+        memcpy(s.pose_rate, (const double *)bp.buf + 6, sizeof s.pose_rate);
+        s.pose_valid = 1;
+    }
     ok = cspr_drive_ring_push_measurement(d, &s);
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&bq);
     PyBuffer_Release(&bqd);
     if (have_t) PyBuffer_Release(&bt);
+    if (have_p) PyBuffer_Release(&bp);
     return PyBool_FromLong(ok);
 }
 
@@ -114,16 +130,26 @@ PyObject *cspr_py_drive_ring_pop(PyObject *self, PyObject *args)
     return PyLong_FromLong(got ? (c.brake ? 1 : 0) : -1);
 }
 
-/* drive_ring_info(ring) -> dict: m, samples_dropped, commands_dropped, stale_ticks (as the loop counted them) */
+/* drive_ring_ticks(ring) -> int: the control ticks the loop has run on this ring (its clock; any thread) */
+PyObject *cspr_py_drive_ring_ticks(PyObject *self, PyObject *cap)
+{
+    (void)self;
+    cspr_drive_io_ring *d = cspr_py_ring_of(cap);
+    if (!d) return NULL;
+    return PyLong_FromLongLong((long long)cspr_drive_ring_ticks(d));
+}
+
+/* drive_ring_info(ring) -> dict: m, samples_dropped, commands_dropped, stale_ticks (as the loop counted them), ticks */
 PyObject *cspr_py_drive_ring_info(PyObject *self, PyObject *cap)
 {
     (void)self;
     cspr_drive_io_ring *d = cspr_py_ring_of(cap);
     if (!d) return NULL;
-    return Py_BuildValue("{s:i,s:K,s:K,s:L}", "m", d->m, "samples_dropped",
+    return Py_BuildValue("{s:i,s:K,s:K,s:L,s:L}", "m", d->m, "samples_dropped",
                          (unsigned long long)atomic_load(&d->meas_ring.dropped), "commands_dropped",
                          (unsigned long long)atomic_load(&d->cmd_ring.dropped), "stale_ticks",
-                         (long long)atomic_load(&d->stale_ticks_shared));
+                         (long long)atomic_load(&d->stale_ticks_shared), "ticks",
+                         (long long)cspr_drive_ring_ticks(d));
 }
 
 /* drive_ring_set_extrapolation(ring, dt_s, max_ticks) -> None: first-order hold between samples (0: zero-order) */

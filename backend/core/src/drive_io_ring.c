@@ -13,6 +13,7 @@ cspr_status cspr_drive_io_ring_init(cspr_drive_io_ring *d, int m, int max_stale_
     cspr_spsc_init(&d->meas_ring, d->meas_slots, CSPR_DRIVE_RING_CAP, sizeof(cspr_drive_sample));
     cspr_spsc_init(&d->cmd_ring, d->cmd_slots, CSPR_DRIVE_RING_CAP, sizeof(cspr_drive_command));
     atomic_store(&d->stale_ticks_shared, 0);
+    atomic_store(&d->writes_shared, 0);
     return CSPR_OK;
 }
 
@@ -43,12 +44,20 @@ static cspr_status ring_read(void *ctx, cspr_drive_measurement *out)
         return CSPR_INVALID_INPUT;
     }
     memcpy(out->q, d->latest.q, sizeof(double) * (size_t)m);
+    double h = 0.0; /* [s] */
     if (d->extrapolate_dt > 0.0) {
         /* ticks since the sample: 0 on its tick (until the write), then stale_run + 1; bounded */
         int64_t k = d->fresh ? 0 : d->stale_run + 1;
         if (k > d->extrapolate_max_ticks) k = d->extrapolate_max_ticks;
-        const double h = (double)k * d->extrapolate_dt;
+        h = (double)k * d->extrapolate_dt;
         for (int i = 0; i < m; ++i) out->q[i] += d->latest.qd[i] * h;
+    }
+    if (d->latest.pose_valid) {
+        out->pose_valid = 1;
+        for (int j = 0; j < 6; ++j) {
+            out->pose[j] = d->latest.pose[j] + d->latest.pose_rate[j] * h;
+            out->pose_rate[j] = d->latest.pose_rate[j];
+        }
     }
     memcpy(out->qd, d->latest.qd, sizeof(double) * (size_t)m);
     out->tension_valid = d->latest.tension_valid;
@@ -73,6 +82,7 @@ static cspr_status ring_write(void *ctx, const cspr_drive_command *cmd)
         atomic_store_explicit(&d->stale_ticks_shared, d->rep.stale_ticks, memory_order_relaxed);
     }
     d->fresh = 0;
+    atomic_store_explicit(&d->writes_shared, d->rep.writes, memory_order_relaxed);
     for (int i = 0; i < d->m; ++i)
         if (!isfinite(cmd->torque[i])) return CSPR_INVALID_INPUT;
     if (!cspr_spsc_push(&d->cmd_ring, cmd)) ++d->rep.commands_dropped; /* the bridge is behind: it reads the newest */
@@ -101,4 +111,9 @@ int cspr_drive_ring_pop_command(cspr_drive_io_ring *d, cspr_drive_command *out)
     int got = 0;
     while (cspr_spsc_pop(&d->cmd_ring, out)) got = 1;
     return got;
+}
+
+int64_t cspr_drive_ring_ticks(const cspr_drive_io_ring *d)
+{
+    return atomic_load_explicit(&((cspr_drive_io_ring *)d)->writes_shared, memory_order_relaxed);
 }

@@ -104,6 +104,8 @@ class Measurement:
     statusword: tuple[int, ...]
     fault_bits: tuple[int, ...]  # FaultReason bits per drive (0: healthy)
     complete: bool  # every TPDO of every drive arrived in this cycle (else the missing ones hold the last value)
+    #: per drive, the cycle whose TPDO carried the position it holds (= cycle when fresh; older when it was missing)
+    sample_cycle: tuple[int, ...] = ()
 
 
 @dataclasses.dataclass
@@ -119,6 +121,9 @@ class BusCounters:
     error_frames: int = 0
     send_errors: int = 0
     overruns: int = 0  # cycles started later than one period after their deadline
+    #: runs of incomplete cycles of a drive: [L - 1] counts the runs that reached L cycles in a row (L = 1..10)
+    missing_runs: list[int] = dataclasses.field(default_factory=lambda: [0] * 10)
+    max_missing_run: int = 0  # the longest run of incomplete cycles of one drive [cycles]
 
 
 #: EMCY error codes (CiA 301 / CiA 402) named in an operator's words; others get canopen's generic description.
@@ -133,6 +138,35 @@ EMCY_CODES: dict[int, str] = {
     0x8130: "heartbeat or life guard error",
     0x8611: "following error",
 }
+
+
+def set_fifo(native_ids: Sequence[int], priority: int, what: str) -> bool:
+    """SCHED_FIFO ``priority`` for each thread (Linux thread ids, ``threading.Thread.native_id``); False, with one
+    logged warning, if the kernel refuses it (no CAP_SYS_NICE / rtprio limit) or the platform has no SCHED_FIFO:
+    the threads then keep normal scheduling. ``priority`` 0: nothing asked, False."""
+    if priority <= 0:
+        return False
+    try:
+        for tid in native_ids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        logger.warning("%s: SCHED_FIFO %d refused (%s); normal scheduling", what, priority, exc)
+        return False
+    return True
+
+
+#: Names of the threads of the CAN path: the bridge's, python-can's notifiers (canopen's networks: the bridge's
+#: services and, simulated, the drives') and cyclic send tasks (simulated drives' heartbeats).
+CAN_THREAD_PREFIXES = ("cspr-can-", "Notifier for bus", "Cyclic send task")
+
+
+def fifo_can_threads(priority: int) -> bool:
+    """SCHED_FIFO ``priority`` for every thread of the CAN path in this process (:data:`CAN_THREAD_PREFIXES`).
+    All of them, not the bridge's alone: they share one GIL, and a bridge thread that preempts the simulated
+    drive (or canopen notifier) that must answer it, or waits for the GIL a starved normal thread holds, gains
+    nothing (bench/bench_drives.py, docs/drives.md)."""
+    ids = [t.native_id for t in threading.enumerate() if t.name.startswith(CAN_THREAD_PREFIXES) and t.native_id]
+    return set_fifo(ids, priority, "drives") if ids else False
 
 
 class DrivesStartError(RuntimeError):
@@ -165,6 +199,7 @@ class _Drive:
     position: int = 0  # [counts]
     velocity: int = 0  # [counts/s]
     torque: int = 0  # [per mille]
+    sampled_cycle: int = 0  # the cycle whose TPDO carried ``position``
     missing_in_row: int = 0
     fault_bits: int = 0
 
@@ -207,8 +242,9 @@ class DriveBridge:
         #: False only for software buses that have no bit rate (bench/bench_drives.py at 1 kHz): the check is
         #: still computed (``bus_loads``), not enforced.
         self.enforce_bus_load = enforce_bus_load
-        #: SCHED_FIFO priority (1-99) of the cyclic and receiver threads; None: normal scheduling.
-        self.rt_priority = rt_priority
+        #: SCHED_FIFO priority (1-99) of the cyclic and receiver threads; None: the config's ``rt_priority``
+        #: (0: normal scheduling).
+        self.rt_priority = rt_priority if rt_priority is not None else (config.rt_priority or None)
         self.rt_granted: bool | None = None  # whether the kernel granted it (None: not asked)
         self.on_measurement = on_measurement
         self.on_fault = on_fault
@@ -265,6 +301,8 @@ class DriveBridge:
             t = threading.Thread(target=self._cycle_loop, name="cspr-can-cycle", daemon=True)
             t.start()
             self._threads.append(t)
+            if self.rt_priority:
+                self.rt_granted = fifo_can_threads(self.rt_priority)
 
             def up() -> bool:
                 m = self._latest
@@ -417,7 +455,9 @@ class DriveBridge:
         """The CAN figures of a run (for a summary): cycle rate, cycles, complete cycles, missing / late TPDOs,
         malformed / unexpected frames, bus errors, worst-case bus load per bus [%], CPU per cycle [us]."""
         per_bus = self.counters()
-        total = {k: sum(c[k] for c in per_bus.values()) for k in dataclasses.asdict(BusCounters())}
+        ints = [k for k, v in dataclasses.asdict(BusCounters()).items() if isinstance(v, int)]
+        total = {k: sum(c[k] for c in per_bus.values()) for k in ints}
+        runs = [sum(c["missing_runs"][i] for c in per_bus.values()) for i in range(len(BusCounters().missing_runs))]
         cycles = max(1, self.cycle)
         return {
             "cycle_hz": self.config.cycle_hz,
@@ -429,6 +469,8 @@ class DriveBridge:
             "unexpected_frames": total["unexpected_frames"],
             "bus_errors": total["error_frames"] + total["send_errors"],
             "overruns": max((c["overruns"] for c in per_bus.values()), default=0),
+            "max_missing_run": max((c["max_missing_run"] for c in per_bus.values()), default=0),
+            "missing_runs_reaching": {str(i + 1): n for i, n in enumerate(runs)},  # runs of L incomplete cycles
             "bus_load_pct": {ld.bus: round(100.0 * ld.load, 1) for ld in self.bus_loads},
             "cycle_thread_cpu_us": round(1e6 * self.cycle_cpu_s / cycles, 1),
             "faults": [str(f) for f in self.faults],
@@ -549,7 +591,7 @@ class DriveBridge:
 
     def _realtime(self) -> None:
         """Ask for SCHED_FIFO for the calling thread (Linux: pid 0 is the calling thread)."""
-        if self.rt_priority is None:
+        if not self.rt_priority:
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
@@ -611,6 +653,7 @@ class DriveBridge:
                         d.state = cia402.decode_statusword(value)
                     elif name == "position_actual":
                         d.position = value
+                        d.sampled_cycle = bus.window_cycle
                     elif name == "velocity_actual":
                         d.velocity = value
                     elif name == "torque_actual":
@@ -688,6 +731,9 @@ class DriveBridge:
                         bus_complete = False
                         c.missing_tpdos += missing
                         d.missing_in_row += 1
+                        if d.missing_in_row <= len(c.missing_runs):
+                            c.missing_runs[d.missing_in_row - 1] += 1
+                        c.max_missing_run = max(c.max_missing_run, d.missing_in_row)
                         if d.missing_in_row >= limit and not d.fault_bits & FaultReason.TPDO_MISSING:
                             found.append(
                                 (
@@ -734,6 +780,7 @@ class DriveBridge:
                 statusword=tuple(d.statusword for d in ds),
                 fault_bits=tuple(d.fault_bits for d in ds),
                 complete=complete,
+                sample_cycle=tuple(d.sampled_cycle for d in ds),
             )
             self._latest = meas
         for b, d, reason, detail in found:

@@ -157,14 +157,19 @@ class DrivesConfig(_Table):
     cycle_hz: float = Field(default=500.0, gt=0.0, le=8000.0)  # SYNC rate [Hz]
     #: Share of the cycle after SYNC in which every TPDO must have arrived [-]; the RPDOs go out after it.
     tpdo_window: float = Field(default=0.6, gt=0.05, lt=0.95)
-    #: Missing TPDO cycles in a row (any drive) that stop the bridge [-]; each one is counted anyway.
-    missing_tpdo_limit: int = Field(default=3, ge=1)
+    #: Missing TPDO cycles in a row (any drive) that stop the bridge [-]; each one is counted anyway. 10 (20 ms at
+    #: 500 Hz): runs of up to 5 were measured at 500 Hz under SCHED_FIFO on a loaded VM (docs/drives.md).
+    missing_tpdo_limit: int = Field(default=10, ge=1)
     heartbeat_producer_ms: int = Field(default=100, ge=1, le=65535)  # drive heartbeat period (0x1017) [ms]
     heartbeat_timeout_ms: int = Field(default=350, ge=1)  # no heartbeat for this long: drive lost [ms]
     #: Largest worst-case bus load accepted at start [-] (headroom for SDO, EMCY, heartbeats, retransmissions).
     max_bus_load: float = Field(default=0.8, gt=0.0, le=1.0)
     boot_timeout_s: float = Field(default=2.0, gt=0.0)  # boot-up / SDO answer wait at start [s]
     enable_timeout_s: float = Field(default=1.0, gt=0.0)  # CiA 402 walk to operation enabled [s]
+    #: SCHED_FIFO priority (1-99) of the bridge's cyclic and receiver threads (and, simulated, of the drives'
+    #: threads); 0: normal scheduling. Refused (no CAP_SYS_NICE / rtprio limit): a logged warning, normal
+    #: scheduling. Under the 2 kHz loop's priority (the loop preempts the bus, never the reverse).
+    rt_priority: int = Field(default=40, ge=0, le=99)
     bus: list[BusConfig]
     pdo: PdoConfig = PdoConfig()
     scaling: ScalingConfig

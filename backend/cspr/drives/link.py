@@ -63,6 +63,12 @@ class PlantShafts:
         max_span_s: longest span advanced at once [s]: a stalled thread must not launch the platform; the
             physics then loses that time (counted in ``lost_s``).
         record: keep (time [s], pose) after every advance, for tracking figures.
+        clock: the simulated world's time [s]; None: the SYNC's wall time. :class:`SimulatedCan` passes the control
+            loop's clock (its ticks x period, ``_core.drive_ring_ticks``): a VM that holds the loop thread up for
+            tens of ms then holds the plant up too, as the in-C plant (stepped in the loop's write) is; on wall time
+            the plant coasted on the old torques while the loop's path stood still, and the error it found on
+            waking (speed x stall: 25 mm for 50 ms at 0.5 m/s) stopped Table I on td_failure (docs/drives.md).
+        min_sync_gap_s: SYNCs closer than this [s] (wall) are the same cycle on another bus: no second advance.
     """
 
     def __init__(
@@ -74,8 +80,12 @@ class PlantShafts:
         max_dt_s: float = 5e-4,
         max_span_s: float = 0.02,
         record: bool = False,
+        clock: Callable[[], float] | None = None,
+        min_sync_gap_s: float = 1e-4,
     ) -> None:
         self.m = int(plant_model["m"])
+        self._clock = clock
+        self.min_sync_gap_s = min_sync_gap_s
         self._plant = _core.plant_new(plant_model, list(x0), n_substeps)
         self.max_dt_s = max_dt_s
         self.max_span_s = max_span_s
@@ -84,15 +94,24 @@ class PlantShafts:
         self.qd = np.zeros(self.m)  # motor speeds [rad/s]
         self.tension = np.zeros(self.m)  # cable tensions [N]
         self.pose = np.zeros(6)  # platform pose [m, rad]
+        #: the pose [m, rad] and its rate over the last advance [m/s, rad/s], one buffer (drive_ring_push's pose)
+        self.pose_and_rate = np.zeros(12)
         self._held = [True] * self.m  # drive not in operation enabled: its brake holds
         self._lock = threading.Lock()
-        self._t: float | None = None
+        self._t: float | None = None  # the plant's time [s] (on the clock)
+        self._t_sync = 0.0  # wall time of the SYNC that last advanced it [s]
         self.lost_s = 0.0
         self.steps = 0
         self.record = record
         self.history_t: list[float] = []
         self.history_pose: list[np.ndarray] = []
         _core.plant_step(self._plant, self.torque, 0.0, max_dt_s, 1, self.q, self.qd, self.tension, self.pose)
+        self.pose_and_rate[:6] = self.pose
+
+    @property
+    def time_s(self) -> float:
+        """The plant's time [s] on its clock (that of the last SYNC that advanced it; 0 before the first)."""
+        return 0.0 if self._t is None else self._t
 
     def hold(self, cable: int, held: bool) -> None:
         """The drive of ``cable`` is (not) in operation enabled: its holding brake is closed (open)."""
@@ -100,21 +119,27 @@ class PlantShafts:
 
     def sample(self, cable: int, torque_Nm: float, t_s: float) -> tuple[float, float]:
         with self._lock:
+            now = t_s if self._clock is None else self._clock()
             if self._t is None:
-                self._t = t_s
-            elif t_s - self._t >= 1e-4:  # the other bus's SYNC of the same cycle: no step [s]
-                span = t_s - self._t
+                self._t, self._t_sync = now, t_s
+            elif t_s - self._t_sync >= self.min_sync_gap_s:  # else the other bus's SYNC of the same cycle
+                self._t_sync = t_s
+                span = now - self._t
                 if span > self.max_span_s:
                     self.lost_s += span - self.max_span_s
                     span = self.max_span_s
-                brake = int(any(self._held))
-                self.steps += _core.plant_step(
-                    self._plant, self.torque, span, self.max_dt_s, brake, self.q, self.qd, self.tension, self.pose
-                )
-                self._t = t_s
-                if self.record:
-                    self.history_t.append(t_s)
-                    self.history_pose.append(self.pose.copy())
+                if span > 0.0:  # on the loop's clock: nothing passed while the loop was held up
+                    brake = int(any(self._held))
+                    self.steps += _core.plant_step(
+                        self._plant, self.torque, span, self.max_dt_s, brake, self.q, self.qd, self.tension, self.pose
+                    )
+                    pr = self.pose_and_rate
+                    pr[6:] = (self.pose - pr[:6]) / span
+                    pr[:6] = self.pose
+                    self._t = now
+                    if self.record:
+                        self.history_t.append(now)
+                        self.history_pose.append(self.pose.copy())
             self.torque[cable] = torque_Nm
             return float(self.q[cable]), float(self.qd[cable])
 
@@ -132,6 +157,13 @@ class DriveLink:
         on_fault: called with each :class:`DriveFault` (from the bridge's threads).
         first_order_hold: between samples the loop reads q + qd * (ticks since the sample) / control_rate_hz
             (else the sample as it is, a zero-order hold).
+        sample_age_s: the age of a cycle's sample when it is pushed [s]; default: ``time.monotonic()`` minus the
+            SYNC's time (real drives sample at SYNC). The sample is pushed extrapolated by it (q + qd age), so the
+            loop reads it as of the tick it arrives on: the TPDO window and the thread's latency (1.5 ms median,
+            5 ms p99 here at 250 Hz) are not a delay in the loop. Clamped to [0, one CAN period].
+        poses: a simulation's pose and pose rate (``PlantShafts.pose_and_rate``, 12 values) pushed with every
+            sample (extrapolated by the same age): the loop's tracking error and its supervisor's position check
+            then work as on the in-C plant; None: real drives measure no pose.
     """
 
     def __init__(
@@ -143,6 +175,8 @@ class DriveLink:
         on_fault: Callable[[DriveFault], None] | None = None,
         bridge_factory: Callable[..., DriveBridge] = DriveBridge,
         first_order_hold: bool = True,
+        sample_age_s: Callable[[Measurement], float] | None = None,
+        poses: np.ndarray | None = None,
     ) -> None:
         self.config = config
         self.m = config.m
@@ -162,6 +196,11 @@ class DriveLink:
         #: CAN period left after the TPDO window
         self.command_wait_s = min(1.2 / control_rate_hz, 0.25 * (1.0 - config.tpdo_window) / config.cycle_hz)
         self._tensions = tensions
+        self._poses = poses
+        self._pose_out = np.zeros(12)
+        self._sample_age_s = sample_age_s or (lambda meas: time.monotonic() - meas.time_s)
+        self._max_age_s = 1.0 / config.cycle_hz
+        self.age_max_s = 0.0  # the oldest sample pushed, before the clamp [s]
         self._on_fault = on_fault
         self._q = np.zeros(self.m)
         self._qd = np.zeros(self.m)
@@ -171,6 +210,9 @@ class DriveLink:
         self.brake_commands = 0
         self.pushes = 0
         self.incomplete_skipped = 0  # incomplete cycles not pushed
+        self.incomplete_pushed = 0  # incomplete cycles pushed (the missing drives extrapolated)
+        self._period_s = 1.0 / config.cycle_hz
+        self._max_behind = float(max(config.missing_tpdo_limit, 1))
         self.last_faults = 0  # the core's fault bits of the last sample pushed
         self.ring_full = 0
         self.bridge = bridge_factory(config, on_measurement=self._on_measurement, on_fault=self._fault)
@@ -180,19 +222,37 @@ class DriveLink:
         faults = core_fault_bits(meas.fault_bits)
         if self.bridge.lifecycle is Lifecycle.ERROR and not faults:
             faults = CORE_FAULT_COMM  # the bridge stopped the drives: never let the core command them
-        if meas.complete or faults:
-            # an incomplete cycle holds the missing drives' previous values: not a sample of this instant, so the
-            # loop goes on extrapolating the last complete one (the bridge stops after missing_tpdo_limit of them)
-            self._q[:] = meas.angle_rad
+        # every cycle is pushed, as of now: the sample was taken at SYNC and the loop reads it from the tick it
+        # arrives on, so each drive's angle is extrapolated by its speed over the sample's age; in an incomplete
+        # cycle a drive whose TPDO is missing holds the value of an older cycle, extrapolated over that much more
+        # (the bridge stops after missing_tpdo_limit cycles of it). Skipping incomplete cycles instead starved the
+        # loop whenever one drive or another was late in turn (3 % of cycles here): the ring went stale although
+        # every drive was within the bridge's budget.
+        if meas.complete or faults or meas.sample_cycle:
+            age = self._sample_age_s(meas)
+            self.age_max_s = max(self.age_max_s, age)
+            age = min(max(age, 0.0), self._max_age_s)
             self._qd[:] = meas.velocity_rad_s
+            self._q[:] = meas.angle_rad
+            if meas.complete or not meas.sample_cycle:
+                self._q += self._qd * age
+            else:
+                self.incomplete_pushed += 1
+                behind = meas.cycle - np.asarray(meas.sample_cycle, dtype=float)  # [cycles]
+                self._q += self._qd * (age + np.clip(behind, 0.0, self._max_behind) * self._period_s)
+            pose = None
+            if self._poses is not None:
+                pose = self._pose_out
+                pose[:] = self._poses
+                pose[:6] += pose[6:] * age
             ok = _core.drive_ring_push(
-                self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults
+                self.ring, meas.cycle, int(meas.time_s * 1e9), self._q, self._qd, self._tensions, faults, pose
             )
             self.last_faults = faults
             self.pushes += 1
             self.ring_full += 0 if ok else 1
         else:
-            self.incomplete_skipped += 1
+            self.incomplete_skipped += 1  # a measurement without per-drive cycles (an older bridge)
         # give the control loop one tick (and a bit) to compute on this sample, so the RPDOs of this cycle carry
         # the torque of this cycle's measurement (else a whole CAN period more of delay)
         time.sleep(self.command_wait_s)
@@ -250,6 +310,8 @@ class DriveLink:
                 "torque_commands": self.torque_commands,
                 "brake_commands": self.brake_commands,
                 "incomplete_cycles_skipped": self.incomplete_skipped,
+                "incomplete_cycles_pushed": self.incomplete_pushed,
+                "sample_age_max_ms": round(1e3 * self.age_max_s, 2),
             }
         )
         return fig
@@ -271,9 +333,32 @@ class SimulatedCan:
         on_fault: Callable[[DriveFault], None] | None = None,
     ) -> None:
         self.config = config.simulated(prefix)
-        self.shafts = PlantShafts(plant_model, x0, n_substeps=n_substeps, record=record)
+        self._ring: object = None
+        self.control_rate_hz = control_rate_hz
+        self.shafts = PlantShafts(
+            plant_model,
+            x0,
+            n_substeps=n_substeps,
+            record=record,
+            clock=self.loop_time_s,
+            min_sync_gap_s=0.5 / self.config.cycle_hz,
+        )
         self.drives = SimulatedDrives(self.config, self.shafts)
-        self.link = DriveLink(self.config, control_rate_hz, tensions=self.shafts.tension, on_fault=on_fault)
+        self.link = DriveLink(
+            self.config,
+            control_rate_hz,
+            tensions=self.shafts.tension,
+            on_fault=on_fault,
+            # on the loop's clock: the sample is as old as the loop's ticks since the SYNC that advanced the plant
+            sample_age_s=lambda meas: self.loop_time_s() - self.shafts.time_s,
+            poses=self.shafts.pose_and_rate,
+        )
+        self._ring = self.link.ring
+
+    def loop_time_s(self) -> float:
+        """The control loop's clock [s]: the ticks it has run on the ring x its period (the simulated world's time:
+        it stands still while the loop is held up)."""
+        return 0.0 if self._ring is None else _core.drive_ring_ticks(self._ring) / self.control_rate_hz
 
     @property
     def ring(self) -> object:
