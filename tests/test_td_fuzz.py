@@ -139,11 +139,18 @@ def problems(draw):
 
 
 def scaled_residual_ok(W: np.ndarray, f: np.ndarray, t: np.ndarray) -> bool:
-    """W t = f to RESIDUAL_REL of max(|f|, |W| |t|), evaluated on W and f scaled by a power of two (exact) so
-    that huge entries do not overflow the check itself."""
+    """W t = f to RESIDUAL_REL of max(|f|, |W| |t|, ||W|| ||t||), evaluated on W and f scaled by a power of two
+    (exact) so that huge entries do not overflow the check itself. The normwise term (infinity norms: the
+    standard backward error of a product) is there for f = 0 with a zero column in W, which the fuzzer draws:
+    t may then put its tension on that cable (0.5 N of free tension), |W| |t| sees only the ~1e-17 N rounding
+    left on the others, and a residual of 4e-17 N failed a componentwise check it could never meet."""
     big = max(float(np.max(np.abs(W))), float(np.max(np.abs(f))), np.finfo(float).tiny)
     s = 2.0 ** -np.frexp(big)[1]
-    return ref.residual_ok(W * s, f * s, t, RESIDUAL_REL)
+    Ws, fs = W * s, f * s
+    if ref.residual_ok(Ws, fs, t, RESIDUAL_REL):
+        return True
+    normwise = float(np.max(np.sum(np.abs(Ws), axis=1))) * float(np.max(np.abs(t)))
+    return bool(np.max(np.abs(Ws @ t - fs)) <= RESIDUAL_REL * normwise)
 
 
 def check_result(r, W, f, lo, hi, method) -> None:
