@@ -93,7 +93,7 @@ chromium:
 	fi
 
 test-py: build system-deps console chromium
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 test: test-c test-c-asan test-console test-py
 
