@@ -10,6 +10,7 @@
 #include "linalg_qr.h"
 #include "minmax.h"
 #include "monotonic_clock.h"
+#include "pose_motion.h"
 #include "td_internal.h"
 #include "vec3.h"
 
@@ -131,20 +132,23 @@ cspr_status cspr_controller_estimate_bias(cspr_controller *c, const double x[6],
     return CSPR_OK;
 }
 
-cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
-                                          const double xdd[6], double q[], double qd[], double qdd[], double W[])
+/* The inverse kinematics on an evaluated pose (R, omega, alpha: shared with the inverse dynamics). */
+static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motion *pm, const double x[6],
+                               const double xd[6], const double xdd[6], double q[], double qd[], double qdd[],
+                               double W[])
 {
     const int m = md->m;
-    double R[9], omega[3], alpha[3];
-    cspr_rotation_xyz(x[3], x[4], x[5], R);
-    cspr_angular_velocity_acceleration(x, xd, xdd, omega, alpha);
+    const double *R = pm->R, *omega = pm->omega, *alpha = pm->alpha;
     for (int i = 0; i < m; ++i) {
         double rb[3], d[3], wrb[3], sd[3], t1[3], t2[3], sdd[3];
         mat3_vec(R, md->b[i], rb);
         for (int j = 0; j < 3; ++j) d[j] = md->a[i][j] - (x[j] + rb[j]);
         const double L = norm3(d);
         if (!(L > 1e-9)) return CSPR_DEGENERATE_GEOMETRY;
-        const double u[3] = {d[0] / L, d[1] / L, d[2] / L};
+        /* two reciprocals a cable instead of seven divisions (u, L'' and the three transmission quotients): the
+         * divisions sat on the tick's dependency chains; one rounding more per quotient (~1e-16 relative) */
+        const double inv_L = 1.0 / L, inv_r = 1.0 / md->r[i];
+        const double u[3] = {d[0] * inv_L, d[1] * inv_L, d[2] * inv_L};
         cross3(omega, rb, wrb);
         cross3(alpha, rb, t1);
         cross3(omega, wrb, t2);
@@ -154,10 +158,11 @@ cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const doub
         }
         const double us = dot3(u, sd);
         const double Ld = -us;
-        const double Ldd = (dot3(sd, sd) - us * us) / L - dot3(u, sdd);
-        q[i] = cspr_tx_angle(md, i, L);
-        qd[i] = cspr_tx_angle_rate(md, i, Ld);
-        qdd[i] = cspr_tx_angle_rate(md, i, Ldd);
+        const double Ldd = (dot3(sd, sd) - us * us) * inv_L - dot3(u, sdd);
+        /* eqs. (16)-(17): q = (l0 - L) / r, q' = -L' / r, q'' = -L'' / r */
+        q[i] = (md->l0[i] - L) * inv_r;
+        qd[i] = -Ld * inv_r;
+        qdd[i] = -Ldd * inv_r;
         if (W) {
             double mo[3];
             cross3(rb, u, mo);
@@ -168,6 +173,14 @@ cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const doub
         }
     }
     return CSPR_OK;
+}
+
+cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
+                                          const double xdd[6], double q[], double qd[], double qdd[], double W[])
+{
+    cspr_pose_motion pm;
+    cspr_pose_motion_eval(x, xd, xdd, &pm);
+    return ik_joint_pm(md, &pm, x, xd, xdd, q, qd, qdd, W);
 }
 
 /* Motor torques for tensions t plus the winch feedforward (21) and the motor-side correction, clamped to the motor
@@ -235,6 +248,16 @@ static void hold_last(const cspr_controller *c, cspr_controller_output *out)
     if (torques(c, c->t_last, out, out->torque)) out->faults |= CSPR_CTRL_FAULT_TORQUE_LIMIT;
 }
 
+/* An early return: no stale joint state from the caller's memory (or a partial IK) may reach the winch
+ * feedforward of the held tensions. */
+static void hold_clean(const cspr_controller *c, cspr_controller_output *out)
+{
+    memset(out->qd_d, 0, sizeof out->qd_d);
+    memset(out->qdd_d, 0, sizeof out->qdd_d);
+    memset(out->dq, 0, sizeof out->dq);
+    hold_last(c, out);
+}
+
 cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input *in, cspr_controller_output *out)
 {
     const int64_t t0 = cspr_monotonic_ns();
@@ -244,16 +267,13 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     out->faults = 0;
     out->td_status = CSPR_OK;
     out->n_vertices = 0;
-    /* no stale joint state from the caller's memory may reach the feedforward on an early return */
-    memset(out->qd_d, 0, sizeof out->qd_d);
-    memset(out->qdd_d, 0, sizeof out->qdd_d);
-    memset(out->dq, 0, sizeof out->dq);
+    /* the motor-side share is only computed when the PID is scaled down: zero otherwise */
     memset(out->motor_side, 0, sizeof out->motor_side);
     out->motor_side_scale = 0.0;
     for (int i = 0; i < 6; ++i) {
         if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
             out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
-            hold_last(c, out);
+            hold_clean(c, out);
             out->compute_ns = cspr_monotonic_ns() - t0;
             return CSPR_INVALID_INPUT;
         }
@@ -261,21 +281,21 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     }
     for (int i = 0; i < m; ++i)
         if (!isfinite(in->q_meas[i])) {
-            hold_last(c, out);
+            hold_clean(c, out);
             out->compute_ns = cspr_monotonic_ns() - t0;
             return CSPR_INVALID_INPUT;
         }
 
     /* 1. inverse kinematics at x_d with derivatives, and W(x_d) */
     double W[6 * CSPR_MAX_CABLES];
-    cspr_status st = cspr_inverse_kinematics_joint(md, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W);
+    cspr_pose_motion pm; /* the trig of x_d, once for the IK and the inverse dynamics */
+    cspr_pose_motion_eval(in->x_d, in->xd_d, in->xdd_d, &pm);
+    cspr_status st = ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W);
     cspr_qr_wt qr;
     if (st == CSPR_OK) st = cspr_qr_wt_factor(W, m, &qr);
     if (st != CSPR_OK) {
         out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
-        memset(out->qd_d, 0, sizeof out->qd_d); /* a partial IK must not feed the winch feedforward */
-        memset(out->qdd_d, 0, sizeof out->qdd_d);
-        hold_last(c, out);
+        hold_clean(c, out); /* a partial IK must not feed the winch feedforward */
         out->compute_ns = cspr_monotonic_ns() - t0;
         return st;
     }
@@ -283,12 +303,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
      * any correction. They set the elastic stretch wound into q_d (below) and are the fallback of the failure
      * policy. Using the commanded (PID-corrected) tensions for the stretch instead would close a positive loop
      * tension -> q_d -> joint error -> integrator -> tension, which drifts at rest against winch stiction. */
-    st = cspr_inverse_dynamics(md, in->x_d, in->xd_d, in->xdd_d, out->f_ff);
-    if (st != CSPR_OK) {
-        hold_last(c, out);
-        out->compute_ns = cspr_monotonic_ns() - t0;
-        return st;
-    }
+    cspr_inverse_dynamics_pm(md, &pm, in->xdd_d, out->f_ff); /* x_d, xd_d, xdd_d checked finite above */
     /* the static wrench the model misses (payload, mass error), estimated at rest from the measured tensions */
     for (int j = 0; j < 6; ++j) out->f_ff[j] += c->f_bias[j];
     /* f_ff is smooth and the stretch is low-passed: its tensions are refreshed every STRETCH_DECIMATION ticks (and

@@ -4,6 +4,7 @@
 #include <math.h>
 
 #include "cspr/kinematics.h"
+#include "pose_motion.h"
 #include "rotation.h"
 #include "vec3.h"
 
@@ -48,17 +49,20 @@ void cspr_angular_velocity_acceleration(const double x[6], const double xd[6], c
     angular_velocity_acceleration_cs(cos(x[3]), sin(x[3]), cos(x[4]), sin(x[4]), xd, xdd, omega, alpha);
 }
 
-cspr_status cspr_inverse_dynamics(const cspr_robot_model *model, const double x[6], const double xd[6],
-                                  const double xdd[6], double f[6])
+void cspr_pose_motion_eval(const double x[6], const double xd[6], const double xdd[6], cspr_pose_motion *pm)
 {
-    for (int i = 0; i < 6; ++i)
-        if (!isfinite(x[i]) || !isfinite(xd[i]) || !isfinite(xdd[i])) return CSPR_INVALID_INPUT;
-    double R[9], rc[3], omega[3], alpha[3];
-    /* the rotation and eqs. (19)-(20) share cos / sin of phi and theta: four trig evaluations instead of eight */
+    /* the rotation and eqs. (19)-(20) share cos / sin of phi and theta */
     const double cp = cos(x[3]), sp = sin(x[3]), ct = cos(x[4]), st = sin(x[4]);
-    rotation_xyz_cs(cp, sp, ct, st, cos(x[5]), sin(x[5]), R);
+    rotation_xyz_cs(cp, sp, ct, st, cos(x[5]), sin(x[5]), pm->R);
+    angular_velocity_acceleration_cs(cp, sp, ct, st, xd, xdd, pm->omega, pm->alpha);
+}
+
+void cspr_inverse_dynamics_pm(const cspr_robot_model *model, const cspr_pose_motion *pm, const double xdd[6],
+                              double f[6])
+{
+    const double *R = pm->R, *omega = pm->omega, *alpha = pm->alpha;
+    double rc[3];
     mat3_vec(R, model->com, rc);
-    angular_velocity_acceleration_cs(cp, sp, ct, st, xd, xdd, omega, alpha);
     /* COM acceleration a_c = p'' + alpha x rc + omega x (omega x rc) [m/s^2] */
     double t1[3], t2[3], t3[3], ac[3];
     cross3(alpha, rc, t1);
@@ -80,5 +84,15 @@ cspr_status cspr_inverse_dynamics(const cspr_robot_model *model, const double x[
         f[i] = F[i];
         f[3 + i] = Ia[i] + wIw[i] + rcF[i];
     }
+}
+
+cspr_status cspr_inverse_dynamics(const cspr_robot_model *model, const double x[6], const double xd[6],
+                                  const double xdd[6], double f[6])
+{
+    for (int i = 0; i < 6; ++i)
+        if (!isfinite(x[i]) || !isfinite(xd[i]) || !isfinite(xdd[i])) return CSPR_INVALID_INPUT;
+    cspr_pose_motion pm;
+    cspr_pose_motion_eval(x, xd, xdd, &pm);
+    cspr_inverse_dynamics_pm(model, &pm, xdd, f);
     return CSPR_OK;
 }

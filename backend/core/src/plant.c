@@ -21,6 +21,14 @@ cspr_status cspr_plant_init(cspr_plant *p, const cspr_robot_model *model, const 
         if (!isfinite(x0[i])) return CSPR_INVALID_INPUT;
     memset(p, 0, sizeof *p);
     p->model = *model;
+    /* the inverse of the body-frame inertia, once: each substep then rotates vectors instead of rotating the tensor
+     * and solving a 3 x 3 system (a chain of three square roots and nine divisions) */
+    for (int c = 0; c < 3; ++c) {
+        double e[3] = {0.0, 0.0, 0.0}, col[3];
+        e[c] = 1.0;
+        if (!spd3_solve(model->inertia_com, e, col)) return CSPR_INVALID_INPUT; /* not positive definite */
+        for (int r = 0; r < 3; ++r) p->inertia_inv_body[3 * r + c] = col[r];
+    }
     p->n_substeps = n_substeps;
     const int m = model->m;
     double R[9], rc[3], L[CSPR_MAX_CABLES];
@@ -77,7 +85,8 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         const double d0 = a[0] - s0, d1 = a[1] - s1, d2 = a[2] - s2;
         const double vs0 = vP[0] + wr0, vs1 = vP[1] + wr1, vs2 = vP[2] + wr2;
         const double L = sqrt(d0 * d0 + d1 * d1 + d2 * d2);
-        const double u0 = d0 / L, u1 = d1 / L, u2 = d2 / L;
+        const double inv_L = 1.0 / L; /* one division, not three: ~1e-16 relative on u */
+        const double u0 = d0 * inv_L, u1 = d1 * inv_L, u2 = d2 * inv_L;
         const double Ldot = -(u0 * vs0 + u1 * vs1 + u2 * vs2);
         const double lu = cspr_tx_length(md, i, p->q[i]); /* unstretched length [m] (16) */
         const double lud = cspr_tx_length_rate(md, i, p->qd[i]);
@@ -109,13 +118,18 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         p->vc[j] += dt * (F[j] / M + md->gravity[j]);
         p->pc[j] += dt * p->vc[j];
     }
-    double Iw[9], Iwo[3], gyro[3], rhs[3], wdot[3];
-    mat3_rotate_tensor(R, md->inertia_com, Iw);
-    mat3_vec(Iw, p->omega, Iwo);
-    cross3(p->omega, Iwo, gyro);
+    /* Euler's equation in the base frame, I_w w' = tau - w x (I_w w) with I_w = R I R^T, through the body frame:
+     * I_w w = R (I (R^T w)) and w' = R (I^-1 (R^T (tau - w x I_w w))) */
+    double wb[3], hb[3], h[3], gyro[3], rhs[3], rhs_b[3], wdot_b[3], wdot[3];
+    mat3_tvec(R, p->omega, wb);
+    mat3_vec(md->inertia_com, wb, hb);
+    mat3_vec(R, hb, h);
+    cross3(p->omega, h, gyro);
     for (int j = 0; j < 3; ++j) rhs[j] = tau[j] - gyro[j];
-    if (spd3_solve(Iw, rhs, wdot))
-        for (int j = 0; j < 3; ++j) p->omega[j] += dt * wdot[j];
+    mat3_tvec(R, rhs, rhs_b);
+    mat3_vec(p->inertia_inv_body, rhs_b, wdot_b);
+    mat3_vec(R, wdot_b, wdot);
+    for (int j = 0; j < 3; ++j) p->omega[j] += dt * wdot[j];
     quat_integrate_world(p->quat, p->omega, dt);
     /* winches: implicit viscous and Coulomb friction (exact stiction, stable at any step); brakes hold them */
     if (p->brake) {
@@ -155,7 +169,7 @@ void cspr_plant_pose(const cspr_plant *p, double x[6], double xd[6])
     }
     euler_xyz_from_matrix(R, x + 3);
     /* Euler rates = S^-1 omega */
-    euler_rates_from_omega(x[3], x[4], p->omega, xd + 3);
+    euler_rates_from_omega_R(R, p->omega, xd + 3);
 }
 
 void cspr_plant_encoders(const cspr_plant *p, double q_meas[])

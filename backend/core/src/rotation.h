@@ -90,4 +90,18 @@ static inline void euler_rates_from_omega(double phi, double theta, const double
     rates[0] = w[0] - st * r3;
 }
 
+/* The same from R = Rx(phi) Ry(theta) Rz(psi) itself (theta in [-pi/2, pi/2], so cos theta >= 0): cos and sin of phi
+ * and theta are entries of R, no trig evaluated (singular at theta = +-pi/2, as above) */
+static inline void euler_rates_from_omega_R(const double R[9], const double w[3], double rates[3])
+{
+    const double ct = sqrt(R[0] * R[0] + R[1] * R[1]), st = R[2];
+    const double inv_ct = 1.0 / ct;
+    const double cp = R[8] * inv_ct, sp = -R[5] * inv_ct;
+    const double r3 = (-sp * w[1] + cp * w[2]) * inv_ct;
+    const double r2 = cp * w[1] + sp * w[2];
+    rates[2] = r3;
+    rates[1] = r2;
+    rates[0] = w[0] - st * r3;
+}
+
 #endif

@@ -33,6 +33,8 @@ typedef struct {
     int slack_mask;                  /* bit i: cable i slack at the last substep */
     int slack_events;                /* substeps with at least one slack cable since init */
     int brake;                       /* 1: winch brakes engaged (e-stop): motor angles held, torques ignored */
+    double inertia_inv_body[9];      /* model.inertia_com^-1 in the platform frame [1/(kg m^2)], from init (a payload
+                                      * changes the mass, not this) */
 } cspr_plant;
 
 /* Place the platform at rest at pose x0 [m, rad] with the winches wound so that the cables hold the static
