@@ -335,7 +335,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         out->dq[i] = out->q_d[i] - in->q_meas[i];
         y[i] = -cspr_tx_length_rate(md, i, out->dq[i]); /* the cable length error l_meas - l_d = r dq [m] */
     }
-    cspr_qr_wt_lstsq(&qr, y, out->dx);
+    cspr_qr_wt_lstsq_seminormal(&qr, W, y, out->dx); /* (W^T)+ y, within 1e-14 of the Householder solve */
 
     /* 4. Cartesian PID with anti-windup (clamped integrator, frozen on request or after a TD failure) */
     const double a_f = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));

@@ -32,16 +32,15 @@ static inline __attribute__((always_inline)) cspr_status factor_impl(const doubl
     const double tol = RANK_TOL * sqrt(norm2);
     if (!(norm2 > 0.0)) return CSPR_RANK_DEFICIENT;
 
+    /* cn[k] = |A_k[j:]|^2, downdated as the reflectors go (H_j keeps |A_k[j:]|, so |A_k[j+1:]|^2 = cn[k] - A_kj^2):
+     * the next column's norm is then one multiply-subtract after its update instead of a chain of m - j - 1 dependent
+     * additions. Recomputed from the entries when the downdate cancels more than a factor 10 (the rounding of the
+     * difference would then exceed ~10 eps of it). */
+    double cn[CSPR_DOF];
+    for (int j = 0; j < CSPR_DOF; ++j) cn[j] = rows[j];
     _Pragma("GCC unroll 6")
     for (int j = 0; j < CSPR_DOF; ++j) {
-        /* column 0 is untouched yet: its squared norm is rows[0], the same sum in the same order */
-        double s = 0.0;
-        if (j == 0) {
-            s = rows[0];
-        } else {
-            _Pragma("GCC unroll 16")
-            for (int i = j; i < m; ++i) s += A[j][i] * A[j][i];
-        }
+        double s = cn[j];
         const double xnorm = sqrt(s);
         double *v = qr->v[j];
         if (!(xnorm > tol)) return CSPR_RANK_DEFICIENT;
@@ -63,6 +62,15 @@ static inline __attribute__((always_inline)) cspr_status factor_impl(const doubl
             d *= beta;
             _Pragma("GCC unroll 16")
             for (int i = j; i < m; ++i) A[k][i] -= d * v[i];
+            const double down = cn[k] - A[k][j] * A[k][j];
+            if (down > 0.1 * cn[k]) {
+                cn[k] = down;
+            } else {
+                double r = 0.0;
+                _Pragma("GCC unroll 16")
+                for (int i = j + 1; i < m; ++i) r += A[k][i] * A[k][i];
+                cn[k] = r;
+            }
         }
         for (int k = 0; k < CSPR_DOF; ++k) qr->R[k][j] = (k < j) ? A[j][k] : 0.0;
         qr->R[j][j] = alpha;
@@ -147,6 +155,40 @@ void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF])
         lstsq_m(qr, y, x, CSPR_DOF + 2);
     else
         lstsq_m(qr, y, x, qr->m);
+}
+
+void cspr_qr_wt_lstsq_seminormal(const cspr_qr_wt *qr, const double *W, const double *y, double x[CSPR_DOF])
+{
+    /* W W^T = R^T Q^T Q R = R^T R: x = R^-1 R^-T (W y). W y is six independent dot products (the Householder way
+     * is six reflectors applied one after the other, each a chain of dependent additions), then two 6 x 6
+     * triangular solves with the kept 1 / R_jj. */
+    const int m = qr->m;
+    double b[CSPR_DOF];
+    if (m == CSPR_DOF + 2) {
+        _Pragma("GCC unroll 6")
+        for (int j = 0; j < CSPR_DOF; ++j) {
+            const double *w = W + j * (CSPR_DOF + 2);
+            b[j] = ((w[0] * y[0] + w[1] * y[1]) + (w[2] * y[2] + w[3] * y[3])) +
+                   ((w[4] * y[4] + w[5] * y[5]) + (w[6] * y[6] + w[7] * y[7]));
+        }
+    } else {
+        for (int j = 0; j < CSPR_DOF; ++j) {
+            double s = 0.0;
+            for (int i = 0; i < m; ++i) s += W[j * m + i] * y[i];
+            b[j] = s;
+        }
+    }
+    double z[CSPR_DOF];
+    for (int j = 0; j < CSPR_DOF; ++j) { /* R^T z = b: forward */
+        double s = b[j];
+        for (int k = 0; k < j; ++k) s -= qr->R[k][j] * z[k];
+        z[j] = s * qr->r_inv[j];
+    }
+    for (int j = CSPR_DOF - 1; j >= 0; --j) { /* R x = z: back */
+        double s = z[j];
+        for (int k = j + 1; k < CSPR_DOF; ++k) s -= qr->R[j][k] * x[k];
+        x[j] = s * qr->r_inv[j];
+    }
 }
 
 /* The three vectors [y ; 0], e_6, e_7 through Q together: each sees exactly the operations apply_q_m would do on

@@ -22,6 +22,12 @@ void cspr_qr_wt_pinv_apply(const cspr_qr_wt *qr, const double g[CSPR_DOF], doubl
 /* x = (W^T)+ y, the least-squares solution of W^T x = y (x of length 6, y of length m). */
 void cspr_qr_wt_lstsq(const cspr_qr_wt *qr, const double *y, double x[CSPR_DOF]);
 
+/* The same x by the semi-normal equations, R^T R x = W y with the R of this factorisation (W the 6 x m matrix that
+ * was factored). Faster (no reflector chain); its error grows with cond(W)^2 instead of cond(W): on CoGiRo's W it
+ * is below 1e-14 of the Householder solve, below 1e-10 for cond(W) up to 1e4 (tests/test_linalg_qr.c), which is
+ * what the controller's joint-error mapping needs. */
+void cspr_qr_wt_lstsq_seminormal(const cspr_qr_wt *qr, const double *W, const double *y, double x[CSPR_DOF]);
+
 /* Orthonormal basis of null(W): the last m - 6 columns of Q, written m x (m - 6) row-major. */
 void cspr_qr_wt_nullspace(const cspr_qr_wt *qr, double *N);
 
