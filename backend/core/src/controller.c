@@ -132,47 +132,67 @@ cspr_status cspr_controller_estimate_bias(cspr_controller *c, const double x[6],
     return CSPR_OK;
 }
 
-/* The inverse kinematics on an evaluated pose (R, omega, alpha: shared with the inverse dynamics). */
-static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motion *pm, const double x[6],
-                               const double xd[6], const double xdd[6], double q[], double qd[], double qdd[],
-                               double W[])
+/* The inverse kinematics on an evaluated pose (R, omega, alpha: shared with the inverse dynamics), for a given m;
+ * inlined with m = 8 (the design case). No early exit in the loop (a degenerate cable is flagged and reported after
+ * it; its outputs are then not to be used), so the compiler may vectorise it over the cables. */
+static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_robot_model *md,
+                                                                    const cspr_pose_motion *pm, const double x[6],
+                                                                    const double xd[6], const double xdd[6],
+                                                                    double q[], double qd[], double qdd[], double W[],
+                                                                    const int m)
 {
-    const int m = md->m;
     const double *R = pm->R, *omega = pm->omega, *alpha = pm->alpha;
+    int degenerate = 0;
+    _Pragma("GCC unroll 16")
     for (int i = 0; i < m; ++i) {
-        double rb[3], d[3], wrb[3], sd[3], t1[3], t2[3], sdd[3];
-        mat3_vec(R, md->b[i], rb);
-        for (int j = 0; j < 3; ++j) d[j] = md->a[i][j] - (x[j] + rb[j]);
-        const double L = norm3(d);
-        if (!(L > 1e-9)) return CSPR_DEGENERATE_GEOMETRY;
+        const double *b = md->b[i], *a = md->a[i];
+        /* R b_i, the cable vector d = a_i - (p + R b_i) [m] */
+        const double rb0 = R[0] * b[0] + R[1] * b[1] + R[2] * b[2];
+        const double rb1 = R[3] * b[0] + R[4] * b[1] + R[5] * b[2];
+        const double rb2 = R[6] * b[0] + R[7] * b[1] + R[8] * b[2];
+        const double d0 = a[0] - (x[0] + rb0), d1 = a[1] - (x[1] + rb1), d2 = a[2] - (x[2] + rb2);
+        const double L = sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+        degenerate |= !(L > 1e-9);
         /* two reciprocals a cable instead of seven divisions (u, L'' and the three transmission quotients): the
          * divisions sat on the tick's dependency chains; one rounding more per quotient (~1e-16 relative) */
         const double inv_L = 1.0 / L, inv_r = 1.0 / md->r[i];
-        const double u[3] = {d[0] * inv_L, d[1] * inv_L, d[2] * inv_L};
-        cross3(omega, rb, wrb);
-        cross3(alpha, rb, t1);
-        cross3(omega, wrb, t2);
-        for (int j = 0; j < 3; ++j) {
-            sd[j] = xd[j] + wrb[j];             /* attachment point velocity [m/s] */
-            sdd[j] = xdd[j] + t1[j] + t2[j];    /* and acceleration [m/s^2] */
-        }
-        const double us = dot3(u, sd);
+        const double u0 = d0 * inv_L, u1 = d1 * inv_L, u2 = d2 * inv_L;
+        /* omega x R b, alpha x R b, omega x (omega x R b) */
+        const double w0 = omega[1] * rb2 - omega[2] * rb1, w1 = omega[2] * rb0 - omega[0] * rb2,
+                     w2 = omega[0] * rb1 - omega[1] * rb0;
+        const double t10 = alpha[1] * rb2 - alpha[2] * rb1, t11 = alpha[2] * rb0 - alpha[0] * rb2,
+                     t12 = alpha[0] * rb1 - alpha[1] * rb0;
+        const double t20 = omega[1] * w2 - omega[2] * w1, t21 = omega[2] * w0 - omega[0] * w2,
+                     t22 = omega[0] * w1 - omega[1] * w0;
+        /* attachment point velocity [m/s] and acceleration [m/s^2] */
+        const double sd0 = xd[0] + w0, sd1 = xd[1] + w1, sd2 = xd[2] + w2;
+        const double sdd0 = xdd[0] + t10 + t20, sdd1 = xdd[1] + t11 + t21, sdd2 = xdd[2] + t12 + t22;
+        const double us = u0 * sd0 + u1 * sd1 + u2 * sd2;
         const double Ld = -us;
-        const double Ldd = (dot3(sd, sd) - us * us) * inv_L - dot3(u, sdd);
+        const double Ldd = ((sd0 * sd0 + sd1 * sd1 + sd2 * sd2) - us * us) * inv_L - (u0 * sdd0 + u1 * sdd1 + u2 * sdd2);
         /* eqs. (16)-(17): q = (l0 - L) / r, q' = -L' / r, q'' = -L'' / r */
         q[i] = (md->l0[i] - L) * inv_r;
         qd[i] = -Ld * inv_r;
         qdd[i] = -Ldd * inv_r;
-        if (W) {
-            double mo[3];
-            cross3(rb, u, mo);
-            for (int j = 0; j < 3; ++j) {
-                W[j * m + i] = u[j];
-                W[(3 + j) * m + i] = mo[j];
-            }
-        }
+        /* W's column i: u_i and the moment (R b_i) x u_i about the reference point */
+        W[0 * m + i] = u0;
+        W[1 * m + i] = u1;
+        W[2 * m + i] = u2;
+        W[3 * m + i] = rb1 * u2 - rb2 * u1;
+        W[4 * m + i] = rb2 * u0 - rb0 * u2;
+        W[5 * m + i] = rb0 * u1 - rb1 * u0;
     }
-    return CSPR_OK;
+    return degenerate ? CSPR_DEGENERATE_GEOMETRY : CSPR_OK;
+}
+
+static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motion *pm, const double x[6],
+                               const double xd[6], const double xdd[6], double q[], double qd[], double qdd[],
+                               double W[])
+{
+    double W_scratch[6 * CSPR_MAX_CABLES];
+    double *Wo = W ? W : W_scratch;
+    return (md->m == CSPR_DOF + 2) ? ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, CSPR_DOF + 2)
+                                   : ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, md->m);
 }
 
 cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
