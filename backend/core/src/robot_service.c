@@ -307,10 +307,29 @@ static void supervise(cspr_robot_service *svc)
     }
 }
 
-void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns)
+/* The commands waiting in the ring, at most 4 at a time (a flood cannot hold the loop). */
+static void take_commands(cspr_robot_service *svc)
 {
     cspr_command c;
     for (int k = 0; k < 4 && cspr_spsc_pop(&svc->cmd_ring, &c); ++k) handle_command(svc, &c);
+}
+
+/* Woken between two ticks by cspr_service_send: the command is decided now (an e-stop puts the loop in e-stop and
+ * no torque is computed from then on) and its reply and events go out at once, instead of at the next tick, up to
+ * one period later. The next tick starts at its own deadline. */
+static void service_wake(void *ctx)
+{
+    cspr_robot_service *svc = ctx;
+    take_commands(svc);
+    if (svc->wake_pending) {
+        svc->wake_pending = 0;
+        wake_non_rt(svc);
+    }
+}
+
+void cspr_service_tick(cspr_robot_service *svc, int64_t tick_ns_prev, int64_t period_ns)
+{
+    take_commands(svc);
     cspr_sim_sample smp;
     cspr_sim_step(&svc->sim, &smp);
     supervise(svc);
@@ -383,6 +402,7 @@ static int service_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_co
 
 cspr_status cspr_service_start(cspr_robot_service *svc)
 {
+    cspr_rt_loop_on_wake(&svc->loop, service_wake);
     return cspr_rt_loop_start(&svc->loop, &svc->rt, service_tick, svc);
 }
 
@@ -397,7 +417,12 @@ void cspr_service_held_pose(cspr_robot_service *svc, double x[6])
     for (int j = 0; j < 6; ++j) x[j] = atomic_load_explicit(&svc->held_pose[j], memory_order_relaxed);
 }
 
-int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd) { return cspr_spsc_push(&svc->cmd_ring, cmd); }
+int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd)
+{
+    const int ok = cspr_spsc_push(&svc->cmd_ring, cmd);
+    if (ok) cspr_rt_loop_wake(&svc->loop); /* the loop takes it now if it waits for its next tick */
+    return ok;
+}
 int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out) { return cspr_spsc_pop(&svc->reply_ring, out); }
 int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out) { return cspr_spsc_pop(&svc->event_ring, out); }
 int cspr_service_poll_telemetry(cspr_robot_service *svc, cspr_telemetry *out)

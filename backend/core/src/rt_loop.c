@@ -3,11 +3,15 @@
 #include "cspr/rt_loop.h"
 
 #include <errno.h>
+#include <limits.h>
+#include <linux/futex.h>
 #include <sched.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/syscall.h>
 #include <time.h>
+#include <unistd.h>
 
 static int64_t ts_ns(const struct timespec *t) { return (int64_t)t->tv_sec * 1000000000LL + t->tv_nsec; }
 
@@ -20,6 +24,47 @@ static void ts_add(struct timespec *t, int64_t ns)
     }
 }
 
+/* Sleep until the absolute CLOCK_MONOTONIC deadline `next`; with a wake function, wait on the wake word instead
+ * (FUTEX_WAIT_BITSET takes an absolute CLOCK_MONOTONIC timeout: the same deadline, the same hrtimer as
+ * clock_nanosleep) and run the wake function each time another thread bumps the word before the deadline. The
+ * sleeping flag and the word are seq_cst on both sides, as in robot_service.c: either the waker sees the loop
+ * asleep (and makes the FUTEX_WAKE), or the loop sees the new word (and does not sleep). */
+static void sleep_until(cspr_rt_loop *L, const struct timespec *next, uint32_t *seen_io)
+{
+    if (!L->wake_fn) {
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, next, NULL);
+        return;
+    }
+    const int64_t deadline = ts_ns(next);
+    for (;;) {
+        /* a wake during the tick that just ran (after it took its commands) is handled now, not a period later */
+        const uint32_t seen = atomic_load(&L->wake_word);
+        if (seen != *seen_io) {
+            *seen_io = seen;
+            L->wake_fn(L->ctx);
+            atomic_fetch_add_explicit(&L->wakes, 1, memory_order_relaxed);
+            continue;
+        }
+        atomic_store(&L->sleeping, 1u);
+        if (atomic_load(&L->wake_word) == seen)
+            syscall(SYS_futex, (uint32_t *)&L->wake_word, FUTEX_WAIT_BITSET_PRIVATE, seen, next, NULL,
+                    FUTEX_BITSET_MATCH_ANY); /* 0 woken, -1 ETIMEDOUT / EAGAIN (moved) / EINTR */
+        atomic_store(&L->sleeping, 0u);
+        struct timespec now;
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        if (ts_ns(&now) >= deadline || atomic_load_explicit(&L->stop_flag, memory_order_acquire)) return;
+    }
+}
+
+void cspr_rt_loop_on_wake(cspr_rt_loop *L, cspr_rt_wake_fn fn) { L->wake_fn = fn; }
+
+void cspr_rt_loop_wake(cspr_rt_loop *L)
+{
+    atomic_fetch_add(&L->wake_word, 1u);
+    if (atomic_load(&L->sleeping))
+        syscall(SYS_futex, (uint32_t *)&L->wake_word, FUTEX_WAKE_PRIVATE, INT_MAX, NULL, NULL, 0);
+}
+
 static void *loop_main(void *p)
 {
     cspr_rt_loop *L = p;
@@ -27,8 +72,9 @@ static void *loop_main(void *p)
     struct timespec next, now, done;
     clock_gettime(CLOCK_MONOTONIC, &next);
     int64_t prev_start = 0, last_compute = 0;
+    uint32_t wake_seen = atomic_load(&L->wake_word);
     for (int64_t k = 0; !atomic_load_explicit(&L->stop_flag, memory_order_acquire); ++k) {
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+        sleep_until(L, &next, &wake_seen);
         clock_gettime(CLOCK_MONOTONIC, &now);
         const int64_t start = ts_ns(&now);
         const int end = L->fn(L->ctx, k, k ? start - prev_start : 0, last_compute);
@@ -66,6 +112,8 @@ cspr_status cspr_rt_loop_start(cspr_rt_loop *L, const cspr_rt_config *cfg, cspr_
     atomic_store(&L->overruns, 0);
     atomic_store(&L->skipped, 0);
     atomic_store(&L->last_compute_ns, 0);
+    atomic_store(&L->sleeping, 0u);
+    atomic_store(&L->wakes, 0);
     cspr_rt_report *rep = &L->report;
     memset(rep, 0, sizeof *rep);
     /* memory locking: before the loop starts, never inside it */

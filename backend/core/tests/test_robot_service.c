@@ -366,6 +366,60 @@ static void test_rt_loop(void)
     free(svc);
 }
 
+/* A wake between ticks: on a 20 Hz loop (50 ms periods), a wake-up from another thread runs the wake function
+ * before the next tick (not at it), only when woken, and the deadlines stay where they were. */
+typedef struct {
+    _Atomic int64_t ticks;
+    int64_t tick_ns[16];
+    _Atomic int wakes;
+    int64_t wake_ns;
+} wake_ctx;
+
+static int wake_tick(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns)
+{
+    (void)period_ns, (void)prev_compute_ns;
+    wake_ctx *c = ctx;
+    if (k < 16) c->tick_ns[k] = cspr_rt_test_now_ns();
+    return atomic_fetch_add(&c->ticks, 1) + 1 >= 12;
+}
+
+static void wake_fn(void *ctx)
+{
+    wake_ctx *c = ctx;
+    c->wake_ns = cspr_rt_test_now_ns();
+    atomic_fetch_add(&c->wakes, 1);
+}
+
+static void test_rt_wake_between_ticks(void)
+{
+    cspr_rt_loop loop;
+    memset(&loop, 0, sizeof loop);
+    static wake_ctx c;
+    memset(&c, 0, sizeof c);
+    cspr_rt_loop_on_wake(&loop, wake_fn);
+    const cspr_rt_config cfg = {20.0, 0, -1, 0};
+    CHECK(cspr_rt_loop_start(&loop, &cfg, wake_tick, &c) == CSPR_OK, "start");
+    while (atomic_load(&c.ticks) < 3) {
+        struct timespec ts = {0, 1000000};
+        nanosleep(&ts, NULL);
+    }
+    CHECK(atomic_load(&c.wakes) == 0, "no wake-up, no wake function (%d)", atomic_load(&c.wakes));
+    const int64_t sent = cspr_rt_test_now_ns();
+    cspr_rt_loop_wake(&loop);
+    cspr_rt_loop_join(&loop);
+    CHECK(atomic_load(&c.wakes) == 1, "one wake-up, one call (%d)", atomic_load(&c.wakes));
+    int64_t next_tick = INT64_MAX;
+    for (int k = 0; k < 12; ++k)
+        if (c.tick_ns[k] > sent && c.tick_ns[k] < next_tick) next_tick = c.tick_ns[k];
+    CHECK(c.wake_ns >= sent && c.wake_ns < next_tick, "the wake function ran %.2f ms after the wake-up, %.2f ms before "
+          "the next tick", (double)(c.wake_ns - sent) / 1e6, (double)(next_tick - c.wake_ns) / 1e6);
+    /* the wake did not move the schedule: 11 periods of 50 ms from the first tick */
+    const double span_ms = (double)(c.tick_ns[11] - c.tick_ns[0]) / 1e6;
+    CHECK(span_ms > 549.0 && loop.report.ticks == 12, "12 ticks over %.1f ms", span_ms);
+    printf("rt loop wake: handled %.3f ms after the wake-up, %.1f ms before the next tick\n",
+           (double)(c.wake_ns - sent) / 1e6, (double)(next_tick - c.wake_ns) / 1e6);
+}
+
 /* The non-RT side's wake-up: the sequence moves once per tick that pushed something (telemetry every 10th tick,
  * a reply, an event), not on a quiet tick; a wait on a moved sequence returns at once, a wait on the current one
  * times out; on the running loop a waiter is woken by every telemetry record and sees each one (no poll). */
@@ -418,6 +472,7 @@ int main(void)
 {
     test_wake();
     test_rt_loop();
+    test_rt_wake_between_ticks();
     test_last_motion();
     test_names();
     test_ring();

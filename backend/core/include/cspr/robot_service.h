@@ -179,7 +179,9 @@ cspr_status cspr_service_init(cspr_robot_service *svc, const cspr_robot_model *c
 cspr_status cspr_service_start(cspr_robot_service *svc);
 void cspr_service_stop(cspr_robot_service *svc);
 
-/* Non-RT side: queue a command (0 if the ring is full); drain replies, events, telemetry (0 when empty). */
+/* Non-RT side: queue a command (0 if the ring is full) and wake the loop if it waits between ticks: it decides the
+ * command at once (reply, mode event) rather than at its next tick, and keeps its deadlines; drain replies,
+ * events, telemetry (0 when empty). */
 int cspr_service_send(cspr_robot_service *svc, const cspr_command *cmd);
 int cspr_service_poll_reply(cspr_robot_service *svc, cspr_reply *out);
 int cspr_service_poll_event(cspr_robot_service *svc, cspr_event *out);

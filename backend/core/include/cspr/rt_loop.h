@@ -39,10 +39,19 @@ typedef struct {
  * Runs in the real-time thread: no allocation, no locks, no I/O. */
 typedef int (*cspr_rt_tick_fn)(void *ctx, int64_t k, int64_t period_ns, int64_t prev_compute_ns);
 
+/* Called in the real-time thread when another thread wakes the loop between two ticks (cspr_rt_loop_wake): for
+ * work that should not wait for the next deadline (commands, an e-stop). The same rules as a tick; it does not
+ * move the deadlines: the next tick still starts at its own. */
+typedef void (*cspr_rt_wake_fn)(void *ctx);
+
 typedef struct {
     cspr_rt_config cfg;
     cspr_rt_tick_fn fn;
     void *ctx;
+    cspr_rt_wake_fn wake_fn;      /* NULL: the loop sleeps through to its deadlines (cspr_rt_loop_on_wake) */
+    _Atomic uint32_t wake_word;   /* bumped by cspr_rt_loop_wake; the loop sleeps on it (futex) */
+    _Atomic uint32_t sleeping;    /* 1 while the loop thread waits between ticks */
+    _Atomic int64_t wakes;        /* wake-ups handled between ticks */
     pthread_t thread;
     _Atomic int stop_flag;        /* set by cspr_rt_loop_stop */
     _Atomic int running;          /* 1 between a successful start and stop / join */
@@ -54,6 +63,14 @@ typedef struct {
 /* Check cfg, lock memory / set affinity and priority as asked (with fallback), start the thread.
  * CSPR_INVALID_INPUT for a bad config, a NULL fn, a loop already running, or a thread that cannot be created. */
 cspr_status cspr_rt_loop_start(cspr_rt_loop *loop, const cspr_rt_config *cfg, cspr_rt_tick_fn fn, void *ctx);
+
+/* Before cspr_rt_loop_start: call fn(ctx) in the loop thread whenever cspr_rt_loop_wake is called while the loop
+ * waits for its next deadline (NULL: never; the default after zero-initialisation). */
+void cspr_rt_loop_on_wake(cspr_rt_loop *loop, cspr_rt_wake_fn fn);
+
+/* From any thread: wake the loop if it waits between ticks, so that its wake function runs now rather than at the
+ * next tick. One atomic increment, and one FUTEX_WAKE syscall only when the loop sleeps. Never blocks. */
+void cspr_rt_loop_wake(cspr_rt_loop *loop);
 
 /* Ask the loop to end after the current tick and join it (no-op if not running). */
 void cspr_rt_loop_stop(cspr_rt_loop *loop);
