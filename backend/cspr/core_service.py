@@ -254,6 +254,7 @@ class ControlService:
         self._losses = 0
         self._last_loss: dict | None = None
         self._link_thread: threading.Thread | None = None
+        self._gil_threads: object | None = None  # cspr.drives.rt.GilThreads on CAN drives
         # the motion_lost event goes out once the link is up (the state reports the lost motion all along)
         self._lost_event_due = self.lost_motion is not None
 
@@ -285,6 +286,20 @@ class ControlService:
             ring = drives.ring
         _core.svc_attach_drives(self._svc, ring)
         return drives
+
+    def _place_gil_threads(self) -> None:
+        """On CAN drives, every Python thread of this process (the CAN path's, the pump, the recorder, the link
+        watch, Zenoh's callback thread, the main thread) on one CPU and SCHED_FIFO, the CAN path's at ``[drives]
+        rt_priority`` and the others under it: they all share the GIL the CAN threads wait for, and spread over
+        cores at normal priority they stalled the CAN cycle (cspr.drives.rt, docs/drives.md). The C loop is no
+        Python thread: it keeps its own priority and ``--cpu``."""
+        if self.drive_link is None:
+            return
+        from cspr.drives.rt import GilThreads, resolve_cpu
+
+        cfg = self.drive_link.config
+        self._gil_threads = GilThreads(cfg.rt_priority, resolve_cpu(cfg.rt_cpu, avoid=self.opt.cpu))
+        log.info("python threads: %s", self._gil_threads.apply())
 
     @property
     def drive_link(self) -> object | None:
@@ -329,6 +344,7 @@ class ControlService:
         self._link_thread.start()
         # the token last: a control service is "alive" once it answers
         self._token = s.liveliness().declare_token(contract.key_alive(rid))
+        self._place_gil_threads()
 
         log.info(
             "control service '%s' up: robot %s, %g Hz loop, telemetry %g Hz, bus %s",
@@ -361,6 +377,9 @@ class ControlService:
             self._session.close()
             self._session = None
         _core.svc_stop(self._svc)
+        if self._gil_threads is not None:
+            self._gil_threads.restore()
+            self._gil_threads = None
         if self._drives is not None:
             log.info("drives at stop: %s", self._drives.figures())  # the CAN figures of the run (docs/drives.md)
             self._drives.stop()

@@ -44,6 +44,7 @@ from cspr.drives import cia402
 from cspr.drives.cia402 import Mode, State
 from cspr.drives.config import BusLoad, DrivesConfig, bus_loads, check_bus_load
 from cspr.drives.pdo import SYNC_COB_ID, PdoLayout, rpdo_cob_id, tpdo_cob_id
+from cspr.drives.rt import can_thread_ids, fifo_can_threads, pin_threads, resolve_cpu
 
 __all__ = [
     "BusCounters",
@@ -140,35 +141,6 @@ EMCY_CODES: dict[int, str] = {
 }
 
 
-def set_fifo(native_ids: Sequence[int], priority: int, what: str) -> bool:
-    """SCHED_FIFO ``priority`` for each thread (Linux thread ids, ``threading.Thread.native_id``); False, with one
-    logged warning, if the kernel refuses it (no CAP_SYS_NICE / rtprio limit) or the platform has no SCHED_FIFO:
-    the threads then keep normal scheduling. ``priority`` 0: nothing asked, False."""
-    if priority <= 0:
-        return False
-    try:
-        for tid in native_ids:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError, AttributeError) as exc:
-        logger.warning("%s: SCHED_FIFO %d refused (%s); normal scheduling", what, priority, exc)
-        return False
-    return True
-
-
-#: Names of the threads of the CAN path: the bridge's, python-can's notifiers (canopen's networks: the bridge's
-#: services and, simulated, the drives') and cyclic send tasks (simulated drives' heartbeats).
-CAN_THREAD_PREFIXES = ("cspr-can-", "Notifier for bus", "Cyclic send task")
-
-
-def fifo_can_threads(priority: int) -> bool:
-    """SCHED_FIFO ``priority`` for every thread of the CAN path in this process (:data:`CAN_THREAD_PREFIXES`).
-    All of them, not the bridge's alone: they share one GIL, and a bridge thread that preempts the simulated
-    drive (or canopen notifier) that must answer it, or waits for the GIL a starved normal thread holds, gains
-    nothing (bench/bench_drives.py, docs/drives.md)."""
-    ids = [t.native_id for t in threading.enumerate() if t.name.startswith(CAN_THREAD_PREFIXES) and t.native_id]
-    return set_fifo(ids, priority, "drives") if ids else False
-
-
 class DrivesStartError(RuntimeError):
     """The drives could not be brought to CONFIGURED (no boot-up, an SDO refused, a mapping read back wrong)."""
 
@@ -246,6 +218,9 @@ class DriveBridge:
         #: (0: normal scheduling).
         self.rt_priority = rt_priority if rt_priority is not None else (config.rt_priority or None)
         self.rt_granted: bool | None = None  # whether the kernel granted it (None: not asked)
+        #: the one CPU of the CAN path's threads (``[drives] rt_cpu`` resolved; None: no affinity)
+        self.cpu = resolve_cpu(config.rt_cpu)
+        self.cpu_granted: bool | None = None
         self.on_measurement = on_measurement
         self.on_fault = on_fault
         self.lifecycle = Lifecycle.UNCONFIGURED
@@ -303,6 +278,8 @@ class DriveBridge:
             self._threads.append(t)
             if self.rt_priority:
                 self.rt_granted = fifo_can_threads(self.rt_priority)
+            if self.cpu is not None:  # one CPU for the CAN path's threads: no GIL hand-over across cores (rt.py)
+                self.cpu_granted = pin_threads(can_thread_ids(), self.cpu, "drives")
 
             def up() -> bool:
                 m = self._latest
@@ -473,6 +450,7 @@ class DriveBridge:
             "missing_runs_reaching": {str(i + 1): n for i, n in enumerate(runs)},  # runs of L incomplete cycles
             "bus_load_pct": {ld.bus: round(100.0 * ld.load, 1) for ld in self.bus_loads},
             "cycle_thread_cpu_us": round(1e6 * self.cycle_cpu_s / cycles, 1),
+            "threads_cpu": self.cpu if self.cpu_granted else None,  # the one CPU of the CAN threads (rt_cpu)
             "faults": [str(f) for f in self.faults],
         }
 

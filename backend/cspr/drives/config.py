@@ -170,6 +170,14 @@ class DrivesConfig(_Table):
     #: threads); 0: normal scheduling. Refused (no CAP_SYS_NICE / rtprio limit): a logged warning, normal
     #: scheduling. Under the 2 kHz loop's priority (the loop preempts the bus, never the reverse).
     rt_priority: int = Field(default=40, ge=0, le=99)
+    #: The one CPU of every Python thread of the CAN path (the bridge's, the drives', and in ``cspr core`` /
+    #: ``cspr simulate`` every Python thread of the process: they share one GIL). ``"auto"``: the highest-numbered
+    #: CPU the process may use, other than the control loop's ``--cpu``; a number: that CPU; ``"off"``: no
+    #: affinity. Spread over 2 cores, the threads hand the GIL to each other across cores, and every hand-over
+    #: is a wake-up on the other core: the CAN path then took twice the CPU per cycle and 90-97 % complete cycles
+    #: here, against 99.9-100 % on one core (docs/drives.md, "The GIL on one CPU"). The C control loop keeps its
+    #: own affinity.
+    rt_cpu: Literal["auto", "off"] | Annotated[int, Field(ge=0)] = "auto"
     bus: list[BusConfig]
     pdo: PdoConfig = PdoConfig()
     scaling: ScalingConfig
