@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import filecmp
+import os
 from pathlib import Path
 
 import canopen
@@ -11,6 +12,7 @@ from cspr.drives import cia402
 from cspr.drives.cia402 import State
 from cspr.drives.config import BusLoadError, DrivesConfig, check_bus_load, frame_bits, load_drives_config
 from cspr.drives.od import DEFAULT_EDS, PDO_OBJECTS, mapping_entry, write_eds
+from cspr.drives.rt import resolve_cpu
 from cspr.robot import Robot
 
 ROBOT_FILE = Robot.load("cogiro").source_path
@@ -115,3 +117,17 @@ def test_state_walk_reaches_operation_enabled_and_back() -> None:
     assert cia402.next_state(State.FAULT, 0x0080, 0x0000) == (State.SWITCH_ON_DISABLED, 15)
     assert cia402.next_state(State.FAULT, 0x0080, 0x0080) == (State.FAULT, None)
     assert cia402.controlword_toward(State.OPERATION_ENABLED, State.FAULT) == 0x0000  # the walk never resets
+
+
+def test_rt_cpu_setting_and_its_resolution() -> None:
+    """``[drives] rt_cpu``: "auto" (default) is the highest-numbered CPU allowed other than the loop's, a number is
+    that CPU, "off" no affinity; anything else is refused at load."""
+    assert _config().rt_cpu == "auto"
+    assert _config(rt_cpu=0).rt_cpu == 0 and _config(rt_cpu="off").rt_cpu == "off"
+    for bad in (-1, "any", 1.5):
+        with pytest.raises(ValueError, match="rt_cpu"):
+            _config(rt_cpu=bad)
+    allowed = sorted(os.sched_getaffinity(0))
+    assert resolve_cpu("auto") == allowed[-1]
+    assert resolve_cpu("auto", avoid=allowed[-1]) == (allowed[-2] if len(allowed) > 1 else allowed[-1])
+    assert resolve_cpu(0) == 0 and resolve_cpu("off") is None

@@ -9,6 +9,8 @@ Eased for a loaded 2-core machine like tests/test_drives_loop.py (250 Hz CAN, 0.
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections.abc import Iterator
 
@@ -19,6 +21,7 @@ from cspr.bus.zenoh_config import BusConfig
 from cspr.core_service import ControlService, ServiceOptions
 from cspr.drives.bridge import Lifecycle
 from cspr.drives.config import DrivesConfig, load_drives_config
+from cspr.drives.rt import CAN_THREAD_PREFIXES
 from cspr.robot import Robot
 from net_helpers import wait_until_true
 from zenoh_procs import Collector, ServiceProc, client, command, endpoint, free_port, get_state
@@ -29,8 +32,8 @@ RID = "t-drives"
 _wait = wait_until_true  # tests/net_helpers.py
 
 
-@pytest.fixture
-def service() -> Iterator[tuple[ControlService, object, Collector]]:
+def _service(port: int) -> ControlService:
+    """The control service on simulated CAN (eased timing, see the module doc), not started."""
     robot = Robot.load("cogiro")
     base = load_drives_config(robot.source_path)
     cfg = DrivesConfig.model_validate(
@@ -44,9 +47,14 @@ def service() -> Iterator[tuple[ControlService, object, Collector]]:
             "enable_timeout_s": 5.0,
         }
     )
-    port = free_port()
     bus = BusConfig(mode="peer", listen=(endpoint(port),), connect=())
-    svc = ControlService(robot, bus, ServiceOptions(robot_id=RID, drives="simulated-can", drives_config=cfg))
+    return ControlService(robot, bus, ServiceOptions(robot_id=RID, drives="simulated-can", drives_config=cfg))
+
+
+@pytest.fixture
+def service() -> Iterator[tuple[ControlService, object, Collector]]:
+    port = free_port()
+    svc = _service(port)
     svc.start()
     session = client(port)
     events = Collector()
@@ -98,21 +106,60 @@ def test_drive_fault_stops_the_robot_and_reset_brings_it_back(
     assert get_state(session, RID)[0]["mode"] == "idle"
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="passes 2 runs in 3 on a loaded 2-core VM: a CAN-side stall of the subprocess's Python threads sometimes "
-    "ends the motion on a fault (docs/drives.md, 'Real time on this machine'); the cause is not isolated yet",
-)
+def _placement(tid: int) -> tuple[int, int, set[int]]:
+    """(policy, SCHED_FIFO priority, CPUs) of a thread of this process."""
+    return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority, os.sched_getaffinity(tid)
+
+
+def test_every_python_thread_on_one_cpu_under_the_can_threads_and_restored_at_stop() -> None:
+    """With CAN drives the service puts every Python thread of its process (they share the GIL the CAN threads
+    wait for) on one CPU, the CAN path's at SCHED_FIFO [drives] rt_priority and the others (pump, recorder, link
+    watch, Zenoh's callback thread, this test's own thread) under it; at stop they get back what they had, so a
+    service started inside another program leaves none of its threads real-time."""
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("no thread affinity on this platform")
+    me = threading.get_native_id()
+    before = _placement(me)
+    svc = _service(free_port())
+    svc.start()
+    try:
+        report = svc._gil_threads.report
+        print(f"\npython threads: {report}")
+        cpu = report["cpu"]
+        assert cpu == max(before[2])  # "auto": the highest-numbered CPU this thread may use
+        if report["can_fifo"] == 0:
+            pytest.skip("SCHED_FIFO refused here (no CAP_SYS_NICE): the placement is a logged warning")
+        assert report["can_fifo"] == 40 and report["others_fifo"] == 30, report
+        names = {}
+        for t in threading.enumerate():
+            if t.native_id and t.is_alive():
+                names[t.name] = _placement(t.native_id)
+        can = {n: p for n, p in names.items() if n.startswith(CAN_THREAD_PREFIXES)}
+        others = {n: p for n, p in names.items() if not n.startswith(CAN_THREAD_PREFIXES)}
+        assert any(n.startswith("cspr-can-cycle") for n in can) and any(n.startswith("Notifier") for n in can)
+        assert any(n.startswith("cspr-pump") for n in others), sorted(others)
+        for n, (policy, prio, cpus) in can.items():
+            assert (policy, prio, cpus) == (os.SCHED_FIFO, 40, {cpu}), n
+        for n, (policy, prio, cpus) in others.items():
+            assert (policy, prio, cpus) == (os.SCHED_FIFO, 30, {cpu}), n
+        assert svc.drive_link.figures()["threads_cpu"] == cpu
+    finally:
+        svc.stop()
+    assert _placement(me) == before  # this test's thread is back to normal scheduling on all its CPUs
+
+
 def test_motion_through_simulated_can_in_a_cspr_core_process() -> None:
     """A real ``cspr core --drives simulated-can`` process runs a pick-and-place-like motion (up, across, down, 0.2
     m/s, 1.1 m of path) through the real-time loop, the CAN bridge and the simulated drives to its end, with the
     tracking error reported in the telemetry (the simulated plant's pose rides with the CAN samples).
 
     Robust by design on a loaded 2-core machine, not by sleeps: the simulated plant runs on the loop's clock (a
-    stalled loop stalls the simulated world with it), the CAN threads and the loop run SCHED_FIFO (granted to
-    root here; refused elsewhere with a warning), the bus runs at 250 Hz with 50 incomplete cycles allowed
-    (0.2 s) and the telemetry at 25 Hz, since the bridge, the 8 simulated drives, their threads and the service's
-    telemetry pump share one GIL (docs/drives.md)."""
+    stalled loop stalls the simulated world with it), the loop runs SCHED_FIFO and every Python thread of the
+    process (the bridge, the 8 simulated drives, their threads, the service's pump and Zenoh's callback thread
+    share one GIL) runs SCHED_FIFO on one CPU (granted to root here; refused elsewhere with a warning); the bus
+    runs at 250 Hz with 50 incomplete cycles allowed (0.2 s) and the telemetry at 25 Hz (docs/drives.md, "The
+    GIL on one CPU": spread over both cores at normal priority, 90-97 % complete cycles and stalls of up to
+    42 ms here; this test failed about one run in three at load averages of 5-10)."""
     rid = "t-can-motion"
     port = free_port()
     proc = ServiceProc(
