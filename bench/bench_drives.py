@@ -12,7 +12,7 @@ Then, at 500 Hz, the time from each injected fault (EMCY, muted TPDOs, stopped h
 and the duration of the fault reset that follows.
 
 Usage: python bench/bench_drives.py [--seconds S] [--rates 250,500,1000] [--layout cogiro|one] [--fifo PRIO]
-       [--out out/bench_drives.json]
+       [--cpu auto|off|K] [--out out/bench_drives.json]
 """
 
 from __future__ import annotations
@@ -136,16 +136,25 @@ def main() -> int:
         metavar="PRIO",
         help="SCHED_FIFO priority of the CAN threads (default: [drives] rt_priority; 0: normal scheduling)",
     )
+    ap.add_argument(
+        "--cpu",
+        default=None,
+        metavar="auto|off|K",
+        help="the one CPU of the CAN threads (default: [drives] rt_cpu, auto; off: no affinity, as before)",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     base = load_drives_config(Robot.load("cogiro").source_path)
+    if args.cpu is not None:
+        cpu = int(args.cpu) if args.cpu.isdigit() else args.cpu
+        base = DrivesConfig.model_validate({**base.model_dump(), "rt_cpu": cpu})
     if args.layout == "one":
         one = [{"name": "can0", "channel": "can0", "node_ids": list(range(1, 9)), "cables": list(range(8))}]
         base = DrivesConfig.model_validate({**base.model_dump(), "bus": one})
     info = machine()
     rows = [run(base, float(r), args.seconds, args.fifo) for r in args.rates.split(",")]
     sup = supervision(base, 500.0, args.fifo)
-    print(f"CAN drive bridge, 8 simulated drives, layout {args.layout}, {args.seconds:g} s per rate")
+    print(f"CAN drive bridge, 8 simulated drives, layout {args.layout}, {args.seconds:g} s per rate, CPU {base.rt_cpu}")
     print(machine_line())
     cols = list(rows[0])
     print(" | ".join(cols))
