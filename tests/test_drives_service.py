@@ -158,7 +158,7 @@ def test_motion_through_simulated_can_in_a_cspr_core_process() -> None:
     process (the bridge, the 8 simulated drives, their threads, the service's pump and Zenoh's callback thread
     share one GIL) runs SCHED_FIFO on one CPU (granted to root here; refused elsewhere with a warning); the bus
     runs at 250 Hz with 50 incomplete cycles allowed (0.2 s) and the telemetry at 25 Hz (docs/drives.md, "The
-    GIL on one CPU": spread over both cores at normal priority, 90-97 % complete cycles and stalls of up to
+    GIL on one CPU": spread over both cores at normal priority, 89-98 % complete cycles and stalls of up to
     42 ms here; this test failed about one run in three at load averages of 5-10)."""
     rid = "t-can-motion"
     port = free_port()

@@ -174,8 +174,8 @@ class DrivesConfig(_Table):
     #: ``cspr simulate`` every Python thread of the process: they share one GIL). ``"auto"``: the highest-numbered
     #: CPU the process may use, other than the control loop's ``--cpu``; a number: that CPU; ``"off"``: no
     #: affinity. Spread over 2 cores, the threads hand the GIL to each other across cores, and every hand-over
-    #: is a wake-up on the other core: the CAN path then took twice the CPU per cycle and 90-97 % complete cycles
-    #: here, against 99.9-100 % on one core (docs/drives.md, "The GIL on one CPU"). The C control loop keeps its
+    #: is a wake-up on the other core: the CAN path then took twice the CPU per cycle and 89-98 % complete cycles
+    #: here, against 99.7-100 % on one core (docs/drives.md, "The GIL on one CPU"). The C control loop keeps its
     #: own affinity.
     rt_cpu: Literal["auto", "off"] | Annotated[int, Field(ge=0)] = "auto"
     bus: list[BusConfig]

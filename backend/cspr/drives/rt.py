@@ -7,9 +7,9 @@ Every Python thread of a process shares one GIL. Two facts measured here (docs/d
   CAN path can wait on runs SCHED_FIFO too, under the CAN threads' priority (:meth:`GilThreads.apply`).
 - Spread over two cores, the threads hand the GIL to each other across cores at every frame (a wake-up on the other
   core, the woken thread then waits for the GIL the first one still holds): the CAN path of ``cspr core --drives
-  simulated-can`` took ~0.9 core of CPU and 90-97 % complete cycles. On one CPU a SCHED_FIFO thread runs until it
-  blocks, so the GIL is free whenever the next one is scheduled: 310-420 us of cyclic-thread CPU per cycle instead of
-  550-730, 99.9-100 % complete cycles. So they all run on one CPU (``[drives] rt_cpu``); the C control loop is no
+  simulated-can`` took ~0.9 core of CPU and 89-98 % complete cycles. On one CPU a SCHED_FIFO thread runs until it
+  blocks, so the GIL is free whenever the next one is scheduled: 315-405 us of cyclic-thread CPU per cycle instead of
+  550-700, 99.7-100 % complete cycles. So they all run on one CPU (``[drives] rt_cpu``); the C control loop is no
   Python thread and keeps its own affinity (``--cpu``).
 
 Nothing here runs in a control tick: these are start-up calls (a few syscalls per thread).
