@@ -82,6 +82,11 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
     c->cfg = *cfg;
     /* until cspr_controller_reset seeds them, the held tensions are the (admissible) lower bounds */
     for (int i = 0; i < model->m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = model->t_min[i];
+    /* the divisions by constants of the tick, once */
+    for (int i = 0; i < model->m; ++i) c->inv_r[i] = 1.0 / model->r[i];
+    c->inv_dt = 1.0 / cfg->dt;
+    c->a_stretch = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
+    c->a_deriv = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
     c->alpha_prev = 1.0;
     return CSPR_OK;
 }
@@ -139,7 +144,7 @@ static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_r
                                                                     const cspr_pose_motion *pm, const double x[6],
                                                                     const double xd[6], const double xdd[6],
                                                                     double q[], double qd[], double qdd[], double W[],
-                                                                    const int m)
+                                                                    const double *inv_r_or_null, const int m)
 {
     const double *R = pm->R, *omega = pm->omega, *alpha = pm->alpha;
     int degenerate = 0;
@@ -155,7 +160,7 @@ static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_r
         degenerate |= !(L > 1e-9);
         /* two reciprocals a cable instead of seven divisions (u, L'' and the three transmission quotients): the
          * divisions sat on the tick's dependency chains; one rounding more per quotient (~1e-16 relative) */
-        const double inv_L = 1.0 / L, inv_r = 1.0 / md->r[i];
+        const double inv_L = 1.0 / L, inv_r = inv_r_or_null ? inv_r_or_null[i] : 1.0 / md->r[i];
         const double u0 = d0 * inv_L, u1 = d1 * inv_L, u2 = d2 * inv_L;
         /* omega x R b, alpha x R b, omega x (omega x R b) */
         const double w0 = omega[1] * rb2 - omega[2] * rb1, w1 = omega[2] * rb0 - omega[0] * rb2,
@@ -185,14 +190,15 @@ static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_r
     return degenerate ? CSPR_DEGENERATE_GEOMETRY : CSPR_OK;
 }
 
+/* inv_r: 1 / r_i if the caller keeps them (the controller), else NULL. */
 static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motion *pm, const double x[6],
                                const double xd[6], const double xdd[6], double q[], double qd[], double qdd[],
-                               double W[])
+                               double W[], const double *inv_r)
 {
     double W_scratch[6 * CSPR_MAX_CABLES];
     double *Wo = W ? W : W_scratch;
-    return (md->m == CSPR_DOF + 2) ? ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, CSPR_DOF + 2)
-                                   : ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, md->m);
+    return (md->m == CSPR_DOF + 2) ? ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, inv_r, CSPR_DOF + 2)
+                                   : ik_joint_m(md, pm, x, xd, xdd, q, qd, qdd, Wo, inv_r, md->m);
 }
 
 cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
@@ -200,7 +206,7 @@ cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const doub
 {
     cspr_pose_motion pm;
     cspr_pose_motion_eval(x, xd, xdd, &pm);
-    return ik_joint_pm(md, &pm, x, xd, xdd, q, qd, qdd, W);
+    return ik_joint_pm(md, &pm, x, xd, xdd, q, qd, qdd, W, NULL);
 }
 
 /* Motor torques for tensions t plus the winch feedforward (21) and the motor-side correction, clamped to the motor
@@ -310,7 +316,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     double W[6 * CSPR_MAX_CABLES];
     cspr_pose_motion pm; /* the trig of x_d, once for the IK and the inverse dynamics */
     cspr_pose_motion_eval(in->x_d, in->xd_d, in->xdd_d, &pm);
-    cspr_status st = ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W);
+    cspr_status st =
+        ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W, c->inv_r);
     cspr_qr_wt qr;
     if (st == CSPR_OK) st = cspr_qr_wt_factor(W, m, &qr);
     if (st != CSPR_OK) {
@@ -340,12 +347,12 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     ++c->tick;
     if (cfg->elasticity_ff) {
         /* the motors set the unstretched length l_u = EA l / (EA + t): wind in the stretch (smoothed) */
-        const double a_s = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
+        const double a_s = c->a_stretch;
         for (int i = 0; i < m; ++i) {
             c->t_stretch[i] += a_s * (c->t_ff[i] - c->t_stretch[i]);
             const double L = cspr_tx_length(md, i, out->q_d[i]);
             const double lu = md->cable_EA * L / (md->cable_EA + c->t_stretch[i]);
-            out->q_d[i] = cspr_tx_angle(md, i, lu);
+            out->q_d[i] = (md->l0[i] - lu) * c->inv_r[i]; /* eq. (16) inverted */
         }
     }
 
@@ -358,10 +365,10 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     cspr_qr_wt_lstsq_seminormal(&qr, W, y, out->dx); /* (W^T)+ y, within 1e-14 of the Householder solve */
 
     /* 4. Cartesian PID with anti-windup (clamped integrator, frozen on request or after a TD failure) */
-    const double a_f = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
+    const double a_f = c->a_deriv;
     double f_pid[6];
     for (int j = 0; j < 6; ++j) {
-        const double raw = c->have_prev ? (out->dx[j] - c->dx_prev[j]) / cfg->dt : 0.0;
+        const double raw = c->have_prev ? (out->dx[j] - c->dx_prev[j]) * c->inv_dt : 0.0;
         c->dx_dot[j] += a_f * (raw - c->dx_dot[j]);
         c->dx_prev[j] = out->dx[j];
         f_pid[j] = cfg->kp[j] * out->dx[j] + c->integral[j] + cfg->kd[j] * c->dx_dot[j];

@@ -82,6 +82,10 @@ typedef struct {
     double alpha_prev;            /* the TD's PID fraction of the previous tick (pid_scale; 1 after init, reset) */
     int have_prev;
     int64_t tick;                 /* steps since init */
+    /* constants of model and cfg, derived once at init (both are fixed after it but for the model's mass) */
+    double inv_r[CSPR_MAX_CABLES];/* 1 / r_i, the transmission's ratio [rad/m] */
+    double inv_dt;                /* 1 / dt [1/s] */
+    double a_stretch, a_deriv;    /* the stretch's and the derivative's first-order filter factors per tick */
 } cspr_controller;
 
 typedef struct {
