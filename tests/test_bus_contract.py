@@ -13,6 +13,7 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 from cspr import _core
@@ -515,6 +516,50 @@ def test_encode_refuses_nan_naming_the_field():
     assert (info.value.kind, info.value.path) == ("telemetry", "/tensions/commanded/2")
     with pytest.raises(bus.ContractError, match="cannot encode"):
         bus.encode({"x": object()})
+
+
+@pytest.mark.parametrize(
+    ("where", "value"),
+    [
+        ("a lone float", math.inf),
+        ("a float list", -math.inf),
+        ("a mixed list", math.nan),
+        ("a numpy array", math.nan),
+        ("a numpy scalar", math.inf),
+    ],
+)
+def test_encode_fast_path_still_refuses_every_non_finite_number(where: str, value: float):
+    """The msgspec encoder writes NaN as null: encode's own check must find it in every kind of container."""
+    msg = telemetry_example()
+    if where == "a lone float":
+        msg["td"]["margin_N"] = value
+        path = "/td/margin_N"
+    elif where == "a float list":
+        msg["cable_lengths"][5] = value
+        path = "/cable_lengths/5"
+    elif where == "a mixed list":
+        msg["x"] = [1, "a", value]
+        path = "/x/2"
+    elif where == "a numpy array":
+        msg["x"] = np.array([1.0, value])
+        path = "/x/1"
+    else:
+        msg["x"] = {"y": np.float64(value)}
+        path = "/x/y"
+    with pytest.raises(bus.ContractError) as info:
+        bus.encode(msg)
+    assert info.value.path == path, (where, info.value)
+
+
+def test_encode_fast_path_is_the_same_json():
+    """msgspec's output decodes to what json.dumps wrote (floats to the last bit), numpy values converted; a sum
+    that overflows (finite terms) is no error."""
+    msg = telemetry_example()
+    msg["x"] = {"arr": np.arange(3.0) / 7.0, "big": [1.7e308, 1.7e308], "t": (1, 2.5), "s": "é"}
+    out = bus.encode(msg)
+    ref = json.dumps(msg, default=lambda o: o.tolist() if hasattr(o, "tolist") else list(o), ensure_ascii=False)
+    assert json.loads(out) == json.loads(ref)
+    assert "é".encode() in out
 
 
 @pytest.mark.parametrize(

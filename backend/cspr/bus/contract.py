@@ -28,6 +28,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError, best_match
 from referencing import Registry, Resource
@@ -279,9 +280,53 @@ def _json_default(obj: object) -> object:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+#: msgspec's JSON encoder: the same compact UTF-8 JSON as ``json.dumps`` (the same shortest round-trip floats; exponents
+#: without "+" / leading zero, e.g. ``1e-7`` for ``1e-07``), ~15x faster on a telemetry message (bench_messages.py).
+#: It writes non-finite floats as ``null``, so :func:`encode` checks them first.
+_FAST_ENCODER = msgspec.json.Encoder(enc_hook=_json_default)
+
+
+def _all_finite(obj: object) -> bool:
+    """No NaN or infinity anywhere in a message (a fast test; :func:`_nonfinite` names the field). A list of floats is
+    tested through its sum (finite terms with a non-finite sum is an overflow: a false alarm, which the exact
+    check then clears)."""
+    t = type(obj)
+    if t is float:
+        return obj - obj == 0.0  # type: ignore[operator]  # NaN and +-inf give NaN
+    if t is dict:
+        for v in obj.values():  # type: ignore[attr-defined]
+            if not _all_finite(v):
+                return False
+        return True
+    if t is list or t is tuple:
+        if not obj:
+            return True
+        if type(obj[0]) is float:  # type: ignore[index]
+            try:
+                total = sum(obj)  # type: ignore[arg-type]
+            except TypeError:
+                pass  # mixed: element by element
+            else:
+                return total - total == 0.0
+        for v in obj:  # type: ignore[attr-defined]
+            if not _all_finite(v):
+                return False
+        return True
+    if t is int or t is str or t is bool or obj is None:
+        return True
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return _all_finite(obj.tolist())  # type: ignore[attr-defined]
+    return True  # other types: the encoder accepts or refuses them
+
+
 def encode(message: dict) -> bytes:
     """Compact UTF-8 JSON of a message (numpy arrays and scalars are converted to lists and numbers).
     NaN or infinity anywhere -> ContractError naming the field; other unserialisable values -> ContractError."""
+    if _all_finite(message):
+        try:
+            return _FAST_ENCODER.encode(message)
+        except (TypeError, msgspec.EncodeError):
+            pass  # what msgspec refuses (e.g. a non-string key), json.dumps decides below, as it always did
     try:
         text = json.dumps(message, separators=(",", ":"), ensure_ascii=False, allow_nan=False, default=_json_default)
     except ValueError:
