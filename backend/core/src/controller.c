@@ -291,6 +291,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     const cspr_controller_config *cfg = &c->cfg;
     const int m = md->m;
     out->faults = 0;
+    out->R_d_valid = 0;
     out->td_status = CSPR_OK;
     out->n_vertices = 0;
     /* the motor-side share is only computed when the PID is scaled down: zero otherwise */
@@ -316,6 +317,8 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     double W[6 * CSPR_MAX_CABLES];
     cspr_pose_motion pm; /* the trig of x_d, once for the IK and the inverse dynamics */
     cspr_pose_motion_eval(in->x_d, in->xd_d, in->xdd_d, &pm);
+    memcpy(out->R_d, pm.R, sizeof out->R_d); /* for the caller's orientation error (no second trig) */
+    out->R_d_valid = 1;
     cspr_status st =
         ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W, c->inv_r);
     cspr_qr_wt qr;

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "minmax.h"
+#include "rotation.h"
 
 static const char *const DRIVE_FAULT_NAMES[CSPR_DRIVE_FAULT_COUNT] = {"stale", "drive", "comm"};
 
@@ -43,6 +44,7 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     if (d->cached_at != d->writes + 1) {
         cspr_plant_encoders(p, d->cached_q);
         cspr_plant_pose(p, d->cached_pose, d->cached_pose_rate);
+        quat_to_matrix(p->quat, d->cached_R);
         d->cached_at = d->writes + 1;
     }
     memcpy(out->q, d->cached_q, sizeof(double) * (size_t)m);
@@ -55,6 +57,8 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     out->pose_valid = 1;
     memcpy(out->pose, d->cached_pose, sizeof out->pose);
     memcpy(out->pose_rate, d->cached_pose_rate, sizeof out->pose_rate);
+    out->rotation_valid = 1;
+    memcpy(out->rotation, d->cached_R, sizeof out->rotation);
     out->length_valid = 1;
     memcpy(out->length, p->length, sizeof(double) * (size_t)m);
     out->slack_mask = p->slack_mask;

@@ -72,6 +72,11 @@ double cspr_orientation_cos(const double a[3], const double b[3])
     double Ra[9], Rb[9];
     cspr_rotation_xyz(a[0], a[1], a[2], Ra);
     cspr_rotation_xyz(b[0], b[1], b[2], Rb);
+    return cspr_rotation_cos(Ra, Rb);
+}
+
+double cspr_rotation_cos(const double Ra[9], const double Rb[9])
+{
     double tr = 0.0; /* trace(Ra^T Rb) */
     for (int i = 0; i < 9; ++i) tr += Ra[i] * Rb[i];
     double c = 0.5 * (tr - 1.0);

@@ -132,7 +132,8 @@ static void test_step_reactions(void)
 
 /* The step reuses the desired state it evaluated at the end of the previous tick, and takes acos of the orientation
  * error only on a new smallest cosine: every logged x_d, xd_d, xdd_d is a fresh evaluation at that tick's sigma and
- * rate, and err_ori_max is the largest per-tick error, bit for bit, also across a new trajectory. */
+ * rate, err_ori the error between the logged poses (to 1e-8 rad: it comes from the rotation matrices), and
+ * err_ori_max is the largest per-tick error, bit for bit, also across a new trajectory. */
 static void test_step_reuse_is_exact(void)
 {
     cspr_robot_model md;
@@ -148,7 +149,7 @@ static void test_step_reuse_is_exact(void)
     cspr_sim *s = malloc(sizeof *s);
     CHECK(cspr_sim_init(s, &md, &cc, &md, &sc, &tr) == CSPR_OK, "sim init");
     cspr_sim_start(s);
-    double ori_max = 0.0;
+    double ori_max = 0.0, ori_dev = 0.0;
     int exact = 1, ticks = 0;
     for (int pass = 0; pass < 2; ++pass) {
         for (int k = 0; k < 6000 && !cspr_sim_finished(s); ++k, ++ticks) {
@@ -161,7 +162,11 @@ static void test_step_reuse_is_exact(void)
                 exact &= smp.x_d[j] == x[j] && smp.xd_d[j] == v[j] * rate;
                 exact &= smp.xdd_d[j] == a[j] * rate * rate + v[j] * rate_dot;
             }
-            exact &= smp.err_ori == cspr_orientation_error(smp.x_d + 3, smp.x + 3);
+            /* the step takes the error from the rotation matrices (the controller's R(x_d), the plant's R), not
+             * from the Euler angles again: the same angle up to their rounding (acos near 1 magnifies it) */
+            const double ori_euler = cspr_orientation_error(smp.x_d + 3, smp.x + 3);
+            exact &= fabs(smp.err_ori - ori_euler) <= 1e-8; /* measured: 4e-10 */
+            ori_dev = fmax(ori_dev, fabs(smp.err_ori - ori_euler));
             ori_max = fmax(ori_max, smp.err_ori);
         }
         /* a new trajectory back to the start: the reused state must not outlive the old one */
@@ -170,7 +175,8 @@ static void test_step_reuse_is_exact(void)
         CHECK(pass == 1 || cspr_sim_load(s, &tr) == CSPR_OK, "load the way back");
         cspr_sim_start(s);
     }
-    CHECK(exact, "%d ticks: logged desired states fresh evaluations, err_ori the supervisor's", ticks);
+    CHECK(exact, "%d ticks: logged desired states fresh evaluations, err_ori the supervisor's (within %.3g rad)",
+          ticks, ori_dev);
     CHECK(ori_max > 1e-5 && s->stats.err_ori_max == ori_max, "err_ori_max %.17g rad is the largest tick's %.17g rad",
           s->stats.err_ori_max, ori_max);
     free(s);

@@ -103,6 +103,8 @@ typedef struct {
     double q_d[CSPR_MAX_CABLES], qd_d[CSPR_MAX_CABLES], qdd_d[CSPR_MAX_CABLES]; /* [rad, rad/s, rad/s^2] */
     double dq[CSPR_MAX_CABLES];           /* joint error q_d - q_meas [rad] */
     double x_eval[6];                     /* pose at which W was evaluated [m, rad] */
+    double R_d[9];                        /* rotation matrix of x_d (row-major), if R_d_valid */
+    int R_d_valid;                        /* 1: the step got as far as evaluating x_d */
     int td_status;                        /* status of the first TD call */
     double pid_scale;                     /* fraction of the PID wrench in f (1; < 1 under the failure policy) */
     double motor_side[CSPR_MAX_CABLES];   /* torque of the PID remainder applied outside the TD [N m] (0 unless

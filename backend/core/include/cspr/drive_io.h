@@ -37,6 +37,8 @@ typedef struct {
     /* what only a simulation (or an external pose sensor) knows; for supervision and logs, never for control */
     int pose_valid;                     /* 1: pose / pose_rate hold the platform's actual state */
     double pose[6], pose_rate[6];       /* [m, rad], [m/s, rad/s] (Euler rates) */
+    int rotation_valid;                 /* 1: rotation holds the platform's rotation matrix (the pose's, unrounded) */
+    double rotation[9];                 /* R, row-major, as the simulation integrates it (no Euler round trip) */
     int length_valid;                   /* 1: length[] holds the geometric cable lengths */
     double length[CSPR_MAX_CABLES];     /* [m] */
     int slack_mask;                     /* bit i: cable i slack (simulation) */

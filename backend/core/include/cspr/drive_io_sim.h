@@ -19,7 +19,7 @@ typedef struct {
      * for the writes count it was computed at: the control step reads the same state twice (after its write, for
      * the supervisor, and at the next tick's start) and only a write changes it */
     int64_t cached_at;      /* writes + 1 when the cache below is valid, 0: none */
-    double cached_q[CSPR_MAX_CABLES], cached_pose[6], cached_pose_rate[6];
+    double cached_q[CSPR_MAX_CABLES], cached_pose[6], cached_pose_rate[6], cached_R[9];
 } cspr_drive_io_sim;
 
 /* The plant at rest at pose x0 [m, rad] holding tensions t0 [N] (cspr_plant_init), stepped by dt [s] per write. */

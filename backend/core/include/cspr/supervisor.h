@@ -69,4 +69,7 @@ double cspr_orientation_error(const double a[3], const double b[3]);
 /* Its cosine, clamped to [-1, 1]: cspr_orientation_error(a, b) == acos(cspr_orientation_cos(a, b)) exactly. */
 double cspr_orientation_cos(const double a[3], const double b[3]);
 
+/* The same cosine from the two rotation matrices (row-major): (trace(Ra^T Rb) - 1) / 2, clamped to [-1, 1]. */
+double cspr_rotation_cos(const double Ra[9], const double Rb[9]);
+
 #endif
