@@ -11,6 +11,8 @@
 #include "minmax.h"
 #include "monotonic_clock.h"
 #include "pose_motion.h"
+#include "simd_v2.h"
+#include "controller_internal.h"
 #include "td_internal.h"
 #include "vec3.h"
 
@@ -83,7 +85,10 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
     /* until cspr_controller_reset seeds them, the held tensions are the (admissible) lower bounds */
     for (int i = 0; i < model->m; ++i) c->t_last[i] = c->t_stretch[i] = c->t_ff[i] = model->t_min[i];
     /* the divisions by constants of the tick, once */
-    for (int i = 0; i < model->m; ++i) c->inv_r[i] = 1.0 / model->r[i];
+    for (int i = 0; i < model->m; ++i) {
+        c->inv_r[i] = 1.0 / model->r[i];
+        for (int j = 0; j < 3; ++j) c->geo_a[j][i] = model->a[i][j], c->geo_b[j][i] = model->b[i][j];
+    }
     c->inv_dt = 1.0 / cfg->dt;
     c->a_stretch = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
     c->a_deriv = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
@@ -190,6 +195,57 @@ static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_r
     return degenerate ? CSPR_DEGENERATE_GEOMETRY : CSPR_OK;
 }
 
+/* The same for m = 8, two cables a vector (simd_v2.h: each lane the scalar loop's operations in its order, so the
+ * results are the scalar loop's bit for bit), on the controller's geometry by coordinate. */
+static cspr_status ik_joint_v2_m8(const double geo_a[3][CSPR_MAX_CABLES], const double geo_b[3][CSPR_MAX_CABLES],
+                                  const double *l0, const double *inv_r_all, const cspr_pose_motion *pm,
+                                  const double x[6], const double xd[6], const double xdd[6], double q[], double qd[],
+                                  double qdd[], double W[])
+{
+    enum { M = CSPR_DOF + 2 };
+    const double *R = pm->R, *om = pm->omega, *al = pm->alpha;
+    const cspr_v2 R0 = v2_splat(R[0]), R1 = v2_splat(R[1]), R2 = v2_splat(R[2]), R3 = v2_splat(R[3]),
+                  R4 = v2_splat(R[4]), R5 = v2_splat(R[5]), R6 = v2_splat(R[6]), R7 = v2_splat(R[7]),
+                  R8 = v2_splat(R[8]);
+    const cspr_v2 o0 = v2_splat(om[0]), o1 = v2_splat(om[1]), o2 = v2_splat(om[2]);
+    const cspr_v2 a0s = v2_splat(al[0]), a1s = v2_splat(al[1]), a2s = v2_splat(al[2]);
+    const cspr_v2 x0 = v2_splat(x[0]), x1 = v2_splat(x[1]), x2 = v2_splat(x[2]);
+    const cspr_v2 v0 = v2_splat(xd[0]), v1 = v2_splat(xd[1]), v2 = v2_splat(xd[2]);
+    const cspr_v2 ac0 = v2_splat(xdd[0]), ac1 = v2_splat(xdd[1]), ac2 = v2_splat(xdd[2]);
+    const cspr_v2 one = v2_splat(1.0);
+    int degenerate = 0;
+    for (int i = 0; i < M; i += 2) {
+        const cspr_v2 b0 = v2_load(&geo_b[0][i]), b1 = v2_load(&geo_b[1][i]), b2 = v2_load(&geo_b[2][i]);
+        const cspr_v2 rb0 = R0 * b0 + R1 * b1 + R2 * b2;
+        const cspr_v2 rb1 = R3 * b0 + R4 * b1 + R5 * b2;
+        const cspr_v2 rb2 = R6 * b0 + R7 * b1 + R8 * b2;
+        const cspr_v2 d0 = v2_load(&geo_a[0][i]) - (x0 + rb0), d1 = v2_load(&geo_a[1][i]) - (x1 + rb1),
+                      d2 = v2_load(&geo_a[2][i]) - (x2 + rb2);
+        const cspr_v2 L = v2_sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+        degenerate |= !(L[0] > 1e-9) | !(L[1] > 1e-9);
+        const cspr_v2 inv_L = one / L, inv_r = v2_load(&inv_r_all[i]);
+        const cspr_v2 u0 = d0 * inv_L, u1 = d1 * inv_L, u2 = d2 * inv_L;
+        const cspr_v2 w0 = o1 * rb2 - o2 * rb1, w1 = o2 * rb0 - o0 * rb2, w2 = o0 * rb1 - o1 * rb0;
+        const cspr_v2 t10 = a1s * rb2 - a2s * rb1, t11 = a2s * rb0 - a0s * rb2, t12 = a0s * rb1 - a1s * rb0;
+        const cspr_v2 t20 = o1 * w2 - o2 * w1, t21 = o2 * w0 - o0 * w2, t22 = o0 * w1 - o1 * w0;
+        const cspr_v2 sd0 = v0 + w0, sd1 = v1 + w1, sd2 = v2 + w2;
+        const cspr_v2 sdd0 = ac0 + t10 + t20, sdd1 = ac1 + t11 + t21, sdd2 = ac2 + t12 + t22;
+        const cspr_v2 us = u0 * sd0 + u1 * sd1 + u2 * sd2;
+        const cspr_v2 Ld = -us;
+        const cspr_v2 Ldd = ((sd0 * sd0 + sd1 * sd1 + sd2 * sd2) - us * us) * inv_L - (u0 * sdd0 + u1 * sdd1 + u2 * sdd2);
+        v2_store(&q[i], (v2_load(&l0[i]) - L) * inv_r);
+        v2_store(&qd[i], -Ld * inv_r);
+        v2_store(&qdd[i], -Ldd * inv_r);
+        v2_store(&W[0 * M + i], u0);
+        v2_store(&W[1 * M + i], u1);
+        v2_store(&W[2 * M + i], u2);
+        v2_store(&W[3 * M + i], rb1 * u2 - rb2 * u1);
+        v2_store(&W[4 * M + i], rb2 * u0 - rb0 * u2);
+        v2_store(&W[5 * M + i], rb0 * u1 - rb1 * u0);
+    }
+    return degenerate ? CSPR_DEGENERATE_GEOMETRY : CSPR_OK;
+}
+
 /* inv_r: 1 / r_i if the caller keeps them (the controller), else NULL. */
 static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motion *pm, const double x[6],
                                const double xd[6], const double xdd[6], double q[], double qd[], double qdd[],
@@ -203,6 +259,22 @@ static cspr_status ik_joint_pm(const cspr_robot_model *md, const cspr_pose_motio
 
 cspr_status cspr_inverse_kinematics_joint(const cspr_robot_model *md, const double x[6], const double xd[6],
                                           const double xdd[6], double q[], double qd[], double qdd[], double W[])
+{
+    cspr_pose_motion pm;
+    cspr_pose_motion_eval(x, xd, xdd, &pm);
+    if (md->m != CSPR_DOF + 2) return ik_joint_pm(md, &pm, x, xd, xdd, q, qd, qdd, W, NULL);
+    /* m = 8: the controller's vector loop on the geometry by coordinate (the same numbers as the scalar loop) */
+    double geo_a[3][CSPR_MAX_CABLES], geo_b[3][CSPR_MAX_CABLES], inv_r[CSPR_MAX_CABLES], W_scratch[6 * CSPR_MAX_CABLES];
+    for (int i = 0; i < CSPR_DOF + 2; ++i) {
+        inv_r[i] = 1.0 / md->r[i];
+        for (int j = 0; j < 3; ++j) geo_a[j][i] = md->a[i][j], geo_b[j][i] = md->b[i][j];
+    }
+    return ik_joint_v2_m8(geo_a, geo_b, md->l0, inv_r, &pm, x, xd, xdd, q, qd, qdd, W ? W : W_scratch);
+}
+
+cspr_status cspr_inverse_kinematics_joint_scalar(const cspr_robot_model *md, const double x[6], const double xd[6],
+                                                 const double xdd[6], double q[], double qd[], double qdd[],
+                                                 double W[])
 {
     cspr_pose_motion pm;
     cspr_pose_motion_eval(x, xd, xdd, &pm);
@@ -319,8 +391,11 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     cspr_pose_motion_eval(in->x_d, in->xd_d, in->xdd_d, &pm);
     memcpy(out->R_d, pm.R, sizeof out->R_d); /* for the caller's orientation error (no second trig) */
     out->R_d_valid = 1;
-    cspr_status st =
-        ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W, c->inv_r);
+    cspr_status st = (m == CSPR_DOF + 2)
+                         ? ik_joint_v2_m8(c->geo_a, c->geo_b, md->l0, c->inv_r, &pm, in->x_d, in->xd_d, in->xdd_d,
+                                          out->q_d, out->qd_d, out->qdd_d, W)
+                         : ik_joint_pm(md, &pm, in->x_d, in->xd_d, in->xdd_d, out->q_d, out->qd_d, out->qdd_d, W,
+                                       c->inv_r);
     cspr_qr_wt qr;
     if (st == CSPR_OK) st = cspr_qr_wt_factor(W, m, &qr);
     if (st != CSPR_OK) {

@@ -14,6 +14,7 @@
 #include <time.h>
 
 #define TEST_RNG_SEED 0x2545F4914F6CDD1Dull
+#include "controller_internal.h"
 #include "test_support.h"
 #include "cspr/controller.h"
 #include "cspr/dynamics.h"
@@ -508,9 +509,25 @@ static void test_joint_ik(void)
     printf("joint IK: W %.2g, q %.2g m, qd FD %.2g m/s, qdd FD %.2g m/s^2, W^T map %.2g m/s\n", worst_W, worst_q,
            worst_qd, worst_qdd, worst_map);
 
+    /* m = 8 runs two cables a vector: bit for bit the scalar loop, over the workspace and its rotations */
+    int same = 1;
+    for (int k = 0; k < 20000; ++k) {
+        const double x[6] = {uniform(-5, 5), uniform(-3.5, 3.5), uniform(0.5, 4), uniform(-0.4, 0.4),
+                             uniform(-0.4, 0.4), uniform(-0.4, 0.4)};
+        double xd[6], xdd[6], q1[8], qd1[8], qdd1[8], W1[48], q2[8], qd2[8], qdd2[8], W2[48];
+        for (int j = 0; j < 6; ++j) xd[j] = uniform(-1, 1), xdd[j] = uniform(-2, 2);
+        const cspr_status s1 = cspr_inverse_kinematics_joint(&md, x, xd, xdd, q1, qd1, qdd1, W1);
+        const cspr_status s2 = cspr_inverse_kinematics_joint_scalar(&md, x, xd, xdd, q2, qd2, qdd2, W2);
+        same &= s1 == s2 && !memcmp(q1, q2, sizeof q1) && !memcmp(qd1, qd2, sizeof qd1) &&
+                !memcmp(qdd1, qdd2, sizeof qdd1) && !memcmp(W1, W2, sizeof W1);
+    }
+    CHECK(same, "the vector IK (m = 8) is the scalar one bit for bit");
+
     /* a cable of zero length: degenerate */
     double x[6] = {COGIRO_A[0][0] - COGIRO_B[0][0], COGIRO_A[0][1] - COGIRO_B[0][1], COGIRO_A[0][2] - COGIRO_B[0][2], 0, 0, 0}, z[6] = {0}, q[8], qd[8], qdd[8];
     CHECK(cspr_inverse_kinematics_joint(&md, x, z, z, q, qd, qdd, NULL) == CSPR_DEGENERATE_GEOMETRY, "zero length");
+    CHECK(cspr_inverse_kinematics_joint_scalar(&md, x, z, z, q, qd, qdd, NULL) == CSPR_DEGENERATE_GEOMETRY,
+          "zero length (scalar)");
 }
 
 /* ==== 5. plant ================================================================================================= */
