@@ -9,6 +9,7 @@
 #include "cspr/transmission.h"
 #include "minmax.h"
 #include "rotation.h"
+#include "simd_v2.h"
 #include "vec3.h"
 
 cspr_status cspr_plant_init(cspr_plant *p, const cspr_robot_model *model, const double x0[6], const double t0[],
@@ -21,6 +22,8 @@ cspr_status cspr_plant_init(cspr_plant *p, const cspr_robot_model *model, const 
         if (!isfinite(x0[i])) return CSPR_INVALID_INPUT;
     memset(p, 0, sizeof *p);
     p->model = *model;
+    for (int i = 0; i < model->m; ++i)
+        for (int j = 0; j < 3; ++j) p->geo_a[j][i] = model->a[i][j], p->geo_b[j][i] = model->b[i][j];
     /* the inverse of the body-frame inertia, once: each substep then rotates vectors instead of rotating the tensor
      * and solving a 3 x 3 system (a chain of three square roots and nine divisions) */
     for (int c = 0; c < 3; ++c) {
@@ -49,18 +52,13 @@ cspr_status cspr_plant_init(cspr_plant *p, const cspr_robot_model *model, const 
     return CSPR_OK;
 }
 
-static void substep(cspr_plant *p, const double *torque, double dt)
+/* The cables' forces on the platform at its current state: tensions and lengths per cable, the total force F [N]
+ * and moment about the COM tau [N m], the slack mask. P, vP: the reference point and its velocity. */
+static void cable_forces_scalar(cspr_plant *p, const double R[9], const double P[3], const double vP[3], double F[3],
+                                double tau[3], int *slack_out)
 {
     const cspr_robot_model *md = &p->model;
     const int m = md->m;
-    double R[9], rc[3], P[3], vP[3], wrc[3];
-    quat_to_matrix(p->quat, R);
-    mat3_vec(R, md->com, rc);
-    cross3(p->omega, rc, wrc);
-    for (int j = 0; j < 3; ++j) {
-        P[j] = p->pc[j] - rc[j];  /* platform reference point */
-        vP[j] = p->vc[j] - wrc[j]; /* its velocity: v_c + omega x (P - c) */
-    }
     /* The cable loop in named scalars, not 3-arrays: the same operations in the same order (bit-identical), but the
      * compiler no longer packs half-written stack arrays into vector loads (store-forwarding stalls that cost more
      * than the arithmetic). */
@@ -110,7 +108,91 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         tau1 += arm2 * fi0 - arm0 * fi2;
         tau2 += arm0 * fi1 - arm1 * fi0;
     }
-    const double F[3] = {F0, F1, F2}, tau[3] = {tau0, tau1, tau2};
+    F[0] = F0, F[1] = F1, F[2] = F2, tau[0] = tau0, tau[1] = tau1, tau[2] = tau2;
+    *slack_out = slack;
+}
+
+/* The same for m = 8, two cables a vector (simd_v2.h): each lane does the scalar loop's operations in its order, and
+ * the sums over the cables are taken cable by cable in the scalar order, so the results are bit for bit the scalar
+ * loop's (backend/core/tests/test_control.c). */
+static void cable_forces_v2_m8(cspr_plant *p, const double R[9], const double P[3], const double vP[3], double F[3],
+                               double tau[3], int *slack_out)
+{
+    enum { M = CSPR_DOF + 2 };
+    const cspr_robot_model *md = &p->model;
+    const cspr_v2 R0 = v2_splat(R[0]), R1 = v2_splat(R[1]), R2 = v2_splat(R[2]), R3 = v2_splat(R[3]),
+                  R4 = v2_splat(R[4]), R5 = v2_splat(R[5]), R6 = v2_splat(R[6]), R7 = v2_splat(R[7]),
+                  R8 = v2_splat(R[8]);
+    const cspr_v2 w0 = v2_splat(p->omega[0]), w1 = v2_splat(p->omega[1]), w2 = v2_splat(p->omega[2]);
+    const cspr_v2 P0 = v2_splat(P[0]), P1 = v2_splat(P[1]), P2 = v2_splat(P[2]);
+    const cspr_v2 vP0 = v2_splat(vP[0]), vP1 = v2_splat(vP[1]), vP2 = v2_splat(vP[2]);
+    const cspr_v2 pc0 = v2_splat(p->pc[0]), pc1 = v2_splat(p->pc[1]), pc2 = v2_splat(p->pc[2]);
+    const cspr_v2 EA = v2_splat(md->cable_EA), Mv = v2_splat(md->mass);
+    const cspr_v2 zeta2 = v2_splat(2.0 * md->cable_damping_ratio);
+    const cspr_v2 inv_m = v2_splat(1.0 / M), zero = v2_splat(0.0), one = v2_splat(1.0); /* 1 / 8: exact */
+    double F0 = 0.0, F1 = 0.0, F2 = 0.0, tau0 = 0.0, tau1 = 0.0, tau2 = 0.0;
+    int slack = 0;
+    for (int i = 0; i < M; i += 2) {
+        const cspr_v2 b0 = v2_load(&p->geo_b[0][i]), b1 = v2_load(&p->geo_b[1][i]), b2 = v2_load(&p->geo_b[2][i]);
+        const cspr_v2 rb0 = R0 * b0 + R1 * b1 + R2 * b2;
+        const cspr_v2 rb1 = R3 * b0 + R4 * b1 + R5 * b2;
+        const cspr_v2 rb2 = R6 * b0 + R7 * b1 + R8 * b2;
+        const cspr_v2 wr0 = w1 * rb2 - w2 * rb1, wr1 = w2 * rb0 - w0 * rb2, wr2 = w0 * rb1 - w1 * rb0;
+        const cspr_v2 s0 = P0 + rb0, s1 = P1 + rb1, s2 = P2 + rb2;
+        const cspr_v2 d0 = v2_load(&p->geo_a[0][i]) - s0, d1 = v2_load(&p->geo_a[1][i]) - s1,
+                      d2 = v2_load(&p->geo_a[2][i]) - s2;
+        const cspr_v2 vs0 = vP0 + wr0, vs1 = vP1 + wr1, vs2 = vP2 + wr2;
+        const cspr_v2 L = v2_sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+        const cspr_v2 inv_L = one / L;
+        const cspr_v2 u0 = d0 * inv_L, u1 = d1 * inv_L, u2 = d2 * inv_L;
+        const cspr_v2 Ldot = -(u0 * vs0 + u1 * vs1 + u2 * vs2);
+        const cspr_v2 r = v2_load(&md->r[i]);
+        const cspr_v2 lu = v2_load(&md->l0[i]) - r * v2_load(&p->q[i]); /* unstretched length [m] (16) */
+        const cspr_v2 lud = -r * v2_load(&p->qd[i]);
+        /* taut lanes: k (L - lu) + c (L' - lu'), never pushing; the others 0 (their k, c may be NaN: not taken) */
+        const cspr_v2 k = EA / lu;
+        const cspr_v2 c = zeta2 * v2_sqrt(k * Mv * inv_m);
+        const cspr_v2 raw = k * (L - lu) + c * (Ldot - lud);
+        const cspr_v2 t = v2_select((lu > zero) & (L > lu) & (raw > zero), raw, zero);
+        slack |= (t[0] == 0.0) << i | (t[1] == 0.0) << (i + 1);
+        v2_store(&p->tension[i], t);
+        v2_store(&p->length[i], L);
+        const cspr_v2 fi0 = t * u0, fi1 = t * u1, fi2 = t * u2;
+        /* moment about the COM: (s - c) x f_i */
+        const cspr_v2 arm0 = s0 - pc0, arm1 = s1 - pc1, arm2 = s2 - pc2;
+        const cspr_v2 m0 = arm1 * fi2 - arm2 * fi1, m1 = arm2 * fi0 - arm0 * fi2, m2 = arm0 * fi1 - arm1 * fi0;
+        for (int l = 0; l < 2; ++l) { /* cable i, then i + 1: the scalar loop's order of the sums */
+            F0 += fi0[l];
+            F1 += fi1[l];
+            F2 += fi2[l];
+            tau0 += m0[l];
+            tau1 += m1[l];
+            tau2 += m2[l];
+        }
+    }
+    F[0] = F0, F[1] = F1, F[2] = F2, tau[0] = tau0, tau[1] = tau1, tau[2] = tau2;
+    *slack_out = slack;
+}
+
+static void substep(cspr_plant *p, const double *torque, double dt)
+{
+    const cspr_robot_model *md = &p->model;
+    const int m = md->m;
+    double R[9], rc[3], P[3], vP[3], wrc[3];
+    quat_to_matrix(p->quat, R);
+    mat3_vec(R, md->com, rc);
+    cross3(p->omega, rc, wrc);
+    for (int j = 0; j < 3; ++j) {
+        P[j] = p->pc[j] - rc[j];  /* platform reference point */
+        vP[j] = p->vc[j] - wrc[j]; /* its velocity: v_c + omega x (P - c) */
+    }
+    const double M = md->mass;
+    double F[3], tau[3];
+    int slack = 0;
+    if (m == CSPR_DOF + 2 && !p->scalar_cables)
+        cable_forces_v2_m8(p, R, P, vP, F, tau, &slack);
+    else
+        cable_forces_scalar(p, R, P, vP, F, tau, &slack);
     p->slack_mask = slack;
     if (slack) ++p->slack_events;
     /* platform: semi-implicit Euler (velocities first, then positions with the new velocities) */

@@ -22,4 +22,13 @@ static inline cspr_v2 v2_splat(double s) { return (cspr_v2){s, s}; }
 
 static inline cspr_v2 v2_sqrt(cspr_v2 x) { return (cspr_v2){sqrt(x[0]), sqrt(x[1])}; }
 
+/* A comparison of two cspr_v2 gives this: all ones (true) or zero per lane. */
+typedef long long cspr_v2_mask __attribute__((vector_size(16)));
+
+/* mask ? a : b, lane by lane */
+static inline cspr_v2 v2_select(cspr_v2_mask mask, cspr_v2 a, cspr_v2 b)
+{
+    return (cspr_v2)((mask & (cspr_v2_mask)a) | (~mask & (cspr_v2_mask)b));
+}
+
 #endif

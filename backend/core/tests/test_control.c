@@ -702,6 +702,38 @@ static void test_plant_slack(void)
            (first_slack + 1) * dt * 1e3, p.qd[0], p.tension[0], dpos, dang, max_speed, p.slack_events);
 }
 
+/* The m = 8 cable loop runs two cables a vector: the same plant, its state bit for bit the scalar loop's, over 4 s
+ * of torques that wind and unwind every cable, the first second with motor 0 unwinding its cable into slack. */
+static void test_plant_vector_is_scalar(void)
+{
+    cspr_robot_model md;
+    cogiro_model(&md);
+    double t0[8], torque[8];
+    static_td(&md, HOME, t0);
+    cspr_plant pv, ps;
+    CHECK(cspr_plant_init(&pv, &md, HOME, t0, 2) == CSPR_OK, "init");
+    ps = pv;
+    ps.scalar_cables = 1;
+    int same = 1, slack_seen = 0;
+    for (int k = 0; k < 8000; ++k) {
+        for (int i = 0; i < 8; ++i) {
+            const double wobble = 1.0 + 0.3 * sin(0.004 * k + i); /* +-30 % of the static torque */
+            /* motor 0 driven to unwind for 1 s (its cable goes slack), then all back near the static torques */
+            torque[i] = (k < 2000 && i == 0) ? -0.5 * md.r[0] * t0[0] : md.r[i] * t0[i] * wobble;
+        }
+        cspr_plant_step(&pv, torque, 5e-4);
+        cspr_plant_step(&ps, torque, 5e-4);
+        slack_seen |= pv.slack_mask != 0;
+        same &= !memcmp(pv.pc, ps.pc, sizeof pv.pc) && !memcmp(pv.vc, ps.vc, sizeof pv.vc) &&
+                !memcmp(pv.quat, ps.quat, sizeof pv.quat) && !memcmp(pv.omega, ps.omega, sizeof pv.omega) &&
+                !memcmp(pv.q, ps.q, sizeof pv.q) && !memcmp(pv.qd, ps.qd, sizeof pv.qd) &&
+                !memcmp(pv.tension, ps.tension, sizeof pv.tension) &&
+                !memcmp(pv.length, ps.length, sizeof pv.length) && pv.slack_mask == ps.slack_mask;
+    }
+    CHECK(same, "the vector cable loop (m = 8) is the scalar one bit for bit");
+    CHECK(slack_seen && plant_finite(&pv), "the run went through slack cables, its state finite");
+}
+
 static void test_plant_stiction(void)
 {
     cspr_robot_model md;
@@ -1319,6 +1351,7 @@ int main(int argc, char **argv)
     test_plant_static_hold();
     test_plant_conservative();
     test_plant_slack();
+    test_plant_vector_is_scalar();
     test_plant_stiction();
     test_plant_encoders();
     test_plant_bad_input();

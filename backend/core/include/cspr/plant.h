@@ -33,6 +33,9 @@ typedef struct {
     int slack_mask;                  /* bit i: cable i slack at the last substep */
     int slack_events;                /* substeps with at least one slack cable since init */
     int brake;                       /* 1: winch brakes engaged (e-stop): motor angles held, torques ignored */
+    double geo_a[3][CSPR_MAX_CABLES], geo_b[3][CSPR_MAX_CABLES]; /* model.a, model.b by coordinate [m] (init):
+                                                                  * the m = 8 substep loads two cables a vector */
+    int scalar_cables;               /* 1: the cable loop one cable at a time (the vector loop's reference, tests) */
     double inertia_inv_body[9];      /* model.inertia_com^-1 in the platform frame [1/(kg m^2)], from init (a payload
                                       * changes the mass, not this) */
 } cspr_plant;
