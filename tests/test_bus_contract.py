@@ -22,6 +22,8 @@ from cspr.bus import zenoh_config
 from cspr.bus.zenoh_config import DEFAULT_LISTEN, BusConfig, BusError, check_endpoint, open_session
 from cspr.settings import DEFAULT_SCHEMAS_DIR, Settings, get_settings
 from cspr.tension_distribution import METHODS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
 SCHEMA_DIR = DEFAULT_SCHEMAS_DIR / "bus" / "v1"
@@ -854,3 +856,32 @@ def test_settings_of_the_link_loss(clean_env):
     clean_env.setenv("CSPR_CORE_LINK_TIMEOUT_S", "0")
     with pytest.raises(ValueError):
         Settings()
+
+
+_ID_TEXT = st.one_of(
+    st.text(max_size=70),
+    st.text(alphabet="abz09_-", min_size=1, max_size=66),
+    st.sampled_from(["", "cogiro-1", "Cogiro", "-x", "a" * 63, "a" * 64, "r\x7f", "r\n", "é", "\u2028"]),
+)
+_VALUE = st.one_of(st.none(), st.integers(), st.floats(allow_nan=False), st.booleans(), _ID_TEXT, st.lists(st.none()))
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    verb=st.sampled_from(["start", "pause", "resume", "abort", "estop", "reset"]),
+    fields=st.dictionaries(
+        st.sampled_from(["schema", "robot_id", "request_id", "payload_kg", "x"]), _VALUE, max_size=4
+    ),
+    right_schema=st.booleans(),
+)
+def test_simple_command_fast_path_accepts_only_what_the_schema_accepts(verb: str, fields: dict, right_schema: bool):
+    """parse_command skips jsonschema for the field-less commands when its own check says valid: that check must
+    never accept a message the schema refuses (and it does accept the ordinary valid ones)."""
+    kind = f"command.{verb}"
+    if right_schema and "schema" in fields:
+        fields["schema"] = bus.schema_name(kind)
+    if bus._simple_command_valid(kind, fields):
+        bus.validate(kind, fields)  # raises if the fast path was wrong
+    valid = {"schema": bus.schema_name(kind), "robot_id": "cogiro-1", "request_id": "r-1"}
+    assert bus._simple_command(kind) and bus._simple_command_valid(kind, valid)
+    assert bus.parse_command("cogiro-1", verb, json.dumps(valid).encode())["request_id"] == "r-1"

@@ -611,6 +611,33 @@ def _empty(payload: object) -> bool:
     return to_bytes is not None and not to_bytes().strip()
 
 
+#: The command kinds whose schema has only the optional schema, robot_id and request_id fields (start, pause, ...).
+_SIMPLE_COMMAND_FIELDS = frozenset({"schema", "robot_id", "request_id"})
+#: common.schema.json's request_id: 1 to 64 characters, no control character.
+_REQUEST_ID = re.compile(r"[^\x00-\x1f\x7f]{1,64}")
+
+
+@functools.cache
+def _simple_command(kind: str) -> bool:
+    s = schema(kind)
+    return set(s["properties"]) == _SIMPLE_COMMAND_FIELDS and not s.get("required") and not s["additionalProperties"]
+
+
+def _simple_command_valid(kind: str, message: dict) -> bool:
+    """True only if the schema of a field-less command kind certainly accepts the message: jsonschema takes ~70 us
+    for these (the e-stop's request is read on its reply's path, and every command's before the loop gets it);
+    anything else (a wrong type, an unknown field, a bad id) goes through the full validation for its error."""
+    if not _SIMPLE_COMMAND_FIELDS.issuperset(message):
+        return False
+    if "schema" in message and message["schema"] != schema_name(kind):
+        return False
+    rid = message.get("robot_id", "x")
+    if type(rid) is not str or not _ROBOT_ID.fullmatch(rid):
+        return False
+    req = message.get("request_id")
+    return req is None or (type(req) is str and _REQUEST_ID.fullmatch(req) is not None)
+
+
 def parse_command(robot_id: str, verb: str, payload: bytes | str | dict | None) -> dict:
     """Decode and validate a command request for robot_id (the service's side of cspr/<robot_id>/cmd/<verb>).
 
@@ -627,7 +654,8 @@ def parse_command(robot_id: str, verb: str, payload: bytes | str | dict | None) 
         message = {}
     else:
         message = decode(payload, kind)  # type: ignore[arg-type]
-    validate(kind, message)
+    if not (isinstance(message, dict) and _simple_command(kind) and _simple_command_valid(kind, message)):
+        validate(kind, message)
     if "robot_id" in message and message["robot_id"] != robot_id:
         raise ContractError(kind, "/robot_id", f"addressed to robot {message['robot_id']!r}, this is {robot_id!r}")
     out = {"request_id": None, **message}
