@@ -366,8 +366,9 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     out->R_d_valid = 0;
     out->td_status = CSPR_OK;
     out->n_vertices = 0;
-    /* the motor-side share is only computed when the PID is scaled down: zero otherwise */
-    memset(out->motor_side, 0, sizeof out->motor_side);
+    /* the motor-side share is only computed when the PID is scaled down: zero otherwise (vector stores: the
+     * memset compiled to a `rep stos`, whose start-up cost was a tenth of this function's time) */
+    for (int i = 0; i < CSPR_MAX_CABLES; i += 2) v2_store(&out->motor_side[i], v2_splat(0.0));
     out->motor_side_scale = 0.0;
     for (int i = 0; i < 6; ++i) {
         if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
@@ -450,11 +451,11 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         c->dx_dot[j] += a_f * (raw - c->dx_dot[j]);
         c->dx_prev[j] = out->dx[j];
         f_pid[j] = cfg->kp[j] * out->dx[j] + c->integral[j] + cfg->kd[j] * c->dx_dot[j];
+        /* the wrench for the TD (22), in the same loop: a separate (vectorised) pass reloaded f_pid two values at a
+         * time right after these one-value stores, a store-forwarding stall */
+        out->f[j] = out->f_ff[j] + f_pid[j];
     }
     c->have_prev = 1;
-
-    /* the wrench for the TD (22) */
-    for (int j = 0; j < 6; ++j) out->f[j] = out->f_ff[j] + f_pid[j];
 
     /* 5. tension distribution (centroid, warm-started) and the failure policy */
     cspr_td_result td;
