@@ -9,8 +9,10 @@ import asyncio
 from collections.abc import Callable
 from typing import Annotated
 
-from fastapi import Depends, Path, Request
+from fastapi import Depends, Path, Request, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel
+from starlette.concurrency import run_in_threadpool
 
 from cspr.bus import contract
 from cspr.jobs.api.errors import ApiError, err
@@ -33,11 +35,12 @@ async def get_service(request: Request) -> Service:
 Svc = Annotated[Service, Depends(get_service)]
 
 
-def get_principal(
-    svc: Svc, request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+def _principal(
+    svc: Service, request: Request, cred: HTTPAuthorizationCredentials | None, known: tuple[bool, Principal | None]
 ) -> Principal:
-    """The caller: the token's principal, or ``anonymous`` (with the anonymous role) without a token; 401 for a
-    malformed header or an unknown or revoked token."""
+    """The caller from the token's lookup ``known`` ((found in the cache or the database, its principal)):
+    ``anonymous`` (with the anonymous role) without a token; 401 for a malformed header or an unknown or revoked
+    token."""
     if cred is None:
         if request.headers.get("authorization"):
             raise ApiError(
@@ -50,7 +53,7 @@ def get_principal(
         return Principal(
             name="anonymous", role=svc.settings.api_anonymous_role.replace("none", "anonymous"), key=f"ip:{host}"
         )
-    p = svc.tokens.lookup(cred.credentials)
+    p = known[1]
     if p is None:
         raise ApiError(
             401,
@@ -61,19 +64,35 @@ def get_principal(
     return p
 
 
+async def get_principal(
+    svc: Svc, request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+) -> Principal:
+    """The caller (see :func:`_principal`). On the event loop: a token looked up in the last seconds comes from
+    the cache without leaving the loop (a sync dependency would cost a round trip through the thread pool, two
+    thread switches per request); a miss is looked up in the database on the thread pool."""
+    known: tuple[bool, Principal | None] = (False, None)
+    if cred is not None:
+        known = svc.tokens.cached(cred.credentials)
+        if not known[0]:
+            known = (True, await run_in_threadpool(svc.tokens.lookup, cred.credentials))
+    return _principal(svc, request, cred, known)
+
+
 Caller = Annotated[Principal, Depends(get_principal)]
 
 
 async def get_principal_now(
     svc: Svc, request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 ) -> Principal:
-    """:func:`get_principal` for the robot commands: on the event loop, from the token cache; a miss looks the
-    token up on the commands' own threads, never waiting for the thread pool the reads and writes queue for."""
+    """:func:`get_principal` for the robot commands: a token the cache misses is looked up on the commands' own
+    threads, never waiting for the thread pool the reads and writes queue for."""
+    known: tuple[bool, Principal | None] = (False, None)
     if cred is not None:
-        if not svc.tokens.cached(cred.credentials)[0]:
+        known = svc.tokens.cached(cred.credentials)
+        if not known[0]:
             loop = asyncio.get_running_loop()
-            await loop.run_in_executor(svc.command_pool, svc.tokens.lookup, cred.credentials)
-    return get_principal(svc, request, cred)
+            known = (True, await loop.run_in_executor(svc.command_pool, svc.tokens.lookup, cred.credentials))
+    return _principal(svc, request, cred, known)
 
 
 CallerNow = Annotated[Principal, Depends(get_principal_now)]
@@ -126,7 +145,7 @@ def authorize(svc: Service, p: Principal, permission: str, what: str = "") -> Pr
 def require(permission: str) -> Callable[..., Principal]:
     """A dependency: the caller, authorized for ``permission``."""
 
-    def dep(svc: Svc, p: Caller) -> Principal:
+    async def dep(svc: Svc, p: Caller) -> Principal:  # on the event loop: no thread hop (a few µs of work)
         return authorize(svc, p, permission)
 
     return dep
@@ -158,6 +177,15 @@ def known_robot(svc: Service, robot_id: str) -> str:
             ],
         )
     return robot_id
+
+
+def json_response(model: BaseModel, status_code: int = 200) -> Response:
+    """``model`` as the route's JSON answer (``model_dump_json``: the bytes FastAPI would send for it). For a
+    route whose ``response_model`` is the model's class: FastAPI passes a returned Response through, where a
+    returned model is validated again (a sync route does that on another trip through the thread pool)."""
+    return Response(
+        model.__pydantic_serializer__.to_json(model), status_code=status_code, media_type="application/json"
+    )
 
 
 def job_or_404(fn: Callable[[], JobPublic]) -> JobPublic:

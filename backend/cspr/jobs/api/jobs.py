@@ -18,6 +18,7 @@ from cspr.jobs.api.deps import (
     Requeuer,
     Svc,
     job_or_404,
+    json_response,
     known_robot,
 )
 from cspr.jobs.api.errors import ApiError, err, responses
@@ -35,6 +36,7 @@ router = APIRouter(prefix=f"{API}/jobs", tags=["jobs"])
 @router.post(
     "",
     status_code=201,
+    response_model=JobPublic,
     summary="Submit a pick-and-place job (validated: types, ranges, then the physics of the whole path)",
     responses={
         200: {"model": JobPublic, "description": "Resubmission of a known client_ref: the same job"},
@@ -42,7 +44,10 @@ router = APIRouter(prefix=f"{API}/jobs", tags=["jobs"])
     },
     description=roles_doc("jobs"),
 )
-def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> JobPublic:
+def submit_job(body: JobCreate, p: JobWriter, svc: Svc) -> Response:
+    # The answer is rendered here, as JSON bytes from the JobPublic just built (pydantic-validated when built):
+    # a returned model would be validated again against the response model, and for a sync route on a second
+    # trip through the thread pool (two more thread switches per submission).
     robot_id = known_robot(svc, body.robot_id or svc.robot_ids[0])
     t0 = time.perf_counter()
     try:
@@ -77,9 +82,7 @@ def submit_job(body: JobCreate, p: JobWriter, svc: Svc, response: Response) -> J
     )
     if created:
         svc.wake_for_submission(robot_id)
-    else:
-        response.status_code = 200
-    return job
+    return json_response(job, 201 if created else 200)
 
 
 @router.post(
@@ -153,10 +156,14 @@ async def export_jobs(
 
 
 @router.get(
-    "/{job_id}", responses=responses("read", codes=(404, 422)), summary="One job", description=roles_doc("read")
+    "/{job_id}",
+    response_model=JobPublic,
+    responses=responses("read", codes=(404, 422)),
+    summary="One job",
+    description=roles_doc("read"),
 )
-def get_job(job_id: JobIdPath, _p: Reader, svc: Svc) -> JobPublic:
-    return job_or_404(lambda: svc.store.get(job_id))
+def get_job(job_id: JobIdPath, _p: Reader, svc: Svc) -> Response:
+    return json_response(job_or_404(lambda: svc.store.get(job_id)))
 
 
 @router.post(
