@@ -23,7 +23,7 @@ def test_token_in_the_url_is_redacted_and_the_access_line_kept():
     port = free_port()
     api = Proc(
         [sys.executable, "-m", "cspr.jobs", "api", "--port", str(port)],
-        env(CSPR_DATA_DIR=str(tmp), CSPR_API_ZENOH_CONNECT=f"tcp/127.0.0.1:{free_port()}"),
+        env(CSPR_DATA_DIR=str(tmp), CSPR_API_ZENOH_CONNECT=f"tcp/127.0.0.1:{free_port()}", CSPR_API_ACCESS_LOG="true"),
         "api-log",
     )
     api.start()

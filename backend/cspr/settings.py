@@ -117,6 +117,13 @@ class Settings(BaseSettings):
     #: Dispatch lease [s] of an instance over its robots when several share the database: how long a dead
     #: instance's robots wait before another instance takes them over (it renews every second).
     api_dispatch_lease_s: float = Field(default=10.0, ge=2.0, le=600.0)
+    #: uvicorn's access log, one line per request (off by default: at hundreds of requests per second it is a
+    #: good part of each request's CPU; every job submission and transition keeps its own log line).
+    api_access_log: bool = False
+    #: Processes of ``cspr api`` serving the API on the one port (uvicorn workers), each a job-service instance
+    #: of its own (its group commit, rate limits, read workers and scheduler; one of them dispatches each robot,
+    #: under the dispatch lease). 1: one process (default).
+    api_workers: int = Field(default=1, ge=1, le=16)
 
     # --- live 3D view (``cspr viz``; backend/cspr/viz) -------------------------------------------------------------
     #: Address and port of the viewer's page and websocket (one port; loopback by default). A busy port makes

@@ -8,7 +8,12 @@ REST API under ``/api/v1`` (OpenAPI at ``/openapi.json``, docs at ``/docs``), it
 import contextlib
 import gc
 import logging
+import os
 import re
+import signal
+import sys
+import threading
+import time
 from collections.abc import AsyncIterator
 from typing import Literal
 
@@ -22,9 +27,9 @@ from cspr.jobs.api.errors import err, install_error_handlers
 from cspr.jobs.schemas import ErrorResponse
 from cspr.jobs.security import parse_origins, roles_table
 from cspr.jobs.service import Service, open_bus
-from cspr.settings import Settings
+from cspr.settings import Settings, get_settings
 
-__all__ = ["BodyLimit", "Service", "create_app", "open_bus"]
+__all__ = ["BodyLimit", "Service", "create_app", "create_worker_app", "open_bus"]
 
 log = logging.getLogger(__name__)
 
@@ -140,6 +145,30 @@ def _install_log_redaction() -> None:
         lg = logging.getLogger(name)
         if not any(isinstance(f, _RedactTokens) for f in lg.filters):
             lg.addFilter(_RedactTokens())
+
+
+def _end_with_supervisor(parent: int) -> None:
+    """In a worker process: stop (SIGTERM to itself: the lifespan's shutdown releases the dispatch leases) once
+    the supervisor that started it is gone. A supervisor killed with SIGKILL cannot stop its workers, which
+    would go on serving the port; the kernel re-parents them, which this sees within a second."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    log.warning("the job service's supervisor (pid %d) is gone: this worker stops", parent)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def create_worker_app() -> FastAPI:
+    """The app of one worker process of ``cspr api`` with ``CSPR_API_WORKERS`` > 1 (uvicorn's factory, in a
+    fresh interpreter): the settings from the environment, the logging and thread switch interval of ``cspr api``,
+    and an end with the supervisor."""
+    from cspr.jobs.cli_commands import SWITCH_INTERVAL_S
+
+    settings = get_settings()
+    logging.basicConfig(level=settings.log_level, format="%(levelname)s %(name)s: %(message)s")
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    supervisor = os.getppid()
+    threading.Thread(target=_end_with_supervisor, args=(supervisor,), name="end-with-supervisor", daemon=True).start()
+    return create_app(settings)
 
 
 def create_app(

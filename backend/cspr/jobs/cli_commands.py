@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from typing import Any
 
@@ -15,19 +16,50 @@ log = logging.getLogger(__name__)
 SWITCH_INTERVAL_S = 0.001
 
 
+#: The command-line flags of ``cspr api`` and the settings they override.
+_FLAGS = (
+    ("host", "api_host"),
+    ("port", "api_port"),
+    ("robots", "api_robots"),
+    ("connect", "api_zenoh_connect"),
+    ("database_url", "database_url"),
+    ("workers", "api_workers"),
+)
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {field: getattr(args, name) for name, field in _FLAGS if getattr(args, name, None) is not None}
+
+
 def _settings(args: argparse.Namespace) -> Settings:
-    update: dict[str, Any] = {}
-    for name, field in (
-        ("host", "api_host"),
-        ("port", "api_port"),
-        ("robots", "api_robots"),
-        ("connect", "api_zenoh_connect"),
-        ("database_url", "database_url"),
-    ):
-        value = getattr(args, name, None)
-        if value is not None:
-            update[field] = value
-    return get_settings().model_copy(update=update)
+    return get_settings().model_copy(update=_overrides(args))
+
+
+def _run_workers(settings: Settings, overrides: dict[str, Any]) -> None:
+    """``settings.api_workers`` uvicorn worker processes on one socket, each running
+    :func:`cspr.jobs.app.create_worker_app`. A worker is a fresh interpreter that reads its settings as this
+    process did: the command-line overrides are handed to it as their ``CSPR_*`` variables."""
+    import uvicorn
+
+    for field, value in overrides.items():
+        os.environ[f"CSPR_{field.upper()}"] = str(value)
+    log.info(
+        "job service on http://%s:%d in %d worker processes (OpenAPI at /openapi.json)",
+        settings.api_host,
+        settings.api_port,
+        settings.api_workers,
+    )
+    uvicorn.run(
+        "cspr.jobs.app:create_worker_app",
+        factory=True,
+        workers=settings.api_workers,
+        host=settings.api_host,
+        port=settings.api_port,
+        log_level=settings.log_level.lower(),
+        proxy_headers=False,
+        server_header=False,
+        access_log=settings.api_access_log,
+    )
 
 
 def cmd_api(args: argparse.Namespace) -> int:
@@ -37,6 +69,9 @@ def cmd_api(args: argparse.Namespace) -> int:
     from cspr.jobs.app import create_app
 
     settings = _settings(args)
+    if settings.api_workers > 1:
+        _run_workers(settings, _overrides(args))
+        return 0
     # Hand the interpreter over every 1 ms instead of 5: a thread rendering a heavy read then keeps the event loop,
     # where the robot commands are served, waiting at most about that long at each step of a command.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -49,6 +84,7 @@ def cmd_api(args: argparse.Namespace) -> int:
         log_level=settings.log_level.lower(),
         proxy_headers=False,
         server_header=False,
+        access_log=settings.api_access_log,
     )
     return 0
 
@@ -95,6 +131,9 @@ def add_api_parsers(sub: Any) -> None:
         "--connect", default=None, help="Zenoh endpoints of the control services (default CSPR_API_ZENOH_CONNECT)"
     )
     api.add_argument("--database-url", default=None, help="SQLAlchemy URL (default CSPR_DATABASE_URL or SQLite)")
+    api.add_argument(
+        "--workers", type=int, default=None, help="worker processes on the one port (default CSPR_API_WORKERS or 1)"
+    )
     api.set_defaults(func=cmd_api)
 
     tok = sub.add_parser("token", help="API tokens of the job service: create (printed once), list, revoke")

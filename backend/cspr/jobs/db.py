@@ -13,7 +13,9 @@ consistent WAL snapshot that does not wait for writers).
 
 from __future__ import annotations
 
+import fcntl
 import logging
+import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -106,6 +108,52 @@ def migrate(engine: Engine) -> None:
     log.info("job database at %s is up to date", engine.url.render_as_string(hide_password=True))
 
 
+def sqlite_file(url: str) -> Path | None:
+    """The database file of a ``sqlite:///PATH`` URL; None for an in-memory database or another kind."""
+    if not url.startswith("sqlite"):
+        return None
+    path = url.split("///", 1)[1].split("?", 1)[0] if "///" in url else ""
+    return None if path in ("", ":memory:") else Path(path)
+
+
+class WriteLock:
+    """The SQLite writers' turn: one writing transaction at a time, on the threads of this process and, through
+    an ``flock`` on ``<database>.writelock``, of every process on this host that opens the file through
+    :class:`Database` (several ``cspr api`` workers, ``CSPR_API_WORKERS``). A writer waiting for it sleeps in the
+    kernel and is woken the moment the lock is free, where SQLite's own busy handler polls by sleeping (1, 2, 5,
+    ... up to 100 ms at a time: the tail of concurrent writers). Re-entrant on one thread. Writers that do not
+    take it (another program, the migrations at start-up) still meet SQLite's busy timeout."""
+
+    def __init__(self, lock_file: Path | None) -> None:
+        self._lock = threading.RLock()
+        self._depth = 0
+        self._fd = -1
+        if lock_file is not None:
+            self._fd = os.open(lock_file, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+
+    def __enter__(self) -> None:
+        self._lock.acquire()
+        if self._depth == 0 and self._fd >= 0:
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX)  # releases the interpreter lock while it waits
+            except BaseException:
+                self._lock.release()
+                raise
+        self._depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        self._depth -= 1
+        if self._depth == 0 and self._fd >= 0:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+        self._lock.release()
+
+    def close(self) -> None:
+        """Close the lock file (the lock is released with it)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
 class Database:
     """The job database of one service: engine + session factory (migrated on creation)."""
 
@@ -119,10 +167,13 @@ class Database:
         self.read_engine = make_engine(url, read_only=True) if self.engine.dialect.name == "sqlite" else self.engine
         self.read_sessions = sessionmaker(self.read_engine, expire_on_commit=False)
         self.read_gate = threading.BoundedSemaphore(read_concurrency)
-        # SQLite: writers of this process take turns on a lock, woken at once when it is free, instead of
-        # SQLite's busy handler, which polls by sleeping (up to 100 ms at a time: the tail under concurrency).
-        # Other processes on the same file still meet the busy handler.
-        self._write_lock = threading.RLock() if self.engine.dialect.name == "sqlite" else None
+        # SQLite: writers take turns on a lock, woken at once when it is free, instead of SQLite's busy handler,
+        # which polls by sleeping (up to 100 ms at a time: the tail under concurrency); across the processes on
+        # this host too (WriteLock)
+        self._write_lock: WriteLock | None = None
+        if self.engine.dialect.name == "sqlite":
+            db_file = sqlite_file(url)
+            self._write_lock = WriteLock(db_file.with_name(db_file.name + ".writelock") if db_file else None)
 
     @property
     def dialect(self) -> str:
@@ -168,3 +219,5 @@ class Database:
         self.engine.dispose()
         if self.read_engine is not self.engine:
             self.read_engine.dispose()
+        if self._write_lock is not None:
+            self._write_lock.close()
