@@ -399,3 +399,47 @@ def test_polling_the_robot_holds_no_lock(db, plan):
     sched._tick(sched.robots[ROBOT])  # not reconciled yet: a forced poll
     assert committed_during_poll == [True]
     other.close()
+
+
+def test_a_page_rendered_from_columns_is_pydantics_rendering_byte_for_byte(db, plan):
+    """``list_json`` (the API's page of jobs, read as columns and rendered without the API's models) gives exactly
+    the bytes of ``JobsPage.model_dump_json()`` of the same page, for jobs in every shape: several transitions,
+    start and finish times, a changed priority, a robot named in the request, a cancelled job, and a row whose
+    stored request has an older shape (a field missing, rendered with its default as the model would)."""
+    from cspr.jobs.models import Job
+    from sqlalchemy import update
+
+    store = JobStore(db)
+    a = store.submit(job("pg-a", speed_m_s=0.25, dwell_s=1.5), ROBOT, plan, "tester")[0]
+    b = store.submit(
+        job("pg-b", robot_id=ROBOT, priority=-4, pick={"x": 0.1, "y": 0, "z": 1.9, "rz": -12.5}), ROBOT, plan, "t"
+    )[0]
+    c = store.submit(job("pg-c", payload_kg=0), ROBOT, plan, "t")[0]
+    d = store.submit(job("pg-d"), ROBOT, plan, "t")[0]
+    with db.session() as s:
+        row = store._locked(s, a.id)
+        transition(s, row, "dispatched", "test")
+        transition(s, row, "running", "test")
+        row.leg = 2
+        transition(s, row, "succeeded", "done: ünïcode reason")
+        s.commit()
+    store.set_priority(b.id, 7)
+    store.cancel(c.id, "cancelled by someone")
+    old = d.request.model_dump(mode="json")
+    del old["retreat_height_m"], old["place"]["rx"]  # a row stored by an older schema: defaults fill them
+    with db.session() as s:
+        s.execute(update(Job).where(Job.id == d.id).values(request=old))
+        s.commit()
+    for state, robot_id, offset, limit in [
+        (None, None, 0, 50),
+        (None, None, 1, 2),
+        ("queued", ROBOT, 0, 10),
+        ("succeeded", None, 0, 5),
+        ("running", None, 0, 5),
+        (None, "another-robot", 0, 5),
+    ]:
+        expected = store.list(state, robot_id, offset, limit).model_dump_json().encode()
+        assert store.list_json(state, robot_id, offset, limit) == expected, (state, robot_id, offset, limit)
+    page = store.list()
+    assert [j.id for j in page.items] == [d.id, c.id, b.id, a.id] and page.total == 4
+    assert page.items[0].request.retreat_height_m == 0.3  # the old row's default, in both renderings

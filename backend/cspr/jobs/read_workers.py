@@ -76,7 +76,7 @@ def _worker_store() -> JobStore:
 
 def jobs_page_json(store: JobStore, state: str | None, robot_id: str | None, offset: int, limit: int) -> bytes:
     """A page of jobs (newest first) as the API's JSON."""
-    return store.list(state, robot_id, offset, limit).render_json()
+    return store.list_json(state, robot_id, offset, limit)
 
 
 def queue_page(store: JobStore, robot_id: str, offset: int, limit: int) -> QueueStatePublic:

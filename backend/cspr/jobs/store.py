@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import pydantic_core
 from sqlalchemy import Connection, bindparam, func, insert, select, tuple_
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
@@ -136,6 +137,80 @@ def _new_public(row: dict, job: JobCreate) -> JobPublic:
         request=job,
         segments=[PlannedSegment(**seg) for seg in row["plan"].get("segments", [])],
         transitions=[Transition(from_state=None, to_state="queued", at=at, reason=row["reason"])],
+    )
+
+
+#: The fields of a job as the API shows it, in JobPublic's order (the rendering of a page follows it).
+_PUBLIC_FIELDS = tuple(JobPublic.model_fields)
+#: A stored request as JobCreate dumps it (the shape of every request stored since); another shape (a row of an
+#: older schema) is rendered through JobCreate, which fills what it lacks.
+_REQUEST_FIELDS = tuple(JobCreate.model_fields)
+_POSE_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
+#: The columns of a page of jobs: the job's own, its request, and only the segments of its plan (not its legs).
+_PAGE_COLUMNS = (
+    Job.id,
+    Job.client_ref,
+    Job.robot_id,
+    Job.state,
+    Job.priority,
+    Job.payload_kg,
+    Job.reason,
+    Job.leg,
+    Job.legs_total,
+    Job.created_by,
+    Job.created_at,
+    Job.updated_at,
+    Job.started_at,
+    Job.finished_at,
+    Job.request,
+    Job.plan["segments"],  # SQLite's json_extract, PostgreSQL's ->: the legs (most of the plan) are not read
+)
+
+
+def _stored_request(req: dict) -> dict:
+    """A stored request as JobPublic renders it: as stored when it has JobCreate's shape (it was dumped from
+    one), else through JobCreate (an older row: the defaults of fields it lacks)."""
+    if tuple(req) == _REQUEST_FIELDS and tuple(req["pick"]) == _POSE_FIELDS and tuple(req["place"]) == _POSE_FIELDS:
+        return req
+    return JobCreate.model_validate(req).model_dump(mode="json")
+
+
+def _page_item(row: tuple, transitions: list[dict]) -> dict:
+    """One job of a page as the dict JobPublic would dump, built from its stored columns without validating them
+    again (they were validated on the way in): the same JSON, at a fraction of the cost
+    (tests/test_jobs_reads.py compares it with pydantic's rendering byte for byte)."""
+    return dict(
+        zip(
+            _PUBLIC_FIELDS,
+            (
+                row[0],
+                row[1],
+                row[2],
+                row[3],
+                int(row[4]),
+                float(row[5]),
+                row[6],
+                int(row[7]),
+                int(row[8]),
+                row[9],
+                as_utc(row[10]),
+                as_utc(row[11]),
+                as_utc(row[12]),
+                as_utc(row[13]),
+                _stored_request(row[14]),
+                [
+                    {
+                        "name": seg["name"],
+                        "start": [float(v) for v in seg["start"]],
+                        "end": [float(v) for v in seg["end"]],
+                        "payload_kg": float(seg["payload_kg"]),
+                    }
+                    for seg in row[15] or []
+                ],
+                transitions,
+            ),
+            strict=True,
+        )
     )
 
 
@@ -439,6 +514,39 @@ class JobStore:
             total = s.scalar(select(func.count()).select_from(q.subquery())) or 0
             rows = s.scalars(q.order_by(Job.created_at.desc(), Job.id).offset(offset).limit(limit)).all()
             return JobsPage(items=[to_public(r) for r in rows], total=total, offset=offset, limit=limit)
+
+    def list_json(
+        self, state: str | None = None, robot_id: str | None = None, offset: int = 0, limit: int = 50
+    ) -> bytes:
+        """:meth:`list` rendered as the API's JSON (the bytes of ``JobsPage.model_dump_json()``), read as columns
+        and rendered without building the ORM objects and the API's models (a page of 50 cost ~12 ms of CPU that
+        way, most of it validating stored values again). One job at a time is encoded (~20 µs each), so no single
+        native call holds the interpreter lock for long."""
+        with self.db.gated_read_session() as s:
+            q = select(*_PAGE_COLUMNS)
+            count = select(func.count()).select_from(Job)
+            if state:
+                q, count = q.where(Job.state == state), count.where(Job.state == state)
+            if robot_id:
+                q, count = q.where(Job.robot_id == robot_id), count.where(Job.robot_id == robot_id)
+            total = s.scalar(count) or 0
+            rows = s.execute(q.order_by(Job.created_at.desc(), Job.id).offset(offset).limit(limit)).all()
+            history: dict[str, list[dict]] = {r[0]: [] for r in rows}
+            if rows:
+                for jid, t_from, t_to, at, reason in s.execute(
+                    select(
+                        JobTransition.job_id,
+                        JobTransition.from_state,
+                        JobTransition.to_state,
+                        JobTransition.at,
+                        JobTransition.reason,
+                    )
+                    .where(JobTransition.job_id.in_(list(history)))
+                    .order_by(JobTransition.id)
+                ):
+                    history[jid].append({"from_state": t_from, "to_state": t_to, "at": as_utc(at), "reason": reason})
+        items = b",".join(pydantic_core.to_json(_page_item(r, history[r[0]])) for r in rows)
+        return b'{"items":[' + items + f'],"total":{total},"offset":{offset},"limit":{limit}}}'.encode()
 
     def export_csv(self, state: str | None = None, robot_id: str | None = None) -> str:
         """The job history as CSV: one row per transition."""
