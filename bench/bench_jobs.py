@@ -70,6 +70,28 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _children(pid: int) -> list[int]:
+    try:
+        kids = [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+    return kids + [g for k in kids for g in _children(k)]
+
+
+def tree_cpu_s(pid: int) -> float:
+    """CPU time [s] (user + system) used so far by process ``pid`` and every process under it (the service's
+    worker processes, its read workers), from /proc; 0 where /proc does not tell."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for p in [pid, *_children(pid)]:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
 def percentiles_ms(samples_s: list[float]) -> dict:
     a = np.asarray(samples_s) * 1e3
     return {
@@ -148,10 +170,13 @@ def submit_loop(url: str, headers: dict, prefix: str, until: float, lat: list, c
             codes[k] = codes.get(k, 0) + v
 
 
-def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str) -> dict:
+def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str, service_pid: int = 0) -> dict:
+    """``clients`` concurrent clients submitting for ``seconds``; with ``service_pid``, the CPU the service's
+    processes used per request (all their threads and child processes, from /proc)."""
     lat: list[float] = []
     codes: dict[int, int] = {}
     lock = threading.Lock()
+    cpu0 = tree_cpu_s(service_pid) if service_pid else 0.0
     t0 = time.monotonic()
     until = t0 + seconds
     threads = [
@@ -163,6 +188,7 @@ def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str)
     for t in threads:
         t.join()
     wall = time.monotonic() - t0
+    cpu = tree_cpu_s(service_pid) - cpu0 if service_pid else float("nan")
     created = codes.get(201, 0)
     return {
         "clients": clients,
@@ -171,22 +197,60 @@ def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str)
         "status_codes": {str(k): v for k, v in sorted(codes.items())},
         "jobs_per_s": created / wall,
         "latency_ms": percentiles_ms(lat),
+        "service_cpu_ms_per_request": cpu / max(1, len(lat)) * 1e3,
+        "service_cpu_cores": cpu / wall,
     }
 
 
-def reads(c: httpx.Client, path: str, n: int, max_s: float = 5.0) -> dict:
+def idle_cpu_cores(service_pid: int, seconds: float = 3.0) -> float:
+    """The service's CPU at rest [cores]: its scheduler's ticks, the 200 Hz telemetry it receives."""
+    cpu0 = tree_cpu_s(service_pid)
+    time.sleep(seconds)
+    return (tree_cpu_s(service_pid) - cpu0) / seconds
+
+
+class RawClient:
+    """GET over one keep-alive connection of ``http.client`` (a fraction of httpx's CPU per request, which would
+    be in each latency and taken from the service's 2 cores)."""
+
+    def __init__(self, url: str, headers: dict) -> None:
+        host, port = url.removeprefix("http://").split(":")
+        self.conn = http.client.HTTPConnection(host, int(port), timeout=30)
+        self.headers = headers
+
+    def get(self, path: str) -> bytes:
+        self.conn.request("GET", path, headers=self.headers)
+        r = self.conn.getresponse()
+        body = r.read()
+        if r.status != 200:
+            raise RuntimeError(f"GET {path}: {r.status} {body[:300]!r}")
+        return body
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def reads(c: RawClient, path: str, n: int, max_s: float = 5.0, service_pid: int = 0) -> dict:
+    """``n`` GETs of ``path`` one after the other (at most ``max_s``): latency, size, and with ``service_pid`` the
+    service's CPU per request (its read workers included)."""
     lat = []
     end = time.monotonic() + max_s
     size = 0
+    cpu0 = tree_cpu_s(service_pid) if service_pid else 0.0
     for _ in range(n):
         t0 = time.perf_counter()
-        r = c.get(path)
+        body = c.get(path)
         lat.append(time.perf_counter() - t0)
-        r.raise_for_status()
-        size = len(r.content)
+        size = len(body)
         if time.monotonic() > end:
             break
-    return {"path": path, "bytes": size, "latency_ms": percentiles_ms(lat)}
+    cpu = tree_cpu_s(service_pid) - cpu0 if service_pid else float("nan")
+    return {
+        "path": path,
+        "bytes": size,
+        "latency_ms": percentiles_ms(lat),
+        "service_cpu_ms_per_request": cpu / len(lat) * 1e3,
+    }
 
 
 def validation_times_ms(api_log: Path, skip: int, counts: list[int]) -> list[dict]:
@@ -314,14 +378,14 @@ def seed_jobs(database_url: str, total: int) -> float:
     return time.monotonic() - t0
 
 
-def list_reads(c: httpx.Client, n: int) -> dict:
+def list_reads(c: RawClient, n: int, service_pid: int) -> dict:
     """``GET /api/v1/jobs`` pages on the full database: the first page (50), 500 per page, a deep page, a
     filtered page; ``n`` requests each (at most 5 s each)."""
     return {
-        "page_50": reads(c, "/api/v1/jobs", n),
-        "page_500": reads(c, "/api/v1/jobs?limit=500", max(10, n // 10)),
-        "page_50_offset_5000": reads(c, "/api/v1/jobs?offset=5000", n),
-        "page_50_queued_of_robot": reads(c, f"/api/v1/jobs?state=queued&robot_id={ROBOT}", n),
+        "page_50": reads(c, "/api/v1/jobs", n, service_pid=service_pid),
+        "page_500": reads(c, "/api/v1/jobs?limit=500", max(10, n // 10), service_pid=service_pid),
+        "page_50_offset_5000": reads(c, "/api/v1/jobs?offset=5000", n, service_pid=service_pid),
+        "page_50_queued_of_robot": reads(c, f"/api/v1/jobs?state=queued&robot_id={ROBOT}", n, service_pid=service_pid),
     }
 
 
@@ -419,6 +483,7 @@ def main() -> int:
     ap.add_argument("--reads", type=int, default=300, help="requests of each read kind (at most 5 s each)")
     ap.add_argument("--warmup", type=int, default=20, help="submissions before measuring")
     ap.add_argument("--database", choices=("sqlite", "postgresql", "both"), default="both")
+    ap.add_argument("--workers", type=int, default=1, help="worker processes of the job service (CSPR_API_WORKERS)")
     ap.add_argument("--list-jobs", type=int, default=10000, help="jobs stored for the list phase (0: no phase)")
     ap.add_argument("--stream-clients", type=int, default=20, help="stream clients of the stream phase (0: none)")
     ap.add_argument("--stream-seconds", type=float, default=5.0, help="duration of each stream phase [s]")
@@ -466,6 +531,7 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         "CSPR_API_WRITE_BURST": "100000",
         "CSPR_API_READ_RATE_PER_S": "100000",  # the read limit too: it would cap the read phases at 100 /s
         "CSPR_API_READ_BURST": "100000",
+        "CSPR_API_WORKERS": str(args.workers),
     }
     if database_url:
         api_env["CSPR_DATABASE_URL"] = database_url
@@ -491,6 +557,9 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         procs.append(api)
         h = {"Authorization": f"Bearer {token}"}
         wait_until("the job service", lambda: httpx.get(f"{url}/health", timeout=0.5).status_code == 200, procs)
+        # every worker up (each logs it), so that none is still starting (and taking CPU) while measuring
+        up = lambda: api.log.read_text(errors="replace").count("job service up") >= args.workers  # noqa: E731
+        wait_until("every worker", up, procs)
         wait_until(
             "the robot",
             lambda: httpx.get(f"{url}/api/v1/robots/{ROBOT}", headers=h, timeout=3).json()["alive"],
@@ -504,13 +573,16 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
             for i in range(args.warmup):
                 r = c.post("/api/v1/jobs", json={"client_ref": f"warm-{i}", **JOB})
                 assert r.status_code == 201, r.text
-            single = submissions(url, h, 1, args.seconds, "one")
-            multi = submissions(url, h, args.clients, args.seconds, "many")
+            idle = idle_cpu_cores(api.p.pid)
+            single = submissions(url, h, 1, args.seconds, "one", api.p.pid)
+            multi = submissions(url, h, args.clients, args.seconds, "many", api.p.pid)
+            raw = RawClient(url, h)
             read = {
-                "health": reads(c, "/health", args.reads),
-                "capability": reads(c, f"/api/v1/robots/{ROBOT}/capability", args.reads),
-                "job_list": reads(c, "/api/v1/jobs", args.reads),
+                "health": reads(raw, "/health", args.reads),
+                "capability": reads(raw, f"/api/v1/robots/{ROBOT}/capability", args.reads),
+                "job_list": reads(raw, "/api/v1/jobs", args.reads, service_pid=api.p.pid),
             }
+            raw.close()
             queue = c.get(f"/api/v1/robots/{ROBOT}/queue").json()
             robot = c.get(f"/api/v1/robots/{ROBOT}").json()
             total = c.get("/api/v1/jobs", params={"limit": 1}).json()["total"]
@@ -532,9 +604,10 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         listing = None
         if args.list_jobs:
             seed_s = seed_jobs(database_url or f"sqlite:///{tmp / 'cspr-jobs.sqlite'}", args.list_jobs)
-            with httpx.Client(base_url=url, headers=h, timeout=30) as c:
-                listing = {"seed_s": seed_s, **list_reads(c, args.reads)}
-                listing["total"] = c.get("/api/v1/jobs", params={"limit": 1}).json()["total"]
+            raw = RawClient(url, h)
+            listing = {"seed_s": seed_s, **list_reads(raw, args.reads, api.p.pid)}
+            listing["total"] = json.loads(raw.get("/api/v1/jobs?limit=1"))["total"]
+            raw.close()
     finally:
         for p in reversed(procs):
             p.stop()
@@ -552,6 +625,13 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         codes = ", ".join(f"{k}: {v}" for k, v in ph["status_codes"].items())
         rows.append((name, f"{ph['jobs_per_s']:.1f} jobs/s over {ph['seconds']:.1f} s  ({codes})"))
         rows.append(("  latency", lat(ph["latency_ms"])))
+        rows.append(
+            (
+                "  service CPU",
+                f"{ph['service_cpu_ms_per_request']:.2f} ms per request, {ph['service_cpu_cores']:.2f} cores "
+                f"(at rest {idle:.2f} cores)",
+            )
+        )
         if ph["server_validation_ms"].get("n"):
             v = ph["server_validation_ms"]
             rows.append(("  of which validation", lat(v) + "  (the server's log)"))
@@ -589,16 +669,25 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
         rows.append(("list phase", f"{listing['total']} jobs stored (seeded in {listing['seed_s']:.1f} s)"))
         for key in ("page_50", "page_500", "page_50_offset_5000", "page_50_queued_of_robot"):
             ph = listing[key]
-            rows.append((f"  GET {ph['path']}", lat(ph["latency_ms"]) + f"  {ph['bytes'] / 1e3:.0f} kB"))
+            rows.append(
+                (
+                    f"  GET {ph['path']}",
+                    lat(ph["latency_ms"])
+                    + f"  {ph['bytes'] / 1e3:.0f} kB, service CPU {ph['service_cpu_ms_per_request']:.1f} ms",
+                )
+            )
     width = max(len(k) for k, _ in rows)
     store = "SQLite WAL + synchronous=FULL" if kind == "sqlite" else "PostgreSQL 15 on 127.0.0.1 (fsync on)"
-    print(f"\nJob service (uvicorn, {store}, loopback HTTP/1.1 keep-alive, queue paused):")
+    procs_text = f"{args.workers} worker processes" if args.workers > 1 else "one process"
+    print(f"\nJob service (uvicorn, {procs_text}, {store}, loopback HTTP/1.1 keep-alive, queue paused):")
     for k, v in rows:
         print(f"  {k:<{width}}  {v}")
     result = {
         "database": kind,
         "machine": host,
         "startup_s": t_ready,
+        "workers": args.workers,
+        "service_idle_cpu_cores": idle,
         "job": JOB,
         "submit_1_client": single,
         f"submit_{args.clients}_clients": multi,
