@@ -573,6 +573,7 @@ def measure(args: argparse.Namespace, kind: str, database_url: str | None) -> di
             for i in range(args.warmup):
                 r = c.post("/api/v1/jobs", json={"client_ref": f"warm-{i}", **JOB})
                 assert r.status_code == 201, r.text
+            time.sleep(3.0)  # the read worker processes finish starting (each imports for ~1-2 s of CPU)
             idle = idle_cpu_cores(api.p.pid)
             single = submissions(url, h, 1, args.seconds, "one", api.p.pid)
             multi = submissions(url, h, args.clients, args.seconds, "many", api.p.pid)

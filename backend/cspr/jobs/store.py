@@ -167,6 +167,30 @@ _PAGE_COLUMNS = (
 )
 
 
+def _page_statements(state: bool, robot: bool) -> tuple:
+    """The count and the page of jobs (and the transitions of the page's jobs), filtered by state and/or robot as
+    asked, with their values as parameters: built once each (building a statement of 16 columns cost more than
+    running it)."""
+    q = select(*_PAGE_COLUMNS)
+    count = select(func.count()).select_from(Job)
+    if state:
+        q, count = q.where(Job.state == bindparam("state")), count.where(Job.state == bindparam("state"))
+    if robot:
+        q, count = q.where(Job.robot_id == bindparam("robot_id")), count.where(Job.robot_id == bindparam("robot_id"))
+    q = q.order_by(Job.created_at.desc(), Job.id).offset(bindparam("offset")).limit(bindparam("limit"))
+    return count, q
+
+
+_PAGE_STATEMENTS = {(st, rb): _page_statements(st, rb) for st in (False, True) for rb in (False, True)}
+_PAGE_TRANSITIONS = (
+    select(
+        JobTransition.job_id, JobTransition.from_state, JobTransition.to_state, JobTransition.at, JobTransition.reason
+    )
+    .where(JobTransition.job_id.in_(bindparam("ids", expanding=True)))
+    .order_by(JobTransition.id)
+)
+
+
 def _stored_request(req: dict) -> dict:
     """A stored request as JobPublic renders it: as stored when it has JobCreate's shape (it was dumped from
     one), else through JobCreate (an older row: the defaults of fields it lacks)."""
@@ -523,27 +547,14 @@ class JobStore:
         way, most of it validating stored values again). One job at a time is encoded (~20 µs each), so no single
         native call holds the interpreter lock for long."""
         with self.db.gated_read_session() as s:
-            q = select(*_PAGE_COLUMNS)
-            count = select(func.count()).select_from(Job)
-            if state:
-                q, count = q.where(Job.state == state), count.where(Job.state == state)
-            if robot_id:
-                q, count = q.where(Job.robot_id == robot_id), count.where(Job.robot_id == robot_id)
-            total = s.scalar(count) or 0
-            rows = s.execute(q.order_by(Job.created_at.desc(), Job.id).offset(offset).limit(limit)).all()
+            conn = s.connection()  # Core: rows of columns, none of the ORM's loading
+            count, q = _PAGE_STATEMENTS[(bool(state), bool(robot_id))]
+            args = {"state": state, "robot_id": robot_id, "offset": offset, "limit": limit}
+            total = conn.scalar(count, args) or 0
+            rows = conn.execute(q, args).all()
             history: dict[str, list[dict]] = {r[0]: [] for r in rows}
             if rows:
-                for jid, t_from, t_to, at, reason in s.execute(
-                    select(
-                        JobTransition.job_id,
-                        JobTransition.from_state,
-                        JobTransition.to_state,
-                        JobTransition.at,
-                        JobTransition.reason,
-                    )
-                    .where(JobTransition.job_id.in_(list(history)))
-                    .order_by(JobTransition.id)
-                ):
+                for jid, t_from, t_to, at, reason in conn.execute(_PAGE_TRANSITIONS, {"ids": list(history)}):
                     history[jid].append({"from_state": t_from, "to_state": t_to, "at": as_utc(at), "reason": reason})
         items = b",".join(pydantic_core.to_json(_page_item(r, history[r[0]])) for r in rows)
         return b'{"items":[' + items + f'],"total":{total},"offset":{offset},"limit":{limit}}}'.encode()
