@@ -443,3 +443,46 @@ def test_a_page_rendered_from_columns_is_pydantics_rendering_byte_for_byte(db, p
     page = store.list()
     assert [j.id for j in page.items] == [d.id, c.id, b.id, a.id] and page.total == 4
     assert page.items[0].request.retreat_height_m == 0.3  # the old row's default, in both renderings
+
+
+def test_the_sqlite_driver_path_stores_the_rows_the_core_statements_store(tmp_path, plan):
+    """On SQLite the group commit writes through the driver itself (its statements' values bound by the columns'
+    own SQLAlchemy bind processors): the rows it stores are, column for column, those of the Core statements it
+    replaces (the JSON text, the stored times' format, the booleans)."""
+    import sqlite3
+
+    db = Database(f"sqlite:///{tmp_path / 'jobs.sqlite'}")
+    try:
+        committer = GroupCommitter(db)
+        try:
+            a = JobStore.pending(
+                job("drv-a", priority=5, pick={"x": 0.1, "y": 0, "z": 1.9, "rz": 33.3}), ROBOT, plan, "t"
+            )
+            b = JobStore.pending(
+                job("drv-b", priority=5, pick={"x": 0.1, "y": 0, "z": 1.9, "rz": 33.3}), ROBOT, plan, "t"
+            )
+            for key in ("created_at", "updated_at", "order_key"):
+                b.row[key] = a.row[key]
+            committer._store_sqlite([a], committer._driver)
+            committer._store([b], one_by_one=False)
+            assert a.outcome == ("created", a.row["id"]) and b.outcome == ("created", b.row["id"])
+        finally:
+            committer.stop()
+    finally:
+        db.close()
+    con = sqlite3.connect(tmp_path / "jobs.sqlite")
+    con.row_factory = sqlite3.Row
+    rows = {r["client_ref"]: dict(r) for r in con.execute("SELECT * FROM jobs")}
+    trans = {r["job_id"]: dict(r) for r in con.execute("SELECT * FROM job_transitions")}
+    con.close()
+    ra, rb = rows["drv-a"], rows["drv-b"]
+    differ = {k for k in ra if ra[k] != rb[k]}
+    assert differ == {"id", "client_ref", "request_hash", "request"}, differ
+    assert ra["request"].replace("drv-a", "drv-b") == rb["request"]
+    ta, tb = trans[ra["id"]], trans[rb["id"]]
+    assert {k for k in ta if ta[k] != tb[k]} == {"id", "job_id"}, (ta, tb)
+    store = JobStore(Database(f"sqlite:///{tmp_path / 'jobs.sqlite'}"))
+    assert store.get(ra["id"]).model_dump(exclude={"id", "client_ref", "request"}) == store.get(rb["id"]).model_dump(
+        exclude={"id", "client_ref", "request"}
+    )
+    store.db.close()

@@ -12,6 +12,7 @@ import hashlib
 import io
 import json
 import logging
+import sqlite3
 import threading
 import time
 import uuid
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import pydantic_core
-from sqlalchemy import Connection, bindparam, func, insert, select, tuple_
+from sqlalchemy import Connection, Dialect, bindparam, func, insert, select, tuple_
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
@@ -244,6 +245,61 @@ _INSERT_JOB = insert(Job.__table__)
 _INSERT_TRANSITION = insert(JobTransition.__table__)
 
 
+#: The columns of a submission's ``jobs`` row, in the order :meth:`JobStore.pending` builds it.
+_JOB_ROW_KEYS = (
+    "id",
+    "client_ref",
+    "request_hash",
+    "robot_id",
+    "state",
+    "priority",
+    "order_key",
+    "payload_kg",
+    "request",
+    "plan",
+    "leg",
+    "legs_total",
+    "reason",
+    "cancel_requested",
+    "created_by",
+    "created_at",
+    "updated_at",
+)
+_TRANSITION_ROW_KEYS = ("job_id", "from_state", "to_state", "at", "reason")
+
+
+class _DriverInserts:
+    """The group commit's statements on the SQLite driver itself (``sqlite3``), each value bound as SQLAlchemy
+    binds it (its column type's bind processor: the JSON text, the stored time's format), so the rows are the
+    ones the Core statements store. Per transaction, SQLAlchemy's statement execution cost more CPU than SQLite's
+    own work (~0.5 ms of ~0.8 ms for a lone job)."""
+
+    def __init__(self, dialect: Dialect) -> None:
+        def compiled(table: object, keys: tuple[str, ...]) -> tuple[str, list]:
+            stmt = insert(table).compile(dialect=dialect, column_keys=list(keys))  # type: ignore[arg-type]
+            assert stmt.positiontup is not None and set(stmt.positiontup) == set(keys), stmt.positiontup
+            cols = table.c  # type: ignore[attr-defined]
+            procs = [(k, cols[k].type._cached_bind_processor(dialect)) for k in stmt.positiontup]
+            return str(stmt), procs
+
+        self.insert_job, self._job_procs = compiled(Job.__table__, _JOB_ROW_KEYS)
+        self.insert_transition, self._transition_procs = compiled(JobTransition.__table__, _TRANSITION_ROW_KEYS)
+
+    @staticmethod
+    def _values(row: dict, procs: list) -> tuple:
+        return tuple(proc(row[k]) if proc else row[k] for k, proc in procs)
+
+    def job_values(self, row: dict) -> tuple:
+        return self._values(row, self._job_procs)
+
+    def transition_values(self, row: dict) -> tuple:
+        return self._values(row, self._transition_procs)
+
+    @staticmethod
+    def by_refs(n: int) -> str:
+        return f"SELECT client_ref, id, request_hash FROM jobs WHERE client_ref IN ({', '.join('?' * n)})"
+
+
 @dataclass
 class PendingJob:
     """A submission waiting for the group commit: the ``jobs`` row to insert; then its outcome
@@ -290,6 +346,7 @@ class GroupCommitter:
         self.batch_max = batch_max
         self.window_s = window_s
         self._pending: list[PendingJob] = []
+        self._driver = _DriverInserts(db.engine.dialect) if db.dialect == "sqlite" else None
         self._busy = False  # a transaction is being stored (by the writer or inline by a request)
         self._cond = threading.Condition()
         self._stopping = False
@@ -371,9 +428,13 @@ class GroupCommitter:
         job by job, each under its own savepoint: only the bad job fails."""
         t0 = time.perf_counter()
         try:
-            self._store(batch, one_by_one=False)
-        except DBAPIError as exc:
-            log.warning("group commit of %d submissions: %s; storing them one by one", len(batch), exc.orig)
+            if self._driver is not None:
+                self._store_sqlite(batch, self._driver)
+            else:
+                self._store(batch, one_by_one=False)
+        except (DBAPIError, sqlite3.Error) as exc:
+            why = exc.orig if isinstance(exc, DBAPIError) else exc
+            log.warning("group commit of %d submissions: %s; storing them one by one", len(batch), why)
             for it in batch:
                 it.outcome = it.error = None
             self._store(batch, one_by_one=True)
@@ -381,20 +442,52 @@ class GroupCommitter:
         for it in batch:
             it.batch_size, it.commit_ms = len(batch), dt_ms
 
+    @staticmethod
+    def _resolve(batch: list[PendingJob], known: dict[str, tuple[str, str]]) -> list[PendingJob]:
+        """Each item's outcome against the jobs already stored under the batch's client_refs (``known``: ref ->
+        (job id, request hash)), earlier items of the batch included; the new jobs to insert."""
+        new: list[PendingJob] = []
+        for it in batch:
+            ref, digest = it.row["client_ref"], it.row["request_hash"]
+            if ref in known:  # stored before, or earlier in this batch
+                jid, stored = known[ref]
+                it.outcome = ("existing" if stored == digest else "conflict", jid)
+            else:
+                known[ref] = (it.row["id"], digest)
+                new.append(it)
+        return new
+
+    def _store_sqlite(self, batch: list[PendingJob], sql: _DriverInserts) -> None:
+        """:meth:`_store` of a whole batch on SQLite, on the driver's connection: its own BEGIN IMMEDIATE and
+        COMMIT, under the database's write lock. Any error rolls back (and the caller stores the batch job by
+        job)."""
+        with self.db.write_connection() as conn:
+            raw = conn.connection.driver_connection  # sqlite3, in autocommit mode: the transaction is ours
+            assert isinstance(raw, sqlite3.Connection)
+            raw.execute("BEGIN IMMEDIATE")
+            try:
+                refs = [it.row["client_ref"] for it in batch]
+                known = {ref: (jid, digest) for ref, jid, digest in raw.execute(sql.by_refs(len(refs)), refs)}
+                new = self._resolve(batch, known)
+                if new:
+                    raw.executemany(sql.insert_job, [sql.job_values(it.row) for it in new])
+                    raw.executemany(
+                        sql.insert_transition, [sql.transition_values(self._first_transition(it)) for it in new]
+                    )
+                raw.execute("COMMIT")
+            except BaseException:
+                if raw.in_transaction:
+                    raw.execute("ROLLBACK")
+                raise
+        for it in new:
+            it.outcome = ("created", it.row["id"])
+
     def _store(self, batch: list[PendingJob], one_by_one: bool) -> None:
         # a Core connection, not an ORM session: the session's bookkeeping cost more than the batch's statements
         with self.db.write_connection() as conn:
             refs = [it.row["client_ref"] for it in batch]
             known = {ref: (jid, digest) for ref, jid, digest in conn.execute(_BY_REFS, {"refs": refs})}
-            new: list[PendingJob] = []
-            for it in batch:
-                ref, digest = it.row["client_ref"], it.row["request_hash"]
-                if ref in known:  # stored before, or earlier in this batch
-                    jid, stored = known[ref]
-                    it.outcome = ("existing" if stored == digest else "conflict", jid)
-                else:
-                    known[ref] = (it.row["id"], digest)
-                    new.append(it)
+            new = self._resolve(batch, known)
             if new and not one_by_one:
                 self._insert(conn, new)
                 for it in new:
@@ -409,22 +502,21 @@ class GroupCommitter:
             conn.commit()
 
     @staticmethod
-    def _insert(conn: Connection, items: list[PendingJob]) -> None:
+    def _first_transition(it: PendingJob) -> dict:
+        """The ``job_transitions`` row of a new job: created, queued."""
+        return {
+            "job_id": it.row["id"],
+            "from_state": None,
+            "to_state": "queued",
+            "at": it.row["created_at"],
+            "reason": it.row["reason"],
+        }
+
+    @classmethod
+    def _insert(cls, conn: Connection, items: list[PendingJob]) -> None:
         """Insert the jobs and their first transition (two executemany statements)."""
         conn.execute(_INSERT_JOB, [it.row for it in items])
-        conn.execute(
-            _INSERT_TRANSITION,
-            [
-                {
-                    "job_id": it.row["id"],
-                    "from_state": None,
-                    "to_state": "queued",
-                    "at": it.row["created_at"],
-                    "reason": it.row["reason"],
-                }
-                for it in items
-            ],
-        )
+        conn.execute(_INSERT_TRANSITION, [cls._first_transition(it) for it in items])
 
     def _insert_one(self, conn: Connection, it: PendingJob) -> None:
         """One job under its own savepoint; a unique-index conflict resolves to the job stored under its
