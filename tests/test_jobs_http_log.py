@@ -52,3 +52,28 @@ def test_token_in_the_url_is_redacted_and_the_access_line_kept():
     assert any("x=1&token=<redacted>&y=2" in line and " 200" in line for line in access), access
     # the service does not log alembic's plugin set-up at every start (seven INFO lines before)
     assert "alembic.runtime.plugins" not in text and "setup plugin" not in text
+
+
+def test_no_access_line_by_default_and_the_jobs_own_lines_kept():
+    """Without CSPR_API_ACCESS_LOG uvicorn writes no line per request (at hundreds of requests per second it was
+    a good part of each one's CPU); the service's own lines (start-up, each job) are still written."""
+    tmp = Path(tempfile.mkdtemp(prefix="cspr-jobs-log-"))
+    port = free_port()
+    api = Proc(
+        [sys.executable, "-m", "cspr.jobs", "api", "--port", str(port)],
+        env(CSPR_DATA_DIR=str(tmp), CSPR_API_ZENOH_CONNECT=f"tcp/127.0.0.1:{free_port()}"),
+        "api-nolog",
+    )
+    api.start()
+    try:
+        base = f"http://127.0.0.1:{port}"
+        api.wait_healthy(base, timeout=60)
+        for _ in range(3):
+            assert httpx.get(f"{base}/health?marker=quiet").status_code == 200
+            assert httpx.get(f"{base}/api/v1/jobs?marker=quiet").status_code == 401
+    finally:
+        api.stop()  # its shutdown lines come after every request's
+    text = api.log.read_text(errors="replace")
+    assert "Application shutdown complete" in text, text[-3000:]
+    assert "marker=quiet" not in text and "GET /health" not in text, text[-3000:]
+    assert "job service up" in text
