@@ -16,6 +16,7 @@ died (new ones are then started).
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import multiprocessing
 import os
@@ -67,6 +68,22 @@ def _start_worker(url: str, nice: int, parent: int) -> None:
         except OSError as exc:  # a sandbox refusing it: the reads then compete at the service's priority
             log.warning("read worker: could not lower its priority: %s", exc)
     _store = JobStore(Database(url, run_migrations=False))
+    _warm_up(_store)
+    # what lives as long as the worker (modules, compiled statements: ~200 000 objects) is never traversed by the
+    # garbage collector again: its first full collection, in the first read, took ~50 ms
+    gc.collect()
+    gc.freeze()
+
+
+def _warm_up(store: JobStore) -> None:
+    """Run each kind of page once (with the state and robot filters and without): a worker's first execution of a
+    statement compiles it, ~20-50 ms that the first reads it served after a start would otherwise wait for."""
+    try:
+        for state, robot_id in ((None, None), ("queued", None), (None, "-"), ("queued", "-")):
+            store.list_json(state, robot_id, 0, 1)
+        store.export_csv_chunk(None, None, None, 1)
+    except Exception as exc:  # a database not ready: the first reads compile instead
+        log.warning("read worker: warm-up read failed: %s", exc)
 
 
 def _worker_store() -> JobStore:
