@@ -12,6 +12,7 @@ import hashlib
 import io
 import json
 import logging
+import sqlite3
 import threading
 import time
 import uuid
@@ -19,7 +20,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from sqlalchemy import Connection, bindparam, func, insert, select, tuple_
+import pydantic_core
+from sqlalchemy import Connection, Dialect, bindparam, func, insert, select, tuple_
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
@@ -139,10 +141,163 @@ def _new_public(row: dict, job: JobCreate) -> JobPublic:
     )
 
 
+#: The fields of a job as the API shows it, in JobPublic's order (the rendering of a page follows it).
+_PUBLIC_FIELDS = tuple(JobPublic.model_fields)
+#: A stored request as JobCreate dumps it (the shape of every request stored since); another shape (a row of an
+#: older schema) is rendered through JobCreate, which fills what it lacks.
+_REQUEST_FIELDS = tuple(JobCreate.model_fields)
+_POSE_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
+#: The columns of a page of jobs: the job's own, its request, and only the segments of its plan (not its legs).
+_PAGE_COLUMNS = (
+    Job.id,
+    Job.client_ref,
+    Job.robot_id,
+    Job.state,
+    Job.priority,
+    Job.payload_kg,
+    Job.reason,
+    Job.leg,
+    Job.legs_total,
+    Job.created_by,
+    Job.created_at,
+    Job.updated_at,
+    Job.started_at,
+    Job.finished_at,
+    Job.request,
+    Job.plan["segments"],  # SQLite's json_extract, PostgreSQL's ->: the legs (most of the plan) are not read
+)
+
+
+def _page_statements(state: bool, robot: bool) -> tuple:
+    """The count and the page of jobs (and the transitions of the page's jobs), filtered by state and/or robot as
+    asked, with their values as parameters: built once each (building a statement of 16 columns cost more than
+    running it)."""
+    q = select(*_PAGE_COLUMNS)
+    count = select(func.count()).select_from(Job)
+    if state:
+        q, count = q.where(Job.state == bindparam("state")), count.where(Job.state == bindparam("state"))
+    if robot:
+        q, count = q.where(Job.robot_id == bindparam("robot_id")), count.where(Job.robot_id == bindparam("robot_id"))
+    q = q.order_by(Job.created_at.desc(), Job.id).offset(bindparam("offset")).limit(bindparam("limit"))
+    return count, q
+
+
+_PAGE_STATEMENTS = {(st, rb): _page_statements(st, rb) for st in (False, True) for rb in (False, True)}
+_PAGE_TRANSITIONS = (
+    select(
+        JobTransition.job_id, JobTransition.from_state, JobTransition.to_state, JobTransition.at, JobTransition.reason
+    )
+    .where(JobTransition.job_id.in_(bindparam("ids", expanding=True)))
+    .order_by(JobTransition.id)
+)
+
+
+def _stored_request(req: dict) -> dict:
+    """A stored request as JobPublic renders it: as stored when it has JobCreate's shape (it was dumped from
+    one), else through JobCreate (an older row: the defaults of fields it lacks)."""
+    if tuple(req) == _REQUEST_FIELDS and tuple(req["pick"]) == _POSE_FIELDS and tuple(req["place"]) == _POSE_FIELDS:
+        return req
+    return JobCreate.model_validate(req).model_dump(mode="json")
+
+
+def _page_item(row: tuple, transitions: list[dict]) -> dict:
+    """One job of a page as the dict JobPublic would dump, built from its stored columns without validating them
+    again (they were validated on the way in): the same JSON, at a fraction of the cost
+    (tests/test_jobs_reads.py compares it with pydantic's rendering byte for byte)."""
+    return dict(
+        zip(
+            _PUBLIC_FIELDS,
+            (
+                row[0],
+                row[1],
+                row[2],
+                row[3],
+                int(row[4]),
+                float(row[5]),
+                row[6],
+                int(row[7]),
+                int(row[8]),
+                row[9],
+                as_utc(row[10]),
+                as_utc(row[11]),
+                as_utc(row[12]),
+                as_utc(row[13]),
+                _stored_request(row[14]),
+                [
+                    {
+                        "name": seg["name"],
+                        "start": [float(v) for v in seg["start"]],
+                        "end": [float(v) for v in seg["end"]],
+                        "payload_kg": float(seg["payload_kg"]),
+                    }
+                    for seg in row[15] or []
+                ],
+                transitions,
+            ),
+            strict=True,
+        )
+    )
+
+
 # The group commit's statements, built once (their compiled form is cached by SQLAlchemy).
 _BY_REFS = select(Job.client_ref, Job.id, Job.request_hash).where(Job.client_ref.in_(bindparam("refs", expanding=True)))
 _INSERT_JOB = insert(Job.__table__)
 _INSERT_TRANSITION = insert(JobTransition.__table__)
+
+
+#: The columns of a submission's ``jobs`` row, in the order :meth:`JobStore.pending` builds it.
+_JOB_ROW_KEYS = (
+    "id",
+    "client_ref",
+    "request_hash",
+    "robot_id",
+    "state",
+    "priority",
+    "order_key",
+    "payload_kg",
+    "request",
+    "plan",
+    "leg",
+    "legs_total",
+    "reason",
+    "cancel_requested",
+    "created_by",
+    "created_at",
+    "updated_at",
+)
+_TRANSITION_ROW_KEYS = ("job_id", "from_state", "to_state", "at", "reason")
+
+
+class _DriverInserts:
+    """The group commit's statements on the SQLite driver itself (``sqlite3``), each value bound as SQLAlchemy
+    binds it (its column type's bind processor: the JSON text, the stored time's format), so the rows are the
+    ones the Core statements store. Per transaction, SQLAlchemy's statement execution cost more CPU than SQLite's
+    own work (~0.5 ms of ~0.8 ms for a lone job)."""
+
+    def __init__(self, dialect: Dialect) -> None:
+        def compiled(table: object, keys: tuple[str, ...]) -> tuple[str, list]:
+            stmt = insert(table).compile(dialect=dialect, column_keys=list(keys))  # type: ignore[arg-type]
+            assert stmt.positiontup is not None and set(stmt.positiontup) == set(keys), stmt.positiontup
+            cols = table.c  # type: ignore[attr-defined]
+            procs = [(k, cols[k].type._cached_bind_processor(dialect)) for k in stmt.positiontup]
+            return str(stmt), procs
+
+        self.insert_job, self._job_procs = compiled(Job.__table__, _JOB_ROW_KEYS)
+        self.insert_transition, self._transition_procs = compiled(JobTransition.__table__, _TRANSITION_ROW_KEYS)
+
+    @staticmethod
+    def _values(row: dict, procs: list) -> tuple:
+        return tuple(proc(row[k]) if proc else row[k] for k, proc in procs)
+
+    def job_values(self, row: dict) -> tuple:
+        return self._values(row, self._job_procs)
+
+    def transition_values(self, row: dict) -> tuple:
+        return self._values(row, self._transition_procs)
+
+    @staticmethod
+    def by_refs(n: int) -> str:
+        return f"SELECT client_ref, id, request_hash FROM jobs WHERE client_ref IN ({', '.join('?' * n)})"
 
 
 @dataclass
@@ -191,6 +346,7 @@ class GroupCommitter:
         self.batch_max = batch_max
         self.window_s = window_s
         self._pending: list[PendingJob] = []
+        self._driver = _DriverInserts(db.engine.dialect) if db.dialect == "sqlite" else None
         self._busy = False  # a transaction is being stored (by the writer or inline by a request)
         self._cond = threading.Condition()
         self._stopping = False
@@ -272,9 +428,13 @@ class GroupCommitter:
         job by job, each under its own savepoint: only the bad job fails."""
         t0 = time.perf_counter()
         try:
-            self._store(batch, one_by_one=False)
-        except DBAPIError as exc:
-            log.warning("group commit of %d submissions: %s; storing them one by one", len(batch), exc.orig)
+            if self._driver is not None:
+                self._store_sqlite(batch, self._driver)
+            else:
+                self._store(batch, one_by_one=False)
+        except (DBAPIError, sqlite3.Error) as exc:
+            why = exc.orig if isinstance(exc, DBAPIError) else exc
+            log.warning("group commit of %d submissions: %s; storing them one by one", len(batch), why)
             for it in batch:
                 it.outcome = it.error = None
             self._store(batch, one_by_one=True)
@@ -282,20 +442,52 @@ class GroupCommitter:
         for it in batch:
             it.batch_size, it.commit_ms = len(batch), dt_ms
 
+    @staticmethod
+    def _resolve(batch: list[PendingJob], known: dict[str, tuple[str, str]]) -> list[PendingJob]:
+        """Each item's outcome against the jobs already stored under the batch's client_refs (``known``: ref ->
+        (job id, request hash)), earlier items of the batch included; the new jobs to insert."""
+        new: list[PendingJob] = []
+        for it in batch:
+            ref, digest = it.row["client_ref"], it.row["request_hash"]
+            if ref in known:  # stored before, or earlier in this batch
+                jid, stored = known[ref]
+                it.outcome = ("existing" if stored == digest else "conflict", jid)
+            else:
+                known[ref] = (it.row["id"], digest)
+                new.append(it)
+        return new
+
+    def _store_sqlite(self, batch: list[PendingJob], sql: _DriverInserts) -> None:
+        """:meth:`_store` of a whole batch on SQLite, on the driver's connection: its own BEGIN IMMEDIATE and
+        COMMIT, under the database's write lock. Any error rolls back (and the caller stores the batch job by
+        job)."""
+        with self.db.write_connection() as conn:
+            raw = conn.connection.driver_connection  # sqlite3, in autocommit mode: the transaction is ours
+            assert isinstance(raw, sqlite3.Connection)
+            raw.execute("BEGIN IMMEDIATE")
+            try:
+                refs = [it.row["client_ref"] for it in batch]
+                known = {ref: (jid, digest) for ref, jid, digest in raw.execute(sql.by_refs(len(refs)), refs)}
+                new = self._resolve(batch, known)
+                if new:
+                    raw.executemany(sql.insert_job, [sql.job_values(it.row) for it in new])
+                    raw.executemany(
+                        sql.insert_transition, [sql.transition_values(self._first_transition(it)) for it in new]
+                    )
+                raw.execute("COMMIT")
+            except BaseException:
+                if raw.in_transaction:
+                    raw.execute("ROLLBACK")
+                raise
+        for it in new:
+            it.outcome = ("created", it.row["id"])
+
     def _store(self, batch: list[PendingJob], one_by_one: bool) -> None:
         # a Core connection, not an ORM session: the session's bookkeeping cost more than the batch's statements
         with self.db.write_connection() as conn:
             refs = [it.row["client_ref"] for it in batch]
             known = {ref: (jid, digest) for ref, jid, digest in conn.execute(_BY_REFS, {"refs": refs})}
-            new: list[PendingJob] = []
-            for it in batch:
-                ref, digest = it.row["client_ref"], it.row["request_hash"]
-                if ref in known:  # stored before, or earlier in this batch
-                    jid, stored = known[ref]
-                    it.outcome = ("existing" if stored == digest else "conflict", jid)
-                else:
-                    known[ref] = (it.row["id"], digest)
-                    new.append(it)
+            new = self._resolve(batch, known)
             if new and not one_by_one:
                 self._insert(conn, new)
                 for it in new:
@@ -310,22 +502,21 @@ class GroupCommitter:
             conn.commit()
 
     @staticmethod
-    def _insert(conn: Connection, items: list[PendingJob]) -> None:
+    def _first_transition(it: PendingJob) -> dict:
+        """The ``job_transitions`` row of a new job: created, queued."""
+        return {
+            "job_id": it.row["id"],
+            "from_state": None,
+            "to_state": "queued",
+            "at": it.row["created_at"],
+            "reason": it.row["reason"],
+        }
+
+    @classmethod
+    def _insert(cls, conn: Connection, items: list[PendingJob]) -> None:
         """Insert the jobs and their first transition (two executemany statements)."""
         conn.execute(_INSERT_JOB, [it.row for it in items])
-        conn.execute(
-            _INSERT_TRANSITION,
-            [
-                {
-                    "job_id": it.row["id"],
-                    "from_state": None,
-                    "to_state": "queued",
-                    "at": it.row["created_at"],
-                    "reason": it.row["reason"],
-                }
-                for it in items
-            ],
-        )
+        conn.execute(_INSERT_TRANSITION, [cls._first_transition(it) for it in items])
 
     def _insert_one(self, conn: Connection, it: PendingJob) -> None:
         """One job under its own savepoint; a unique-index conflict resolves to the job stored under its
@@ -439,6 +630,26 @@ class JobStore:
             total = s.scalar(select(func.count()).select_from(q.subquery())) or 0
             rows = s.scalars(q.order_by(Job.created_at.desc(), Job.id).offset(offset).limit(limit)).all()
             return JobsPage(items=[to_public(r) for r in rows], total=total, offset=offset, limit=limit)
+
+    def list_json(
+        self, state: str | None = None, robot_id: str | None = None, offset: int = 0, limit: int = 50
+    ) -> bytes:
+        """:meth:`list` rendered as the API's JSON (the bytes of ``JobsPage.model_dump_json()``), read as columns
+        and rendered without building the ORM objects and the API's models (a page of 50 cost ~12 ms of CPU that
+        way, most of it validating stored values again). One job at a time is encoded (~20 µs each), so no single
+        native call holds the interpreter lock for long."""
+        with self.db.gated_read_session() as s:
+            conn = s.connection()  # Core: rows of columns, none of the ORM's loading
+            count, q = _PAGE_STATEMENTS[(bool(state), bool(robot_id))]
+            args = {"state": state, "robot_id": robot_id, "offset": offset, "limit": limit}
+            total = conn.scalar(count, args) or 0
+            rows = conn.execute(q, args).all()
+            history: dict[str, list[dict]] = {r[0]: [] for r in rows}
+            if rows:
+                for jid, t_from, t_to, at, reason in conn.execute(_PAGE_TRANSITIONS, {"ids": list(history)}):
+                    history[jid].append({"from_state": t_from, "to_state": t_to, "at": as_utc(at), "reason": reason})
+        items = b",".join(pydantic_core.to_json(_page_item(r, history[r[0]])) for r in rows)
+        return b'{"items":[' + items + f'],"total":{total},"offset":{offset},"limit":{limit}}}'.encode()
 
     def export_csv(self, state: str | None = None, robot_id: str | None = None) -> str:
         """The job history as CSV: one row per transition."""
