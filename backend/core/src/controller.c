@@ -9,7 +9,7 @@
 #include "cspr/transmission.h"
 #include "linalg_qr.h"
 #include "minmax.h"
-#include "monotonic_clock.h"
+#include "interval_clock.h"
 #include "pose_motion.h"
 #include "simd_v2.h"
 #include "controller_internal.h"
@@ -79,6 +79,7 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
         !(cfg->friction_error_gain >= 0.0) || !isfinite(cfg->friction_error_gain) || !(cfg->motor_side_limit >= 0.0) ||
         !(cfg->motor_side_limit <= 10.0))
         return CSPR_INVALID_INPUT;
+    cspr_interval_clock_init(); /* the tick's own clock, calibrated once per process (interval_clock.h) */
     memset(c, 0, sizeof *c);
     c->model = *model;
     c->cfg = *cfg;
@@ -90,6 +91,7 @@ cspr_status cspr_controller_init(cspr_controller *c, const cspr_robot_model *mod
         for (int j = 0; j < 3; ++j) c->geo_a[j][i] = model->a[i][j], c->geo_b[j][i] = model->b[i][j];
     }
     c->inv_dt = 1.0 / cfg->dt;
+    c->inv_friction_epsilon = 1.0 / cfg->friction_epsilon;
     c->a_stretch = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->stretch_cutoff_hz));
     c->a_deriv = cfg->dt / (cfg->dt + 1.0 / (2.0 * 3.14159265358979323846 * cfg->derivative_cutoff_hz));
     c->alpha_prev = 1.0;
@@ -292,7 +294,7 @@ static int torques(const cspr_controller *c, const double *t, const cspr_control
         if (c->cfg.inertia_ff) g += md->motor_inertia[i] * o->qdd_d[i];
         if (c->cfg.viscous_ff) g += md->viscous[i] * o->qd_d[i];
         if (c->cfg.dry_friction_ff)
-            g += md->dry[i] * tanh((o->qd_d[i] + c->cfg.friction_error_gain * o->dq[i]) / c->cfg.friction_epsilon);
+            g += md->dry[i] * tanh((o->qd_d[i] + c->cfg.friction_error_gain * o->dq[i]) * c->inv_friction_epsilon);
         if (g > md->torque_max[i]) g = md->torque_max[i], clamped = 1;
         if (g < -md->torque_max[i]) g = -md->torque_max[i], clamped = 1;
         torque[i] = g;
@@ -325,7 +327,7 @@ static double motor_side(const cspr_controller *c, const cspr_qr_wt *qr, const d
         const double rho =
             cfg->dry_friction_ff
                 ? 0.0
-                : md->dry[i] * tanh((o->qd_d[i] + cfg->friction_error_gain * o->dq[i]) / cfg->friction_epsilon);
+                : md->dry[i] * tanh((o->qd_d[i] + cfg->friction_error_gain * o->dq[i]) * c->inv_friction_epsilon);
         const double lo = cspr_dmin(0.0, cspr_tx_torque(md, i, md->t_min[i] - t_cmd[i]) + rho); /* [N m] */
         const double hi = cspr_dmax(0.0, cspr_tx_torque(md, i, md->t_max[i] - t_cmd[i]) + rho);
         if (fabs(tau[i]) * beta > lim) beta = lim / fabs(tau[i]);
@@ -358,7 +360,7 @@ static void hold_clean(const cspr_controller *c, cspr_controller_output *out)
 
 cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input *in, cspr_controller_output *out)
 {
-    const int64_t t0 = cspr_monotonic_ns();
+    const int64_t t0 = cspr_interval_stamp();
     const cspr_robot_model *md = &c->model;
     const cspr_controller_config *cfg = &c->cfg;
     const int m = md->m;
@@ -374,7 +376,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
         if (!isfinite(in->x_d[i]) || !isfinite(in->xd_d[i]) || !isfinite(in->xdd_d[i])) {
             out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
             hold_clean(c, out);
-            out->compute_ns = cspr_monotonic_ns() - t0;
+            out->compute_ns = cspr_interval_ns(t0, cspr_interval_stamp());
             return CSPR_INVALID_INPUT;
         }
         out->x_eval[i] = in->x_d[i];
@@ -382,7 +384,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     for (int i = 0; i < m; ++i)
         if (!isfinite(in->q_meas[i])) {
             hold_clean(c, out);
-            out->compute_ns = cspr_monotonic_ns() - t0;
+            out->compute_ns = cspr_interval_ns(t0, cspr_interval_stamp());
             return CSPR_INVALID_INPUT;
         }
 
@@ -402,7 +404,7 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
     if (st != CSPR_OK) {
         out->faults |= CSPR_CTRL_FAULT_KINEMATICS;
         hold_clean(c, out); /* a partial IK must not feed the winch feedforward */
-        out->compute_ns = cspr_monotonic_ns() - t0;
+        out->compute_ns = cspr_interval_ns(t0, cspr_interval_stamp());
         return st;
     }
     /* 2. inverse-dynamics feedforward (18) and its own tension distribution: the tensions the motion needs without
@@ -564,6 +566,6 @@ cspr_status cspr_controller_step(cspr_controller *c, const cspr_controller_input
             const double lim = cfg->integral_limit[j];
             c->integral[j] = cspr_dmin(cspr_dmax(c->integral[j] + cfg->ki[j] * out->dx[j] * cfg->dt, -lim), lim);
         }
-    out->compute_ns = cspr_monotonic_ns() - t0;
+    out->compute_ns = cspr_interval_ns(t0, cspr_interval_stamp());
     return CSPR_OK;
 }

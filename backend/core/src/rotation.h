@@ -56,6 +56,14 @@ static inline void quat_integrate_world(double q[4], const double omega[3], doub
     double dw, dx, dy, dz;
     if (angle < 1e-12) {
         dw = 1.0, dx = 0.5 * wx, dy = 0.5 * wy, dz = 0.5 * wz;
+    } else if (angle < 1e-3) {
+        /* a substep turns the platform by ~1e-4 rad: the series of cos(a/2) and sin(a/2)/a to a^4, whose first
+         * omitted terms (a^6/46080, a^6/645120) are below 2.2e-23 -- 1e-7 of an ulp of 1 -- cost less than sin and
+         * cos; within 2 ulp of them (3.3e-16 on the quaternion over 0 < a < 1e-3) */
+        const double a2 = angle * angle;
+        dw = 1.0 - a2 * (1.0 / 8.0) + a2 * a2 * (1.0 / 384.0);
+        const double s = 0.5 - a2 * (1.0 / 48.0) + a2 * a2 * (1.0 / 3840.0);
+        dx = s * wx, dy = s * wy, dz = s * wz;
     } else {
         const double s = sin(0.5 * angle) / angle;
         dw = cos(0.5 * angle), dx = s * wx, dy = s * wy, dz = s * wz;

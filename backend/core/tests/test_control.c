@@ -15,6 +15,7 @@
 
 #define TEST_RNG_SEED 0x2545F4914F6CDD1Dull
 #include "controller_internal.h"
+#include "interval_clock.h"
 #include "test_support.h"
 #include "cspr/controller.h"
 #include "cspr/dynamics.h"
@@ -702,6 +703,23 @@ static void test_plant_slack(void)
            (first_slack + 1) * dt * 1e3, p.qd[0], p.tension[0], dpos, dang, max_speed, p.slack_events);
 }
 
+/* The controller's interval clock (the time-stamp counter where the kernel keeps time with it) agrees with
+ * CLOCK_MONOTONIC over the same 20 ms to 1 % (a clock check, not a speed one). */
+static void test_interval_clock(void)
+{
+    cspr_interval_clock_init();
+    cspr_interval_clock_init(); /* idempotent */
+    const int64_t s0 = cspr_interval_stamp(), m0 = cspr_monotonic_ns();
+    const struct timespec ts = {0, 20000000};
+    nanosleep(&ts, NULL);
+    const int64_t s1 = cspr_interval_stamp(), m1 = cspr_monotonic_ns();
+    const double interval = (double)cspr_interval_ns(s0, s1), mono = (double)(m1 - m0);
+    CHECK(fabs(interval - mono) <= 0.01 * mono, "interval clock %.0f ns vs CLOCK_MONOTONIC %.0f ns", interval, mono);
+    printf("interval clock: %s, %.4f ns a tick; 20 ms sleep: %.0f vs %.0f ns\n",
+           cspr_interval_factor() > 0.0 ? "time-stamp counter" : "CLOCK_MONOTONIC", cspr_interval_factor(), interval,
+           mono);
+}
+
 /* The m = 8 cable loop runs two cables a vector: the same plant, its state bit for bit the scalar loop's, over 4 s
  * of torques that wind and unwind every cable, the first second with motor 0 unwinding its cable into slack. */
 static void test_plant_vector_is_scalar(void)
@@ -1352,6 +1370,7 @@ int main(int argc, char **argv)
     test_plant_conservative();
     test_plant_slack();
     test_plant_vector_is_scalar();
+    test_interval_clock();
     test_plant_stiction();
     test_plant_encoders();
     test_plant_bad_input();

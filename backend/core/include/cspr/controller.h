@@ -85,6 +85,7 @@ typedef struct {
     /* constants of model and cfg, derived once at init (both are fixed after it but for the model's mass) */
     double inv_r[CSPR_MAX_CABLES];/* 1 / r_i, the transmission's ratio [rad/m] */
     double inv_dt;                /* 1 / dt [1/s] */
+    double inv_friction_epsilon;  /* 1 / friction_epsilon [s/rad] */
     double a_stretch, a_deriv;    /* the stretch's and the derivative's first-order filter factors per tick */
     double geo_a[3][CSPR_MAX_CABLES], geo_b[3][CSPR_MAX_CABLES]; /* the model's a_i and b_i by coordinate [m], so
                                                                   * that the IK loads two cables a vector */
