@@ -50,13 +50,9 @@ cspr_status cspr_td_nullspace(const double *W, const double *f, int m, double *t
     return CSPR_OK;
 }
 
-/* Clear the fields every path reads or returns, so that a failure never leaves stale or uninitialised numbers
- * behind: the scalars and the first m (2m) entries of the per-cable arrays. Vertices are written before
- * n_vertices counts them, so entries past n_vertices are never meaningful and are not cleared (clearing the whole
- * 1.4 kB struct cost ~40 ns a call). */
-static void reset_result(cspr_td_result *out, int m)
+/* The result's scalar fields (reset_result also clears the per-cable arrays). */
+static void reset_fields(cspr_td_result *out, int m)
 {
-    const int mm = (m >= 0 && m <= CSPR_MAX_CABLES) ? m : CSPR_MAX_CABLES;
     out->status = CSPR_OK;
     out->m = m;
     out->n_vertices = 0;
@@ -67,6 +63,16 @@ static void reset_result(cspr_td_result *out, int m)
     out->iterations = 0;
     out->warm_started = 0;
     out->compute_ns = 0;
+}
+
+/* Clear the fields every path reads or returns, so that a failure never leaves stale or uninitialised numbers
+ * behind: the scalars and the first m (2m) entries of the per-cable arrays. Vertices are written before
+ * n_vertices counts them, so entries past n_vertices are never meaningful and are not cleared (clearing the whole
+ * 1.4 kB struct cost ~40 ns a call). */
+static void reset_result(cspr_td_result *out, int m)
+{
+    reset_fields(out, m);
+    const int mm = (m >= 0 && m <= CSPR_MAX_CABLES) ? m : CSPR_MAX_CABLES;
     for (int k = 0; k < mm; ++k) {
         out->tensions[k] = 0.0;
         out->t_p[k] = 0.0;
@@ -191,14 +197,19 @@ cspr_status cspr_td_solve_factored(const cspr_qr_wt *qr, const double *f, const 
 {
     if (!out) return CSPR_INVALID_INPUT;
     const int m = qr ? qr->m : 0;
-    reset_result(out, m);
     cspr_status st;
-    if (!qr || !f || !t_min || !t_max || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m))
+    if (!qr || !f || !t_min || !t_max || !values_ok(f, CSPR_DOF) || !bounds_ok(t_min, t_max, m)) {
+        reset_result(out, m);
         st = CSPR_INVALID_INPUT;
-    else if (m != CSPR_DOF + 2)
+    } else if (m != CSPR_DOF + 2) {
+        reset_result(out, m);
         st = CSPR_UNSUPPORTED;
-    else
+    } else {
+        /* the centroid's solve writes t_p and N before anything can fail, and the tensions on success (a failure
+         * clears them below): clearing the three arrays first was 24 stores a call for nothing */
+        reset_fields(out, m);
         st = solve_factored(qr, NULL, f, t_min, t_max, m, CSPR_TD_CENTROID, ws, out);
+    }
     scrub_failure(st, out);
     out->status = st;
     return st;
