@@ -73,11 +73,16 @@ void cspr_inverse_dynamics_pm(const cspr_robot_model *model, const cspr_pose_mot
     const double M = model->mass;
     double F[3];
     for (int i = 0; i < 3; ++i) F[i] = M * (ac[i] - model->gravity[i]);
-    /* moment about the COM: I_c alpha + omega x I_c omega, I_c = R I_G R^T; then about P: + rc x F */
-    double Ic[9], Ia[3], Iw[3], wIw[3], rcF[3];
-    mat3_rotate_tensor(R, model->inertia_com, Ic);
-    mat3_vec(Ic, alpha, Ia);
-    mat3_vec(Ic, omega, Iw);
+    /* moment about the COM: I_c alpha + omega x I_c omega, I_c = R I_G R^T, applied through the platform frame
+     * (I_c v = R (I_G (R^T v)): six matrix-vector products instead of the tensor's rotation and two; then about P:
+     * + rc x F */
+    double ab[3], wb[3], Iab[3], Iwb[3], Ia[3], Iw[3], wIw[3], rcF[3];
+    mat3_tvec(R, alpha, ab);
+    mat3_tvec(R, omega, wb);
+    mat3_vec(model->inertia_com, ab, Iab);
+    mat3_vec(model->inertia_com, wb, Iwb);
+    mat3_vec(R, Iab, Ia);
+    mat3_vec(R, Iwb, Iw);
     cross3(omega, Iw, wIw);
     cross3(rc, F, rcF);
     for (int i = 0; i < 3; ++i) {
