@@ -34,6 +34,13 @@ cspr_status cspr_drive_io_sim_set_mass(cspr_drive_io_sim *d, double mass, double
     return CSPR_OK;
 }
 
+void cspr_drive_measurement_angles(cspr_drive_measurement *m)
+{
+    if (!m->angles_deferred) return;
+    euler_xyz_from_matrix(m->rotation, m->pose + 3);
+    m->angles_deferred = 0;
+}
+
 static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
 {
     cspr_drive_io_sim *d = ctx;
@@ -43,8 +50,7 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     out->m = m;
     if (d->cached_at != d->writes + 1) {
         cspr_plant_encoders(p, d->cached_q);
-        cspr_plant_pose(p, d->cached_pose, d->cached_pose_rate);
-        quat_to_matrix(p->quat, d->cached_R);
+        cspr_plant_pose_R(p, d->cached_pose, d->cached_pose_rate, d->cached_R); /* angles deferred */
         d->cached_at = d->writes + 1;
     }
     memcpy(out->q, d->cached_q, sizeof(double) * (size_t)m);
@@ -59,6 +65,7 @@ static cspr_status sim_read(void *ctx, cspr_drive_measurement *out)
     memcpy(out->pose_rate, d->cached_pose_rate, sizeof out->pose_rate);
     out->rotation_valid = 1;
     memcpy(out->rotation, d->cached_R, sizeof out->rotation);
+    out->angles_deferred = 1;
     out->length_valid = 1;
     memcpy(out->length, p->length, sizeof(double) * (size_t)m);
     out->slack_mask = p->slack_mask;

@@ -241,7 +241,14 @@ cspr_status cspr_plant_step(cspr_plant *p, const double torque[], double dt)
 
 void cspr_plant_pose(const cspr_plant *p, double x[6], double xd[6])
 {
-    double R[9], rc[3], wrc[3];
+    double R[9];
+    cspr_plant_pose_R(p, x, xd, R);
+    euler_xyz_from_matrix(R, x + 3);
+}
+
+void cspr_plant_pose_R(const cspr_plant *p, double x[6], double xd[6], double R[9])
+{
+    double rc[3], wrc[3];
     quat_to_matrix(p->quat, R);
     mat3_vec(R, p->model.com, rc);
     cross3(p->omega, rc, wrc);
@@ -249,7 +256,6 @@ void cspr_plant_pose(const cspr_plant *p, double x[6], double xd[6])
         x[j] = p->pc[j] - rc[j];
         xd[j] = p->vc[j] - wrc[j];
     }
-    euler_xyz_from_matrix(R, x + 3);
     /* Euler rates = S^-1 omega */
     euler_rates_from_omega_R(R, p->omega, xd + 3);
 }

@@ -292,7 +292,7 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
     s->ctrl.model.mass = cspr_ramp_toward(s->ctrl.model.mass, s->ctrl_mass_target, s->ctrl_mass_rate * s->cfg.dt);
     /* 1. read the drives at t_k; without a trustworthy measurement the loop cannot be closed: brakes */
     cspr_drive_measurement meas;
-    meas.rotation_valid = 0; /* a drive I/O that knows no rotation leaves it so */
+    meas.rotation_valid = meas.angles_deferred = 0; /* a drive I/O that knows no rotation leaves them so */
     const cspr_status rst = s->io.read(s->io.ctx, &meas);
     if (cspr_supervisor_check_drives(&s->sup, rst, &meas)) cspr_sim_brake(s, 1);
     /* 2. the desired state at the path time of this same tick, sigma_k: the controller compares the measurement of
@@ -358,13 +358,18 @@ cspr_status cspr_sim_step(cspr_sim *s, cspr_sim_sample *sample)
         const double ep[3] = {in.x_d[0] - meas.pose[0], in.x_d[1] - meas.pose[1], in.x_d[2] - meas.pose[2]};
         err_pos = sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2]);
         /* from the rotation matrices both sides already hold when they can (six sincos less a tick) */
-        ori_cos = (meas.rotation_valid && out.R_d_valid) ? cspr_rotation_cos(out.R_d, meas.rotation)
-                                                         : cspr_orientation_cos(in.x_d + 3, meas.pose + 3);
+        if (meas.rotation_valid && out.R_d_valid) {
+            ori_cos = cspr_rotation_cos(out.R_d, meas.rotation);
+        } else {
+            cspr_drive_measurement_angles(&meas);
+            ori_cos = cspr_orientation_cos(in.x_d + 3, meas.pose + 3);
+        }
     }
     update_stats(s, &meas, in.x_d, &out, err_pos, ori_cos, ran);
     if (sample) {
         /* one row = tick k: the measurement of t_k, the desired state of sigma_k and the command computed from them
          * (applied over [t_k, t_k+1]) */
+        cspr_drive_measurement_angles(&meas); /* the logged pose needs them */
         const cspr_drive_measurement *ms = &meas;
         memset(sample, 0, sizeof *sample);
         sample->t = t_k;

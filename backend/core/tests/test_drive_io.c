@@ -34,6 +34,11 @@ static void test_sim_matches_plant(void)
          * read of an unchanged plant (served from the drives' cache) is the first, bit for bit */
         cspr_drive_measurement again;
         CHECK(io.read(io.ctx, &again) == CSPR_OK, "second read");
+        /* the simulation defers the Euler angles to whoever reads them: derived from the rotation they carry */
+        same &= meas.angles_deferred && meas.rotation_valid;
+        cspr_drive_measurement_angles(&meas);
+        cspr_drive_measurement_angles(&again);
+        same &= !meas.angles_deferred;
         same &= memcmp(again.q, meas.q, 8 * sizeof again.q[0]) == 0 && memcmp(again.pose, meas.pose, sizeof again.pose) == 0;
         same &= memcmp(again.pose_rate, meas.pose_rate, sizeof again.pose_rate) == 0 && again.seq == meas.seq;
         double enc[8], x[6], xd[6];

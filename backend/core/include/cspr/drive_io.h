@@ -39,10 +39,16 @@ typedef struct {
     double pose[6], pose_rate[6];       /* [m, rad], [m/s, rad/s] (Euler rates) */
     int rotation_valid;                 /* 1: rotation holds the platform's rotation matrix (the pose's, unrounded) */
     double rotation[9];                 /* R, row-major, as the simulation integrates it (no Euler round trip) */
+    int angles_deferred;                /* 1: pose[3..5] not filled yet; cspr_drive_measurement_angles derives them
+                                         * from rotation (the simulation defers them: only the logged ticks read
+                                         * them, and asin + two atan2 were ~2.5 % of a simulated tick) */
     int length_valid;                   /* 1: length[] holds the geometric cable lengths */
     double length[CSPR_MAX_CABLES];     /* [m] */
     int slack_mask;                     /* bit i: cable i slack (simulation) */
 } cspr_drive_measurement;
+
+/* Fill pose[3..5] (XYZ Euler angles [rad]) from rotation if they were deferred; nothing otherwise. */
+void cspr_drive_measurement_angles(cspr_drive_measurement *m);
 
 typedef struct {
     int m;

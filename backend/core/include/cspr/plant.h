@@ -53,6 +53,9 @@ cspr_status cspr_plant_step(cspr_plant *p, const double torque[], double dt);
  * point P. */
 void cspr_plant_pose(const cspr_plant *p, double x[6], double xd[6]);
 
+/* The same but the Euler angles x[3..5] (left untouched): the position, the rates and R (row-major) instead. */
+void cspr_plant_pose_R(const cspr_plant *p, double x[6], double xd[6], double R[9]);
+
 /* Encoder reading of the motor angles [rad], quantised to the model's counts per revolution. */
 void cspr_plant_encoders(const cspr_plant *p, double q_meas[]);
 
