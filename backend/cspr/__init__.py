@@ -3,6 +3,14 @@
 The numeric core is C (``cspr._core``); this package is its Pythonic layer.
 """
 
+import os as _os
+
+# Before numpy is imported: OpenBLAS starts one thread per core that spins after every BLAS call. cspr's numeric
+# work is in its C core, one thread each; on the 2-core machines it runs on, those spinning threads took the CPU
+# from the control loop, the bus threads and the simulator (bench_control.py: whole Table I runs 268-351x real
+# time with them, 406-431x without). A value set by the user wins; numpy imported before cspr keeps its own.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from cspr.errors import CoreStatusError, CsprError
 from cspr.tension_distribution import (
     CoreError,
