@@ -50,15 +50,7 @@ def _run_workers(settings: Settings, overrides: dict[str, Any]) -> None:
         settings.api_workers,
     )
     uvicorn.run(
-        "cspr.jobs.app:create_worker_app",
-        factory=True,
-        workers=settings.api_workers,
-        host=settings.api_host,
-        port=settings.api_port,
-        log_level=settings.log_level.lower(),
-        proxy_headers=False,
-        server_header=False,
-        access_log=settings.api_access_log,
+        "cspr.jobs.app:create_worker_app", factory=True, workers=settings.api_workers, **_uvicorn_options(settings)
     )
 
 
@@ -77,16 +69,20 @@ def cmd_api(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
     log.info("job service on http://%s:%d (OpenAPI at /openapi.json)", settings.api_host, settings.api_port)
-    uvicorn.run(
-        app,
-        host=settings.api_host,
-        port=settings.api_port,
-        log_level=settings.log_level.lower(),
-        proxy_headers=False,
-        server_header=False,
-        access_log=settings.api_access_log,
-    )
+    uvicorn.run(app, **_uvicorn_options(settings))
     return 0
+
+
+def _uvicorn_options(settings: Settings) -> dict[str, object]:
+    """uvicorn's options from the settings, the same for one process and for workers."""
+    return {
+        "host": settings.api_host,
+        "port": settings.api_port,
+        "log_level": settings.log_level.lower(),
+        "proxy_headers": False,
+        "server_header": False,
+        "access_log": settings.api_access_log,
+    }
 
 
 def cmd_token(args: argparse.Namespace) -> int:
