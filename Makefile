@@ -37,14 +37,27 @@ C_TESTS := $(patsubst $(CORE)/tests/%.c,%,$(wildcard $(CORE)/tests/test_*.c))
 C_TEST_BINS := $(addprefix $(BUILD)/,$(C_TESTS))
 C_TEST_ASAN_BINS := $(addsuffix _asan,$(C_TEST_BINS))
 
-$(BUILD)/test_%: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_SRC) $(CORE_HDR)
-	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS_COMMON) -O2 -o $@ $< $(CORE_SRC) -lm -lpthread
+# The core's sources are compiled once per variant and linked into every test binary (compiling them into each of
+# the ten binaries again took two of the CI run's minutes).
+ASAN_FLAGS := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+CORE_OBJ := $(patsubst $(CORE)/src/%.c,$(BUILD)/obj/%.o,$(CORE_SRC))
+CORE_OBJ_ASAN := $(patsubst $(CORE)/src/%.c,$(BUILD)/obj_asan/%.o,$(CORE_SRC))
 
-$(BUILD)/test_%_asan: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_SRC) $(CORE_HDR)
+$(BUILD)/obj/%.o: $(CORE)/src/%.c $(CORE_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(CFLAGS_COMMON) -O2 -c -o $@ $<
+
+$(BUILD)/obj_asan/%.o: $(CORE)/src/%.c $(CORE_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(CFLAGS_COMMON) $(ASAN_FLAGS) -c -o $@ $<
+
+$(BUILD)/test_%: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_OBJ) $(CORE_HDR)
 	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS_COMMON) -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined \
-	    -fno-sanitize-recover=all -o $@ $< $(CORE_SRC) -lm -lpthread
+	$(CC) $(CFLAGS_COMMON) -O2 -o $@ $< $(CORE_OBJ) -lm -lpthread
+
+$(BUILD)/test_%_asan: $(CORE)/tests/test_%.c $(CORE)/tests/test_support.h $(CORE_OBJ_ASAN) $(CORE_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS_COMMON) $(ASAN_FLAGS) -o $@ $< $(CORE_OBJ_ASAN) -lm -lpthread
 
 test-c: $(C_TEST_BINS)
 	@set -e; for t in $(C_TEST_BINS); do echo "== $$t"; $$t; done
