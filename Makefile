@@ -42,6 +42,7 @@ C_TEST_ASAN_BINS := $(addsuffix _asan,$(C_TEST_BINS))
 ASAN_FLAGS := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 CORE_OBJ := $(patsubst $(CORE)/src/%.c,$(BUILD)/obj/%.o,$(CORE_SRC))
 CORE_OBJ_ASAN := $(patsubst $(CORE)/src/%.c,$(BUILD)/obj_asan/%.o,$(CORE_SRC))
+.SECONDARY: $(CORE_OBJ) $(CORE_OBJ_ASAN) # kept between runs (make deletes a pattern rule's intermediates)
 
 $(BUILD)/obj/%.o: $(CORE)/src/%.c $(CORE_HDR)
 	@mkdir -p $(@D)
