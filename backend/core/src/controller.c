@@ -144,9 +144,9 @@ cspr_status cspr_controller_estimate_bias(cspr_controller *c, const double x[6],
     return CSPR_OK;
 }
 
-/* The inverse kinematics on an evaluated pose (R, omega, alpha: shared with the inverse dynamics), for a given m;
- * inlined with m = 8 (the design case). No early exit in the loop (a degenerate cable is flagged and reported after
- * it; its outputs are then not to be used), so the compiler may vectorise it over the cables. */
+/* The inverse kinematics on an evaluated pose (R, omega, alpha: shared with the inverse dynamics), one cable at a
+ * time: for m != 8, and the reference of the vector loop below. No early exit in the loop (a degenerate cable is
+ * flagged and reported after it; its outputs are then not to be used). */
 static inline __attribute__((always_inline)) cspr_status ik_joint_m(const cspr_robot_model *md,
                                                                     const cspr_pose_motion *pm, const double x[6],
                                                                     const double xd[6], const double xdd[6],

@@ -86,20 +86,9 @@ static inline void euler_xyz_from_matrix(const double R[9], double e[3])
     e[2] = atan2(-R[1], R[0]);
 }
 
-/* Euler rates from the base-frame angular velocity: inverse of eq. (19) (singular at theta = +-pi/2) */
-static inline void euler_rates_from_omega(double phi, double theta, const double w[3], double rates[3])
-{
-    const double cp = cos(phi), sp = sin(phi), ct = cos(theta), st = sin(theta);
-    /* S = [1 0 st; 0 cp -sp ct; 0 sp cp ct]; solve S r = w */
-    const double r3 = (-sp * w[1] + cp * w[2]) / ct;
-    const double r2 = cp * w[1] + sp * w[2];
-    rates[2] = r3;
-    rates[1] = r2;
-    rates[0] = w[0] - st * r3;
-}
-
-/* The same from R = Rx(phi) Ry(theta) Rz(psi) itself (theta in [-pi/2, pi/2], so cos theta >= 0): cos and sin of phi
- * and theta are entries of R, no trig evaluated (singular at theta = +-pi/2, as above) */
+/* Euler rates from the base-frame angular velocity, the inverse of eq. (19) (singular at theta = +-pi/2), from
+ * R = Rx(phi) Ry(theta) Rz(psi) itself (theta in [-pi/2, pi/2], so cos theta >= 0): cos and sin of phi and theta
+ * are entries of R, no trig evaluated */
 static inline void euler_rates_from_omega_R(const double R[9], const double w[3], double rates[3])
 {
     const double ct = sqrt(R[0] * R[0] + R[1] * R[1]), st = R[2];

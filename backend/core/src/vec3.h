@@ -29,17 +29,6 @@ static inline void mat3_tvec(const double M[9], const double v[3], double out[3]
     out[2] = M[2] * v[0] + M[5] * v[1] + M[8] * v[2];
 }
 
-/* out = R I R^T */
-static inline void mat3_rotate_tensor(const double R[9], const double I[9], double out[9])
-{
-    double RI[9];
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) RI[3 * r + c] = R[3 * r] * I[c] + R[3 * r + 1] * I[3 + c] + R[3 * r + 2] * I[6 + c];
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c)
-            out[3 * r + c] = RI[3 * r] * R[3 * c] + RI[3 * r + 1] * R[3 * c + 1] + RI[3 * r + 2] * R[3 * c + 2];
-}
-
 /* Solve the symmetric positive definite 3 x 3 system A x = b (Cholesky). Returns 0 if A is not SPD. */
 static inline int spd3_solve(const double A[9], const double b[3], double x[3])
 {

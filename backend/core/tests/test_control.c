@@ -239,18 +239,18 @@ static void test_rotation_helpers(void)
         euler_xyz_from_matrix(R, e);
         const double ref[3] = {phi, theta, psi};
         worst_rt = fmax(worst_rt, maxdiff(e, ref, 3));
-        /* euler_rates_from_omega inverts S (eq. (19)) */
+        /* euler_rates_from_omega_R (the plant's) inverts S (eq. (19)), from R alone */
         double S[9], rates[3], w[3], back[3];
         cspr_euler_rate_matrix(phi, theta, S);
         for (int j = 0; j < 3; ++j) rates[j] = uniform(-2.0, 2.0);
         mv3(S, rates, w);
-        euler_rates_from_omega(phi, theta, w, back);
+        euler_rates_from_omega_R(R, w, back);
         worst_rates = fmax(worst_rates, maxdiff(back, rates, 3) / (1.0 / cos(theta)));
     }
     CHECK(worst_R < 1e-14, "quat_to_matrix(quat_from_euler_xyz) vs cspr_rotation_xyz: %.3g", worst_R);
     CHECK(worst_norm < 1e-14, "|q| - 1 = %.3g", worst_norm);
     CHECK(worst_rt < 1e-12, "euler_xyz_from_matrix round trip: %.3g rad", worst_rt);
-    CHECK(worst_rates < 1e-13, "euler_rates_from_omega(S r) - r: %.3g (scaled by 1/cos theta)", worst_rates);
+    CHECK(worst_rates < 1e-13, "euler_rates_from_omega_R(S r) - r: %.3g (scaled by 1/cos theta)", worst_rates);
     printf("rotation helpers: |R_q - R| %.2g, Euler round trip %.2g rad, rates %.2g\n", worst_R, worst_rt,
            worst_rates);
 
