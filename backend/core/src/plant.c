@@ -218,12 +218,17 @@ static void substep(cspr_plant *p, const double *torque, double dt)
         for (int i = 0; i < m; ++i) p->qd[i] = 0.0;
         return;
     }
+    if (dt != p->h_cached) { /* once per step size: the substep is fixed, so once per run */
+        for (int i = 0; i < m; ++i) {
+            p->winch_inv_den[i] = 1.0 / (md->motor_inertia[i] + dt * md->viscous[i]);
+            p->winch_fr[i] = dt * md->dry[i] * p->winch_inv_den[i];
+        }
+        p->h_cached = dt;
+    }
     for (int i = 0; i < m; ++i) {
-        const double I = md->motor_inertia[i];
         const double net = torque[i] - cspr_tx_torque(md, i, p->tension[i]);
-        const double den = I + dt * md->viscous[i];
-        const double v_free = (I * p->qd[i] + dt * net) / den;
-        const double fr = dt * md->dry[i] / den;
+        const double v_free = (md->motor_inertia[i] * p->qd[i] + dt * net) * p->winch_inv_den[i];
+        const double fr = p->winch_fr[i];
         p->qd[i] = (v_free > fr) ? v_free - fr : (v_free < -fr) ? v_free + fr : 0.0;
         p->q[i] += dt * p->qd[i];
     }
@@ -265,8 +270,9 @@ void cspr_plant_encoders(const cspr_plant *p, double q_meas[])
     const double cpr = p->model.encoder_counts_per_rev;
     const int m = p->model.m;
     if (cpr > 0.0) {
-        const double step = 2.0 * 3.14159265358979323846 / cpr; /* [rad per count], once: q_meas may alias nothing */
-        for (int i = 0; i < m; ++i) q_meas[i] = floor(p->q[i] / step) * step;
+        /* [counts per rad] and [rad per count], once a call: a multiplication a cable instead of a division */
+        const double per_rad = cpr / (2.0 * 3.14159265358979323846), step = 2.0 * 3.14159265358979323846 / cpr;
+        for (int i = 0; i < m; ++i) q_meas[i] = floor(p->q[i] * per_rad) * step; /* whole counts below q */
     } else {
         for (int i = 0; i < m; ++i) q_meas[i] = p->q[i];
     }

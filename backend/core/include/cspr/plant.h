@@ -17,7 +17,7 @@
 #include "cspr/robot_model.h"
 
 typedef struct {
-    cspr_robot_model model;          /* the true robot */
+    cspr_robot_model model;          /* the true robot: fixed after init but for its mass (a payload ramps it) */
     int n_substeps;                  /* integration steps per tick */
     /* platform state (base frame) */
     double pc[3];                    /* COM position [m] */
@@ -38,6 +38,11 @@ typedef struct {
     int scalar_cables;               /* 1: the cable loop one cable at a time (the vector loop's reference, tests) */
     double inertia_inv_body[9];      /* model.inertia_com^-1 in the platform frame [1/(kg m^2)], from init (a payload
                                       * changes the mass, not this) */
+    /* the winch step's per-cable constants for the substep h_cached [s] (recomputed when h changes): the implicit
+     * friction step then multiplies instead of dividing twice a cable */
+    double h_cached;                      /* [s], 0 before the first step */
+    double winch_inv_den[CSPR_MAX_CABLES]; /* 1 / (I_m + h F_v) [1/(kg m^2)] */
+    double winch_fr[CSPR_MAX_CABLES];      /* h F_s / (I_m + h F_v) [rad/s] */
 } cspr_plant;
 
 /* Place the platform at rest at pose x0 [m, rad] with the winches wound so that the cables hold the static
