@@ -13,6 +13,11 @@ Starts one ``cspr core`` subprocess on a free loopback port, connects a client s
 - the control service's real-time loop meanwhile, from the telemetry: ``loop.overruns`` at the start and the end,
   ``loop.jitter_us_max`` and ``loop.tick_us_max`` maxima, ``loop.telemetry_dropped``.
 
+- the floor under all of it, in the same run and interleaved with the commands: a get/reply between this process and
+  a bare Zenoh queryable in another Python process (same session settings and query options as the control
+  service's, no cspr code: it answers at once), so each command figure can be read as the transport's floor plus
+  what the control service adds.
+
 The machine (CPU model, cores, load average before and after: other processes on the host show up in the tails)
 is printed with the table; the figures are written to ``out/bench_bus.json``.
 
@@ -26,6 +31,7 @@ import gc
 import itertools
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,7 +39,37 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from bench_machine import machine
 from cspr.bus import contract
-from zenoh_procs import Rig, get_json, percentiles_ms, seq_gaps
+from cspr.bus.zenoh_config import BusConfig, open_session
+from net_helpers import free_port
+from zenoh_procs import Rig, endpoint, get_json, percentiles_ms, seq_gaps
+
+#: The floor's queryable: a bare Zenoh session in its own Python process that answers every get at once.
+ECHO_KEY = "cspr-bench/echo"
+ECHO_SOURCE = f"""
+import os, sys
+from cspr.bus.zenoh_config import REPLY_OPTIONS, BusConfig, open_session
+s = open_session(BusConfig(mode="peer", listen=(sys.argv[1],), connect=()))
+q = s.declare_queryable("{ECHO_KEY}", lambda query: query.reply(query.key_expr, b"{{}}", **REPLY_OPTIONS))
+print("ready", flush=True)
+sys.stdin.read()  # until the bench closes the pipe
+s.close()
+os._exit(0)  # not the interpreter's exit: it may wait on Zenoh's threads
+"""
+
+
+def start_echo() -> tuple[subprocess.Popen, object]:
+    """The floor's queryable process and a session of this process connected to it."""
+    ep = endpoint(free_port())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ECHO_SOURCE, ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    if proc.stdout.readline().strip() != "ready":
+        raise RuntimeError("the echo queryable did not start")
+    session = open_session(BusConfig(mode="peer", listen=(), connect=(ep,)))
+    for _ in range(50):  # until the session has found the queryable
+        if get_json(session, ECHO_KEY, b"{}", 0.2)[0] is not None:
+            break
+    return proc, session
 
 
 def loop_figures(msgs: list[dict]) -> dict:
@@ -76,6 +112,7 @@ def main() -> int:
     ]
     host["core_args"] = extra
     rig = Rig.start(args.robot_id, extra=extra)
+    echo_proc, echo = start_echo()
     try:
         time.sleep(1.0)  # let the link settle
         # a full collection of this process takes 50-100 ms and would be measured as bus latency: the collector is
@@ -105,8 +142,11 @@ def main() -> int:
         }
         # command round trips, telemetry still flowing
         i1 = len(rig.tel)
-        rtt_state, rtt_start, rtt_estop, rtt_reset, estop_to_loop = [], [], [], [], []
+        rtt_state, rtt_start, rtt_estop, rtt_reset, estop_to_loop, rtt_floor = [], [], [], [], [], []
         for _ in range(args.commands):
+            reply, rtt = get_json(echo, ECHO_KEY, b"{}")
+            assert reply == {}, reply
+            rtt_floor.append(rtt)
             reply, rtt = get_json(rig.session, contract.key_state(rig.rid))
             assert reply is not None and reply["mode"] == "idle", reply
             rtt_state.append(rtt)
@@ -131,6 +171,7 @@ def main() -> int:
             "estop": percentiles_ms(rtt_estop),
             "estop_request_to_loop": percentiles_ms(estop_to_loop),
             "reset": percentiles_ms(rtt_reset),
+            "zenoh_floor": percentiles_ms(rtt_floor),
             "total": 4 * args.commands,
             "answered": len(rtt_state) + len(rtt_start) + len(rtt_estop) + len(rtt_reset),
             "telemetry_lost_meanwhile": seq_gaps(during)[0],
@@ -142,6 +183,12 @@ def main() -> int:
     finally:
         gc.enable()
         rig.close()
+        echo.close()
+        echo_proc.stdin.close()
+        try:
+            echo_proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            echo_proc.kill()
     host["client_gc_during_measurements"] = bool(args.gc)
     host["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
 
@@ -168,9 +215,19 @@ def main() -> int:
         ("e-stop request->loop", "estop_request_to_loop"),
         ("reset RTT", "reset"),
         ("telemetry lat. (cmds)", "telemetry_latency_meanwhile_ms"),
+        ("Zenoh floor RTT", "zenoh_floor"),
     ):
         p = commands[key]
         rows.append((name, f"p50 {p['p50']:.3f} ms  p99 {p['p99']:.3f} ms  max {p['max']:.3f} ms  (n={p['n']})"))
+    floor, stop = commands["zenoh_floor"], commands["estop"]
+    rows.append(
+        (
+            "e-stop over the floor",
+            f"p50 +{stop['p50'] - floor['p50']:.3f} ms  p99 +{stop['p99'] - floor['p99']:.3f} ms  "
+            f"(x{stop['p50'] / floor['p50']:.2f} at p50; the floor: a bare get/reply between two Python processes, "
+            "in the same run)",
+        )
+    )
     rows += [
         ("commands answered", f"{commands['answered']} of {commands['total']}"),
         ("telemetry lost (cmds)", str(commands["telemetry_lost_meanwhile"])),

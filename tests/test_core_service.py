@@ -275,6 +275,49 @@ def test_concurrent_commands_get_their_own_replies(idle_rig, capsys):
     assert rig.state()["mode"] == "idle"
 
 
+def test_concurrent_estops_each_get_their_own_reply(idle_rig):
+    """E-stops from the bus are answered by whichever thread drains the loop's reply (core_service._estop_query),
+    not by the Zenoh thread that received them: 8 threads e-stop at once, each gets one reply with its own
+    request_id, in mode estopped (the first accepted; the rest accepted or refused as not valid any more); a
+    malformed e-stop is honoured and answered without a request_id; a reset in between comes back through the
+    usual path."""
+    rig = idle_rig
+    replies: dict[str, dict] = {}
+    errors: list[str] = []
+    lock = threading.Lock()
+    barrier = threading.Barrier(8)
+
+    def worker(k: int) -> None:
+        rid = f"stop-{k}"
+        try:
+            barrier.wait(5.0)
+            r, _ = rig.cmd_rtt("estop", {"request_id": rid})
+            with lock:
+                replies[rid] = r
+        except Exception as exc:
+            errors.append(f"{rid}: {exc!r}")
+
+    for _round in range(3):
+        replies.clear()
+        threads = [threading.Thread(target=worker, args=(k,)) for k in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10.0)
+        assert not any(t.is_alive() for t in threads) and not errors, errors[:3]
+        assert sorted(replies) == sorted(f"stop-{k}" for k in range(8))
+        for rid, r in replies.items():
+            assert r["request_id"] == rid and r["verb"] == "estop" and r["mode"] == "estopped", r
+            assert r["accepted"] or r["reason"] == "'estop' is not valid in mode 'estopped'", r
+        assert sum(r["accepted"] and r["mode_before"] == "idle" for r in replies.values()) == 1, replies
+        rig.ok("reset", before="estopped", after="idle")
+    r = rig.cmd("estop", b'{"request_id": ')  # not JSON: honoured all the same
+    assert r["accepted"] and r["mode"] == "estopped" and r["request_id"] is None, r
+    r = rig.cmd("estop", {"request_id": "after"})
+    assert r["request_id"] == "after" and not r["accepted"] and r["mode"] == "estopped", r
+    rig.ok("reset", before="estopped", after="idle")
+
+
 # --- 3. modes, transitions, events ----------------------------------------------------------------------------------
 def mode_events(rig: Rig, start: int) -> list[str]:
     return [e["mode"] for e in rig.events.messages(start) if e["kind"] == "mode"]

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 from cspr.bus import contract
-from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.bus.zenoh_config import QUERY_OPTIONS, BusConfig, open_session
 from net_helpers import free_port
 
 #: How long a control service may take to declare its liveliness token after its process starts (imports + robot + bus).
@@ -226,7 +226,7 @@ class Collector:
 def get_json(session: zenoh.Session, key: str, payload: bytes | None = None, timeout: float = GET_TIMEOUT_S):
     """One get; returns (decoded first ok reply or None, round trip in s)."""
     t0 = time.perf_counter()
-    kwargs = {"timeout": timeout}
+    kwargs = {"timeout": timeout, **QUERY_OPTIONS}  # as cspr.bus.client sends them
     if payload is not None:
         kwargs["payload"] = payload
     for r in session.get(key, **kwargs):

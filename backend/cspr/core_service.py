@@ -39,7 +39,7 @@ import zenoh
 
 from cspr import _core
 from cspr.bus import contract
-from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.bus.zenoh_config import REPLY_OPTIONS, BusConfig, open_session
 from cspr.feasibility import unwrap_angles
 from cspr.robot import Robot
 from cspr.simulation import (
@@ -206,6 +206,9 @@ class ControlService:
         self._send_lock = threading.Lock()  # the command ring has one producer: serialise zenoh's threads
         self._pending: dict[int, threading.Event] = {}
         self._replies: dict[int, dict] = {}
+        # e-stops from the bus answered by whichever thread drains the loop's reply (the pump, mostly): their
+        # queries wait here, so no thread sleeps on them and the reply leaves one wake-up after the loop braked
+        self._estop_queries: dict[int, _EstopQuery] = {}
         # the reply ring has one consumer at a time: the pump, or a waiting command whose pump is held up
         self._reply_lock = threading.Lock()
         # job id of each motion (load/home command id), for telemetry and events; bounded: a motion is long gone
@@ -318,10 +321,16 @@ class ControlService:
         # loaded machine). Blocked, the pump lets the loop's ring buffer them (256 records), and a real overflow is
         # counted there (loop.telemetry_dropped) instead of vanishing.
         self._pub_tel = s.declare_publisher(
-            contract.key_telemetry(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+            contract.key_telemetry(rid),
+            encoding=contract.ENCODING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            **REPLY_OPTIONS,
         )
         self._pub_ev = s.declare_publisher(
-            contract.key_events(rid), encoding=contract.ENCODING, congestion_control=zenoh.CongestionControl.BLOCK
+            contract.key_events(rid),
+            encoding=contract.ENCODING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            **REPLY_OPTIONS,
         )
         self._entities += [self._pub_tel, self._pub_ev]
         # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
@@ -428,15 +437,46 @@ class ControlService:
             info = _core.svc_info(self._svc)
             for rec in records:
                 self._publish_telemetry(rec, info)
+                if self._estop_queries:  # an e-stop came in meanwhile: its reply goes before the next record
+                    self._hand_over_replies()
 
     def _hand_over_replies(self) -> None:
-        """Drain the loop's replies and set the event of each waiting command."""
+        """Drain the loop's replies: set the event of each waiting command, answer each e-stop query (after the
+        lock: a Zenoh reply is I/O), and refuse the e-stop queries the loop has not answered in time."""
+        answer: list[tuple[_EstopQuery, dict | None]] = []
         with self._reply_lock:
             for rep in _core.svc_poll_replies(self._svc):
-                self._replies[rep["id"]] = rep
+                q = self._estop_queries.get(rep["id"])
+                if q is not None:
+                    if q.take(rep):
+                        answer.append((q, rep))
+                        del self._estop_queries[rep["id"]]
+                    continue
                 ev = self._pending.pop(rep["id"], None)
-                if ev is not None:
+                if ev is not None:  # a reply nobody waits for any more (timed out) is not kept
+                    self._replies[rep["id"]] = rep
                     ev.set()
+            if self._estop_queries:
+                now = time.monotonic()
+                for cid, q in list(self._estop_queries.items()):
+                    if now > q.deadline and q.take(None):
+                        answer.append((q, None))
+                        del self._estop_queries[cid]
+        for q, rep in answer:
+            self._answer_estop(q, rep)
+
+    def _answer_estop(self, q: _EstopQuery, rep: dict | None) -> None:
+        """Reply to an e-stop query: the loop's reply, or its absence after REPLY_TIMEOUT_S."""
+        if rep is None:
+            reply = self._reject("estop", "no reply from the control loop within 1 s", q.request_id)
+        else:
+            reply = self._reply_of("estop", rep, q.request_id)
+        try:
+            q.query.reply(q.query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
+        except Exception:
+            log.exception("could not reply to an e-stop")
+        q.query = None  # Zenoh's final message for the query goes when the query is dropped: now
+        _log_reply(reply)
 
     def _telemetry_message(self, r: dict, info: dict) -> dict:
         """The telemetry message of one C record (svc_poll_telemetry) through the contract's builder."""
@@ -762,27 +802,35 @@ class ControlService:
 
     def _on_state(self, query: object) -> None:
         try:
-            query.reply(query.key_expr, contract.encode(self.state_message()), encoding=contract.ENCODING)
+            query.reply(
+                query.key_expr, contract.encode(self.state_message()), encoding=contract.ENCODING, **REPLY_OPTIONS
+            )
         except Exception:
             log.exception("state query failed")
 
     def _on_command(self, query: object) -> None:
         key = str(query.key_expr)
         verb = key.rsplit("/", 1)[-1]
+        if verb == "estop":
+            try:
+                self._estop_query(query)
+                return
+            except Exception:  # answered as any command below (the loop may have braked already: it stays so)
+                log.exception("e-stop failed")
         try:
-            reply = self.command(verb, query.payload)
+            reply = self.command(verb, query.payload, log_reply=False)
         except Exception as exc:  # never let a malformed request harm the control service
             log.exception("command %s failed", verb)
             reply = self._reject(verb, f"internal error: {exc}", None)
         try:
-            query.reply(query.key_expr, contract.encode(reply), encoding=contract.ENCODING)
+            query.reply(query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
         except Exception:
             log.exception("could not reply to %s", key)
+        _log_reply(reply)  # after the reply: the log's write is not in the caller's round trip
 
     def _reject(self, verb: str, reason: str, request_id: str | None) -> dict:
         tel = self._current()
         mode = self._mode()
-        log.info("command %s rejected: %s", verb, reason)
         return contract.make_reply(
             robot_id=self.robot_id,
             verb=verb[:64] or "?",
@@ -794,8 +842,15 @@ class ControlService:
             request_id=request_id,
         )
 
-    def command(self, verb: str, payload: object = b"") -> dict:
-        """Validate and execute one command; returns the reply message (accepted or rejected with a reason)."""
+    def command(self, verb: str, payload: object = b"", log_reply: bool = True) -> dict:
+        """Validate and execute one command; returns the reply message (accepted or rejected with a reason), logged
+        unless log_reply is False (the bus's queryable logs it once the reply is sent)."""
+        reply = self._command(verb, payload)
+        if log_reply:
+            _log_reply(reply)
+        return reply
+
+    def _command(self, verb: str, payload: object) -> dict:
         if verb not in contract.VERBS:
             return self._reject(verb, f"unknown command '{verb}' (valid: {', '.join(contract.VERBS)})", None)
         if verb == "estop":
@@ -883,6 +938,41 @@ class ControlService:
             return self._reject("estop", "no reply from the control loop within 1 s", request_id)
         return self._reply_of("estop", rep, request_id)
 
+    def _estop_query(self, query: object) -> None:
+        """An e-stop from the bus: handed to the loop, its request read (for its request_id), and the query left
+        for the thread that drains the loop's reply to answer (``_hand_over_replies``), so that Zenoh's thread
+        returns at once and the reply needs no further wake-up. If the loop answered before the request was read,
+        this thread answers."""
+        cid = next(self._ids)
+        q = _EstopQuery(query, time.monotonic() + REPLY_TIMEOUT_S)
+        with self._reply_lock:
+            self._estop_queries[cid] = q
+        with self._send_lock:
+            ok = _core.svc_send(self._svc, cid, self._verb_code["estop"], None, None, 0.0)
+        try:
+            request_id = contract.parse_command(self.robot_id, "estop", query.payload).get("request_id")
+        except contract.ContractError as exc:
+            log.warning("e-stop with a malformed request (%s): honoured", exc)
+            request_id = None
+        if not ok:
+            with self._reply_lock:
+                self._estop_queries.pop(cid, None)
+            q.request_id = request_id
+            self._answer_reject(q, "command queue full: the control loop is not keeping up")
+            return
+        rep = q.read(request_id)
+        if rep is not _EstopQuery.WAITING:
+            with self._reply_lock:
+                self._estop_queries.pop(cid, None)
+            self._answer_estop(q, rep)
+        self._hand_over_replies()  # the pump may be busy: whoever drains first answers
+
+    def _answer_reject(self, q: _EstopQuery, reason: str) -> None:
+        reply = self._reject("estop", reason, q.request_id)
+        q.query.reply(q.query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
+        q.query = None
+        _log_reply(reply)
+
     def _await_reply(self, cid: int, done: threading.Event, seen: int) -> dict | None:
         """The loop's reply to command ``cid``, or None after REPLY_TIMEOUT_S. The caller's thread waits on the
         loop's wake-up itself (``svc_wait``, the GIL released) and drains the replies, rather than wait for the
@@ -894,17 +984,14 @@ class ControlService:
                 return self._replies.pop(cid)
             left = deadline - time.monotonic()
             if left <= 0.0:
-                self._pending.pop(cid, None)
                 self._hand_over_replies()  # a reply that came in the meantime is not left behind
-                return self._replies.pop(cid, None)
+                with self._reply_lock:
+                    self._pending.pop(cid, None)
+                    return self._replies.pop(cid, None)
             seen = _core.svc_wait(self._svc, seen, min(left, REPLY_WAIT_SLICE_S))
 
     def _reply_of(self, verb: str, rep: dict, request_id: str | None) -> dict:
         """The reply message of the loop's reply ``rep``."""
-        if rep["accepted"]:
-            log.info("command %s accepted (%s -> %s)", verb, rep["mode_before"], rep["mode_after"])
-        else:
-            log.info("command %s rejected: %s", verb, rep["reason"])
         return contract.make_reply(
             robot_id=self.robot_id,
             verb=verb,
@@ -956,6 +1043,44 @@ class ControlService:
             except Exception as exc:
                 raise SimulationInputError(f"limits: {exc}") from None
         return waypoints.tolist(), limits
+
+
+class _EstopQuery:
+    """An e-stop query waiting for the loop's reply. Two parties finish it: the thread that read the request
+    (``read``: its request_id) and the one that drained the loop's reply (``take``); the second one answers."""
+
+    WAITING = object()  # read(): the loop's reply has not come yet
+
+    __slots__ = ("_lock", "_read", "_rep", "deadline", "query", "request_id")
+
+    def __init__(self, query: object, deadline: float) -> None:
+        self.query = query
+        self.deadline = deadline  # [s] monotonic: refused after it
+        self.request_id: str | None = None
+        self._lock = threading.Lock()
+        self._read = False
+        self._rep: object = _EstopQuery.WAITING
+
+    def read(self, request_id: str | None) -> object:
+        """The request is read: the loop's reply if it came first (this thread answers), else WAITING."""
+        with self._lock:
+            self.request_id = request_id
+            self._read = True
+            return self._rep
+
+    def take(self, rep: dict | None) -> bool:
+        """The loop's reply (None: timed out); True if the request is read, so the caller answers now."""
+        with self._lock:
+            if rep is not None or self._rep is _EstopQuery.WAITING:  # a timeout does not undo a reply
+                self._rep = rep
+            return self._read
+
+
+def _log_reply(reply: dict) -> None:
+    if reply["accepted"]:
+        log.info("command %s accepted (%s -> %s)", reply["verb"], reply["mode_before"], reply["mode"])
+    else:
+        log.info("command %s rejected: %s", reply["verb"], reply["reason"])
 
 
 def parse_endpoints(values: Sequence[str] | None) -> list[str] | None:

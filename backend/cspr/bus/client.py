@@ -13,7 +13,7 @@ from collections.abc import Callable
 import zenoh
 
 from cspr.bus import contract
-from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.bus.zenoh_config import QUERY_OPTIONS, BusConfig, open_session
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +50,7 @@ class BusClient:
         return sorted(ids)
 
     def _query(self, key: str, payload: bytes | None, timeout: float) -> dict:
-        for reply in self.session.get(key, payload=payload, timeout=timeout):
+        for reply in self.session.get(key, payload=payload, timeout=timeout, **QUERY_OPTIONS):
             if reply.ok:
                 return contract.decode(reply.ok.payload.to_bytes())
         raise TimeoutError(f"no reply on {key} within {timeout:g} s (is the control service running?)")

@@ -21,8 +21,23 @@ import zenoh
 
 from cspr.settings import Settings, get_settings
 
-__all__ = ["DEFAULT_LISTEN", "MODES", "BusConfig", "BusError", "check_endpoint", "open_session"]
+__all__ = [
+    "DEFAULT_LISTEN",
+    "MODES",
+    "QUERY_OPTIONS",
+    "REPLY_OPTIONS",
+    "BusConfig",
+    "BusError",
+    "check_endpoint",
+    "open_session",
+]
 
+#: Options of a get on a command or state key. One queryable answers each, so consolidation NONE hands its reply
+#: over as it arrives: Zenoh's default (latest per key) holds the replies until the query's final message, which
+#: costs a command ~0.35 ms at p50 on loopback (docs/benchmarks.md). Express: sent at once, not held for a batch.
+QUERY_OPTIONS: dict = {"consolidation": zenoh.ConsolidationMode.NONE, "express": True}
+#: Options of a command's or the state's reply (and of telemetry and events): express, not held for a batch.
+REPLY_OPTIONS: dict = {"express": True}
 #: Session modes cspr runs in (a router is zenohd's job).
 MODES = ("peer", "client")
 #: Where a peer listens by default: loopback only.

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from cspr.bus import contract
-from cspr.bus.zenoh_config import BusConfig, open_session
+from cspr.bus.zenoh_config import QUERY_OPTIONS, BusConfig, open_session
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +168,7 @@ class BusFeed:
     def _get(self, key: str, payload: bytes | None, timeout: float) -> dict | None:
         if self.session is None:
             return None
-        kwargs: dict = {"timeout": timeout}
+        kwargs: dict = {"timeout": timeout, **QUERY_OPTIONS}
         if payload is not None:
             kwargs["payload"] = payload
         for reply in self.session.get(key, **kwargs):
