@@ -176,6 +176,45 @@ def own_rig(request):
 
 
 # --- 1. telemetry ---------------------------------------------------------------------------------------------------
+def test_a_session_takes_in_telemetry_at_its_intake_rate(rig):
+    """BusConfig.intake_hz (the job service's, cspr.jobs.service.open_bus): a session that asks for at most 25 Hz
+    of the robot's telemetry gets about that many messages a second, consecutive ones of the service's stream,
+    while a session without it gets all 200 Hz."""
+    from cspr.bus.zenoh_config import BusConfig, open_session
+
+    ep = f"tcp/127.0.0.1:{rig.service.port}"
+    slow = open_session(BusConfig(listen=(), connect=(ep,), intake_hz=((contract.key_telemetry(rig.rid), 25.0),)))
+    try:
+        got = Collector()
+        sub = slow.declare_subscriber(contract.key_telemetry(rig.rid), got)
+        assert got.wait_count(1, 5.0)
+        n_slow, n_all = len(got), len(rig.tel)
+        time.sleep(2.0)
+        n_slow, n_all = len(got) - n_slow, len(rig.tel) - n_all
+        sub.undeclare()
+    finally:
+        slow.close()
+    assert 300 <= n_all <= 440, n_all  # 200 Hz
+    assert 40 <= n_slow <= 56, n_slow  # 25 Hz: 50 in 2 s
+    seqs = [m["seq"] for m in got.messages()]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_intake_rates_are_checked():
+    from cspr.bus.zenoh_config import BusConfig
+
+    cfg = BusConfig(listen=(), intake_hz=(("cspr/a/telemetry", 40), ("cspr/b/telemetry", 12.5)))
+    rules = json.loads(cfg.to_zenoh().get_json("downsampling"))[0]
+    assert rules["flows"] == ["ingress"] and rules["messages"] == ["put"]
+    assert rules["rules"] == [
+        {"key_expr": "cspr/a/telemetry", "freq": 40.0},
+        {"key_expr": "cspr/b/telemetry", "freq": 12.5},
+    ]
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="intake rate of cspr/a/telemetry"):
+            BusConfig(listen=(), intake_hz=(("cspr/a/telemetry", bad),))
+
+
 def test_telemetry_rate_loss_schema_and_latency(rig, capsys):
     with no_gc():  # a full collection of this process takes 50-150 ms: it would be measured as bus latency
         i0 = len(rig.tel)

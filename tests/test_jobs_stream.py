@@ -462,3 +462,19 @@ def test_origin_rule_follows_the_cors_setting_with_anonymous_reads():
         assert "access-control-allow-origin" not in httpx.options(http, headers={**pre, "Origin": FOREIGN[0]}).headers
     finally:
         served.stop()
+
+
+def test_the_job_service_takes_in_telemetry_at_twice_its_stream_rate(tmp_path):
+    """The job service's session drops each robot's telemetry beyond twice the stream's rate before Python sees it
+    (cspr.jobs.service.open_bus; the drop itself: test_core_service.py::test_a_session_takes_in_telemetry_at_its_
+    intake_rate), one rule per robot (one rule's budget would be shared by the robots it matches)."""
+    from cspr.jobs.service import open_bus
+
+    settings = Settings(
+        data_dir=tmp_path, api_robots="r-1,r-2", api_stream_hz=15.0, api_zenoh_connect=f"tcp/127.0.0.1:{free_port()}"
+    )
+    bus = open_bus(settings)
+    try:
+        assert bus.bus.intake_hz == (("cspr/r-1/telemetry", 30.0), ("cspr/r-2/telemetry", 30.0))
+    finally:
+        bus.close()

@@ -13,6 +13,7 @@ module reads no environment itself. See docs/bus.md.
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -82,6 +83,9 @@ class BusConfig:
         connect: endpoints to connect to (other peers, or the router for a client; a client needs one).
         multicast: enable multicast scouting (off: endpoints are explicit).
         connect_timeout_ms: how long a client waits for its router when opening the session.
+        intake_hz: (key expression, largest rate [Hz]) pairs: the session takes in at most that many samples a
+            second on each key (Zenoh's ingress downsampling: the rest is dropped before Python sees it). A rule per
+            key: one rule's budget is shared by every key it matches.
     """
 
     mode: str = "peer"
@@ -89,6 +93,7 @@ class BusConfig:
     connect: tuple[str, ...] = ()
     multicast: bool = False
     connect_timeout_ms: int = 10_000
+    intake_hz: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -98,6 +103,10 @@ class BusConfig:
             if isinstance(value, str):
                 raise ValueError(f"{name}: expected a sequence of endpoints, got the string {value!r}")
             object.__setattr__(self, name, tuple(value))
+        object.__setattr__(self, "intake_hz", tuple((str(k), float(hz)) for k, hz in self.intake_hz))
+        for key, hz in self.intake_hz:
+            if not (hz > 0.0 and math.isfinite(hz)):
+                raise ValueError(f"intake rate of {key}: expected a rate > 0 Hz, got {hz}")
         if self.mode == "client":
             if self.listen == DEFAULT_LISTEN:
                 object.__setattr__(self, "listen", ())
@@ -152,6 +161,9 @@ class BusConfig:
         cfg.insert_json5("connect/retry", json.dumps({**retry, "period_increase_factor": 2}))
         if self.mode == "client":
             cfg.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
+        if self.intake_hz:
+            rules = [{"key_expr": key, "freq": hz} for key, hz in self.intake_hz]
+            cfg.insert_json5("downsampling", json.dumps([{"messages": ["put"], "flows": ["ingress"], "rules": rules}]))
         return cfg
 
     def describe(self) -> dict:
@@ -161,6 +173,7 @@ class BusConfig:
             "listen": list(self.listen),
             "connect": list(self.connect),
             "multicast": self.multicast,
+            **({"intake_hz": dict(self.intake_hz)} if self.intake_hz else {}),
         }
 
 

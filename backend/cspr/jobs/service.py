@@ -24,7 +24,7 @@ class Service:
 
     def __init__(self, settings: Settings, bus: object | None, start_scheduler: bool) -> None:
         self.settings = settings
-        self.robot_ids = [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
+        self.robot_ids = robot_ids(settings)
         self.db = Database(database_url(settings), read_concurrency=settings.api_read_concurrency)
         self.store = JobStore(self.db, settings.api_submit_batch_max, settings.api_submit_batch_window_ms / 1000.0)
         # the heavy reads (pages of jobs, the queue) in their own processes: see cspr.jobs.read_workers
@@ -79,10 +79,20 @@ class Service:
         self.db.close()
 
 
+def robot_ids(settings: Settings) -> list[str]:
+    """The robot ids of settings.api_robots (comma-separated), each checked."""
+    return [contract.check_robot_id(r.strip()) for r in settings.api_robots.split(",") if r.strip()]
+
+
 def open_bus(settings: Settings) -> object:
-    """A BusClient connecting to settings.api_zenoh_connect (listening nowhere)."""
+    """A BusClient connecting to settings.api_zenoh_connect (listening nowhere). It takes in each robot's telemetry
+    at twice the stream's rate at most (settings.api_stream_hz): the stream is all the job service uses telemetry
+    for, its frames are then at most half a stream period old, and the rest (a control service publishes at 200 Hz
+    or more) is dropped by Zenoh before it costs this process anything: ~0.6 ms of CPU a message, 0.12 of a core
+    at rest at 200 Hz (docs/benchmarks.md), taken from the submissions."""
     from cspr.bus.client import BusClient
     from cspr.bus.zenoh_config import BusConfig
 
     connect = tuple(e.strip() for e in settings.api_zenoh_connect.split(",") if e.strip())
-    return BusClient(BusConfig(listen=(), connect=connect))
+    intake = tuple((contract.key_telemetry(rid), 2.0 * settings.api_stream_hz) for rid in robot_ids(settings))
+    return BusClient(BusConfig(listen=(), connect=connect, intake_hz=intake))
