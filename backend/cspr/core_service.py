@@ -373,6 +373,7 @@ class ControlService:
         for th in (self._pump, self._recorder, self._link_thread):
             if th:
                 th.join(timeout=2.0)
+        self._answer_open_estops()
         if self._session is not None:
             try:
                 self._token.undeclare()
@@ -966,6 +967,22 @@ class ControlService:
                 self._estop_queries.pop(cid, None)
             self._answer_estop(q, rep)
         self._hand_over_replies()  # the pump may be busy: whoever drains first answers
+
+    def _answer_open_estops(self) -> None:
+        """At stop, with the pump gone: the e-stops the loop answered meanwhile get their reply, the others (if any)
+        a refusal that says why, rather than no reply at all."""
+        try:
+            self._hand_over_replies()
+        except Exception:  # the loop may be gone: nothing more to drain
+            log.exception("draining the replies at stop")
+        with self._reply_lock:
+            left, self._estop_queries = list(self._estop_queries.values()), {}
+        for q in left:
+            if q.read(q.request_id) is _EstopQuery.WAITING:  # not answered by the callback's thread either
+                try:
+                    self._answer_reject(q, "the control service is stopping")
+                except Exception:
+                    log.exception("could not refuse an open e-stop at stop")
 
     def _answer_reject(self, q: _EstopQuery, reason: str) -> None:
         reply = self._reject("estop", reason, q.request_id)
