@@ -948,6 +948,14 @@ class ControlService:
         q = _EstopQuery(query, time.monotonic() + REPLY_TIMEOUT_S)
         with self._reply_lock:
             self._estop_queries[cid] = q
+        try:
+            self._estop_query_sent(cid, q, query)
+        except BaseException:  # the caller answers it: not left for the pump to answer a second time
+            with self._reply_lock:
+                self._estop_queries.pop(cid, None)
+            raise
+
+    def _estop_query_sent(self, cid: int, q: _EstopQuery, query: object) -> None:
         with self._send_lock:
             ok = _core.svc_send(self._svc, cid, self._verb_code["estop"], None, None, 0.0)
         try:
@@ -966,7 +974,10 @@ class ControlService:
             with self._reply_lock:
                 self._estop_queries.pop(cid, None)
             self._answer_estop(q, rep)
-        self._hand_over_replies()  # the pump may be busy: whoever drains first answers
+        try:
+            self._hand_over_replies()  # the pump may be busy: whoever drains first answers
+        except Exception:  # the pump drains them too: the e-stop is answered all the same
+            log.exception("draining the replies after an e-stop")
 
     def _answer_open_estops(self) -> None:
         """At stop, with the pump gone: the e-stops the loop answered meanwhile get their reply, the others (if any)
