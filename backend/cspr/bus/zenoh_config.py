@@ -35,7 +35,7 @@ __all__ = [
 
 #: Options of a get on a command or state key. One queryable answers each, so consolidation NONE hands its reply
 #: over as it arrives: Zenoh's default (latest per key) holds the replies until the query's final message, which
-#: costs a command ~0.35 ms at p50 on loopback (docs/benchmarks.md). Express: sent at once, not held for a batch.
+#: costs a command ~0.3 ms at p50 on loopback (docs/benchmarks.md). Express: sent at once, not held for a batch.
 QUERY_OPTIONS: dict = {"consolidation": zenoh.ConsolidationMode.NONE, "express": True}
 #: Options of a command's or the state's reply (and of telemetry and events): express, not held for a batch.
 REPLY_OPTIONS: dict = {"express": True}
