@@ -47,9 +47,9 @@ from zenoh_procs import Rig, endpoint, get_json, percentiles_ms, seq_gaps
 ECHO_KEY = "cspr-bench/echo"
 ECHO_SOURCE = f"""
 import os, sys
-from cspr.bus.zenoh_config import REPLY_OPTIONS, BusConfig, open_session
+from cspr.bus.zenoh_config import SEND_OPTIONS, BusConfig, open_session
 s = open_session(BusConfig(mode="peer", listen=(sys.argv[1],), connect=()))
-q = s.declare_queryable("{ECHO_KEY}", lambda query: query.reply(query.key_expr, b"{{}}", **REPLY_OPTIONS))
+q = s.declare_queryable("{ECHO_KEY}", lambda query: query.reply(query.key_expr, b"{{}}", **SEND_OPTIONS))
 print("ready", flush=True)
 sys.stdin.read()  # until the bench closes the pipe
 s.close()
@@ -223,7 +223,7 @@ def main() -> int:
     rows.append(
         (
             "e-stop over the floor",
-            f"p50 +{stop['p50'] - floor['p50']:.3f} ms  p99 +{stop['p99'] - floor['p99']:.3f} ms  "
+            f"p50 {stop['p50'] - floor['p50']:+.3f} ms  p99 {stop['p99'] - floor['p99']:+.3f} ms  "
             f"(x{stop['p50'] / floor['p50']:.2f} at p50; the floor: a bare get/reply between two Python processes, "
             "in the same run)",
         )

@@ -182,8 +182,8 @@ def test_a_session_takes_in_telemetry_at_its_intake_rate(rig):
     while a session without it gets all 200 Hz."""
     from cspr.bus.zenoh_config import BusConfig, open_session
 
-    ep = f"tcp/127.0.0.1:{rig.service.port}"
-    slow = open_session(BusConfig(listen=(), connect=(ep,), intake_hz=((contract.key_telemetry(rig.rid), 25.0),)))
+    intake = ((contract.key_telemetry(rig.rid), 25.0),)
+    slow = open_session(BusConfig(listen=(), connect=(rig.service.endpoint,), intake_hz=intake))
     try:
         got = Collector()
         sub = slow.declare_subscriber(contract.key_telemetry(rig.rid), got)

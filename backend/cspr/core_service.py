@@ -39,7 +39,7 @@ import zenoh
 
 from cspr import _core
 from cspr.bus import contract
-from cspr.bus.zenoh_config import REPLY_OPTIONS, BusConfig, open_session
+from cspr.bus.zenoh_config import SEND_OPTIONS, BusConfig, open_session
 from cspr.feasibility import unwrap_angles
 from cspr.robot import Robot
 from cspr.simulation import (
@@ -324,13 +324,13 @@ class ControlService:
             contract.key_telemetry(rid),
             encoding=contract.ENCODING,
             congestion_control=zenoh.CongestionControl.BLOCK,
-            **REPLY_OPTIONS,
+            **SEND_OPTIONS,
         )
         self._pub_ev = s.declare_publisher(
             contract.key_events(rid),
             encoding=contract.ENCODING,
             congestion_control=zenoh.CongestionControl.BLOCK,
-            **REPLY_OPTIONS,
+            **SEND_OPTIONS,
         )
         self._entities += [self._pub_tel, self._pub_ev]
         # one queryable for every verb, so that an unknown verb gets a reasoned rejection rather than silence
@@ -472,8 +472,11 @@ class ControlService:
             reply = self._reject("estop", "no reply from the control loop within 1 s", q.request_id)
         else:
             reply = self._reply_of("estop", rep, q.request_id)
+        self._send_estop_reply(q, reply)
+
+    def _send_estop_reply(self, q: _EstopQuery, reply: dict) -> None:
         try:
-            q.query.reply(q.query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
+            q.query.reply(q.query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **SEND_OPTIONS)
         except Exception:
             log.exception("could not reply to an e-stop")
         q.query = None  # Zenoh's final message for the query goes when the query is dropped: now
@@ -804,7 +807,7 @@ class ControlService:
     def _on_state(self, query: object) -> None:
         try:
             query.reply(
-                query.key_expr, contract.encode(self.state_message()), encoding=contract.ENCODING, **REPLY_OPTIONS
+                query.key_expr, contract.encode(self.state_message()), encoding=contract.ENCODING, **SEND_OPTIONS
             )
         except Exception:
             log.exception("state query failed")
@@ -824,7 +827,7 @@ class ControlService:
             log.exception("command %s failed", verb)
             reply = self._reject(verb, f"internal error: {exc}", None)
         try:
-            query.reply(query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
+            query.reply(query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **SEND_OPTIONS)
         except Exception:
             log.exception("could not reply to %s", key)
         _log_reply(reply)  # after the reply: the log's write is not in the caller's round trip
@@ -926,11 +929,7 @@ class ControlService:
         seen = _core.svc_wake_seq(self._svc)
         with self._send_lock:
             ok = _core.svc_send(self._svc, cid, self._verb_code["estop"], None, None, 0.0)
-        try:
-            request_id = contract.parse_command(self.robot_id, "estop", payload).get("request_id")
-        except contract.ContractError as exc:
-            log.warning("e-stop with a malformed request (%s): honoured", exc)
-            request_id = None
+        request_id = self._estop_request_id(payload)
         if not ok:
             self._pending.pop(cid, None)
             return self._reject("estop", "command queue full: the control loop is not keeping up", request_id)
@@ -938,6 +937,15 @@ class ControlService:
         if rep is None:
             return self._reject("estop", "no reply from the control loop within 1 s", request_id)
         return self._reply_of("estop", rep, request_id)
+
+    def _estop_request_id(self, payload: object) -> str | None:
+        """The request_id of an e-stop already handed to the loop: it is honoured whatever came with it, so a
+        malformed request is only logged."""
+        try:
+            return contract.parse_command(self.robot_id, "estop", payload).get("request_id")
+        except contract.ContractError as exc:
+            log.warning("e-stop with a malformed request (%s): honoured", exc)
+            return None
 
     def _estop_query(self, query: object) -> None:
         """An e-stop from the bus: handed to the loop, its request read (for its request_id), and the query left
@@ -958,11 +966,7 @@ class ControlService:
     def _estop_query_sent(self, cid: int, q: _EstopQuery, query: object) -> None:
         with self._send_lock:
             ok = _core.svc_send(self._svc, cid, self._verb_code["estop"], None, None, 0.0)
-        try:
-            request_id = contract.parse_command(self.robot_id, "estop", query.payload).get("request_id")
-        except contract.ContractError as exc:
-            log.warning("e-stop with a malformed request (%s): honoured", exc)
-            request_id = None
+        request_id = self._estop_request_id(query.payload)
         if not ok:
             with self._reply_lock:
                 self._estop_queries.pop(cid, None)
@@ -996,10 +1000,7 @@ class ControlService:
                     log.exception("could not refuse an open e-stop at stop")
 
     def _answer_reject(self, q: _EstopQuery, reason: str) -> None:
-        reply = self._reject("estop", reason, q.request_id)
-        q.query.reply(q.query.key_expr, contract.encode(reply), encoding=contract.ENCODING, **REPLY_OPTIONS)
-        q.query = None
-        _log_reply(reply)
+        self._send_estop_reply(q, self._reject("estop", reason, q.request_id))
 
     def _await_reply(self, cid: int, done: threading.Event, seen: int) -> dict | None:
         """The loop's reply to command ``cid``, or None after REPLY_TIMEOUT_S. The caller's thread waits on the

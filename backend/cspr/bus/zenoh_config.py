@@ -26,7 +26,7 @@ __all__ = [
     "DEFAULT_LISTEN",
     "MODES",
     "QUERY_OPTIONS",
-    "REPLY_OPTIONS",
+    "SEND_OPTIONS",
     "BusConfig",
     "BusError",
     "check_endpoint",
@@ -37,8 +37,8 @@ __all__ = [
 #: over as it arrives: Zenoh's default (latest per key) holds the replies until the query's final message, which
 #: costs a command ~0.3 ms at p50 on loopback (docs/benchmarks.md). Express: sent at once, not held for a batch.
 QUERY_OPTIONS: dict = {"consolidation": zenoh.ConsolidationMode.NONE, "express": True}
-#: Options of a command's or the state's reply (and of telemetry and events): express, not held for a batch.
-REPLY_OPTIONS: dict = {"express": True}
+#: Options of what the control service sends (replies, telemetry, events): express, not held for a batch.
+SEND_OPTIONS: dict = {"express": True}
 #: Session modes cspr runs in (a router is zenohd's job).
 MODES = ("peer", "client")
 #: Where a peer listens by default: loopback only.
