@@ -61,6 +61,18 @@ def job(ref: str, **kw) -> JobCreate:
     return JobCreate.model_validate(body)
 
 
+def _as(db, store: JobStore, job_id: str, *states: str, leg: int | None = None, reason: str = "test") -> None:
+    """Take a job through ``states`` as the dispatcher would; the last one on leg ``leg`` with ``reason``."""
+    with db.session() as s:
+        row = store._locked(s, job_id)
+        for i, st in enumerate(states):
+            last = i == len(states) - 1
+            if last and leg is not None:
+                row.leg = leg
+            transition(s, row, st, reason if last else "test")
+        s.commit()
+
+
 def test_migrations_create_the_schema(db):
     insp = inspect(db.engine)
     assert {"jobs", "job_transitions", "api_tokens", "queue_state", "alembic_version"} <= set(insp.get_table_names())
@@ -183,13 +195,7 @@ def test_queue_operations_and_state_machine(db, plan):
     with pytest.raises(InvalidTransitionError):
         store.requeue(a.id, "not failed")
     # run a to a failure, then requeue it: back in the queue from its first motion, history kept
-    with db.session() as s:
-        row = store._locked(s, a.id)
-        transition(s, row, "dispatched", "test")
-        transition(s, row, "running", "test")
-        row.leg = 1
-        transition(s, row, "failed", "fault on leg 1")
-        s.commit()
+    _as(db, store, a.id, "dispatched", "running", "failed", leg=1, reason="fault on leg 1")
     r = store.requeue(a.id, "operator requeued after inspection")
     assert r.state == "queued" and r.leg == 0 and r.finished_at is None
     assert [t.to_state for t in r.transitions] == ["queued", "dispatched", "running", "failed", "queued"]
@@ -338,14 +344,6 @@ def test_dispatch_lease_race(db):
         d.close()
 
 
-def _as(db, store: JobStore, job_id: str, *states: str) -> None:
-    with db.session() as s:
-        row = store._locked(s, job_id)
-        for st in states:
-            transition(s, row, st, "test")
-        s.commit()
-
-
 def test_reconcile_takes_a_leg_completed_unseen(db, plan):
     """A new holder finds the robot idle at the end of the job's current leg: the next leg follows (not re-run)."""
     store = JobStore(db)
@@ -416,13 +414,7 @@ def test_a_page_rendered_from_columns_is_pydantics_rendering_byte_for_byte(db, p
     )[0]
     c = store.submit(job("pg-c", payload_kg=0), ROBOT, plan, "t")[0]
     d = store.submit(job("pg-d"), ROBOT, plan, "t")[0]
-    with db.session() as s:
-        row = store._locked(s, a.id)
-        transition(s, row, "dispatched", "test")
-        transition(s, row, "running", "test")
-        row.leg = 2
-        transition(s, row, "succeeded", "done: ünïcode reason")
-        s.commit()
+    _as(db, store, a.id, "dispatched", "running", "succeeded", leg=2, reason="done: ünïcode reason")
     store.set_priority(b.id, 7)
     store.cancel(c.id, "cancelled by someone")
     old = d.request.model_dump(mode="json")

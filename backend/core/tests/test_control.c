@@ -222,6 +222,13 @@ static void static_td(const cspr_robot_model *md, const double x[6], double t[8]
     memcpy(t, r.tensions, sizeof(double) * 8);
 }
 
+/* The plant at rest at HOME in static equilibrium (t0: its tensions [N]), 2 substeps a tick. */
+static void plant_at_home(cspr_plant *p, const cspr_robot_model *md, double t0[8])
+{
+    static_td(md, HOME, t0);
+    CHECK(cspr_plant_init(p, md, HOME, t0, 2) == CSPR_OK, "init");
+}
+
 /* ==== 1. rotation helpers ==================================================================================== */
 static void test_rotation_helpers(void)
 {
@@ -622,9 +629,8 @@ static void test_plant_conservative(void)
     for (int i = 0; i < 8; ++i) md.viscous[i] = md.dry[i] = 0.0;
     md.cable_damping_ratio = 0.0;
     double t0[8], torque[8];
-    static_td(&md, HOME, t0);
     cspr_plant p;
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     for (int i = 0; i < 8; ++i) torque[i] = md.r[i] * t0[i];
     /* perturbation: a push of 2 mm/s and 5 mrad/s */
     p.vc[0] = 2e-3, p.vc[1] = -1e-3, p.vc[2] = 1.5e-3;
@@ -663,9 +669,8 @@ static void test_plant_slack(void)
     cspr_robot_model md;
     cogiro_model(&md);
     double t0[8], torque[8];
-    static_td(&md, HOME, t0);
     cspr_plant p;
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     /* Motor 0 lets go (zero torque); motors 1-7 hold their angle (a stiff PD around r t0, as a position-
      * controlled winch would). Were they torque-driven too, the unbalanced platform would drag cable 0 along. */
     double q_hold[8];
@@ -727,9 +732,8 @@ static void test_plant_vector_is_scalar(void)
     cspr_robot_model md;
     cogiro_model(&md);
     double t0[8], torque[8];
-    static_td(&md, HOME, t0);
     cspr_plant pv, ps;
-    CHECK(cspr_plant_init(&pv, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&pv, &md, t0);
     ps = pv;
     ps.scalar_cables = 1;
     int same = 1, slack_seen = 0;
@@ -757,9 +761,8 @@ static void test_plant_stiction(void)
     cspr_robot_model md;
     cogiro_model(&md);
     double t0[8], torque[8];
-    static_td(&md, HOME, t0);
     cspr_plant p;
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     /* |Gamma - r t| = 0.9 F_s, alternating signs: no motor moves, nothing moves */
     for (int i = 0; i < 8; ++i) torque[i] = md.r[i] * t0[i] + ((i % 2) ? 0.9 : -0.9) * md.dry[i];
     double q0[8];
@@ -776,7 +779,7 @@ static void test_plant_stiction(void)
     CHECK(dpos < 1e-9, "platform moved %.3g m", dpos);
 
     /* just above the breakaway torque: motor 0 winds in (q increases) and its tension rises */
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     for (int i = 0; i < 8; ++i) torque[i] = md.r[i] * t0[i];
     torque[0] += 1.3 * md.dry[0];
     const double q00 = p.q[0];
@@ -784,7 +787,7 @@ static void test_plant_stiction(void)
     CHECK(p.qd[0] > 0.0 && p.q[0] > q00, "motor 0 does not break away: qd %.3g", p.qd[0]);
     CHECK(p.tension[0] > t0[0], "tension 0 %.3g <= %.3g", p.tension[0], t0[0]);
     /* a moving motor under zero net torque decelerates by friction and sticks */
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     for (int i = 0; i < 8; ++i) torque[i] = md.r[i] * t0[i];
     p.qd[0] = 0.5;
     int stuck_at = -1;
@@ -795,7 +798,7 @@ static void test_plant_stiction(void)
     /* F_s / I_m = 50 rad/s^2 plus the rising tension: stops within 10 ms */
     CHECK(stuck_at >= 0 && stuck_at < 20, "motor 0 did not stick: %d, qd %.3g", stuck_at, p.qd[0]);
     /* brakes engaged: the motors hold whatever the torque, the platform stays on its (elastic) cables */
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     memcpy(q0, p.q, sizeof q0);
     p.brake = 1;
     for (int i = 0; i < 8; ++i) torque[i] = (i % 2) ? 100.0 : -100.0;
@@ -818,9 +821,8 @@ static void test_plant_encoders(void)
     cspr_robot_model md;
     cogiro_model(&md);
     double t0[8];
-    static_td(&md, HOME, t0);
     cspr_plant p;
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     const double step = 2.0 * PI / md.encoder_counts_per_rev;
     double worst_mult = 0.0, lo = INFINITY, hi = -INFINITY;
     for (int k = 0; k < 5000; ++k) {
@@ -850,9 +852,8 @@ static void test_plant_bad_input(void)
     cspr_robot_model md;
     cogiro_model(&md);
     double t0[8], torque[8];
-    static_td(&md, HOME, t0);
     cspr_plant p, before;
-    CHECK(cspr_plant_init(&p, &md, HOME, t0, 2) == CSPR_OK, "init");
+    plant_at_home(&p, &md, t0);
     for (int i = 0; i < 8; ++i) torque[i] = md.r[i] * t0[i] + 3.0; /* so that the state would change */
     for (int k = 0; k < 10; ++k) cspr_plant_step(&p, torque, 5e-4);
     const double bad[3] = {NAN, INFINITY, -INFINITY};
