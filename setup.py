@@ -46,8 +46,8 @@ setup(
             include_dirs=[str(CORE / "include"), str(CORE / "src")],
             # -fvisibility=hidden -fno-semantic-interposition: only PyInit__core is exported, so calls between the
             # core's files stay direct (no PLT) and may be inlined; ~1.5 % of a simulated tick (docs/benchmarks.md).
-            # CFLAGS=-march=native at build time is honoured (a further 5-8 %, not the default: a build on one CPU
-            # may not run on another).
+            # CFLAGS=-march=native at build time is honoured (~4 % more in an A/B, docs/benchmarks.md; not the
+            # default: a build on one CPU may not run on another).
             extra_compile_args=[
                 *("-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-fno-math-errno"),
                 *("-fvisibility=hidden", "-fno-semantic-interposition"),

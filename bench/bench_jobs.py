@@ -203,7 +203,7 @@ def submissions(url: str, headers: dict, clients: int, seconds: float, tag: str,
 
 
 def idle_cpu_cores(service_pid: int, seconds: float = 3.0) -> float:
-    """The service's CPU at rest [cores]: its scheduler's ticks, the 200 Hz telemetry it receives."""
+    """The service's CPU at rest [cores]: its scheduler's ticks, the telemetry it takes in (40 of the 200 Hz)."""
     cpu0 = tree_cpu_s(service_pid)
     time.sleep(seconds)
     return (tree_cpu_s(service_pid) - cpu0) / seconds
