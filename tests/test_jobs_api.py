@@ -96,6 +96,25 @@ def test_validation_errors_name_the_field(server):
     assert httpx.get(f"{server['url']}/api/v1/jobs/nope", headers=auth(server, "viewer")).status_code == 404
 
 
+def test_a_job_refused_at_its_speed_gets_the_speed_that_passes_and_nothing_is_stored(server):
+    # 635 kg at 1 m/s, 10 cm lifts at z = 1 m: every pose holds the load at rest, the lift's acceleration does not.
+    # The speed search (a dozen path checks) runs off the event loop; the refusal is the planner's, with its hint.
+    u, h = server["url"], auth(server, "operator")
+    heights = {"approach_height_m": 0.1, "lift_height_m": 0.1, "retreat_height_m": 0.1}
+    heavy = {"pick": {"x": 0, "y": 0, "z": 1.0}, "place": {"x": 0.5, "y": 0, "z": 1.0}, "payload_kg": 635, **heights}
+    r = httpx.post(f"{u}/api/v1/jobs", json=body("speed-1", **heavy, speed_m_s=1.0), headers=h)
+    assert r.status_code == 422, r.text
+    errors = r.json()["errors"]
+    assert {e["error_type"] for e in errors} == {"infeasible_dynamics"}
+    refs = {q["reference_key"]: q["reference_value"] for q in errors[0]["error_references"]}
+    v_ok = float(refs["speed_ok_m_s"])
+    assert 0.01 <= v_ok < 1.0 and f"{v_ok:g} m/s" in errors[0]["hint"]
+    stored = httpx.get(f"{u}/api/v1/jobs?limit=500", headers=h).json()["items"]
+    assert "speed-1" not in {j["client_ref"] for j in stored}
+    ok = httpx.post(f"{u}/api/v1/jobs", json=body("speed-2", **heavy, speed_m_s=v_ok), headers=h)
+    assert ok.status_code == 201, ok.text
+
+
 def test_idempotency_and_queue_operations(server):
     u, h = server["url"], auth(server, "operator")
     a = httpx.post(f"{u}/api/v1/jobs", json=body("q-a"), headers=h)

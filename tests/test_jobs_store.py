@@ -6,6 +6,7 @@ step rule, and the dispatch lease that lets several service instances share one 
 
 from __future__ import annotations
 
+import asyncio
 import datetime as dt
 import itertools
 import tempfile
@@ -176,6 +177,41 @@ def test_group_commit_gathers_concurrent_submissions(db, plan):
     assert max(r.batch_size for r in subs) > 1  # shared transactions
     other = Database(db.url, run_migrations=False)
     assert {JobStore(other).get(r.job.id).client_ref for r in subs} == {f"w-{k}" for k in range(12)}
+    other.close()
+
+
+def test_submissions_awaited_on_an_event_loop_get_the_same_outcomes(db, plan):
+    """:meth:`JobStore.submit_detailed_async`, the API's path: concurrent coroutines share transactions and each
+    gets its own outcome once its COMMIT returned (created; the same job for a resubmission; a conflict for
+    another request under a used client_ref). A coroutine cancelled while it waits loses nothing: its job is
+    stored all the same."""
+    store = JobStore(db, batch_window_s=0.2)
+
+    async def one(i: int) -> object:
+        try:
+            return await store.submit_detailed_async(job(f"a-{i % 6}", payload_kg=10 + (i == 7)), ROBOT, plan, "t")
+        except IdempotencyConflictError as exc:
+            return exc
+
+    async def run() -> list:
+        results = await asyncio.gather(*(one(i) for i in range(10)))
+        waiting = asyncio.ensure_future(store.submit_detailed_async(job("a-cancelled"), ROBOT, plan, "t"))
+        await asyncio.sleep(0.05)  # in the writer's window
+        waiting.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await waiting
+        return results
+
+    out = asyncio.run(run())
+    store.close()  # commits what still waits
+    assert isinstance(out[7], IdempotencyConflictError) and out[7].job_id == out[1].job.id
+    assert [r.created for i, r in enumerate(out) if i != 7] == [True] * 6 + [False] * 3
+    assert [out[i].job.id for i in (6, 8, 9)] == [out[i].job.id for i in (0, 2, 3)]
+    assert out[6].job.model_dump() == out[0].job.model_dump()  # the stored job, read back
+    assert max(r.batch_size for i, r in enumerate(out) if i != 7) > 1
+    other = Database(db.url, run_migrations=False)
+    page = JobStore(other).list(limit=50)
+    assert {j.client_ref for j in page.items} == {f"a-{k}" for k in range(6)} | {"a-cancelled"}
     other.close()
 
 

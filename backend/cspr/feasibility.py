@@ -88,14 +88,15 @@ def unwrap_angles(poses: np.ndarray, start: np.ndarray | None = None) -> np.ndar
     """Poses (k, 6) [m, rad] whose angles are shifted by whole turns so that each step from the previous pose
     (``start`` first, if given) turns at most half a turn per angle: a path from rz 179 deg to rz -179 deg turns
     2 deg, not 358 (the orientation of every pose is unchanged)."""
-    out = np.array(poses, dtype=float, copy=True)
-    prev = None if start is None else np.asarray(start, dtype=float)
-    for i in range(len(out)):
+    rows = np.asarray(poses, dtype=float).tolist()  # on Python floats: a job's few poses cost no array ops
+    prev = None if start is None else np.asarray(start, dtype=float).tolist()
+    turn = 2.0 * math.pi
+    for row in rows:
         if prev is not None:
-            d = out[i, 3:] - prev[3:]
-            out[i, 3:] -= 2.0 * math.pi * np.round(d / (2.0 * math.pi))
-        prev = out[i]
-    return out
+            for k in (3, 4, 5):
+                row[k] -= turn * round((row[k] - prev[k]) / turn)  # round half to even, as np.round
+        prev = row
+    return np.array(rows, dtype=float).reshape(np.shape(poses))
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,31 +106,46 @@ class Plan:
     timings: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        """The plan as stored with the job (JSON)."""
-        return {
-            "segments": [
-                {"name": s.name, "start": _deg(s.start), "end": _deg(s.end), "payload_kg": s.payload_kg}
-                for s in self.segments
-            ],
-            "legs": [
-                {
-                    "name": leg.name,
-                    "waypoints_deg": leg.waypoints_deg,
-                    "payload_kg": leg.payload_kg,
-                    "limits": leg.limits,
-                    "dwell_before_s": leg.dwell_before_s,
-                }
-                for leg in self.legs
-            ],
-        }
+        """The plan as stored with the job (JSON; built once per plan and shared: do not modify it)."""
+        if self._stored is None:
+            deg = _deg_memo()
+            self._stored = {
+                "segments": [
+                    {"name": s.name, "start": deg(s.start), "end": deg(s.end), "payload_kg": s.payload_kg}
+                    for s in self.segments
+                ],
+                "legs": [
+                    {
+                        "name": leg.name,
+                        "waypoints_deg": leg.waypoints_deg,
+                        "payload_kg": leg.payload_kg,
+                        "limits": leg.limits,
+                        "dwell_before_s": leg.dwell_before_s,
+                    }
+                    for leg in self.legs
+                ],
+            }
+        return self._stored
 
-
-def _rad(p: PoseDeg, dz: float = 0.0) -> np.ndarray:
-    return np.array([p.x, p.y, p.z + dz, *np.radians([p.rx, p.ry, p.rz])], dtype=float)
+    _stored: dict | None = field(default=None, init=False, repr=False, compare=False)
 
 
 def _deg(p: np.ndarray) -> list[float]:
-    return [round(float(v), 6) for v in (*p[:3], *np.degrees(p[3:]))]
+    return [round(v, 6) for v in (*p[:3].tolist(), *np.degrees(p[3:]).tolist())]
+
+
+def _deg_memo() -> Callable[[np.ndarray], list[float]]:
+    """:func:`_deg`, computed once per pose array (by identity: a job's segments and legs share their six poses);
+    each call returns a new list."""
+    memo: dict[int, tuple[np.ndarray, list[float]]] = {}
+
+    def deg(p: np.ndarray) -> list[float]:
+        hit = memo.get(id(p))
+        if hit is None or hit[0] is not p:
+            hit = memo[id(p)] = (p, _deg(p))
+        return list(hit[1])
+
+    return deg
 
 
 def fmt_pose(p: np.ndarray) -> str:
@@ -292,15 +307,20 @@ def job_segments(job: JobCreate) -> list[Segment]:
     unwrapped along the path so that it turns the short way (pick rz 179 deg to place rz -179 deg turns 2 deg,
     reaching rz 181 deg: the same orientation as -179)."""
     kg = job.payload_kg
-    poses = [
-        _rad(job.pick, job.approach_height_m),
-        _rad(job.pick),
-        _rad(job.pick, job.lift_height_m),
-        _rad(job.place, job.approach_height_m),
-        _rad(job.place),
-        _rad(job.place, job.retreat_height_m),
-    ]
-    A1, P, L, A2, Q, R = unwrap_angles(np.stack(poses))
+    pick, place = job.pick, job.place
+    poses = np.array(
+        [
+            [pick.x, pick.y, pick.z + job.approach_height_m, pick.rx, pick.ry, pick.rz],
+            [pick.x, pick.y, pick.z, pick.rx, pick.ry, pick.rz],
+            [pick.x, pick.y, pick.z + job.lift_height_m, pick.rx, pick.ry, pick.rz],
+            [place.x, place.y, place.z + job.approach_height_m, place.rx, place.ry, place.rz],
+            [place.x, place.y, place.z, place.rx, place.ry, place.rz],
+            [place.x, place.y, place.z + job.retreat_height_m, place.rx, place.ry, place.rz],
+        ],
+        dtype=float,
+    )
+    poses[:, 3:] = np.radians(poses[:, 3:])
+    A1, P, L, A2, Q, R = unwrap_angles(poses)
     return [
         Segment("approach", A1, P, 0.0),
         Segment("lift", P, L, kg),
@@ -371,6 +391,12 @@ def dynamic_speed_limit(
     return round(lo, 4)
 
 
+class SpeedSearchNeededError(Exception):
+    """Raised by :func:`plan_job` with ``search_speed=False`` for a job refused at its speed in motion: the refusal's
+    hint (the speed that would pass) costs about a dozen more path checks, which the caller runs where that may
+    take milliseconds (the API: on a worker thread, not on its event loop)."""
+
+
 @dataclass
 class _Checked:
     segments: list[Segment]
@@ -379,9 +405,16 @@ class _Checked:
     limits: dict[str, float]
 
 
-def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float, base: MotionLimits | None) -> _Checked:
+def _check_job(
+    robot: Robot,
+    job: JobCreate,
+    step_m: float,
+    max_tilt_deg: float,
+    base: MotionLimits | None,
+    search_speed: bool = True,
+) -> _Checked:
     """The checks a submission gets, in order: the named poses, then (if they pass) every segment's samples, at rest
-    and in motion."""
+    and in motion. A sample infeasible in motion raises SpeedSearchNeededError unless ``search_speed``."""
     errors = _check_named_poses(robot, job, max_tilt_deg)
     segments = job_segments(job)
     limits = job_limits(job, base)
@@ -390,8 +423,10 @@ def _check_job(robot: Robot, job: JobCreate, step_m: float, max_tilt_deg: float,
     check = _run_check(robot, segments, limits, step_m)
     speed_ok: float | None = None
     if bool((check.kind_code == 5).any()):
+        if not search_speed:
+            raise SpeedSearchNeededError
         speed_ok = dynamic_speed_limit(robot, segments, limits, step_m)
-    for k, seg in enumerate(segments):
+    for k, seg in enumerate(segments) if check.kind_code.any() else ():  # a feasible path: nothing to look up
         j = check.first_failure(k)
         if j is not None:
             v = check.verdict(robot, j)
@@ -483,10 +518,13 @@ def plan_job(
     step_m: float = 0.05,
     max_tilt_deg: float = 15.0,
     limits: MotionLimits | None = None,
+    search_speed: bool = True,
 ) -> Plan:
     """Plan and check a pick-and-place job; raises JobRejectedError with every problem found (one per segment).
-    ``limits``: the control service's motion limits (:func:`job_limits`); the legs send them with the job's speed."""
-    checked = _check_job(robot, job, step_m, max_tilt_deg, limits)
+    ``limits``: the control service's motion limits (:func:`job_limits`); the legs send them with the job's speed.
+    ``search_speed=False``: a job infeasible in motion raises SpeedSearchNeededError instead (the refusal's speed
+    hint not searched; see there)."""
+    checked = _check_job(robot, job, step_m, max_tilt_deg, limits, search_speed)
     if checked.errors:
         raise JobRejectedError(checked.errors)
     assert checked.check is not None  # no errors: the segments were checked
@@ -498,12 +536,14 @@ def plan_job(
     kg = job.payload_kg
     limits = checked.limits
 
+    deg = _deg_memo()
+
     def rows(*poses: np.ndarray, after: np.ndarray | None = None) -> list[list[float]]:
         out: list[list[float]] = []
         prev = after
         for p in poses:
             if prev is None or float(np.abs(p - prev).max()) > 1e-9:
-                out.append(_deg(p))
+                out.append(deg(p))
             prev = p
         return out
 

@@ -7,6 +7,7 @@ robot: priority (high first), then ``order_key`` (submission time; "move to fron
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import hashlib
 import io
@@ -16,7 +17,7 @@ import sqlite3
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -311,6 +312,9 @@ class PendingJob:
     error: BaseException | None = None
     batch_size: int = 0
     commit_ms: float = 0.0
+    #: called on the writer thread once the item's transaction has ended (set by :meth:`GroupCommitter.commit_async`
+    #: to wake the event loop that awaits it)
+    on_done: Callable[[], None] | None = None
 
 
 class Submission(NamedTuple):
@@ -378,6 +382,26 @@ class GroupCommitter:
                 self._busy = False
                 self._cond.notify()  # the writer takes what queued meanwhile
 
+    async def commit_async(self, item: PendingJob) -> None:
+        """:meth:`commit` for a coroutine on an event loop: ``item`` always goes to the writer thread (an inline
+        COMMIT would hold the loop for its fsync), and the coroutine awaits its transaction's end without a thread
+        of its own (the writer wakes the loop with ``call_soon_threadsafe``). On the loop, a submission costs one
+        thread switch each way (loop to writer, writer to loop), where a request thread costs two more."""
+        loop = asyncio.get_running_loop()
+        ended: asyncio.Future[None] = loop.create_future()
+
+        def release() -> None:  # on the loop
+            if not ended.done():  # the awaiting request may have been cancelled meanwhile: its job is stored anyway
+                ended.set_result(None)
+
+        item.on_done = lambda: loop.call_soon_threadsafe(release)
+        with self._cond:  # held for a list append: never across a transaction
+            if self._stopping:
+                raise RuntimeError("the job store is closed")
+            self._pending.append(item)
+            self._cond.notify()
+        await ended
+
     def stop(self) -> None:
         """Commit what is waiting, then end the thread."""
         with self._cond:
@@ -417,6 +441,11 @@ class GroupCommitter:
         finally:
             for it in batch:
                 it.done.set()
+                if it.on_done is not None:
+                    try:
+                        it.on_done()
+                    except RuntimeError:  # its event loop is closed: nobody waits for it any more
+                        pass
 
     def commit_batch(self, batch: list[PendingJob]) -> None:
         """Store ``batch`` in one transaction and set each item's outcome (on the writer thread; public for the
@@ -559,22 +588,44 @@ class JobStore:
     def submit_detailed(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> Submission:
         """:meth:`submit`, with the group commit that stored it (its size and duration)."""
         item = self.pending(job, robot_id, plan, created_by)
+        self._committer_now().commit(item)
+        kind, job_id = self._outcome(item)
+        if kind == "existing":
+            return Submission(self.get(job_id), False, item.batch_size, item.commit_ms)
+        return Submission(_new_public(item.row, job), True, item.batch_size, item.commit_ms)
+
+    async def submit_detailed_async(self, job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> Submission:
+        """:meth:`submit_detailed` for a coroutine on an event loop (the API's submissions): the same outcomes,
+        awaited (:meth:`GroupCommitter.commit_async`); a resubmission's stored job is read on the loop's default
+        executor, never on the loop."""
+        item = self.pending(job, robot_id, plan, created_by)
+        await self._committer_now().commit_async(item)
+        kind, job_id = self._outcome(item)
+        if kind == "existing":
+            stored = await asyncio.get_running_loop().run_in_executor(None, self.get, job_id)
+            return Submission(stored, False, item.batch_size, item.commit_ms)
+        return Submission(_new_public(item.row, job), True, item.batch_size, item.commit_ms)
+
+    def _committer_now(self) -> GroupCommitter:
+        """The group-commit writer, started by the first submission."""
         with self._committer_lock:
             if self._closed:
                 raise RuntimeError("the job store is closed")
             if self._committer is None:
                 self._committer = GroupCommitter(self.db, self.batch_max, self.batch_window_s)
-            committer = self._committer
-        committer.commit(item)
+            return self._committer
+
+    @staticmethod
+    def _outcome(item: PendingJob) -> tuple[str, str]:
+        """A committed item's ("created" | "existing", job id); its error raised, IdempotencyConflictError for a
+        client_ref stored with another request."""
         if item.error is not None:
             raise item.error
         assert item.outcome is not None
         kind, job_id = item.outcome
         if kind == "conflict":
             raise IdempotencyConflictError(job_id)
-        if kind == "existing":
-            return Submission(self.get(job_id), False, item.batch_size, item.commit_ms)
-        return Submission(_new_public(item.row, job), True, item.batch_size, item.commit_ms)
+        return kind, job_id
 
     @staticmethod
     def pending(job: JobCreate, robot_id: str, plan: Plan, created_by: str) -> PendingJob:

@@ -8,6 +8,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
 from fastapi.responses import StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from cspr.jobs.api import API
 from cspr.jobs.api.deps import (
@@ -22,7 +23,7 @@ from cspr.jobs.api.deps import (
     known_robot,
 )
 from cspr.jobs.api.errors import ApiError, err, responses
-from cspr.jobs.planning import JobRejectedError, plan_job, profile_job
+from cspr.jobs.planning import JobRejectedError, SpeedSearchNeededError, plan_job, profile_job
 from cspr.jobs.read_workers import jobs_page_json
 from cspr.jobs.schemas import JobCreate, JobProfile, JobPublic, JobsPage, JobState
 from cspr.jobs.security import roles_doc
@@ -44,19 +45,26 @@ router = APIRouter(prefix=f"{API}/jobs", tags=["jobs"])
     },
     description=roles_doc("jobs"),
 )
-def submit_job(body: JobCreate, p: JobWriter, svc: Svc) -> Response:
-    # The answer is rendered here, as JSON bytes from the JobPublic just built (pydantic-validated when built):
-    # a returned model would be validated again against the response model, and for a sync route on a second
-    # trip through the thread pool (two more thread switches per submission).
+async def submit_job(body: JobCreate, p: JobWriter, svc: Svc) -> Response:
+    # On the event loop, without a request thread: the path check (~0.5 ms) runs here and the coroutine awaits the
+    # group commit (the writer thread wakes the loop), so a submission costs two thread switches (loop to writer
+    # and back) where a sync route's trip through the thread pool cost four. A refusal in motion searches the
+    # speed that would pass (a dozen more checks: milliseconds) on the thread pool, not here. The answer is
+    # rendered here as JSON bytes from the JobPublic just built (pydantic-validated when built): a returned model
+    # would be validated again against the response model.
     robot_id = known_robot(svc, body.robot_id or svc.robot_ids[0])
+    step_m, max_tilt_deg = svc.settings.api_path_step_m, svc.settings.api_max_tilt_deg
     t0 = time.perf_counter()
     try:
-        plan = plan_job(svc.robot, body, svc.settings.api_path_step_m, svc.settings.api_max_tilt_deg)
+        try:
+            plan = plan_job(svc.robot, body, step_m, max_tilt_deg, search_speed=False)
+        except SpeedSearchNeededError:
+            plan = await run_in_threadpool(plan_job, svc.robot, body, step_m, max_tilt_deg)
     except JobRejectedError as exc:
         raise ApiError(422, "the job is not feasible", exc.errors) from None
     dt_ms = (time.perf_counter() - t0) * 1e3
     try:
-        job, created, batch, commit_ms = svc.store.submit_detailed(body, robot_id, plan, p.name)
+        job, created, batch, commit_ms = await svc.store.submit_detailed_async(body, robot_id, plan, p.name)
     except IdempotencyConflictError as exc:
         raise ApiError(
             409,
