@@ -435,6 +435,36 @@ def test_polling_the_robot_holds_no_lock(db, plan):
     other.close()
 
 
+def test_a_paused_robots_ticks_open_no_write_transaction_and_a_resume_is_seen_by_the_next(db, plan):
+    """A paused queue with no active job: the tick reads the queue's switches on a read connection and opens no
+    write transaction (a paused robot's 20 ticks a second would otherwise take the write lock from the
+    submissions' commits); nothing is dispatched meanwhile, and the tick after a resume dispatches the job."""
+    store = JobStore(db)
+    j = store.submit(job("idle-tick"), ROBOT, plan, "t")[0]
+    store.update_queue(ROBOT, paused=True)
+    bus = FakeBus()
+    sched = Scheduler(db, bus, [ROBOT], lease_s=30.0)
+    assert look(sched)
+    track = sched.robots[ROBOT]
+    sched._tick(track)  # reconciles: a write transaction
+    assert track.reconciled
+    opened: list[int] = []
+    real_session = db.session
+
+    def counted_session(*a, **kw):
+        opened.append(1)
+        return real_session(*a, **kw)
+
+    db.session = counted_session  # type: ignore[method-assign]
+    for _ in range(10):
+        sched._tick(track)
+    assert opened == [] and bus.sent == [] and store.get(j.id).state == "queued"
+    store.update_queue(ROBOT, paused=False)
+    opened.clear()
+    sched._tick(track)
+    assert opened and bus.sent == ["load", "start"] and store.get(j.id).state == "running"
+
+
 def test_a_page_rendered_from_columns_is_pydantics_rendering_byte_for_byte(db, plan):
     """``list_json`` (the API's page of jobs, read as columns and rendered without the API's models) gives exactly
     the bytes of ``JobsPage.model_dump_json()`` of the same page, for jobs in every shape: several transitions,

@@ -43,13 +43,22 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 
 from cspr.jobs.db import Database
 from cspr.jobs.models import ACTIVE_STATES, Job, QueueState, as_utc, utcnow
 from cspr.jobs.store import JobStore, transition
 
 log = logging.getLogger(__name__)
+
+#: The queue's switches and whether a job is active, for :meth:`Scheduler._nothing_to_do`.
+_IDLE_QUERY = select(
+    QueueState.paused,
+    QueueState.held_by,
+    QueueState.auto_advance,
+    QueueState.advance_credits,
+    select(Job.id).where(Job.robot_id == QueueState.robot_id, Job.state.in_(ACTIVE_STATES)).exists().label("active"),
+).where(QueueState.robot_id == bindparam("robot_id"))
 
 TICK_S = 0.05
 STATE_POLL_S = 1.0
@@ -309,6 +318,19 @@ class Scheduler:
         track.mode = st["mode"]
         return st
 
+    def _nothing_to_do(self, robot_id: str) -> bool:
+        """Whether this tick has nothing to do for the robot: no active job to follow and a queue that may not
+        dispatch (paused, held, or manual with no step pending). Read in one statement on a read connection,
+        without the write lock: a paused robot's ticks (20 a second) no longer take the write lock from the
+        submissions' group commit, each for an ORM transaction of a few ms on a busy interpreter. Any change
+        (resume, acknowledge, step) is seen by the next tick; the lease is renewed by :meth:`_hold_lease`."""
+        with self.db.read_engine.connect() as conn:
+            row = conn.execute(_IDLE_QUERY, {"robot_id": robot_id}).first()
+        if row is None:
+            return False  # no queue row yet: the full tick creates it
+        paused, held_by, auto_advance, credits, active = row
+        return not active and bool(paused or held_by or not (auto_advance or credits > 0))
+
     def _active(self, s: object, robot_id: str) -> Job | None:
         return s.scalar(select(Job).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))  # type: ignore[attr-defined]
 
@@ -322,6 +344,8 @@ class Scheduler:
         # meanwhile, so the API's writes do not wait for it. Forced while reconciling, else once a second; the
         # robot's events keep track.mode current in between.
         st = self._poll(track, force=not track.reconciled)
+        if track.reconciled and track.events.empty() and self._nothing_to_do(track.robot_id):
+            return
         with self.db.session() as s:
             # everything this tick does for the robot (commands, job writes) happens under the lease row's lock
             if not self._fence(s, track):
