@@ -173,13 +173,18 @@ def _page_statements(state: bool, robot: bool) -> tuple:
     """The count and the page of jobs (and the transitions of the page's jobs), filtered by state and/or robot as
     asked, with their values as parameters: built once each (building a statement of 16 columns cost more than
     running it)."""
-    q = select(*_PAGE_COLUMNS)
+    keys = select(Job.id, Job.created_at)
     count = select(func.count()).select_from(Job)
     if state:
-        q, count = q.where(Job.state == bindparam("state")), count.where(Job.state == bindparam("state"))
+        keys, count = keys.where(Job.state == bindparam("state")), count.where(Job.state == bindparam("state"))
     if robot:
-        q, count = q.where(Job.robot_id == bindparam("robot_id")), count.where(Job.robot_id == bindparam("robot_id"))
-    q = q.order_by(Job.created_at.desc(), Job.id).offset(bindparam("offset")).limit(bindparam("limit"))
+        keys = keys.where(Job.robot_id == bindparam("robot_id"))
+        count = count.where(Job.robot_id == bindparam("robot_id"))
+    # The page's keys first, on the index, then the columns of those rows only (a deferred join): PostgreSQL
+    # evaluates the select list of every row an OFFSET skips, the stored plan's JSON of each (offset=5000 took
+    # p50 41 ms there with 11 000 jobs, 12 ms this way: bench/bench_jobs.py, list phase).
+    page = keys.order_by(Job.created_at.desc(), Job.id).offset(bindparam("offset")).limit(bindparam("limit")).subquery()
+    q = select(*_PAGE_COLUMNS).join(page, page.c.id == Job.id).order_by(page.c.created_at.desc(), page.c.id)
     return count, q
 
 
