@@ -60,6 +60,13 @@ _IDLE_QUERY = select(
     select(Job.id).where(Job.robot_id == QueueState.robot_id, Job.state.in_(ACTIVE_STATES)).exists().label("active"),
 ).where(QueueState.robot_id == bindparam("robot_id"))
 
+
+def may_dispatch(paused: bool, held_by: str | None, auto_advance: bool, advance_credits: int) -> bool:
+    """Whether the queue's switches let the next job go: not paused, not held, and automatic or with a step
+    granted (the one rule for the tick's fast path and for the dispatch, which reads it again under the lock)."""
+    return not paused and not held_by and (auto_advance or advance_credits > 0)
+
+
 TICK_S = 0.05
 STATE_POLL_S = 1.0
 #: An active job whose robot is seen idle without the job for this long, with no outcome event, is interrupted.
@@ -329,7 +336,7 @@ class Scheduler:
         if row is None:
             return False  # no queue row yet: the full tick creates it
         paused, held_by, auto_advance, credits, active = row
-        return not active and bool(paused or held_by or not (auto_advance or credits > 0))
+        return not active and not may_dispatch(paused, held_by, auto_advance, credits)
 
     def _active(self, s: object, robot_id: str) -> Job | None:
         return s.scalar(select(Job).where(Job.robot_id == robot_id, Job.state.in_(ACTIVE_STATES)))  # type: ignore[attr-defined]
@@ -544,7 +551,7 @@ class Scheduler:
 
     def _maybe_dispatch(self, track: RobotTrack, s: object) -> None:
         qs = self.store.queue_row(s, track.robot_id)  # type: ignore[arg-type]
-        if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
+        if not may_dispatch(qs.paused, qs.held_by, qs.auto_advance, qs.advance_credits):
             return
         order = self.store.queue_ids(s, track.robot_id, 0, 1)  # type: ignore[arg-type]  (the next job's id only)
         if not order:
@@ -555,7 +562,7 @@ class Scheduler:
         # Take the job's row lock and read it (and the switches) afresh, so that a cancel, a removal or a pause
         # committed since the queue was read wins over the dispatch.
         qs = self.store.queue_row(s, track.robot_id, lock=True)  # type: ignore[arg-type]
-        if qs.paused or qs.held_by or not (qs.auto_advance or qs.advance_credits > 0):
+        if not may_dispatch(qs.paused, qs.held_by, qs.auto_advance, qs.advance_credits):
             return
         job = s.get(Job, order[0], with_for_update=True, populate_existing=True)  # type: ignore[attr-defined]
         if job is None or job.state != "queued":

@@ -368,16 +368,7 @@ class GroupCommitter:
         A submission that finds the writer idle and nobody waiting (and no window set) commits its job itself,
         on its own thread: a lone client does not pay two thread switches per job (each a wait for a CPU on a
         busy machine). Otherwise it queues for the writer thread."""
-        with self._cond:
-            if self._stopping:
-                raise RuntimeError("the job store is closed")
-            inline = not self._busy and not self._pending and self.window_s <= 0
-            if inline:
-                self._busy = True
-            else:
-                self._pending.append(item)
-                self._cond.notify()
-        if not inline:
+        if self._enqueue(item, inline_ok=True):  # queued: the writer stores it
             item.done.wait()
             return
         try:
@@ -400,12 +391,22 @@ class GroupCommitter:
                 ended.set_result(None)
 
         item.on_done = lambda: loop.call_soon_threadsafe(release)
-        with self._cond:  # held for a list append: never across a transaction
+        self._enqueue(item, inline_ok=False)
+        await ended
+
+    def _enqueue(self, item: PendingJob, inline_ok: bool) -> bool:
+        """Queue ``item`` for the writer thread, or, if ``inline_ok`` and the writer is idle with nobody waiting (and
+        no window set), mark the writer busy and return False: the caller then commits ``item`` itself (True: queued). The lock is
+        held for that decision and a list append only, never across a transaction."""
+        with self._cond:
             if self._stopping:
                 raise RuntimeError("the job store is closed")
+            if inline_ok and not self._busy and not self._pending and self.window_s <= 0:
+                self._busy = True
+                return False
             self._pending.append(item)
             self._cond.notify()
-        await ended
+            return True
 
     def stop(self) -> None:
         """Commit what is waiting, then end the thread."""
